@@ -1,0 +1,28 @@
+# Wonik Allegro right hand (MuJoCo Menagerie `wonik_allegro`), 16 joints, four fingers.
+# MENAGERIE_ROOT must point at a folder holding Menagerie (tests use ../shared/menagerie).
+name: allegro
+model:
+  source: menagerie
+  file: wonik_allegro/right_hand.xml
+  root_body: palm
+mount:
+  joint_names: [wrist_tx, wrist_ty, wrist_tz, wrist_rx, wrist_ry, wrist_rz]
+  translation_range_m: 1.5
+  kp_translation: 10000.0
+  kp_rotation: 300.0
+  damping_ratio: 1.0
+# Centre of the distal sphere of each fingertip capsule (tip body frame, z distal).
+fingertips:
+  thumb: {body: th_tip, pos: [0.0, 0.0, 0.043]}
+  index: {body: ff_tip, pos: [0.0, 0.0, 0.029]}
+  middle: {body: mf_tip, pos: [0.0, 0.0, 0.029]}
+  ring: {body: rf_tip, pos: [0.0, 0.0, 0.029]}
+fingers_left_out: [little]
+palm:
+  wrist: {body: palm, pos: [-0.0093, 0.0, -0.095]}
+  index_mcp: {body: ff_base}
+  ring_mcp: {body: rf_base}
+finger_actuation:
+  kp: 5.0
+  damping_ratio: 1.0
+gravity_compensation: true

@@ -1,0 +1,28 @@
+# LEAP right hand (MuJoCo Menagerie `leap_hand`), 16 joints, four fingers.
+# MENAGERIE_ROOT must point at a folder holding Menagerie (tests use ../shared/menagerie).
+name: leap
+model:
+  source: menagerie
+  file: leap_hand/right_hand.xml
+  root_body: palm
+mount:
+  joint_names: [wrist_tx, wrist_ty, wrist_tz, wrist_rx, wrist_ry, wrist_rz]
+  translation_range_m: 1.5
+  kp_translation: 10000.0
+  kp_rotation: 300.0
+  damping_ratio: 1.0
+# Middle of the fingertip pad mesh near its distal end (distal body frame, -y distal).
+fingertips:
+  thumb: {body: th_ds, pos: [0.0, -0.057, -0.0145]}
+  index: {body: if_ds, pos: [0.0, -0.045, 0.0145]}
+  middle: {body: mf_ds, pos: [0.0, -0.045, 0.0145]}
+  ring: {body: rf_ds, pos: [0.0, -0.045, 0.0145]}
+fingers_left_out: [little]
+palm:
+  wrist: {body: palm, pos: [-0.09, -0.0224, -0.0187]}
+  index_mcp: {body: if_bs}
+  ring_mcp: {body: rf_bs}
+finger_actuation:
+  kp: 10.0
+  damping_ratio: 1.0
+gravity_compensation: true

@@ -1,0 +1,8 @@
+"""pkda-datagen: human hand-object demonstrations to dexterous robot-hand datasets (PKDA)."""
+
+import os as _os
+
+# Headless rendering by default; a user may still choose osmesa or glfw.
+_os.environ.setdefault("MUJOCO_GL", "egl")
+
+__version__ = "0.1.0"

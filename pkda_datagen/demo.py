@@ -1,0 +1,162 @@
+"""The Demonstration record: the one contract every source produces.
+
+A Demonstration is a human hand-object interaction in world coordinates
+(metres, z up, table top at z = 0):
+
+- ``fps``: frames per second of the demonstration itself.
+- ``fingertips_world (T, 5, 3)``: thumb, index, middle, ring, little.
+- ``wrist_pos_world (T, 3)`` and ``palm_rot_world (T, 3, 3)``: the palm frame,
+  columns [radial, distal, palmar normal].
+- ``object_pos_world (T, 3)`` and ``object_quat_wxyz (T, 4)``: pose of the
+  object *mesh* frame (the mesh file's coordinates are the body frame).
+- ``object_mesh``: path of the visual mesh; ``object_collision_meshes``: paths of
+  convex hulls, when the source ships them.
+- ``contacts_obj (N, 3)``: contact points in the object frame, with
+  ``contact_fingers (N,)`` the finger index (0 = thumb ... 4 = little).
+- provenance: ``source_kind``, ``source_id``, ``licence``.
+
+Saved as one ``.npz``; :func:`Demonstration.load` validates shapes, finite
+values and unit quaternions and raises :class:`DemonstrationError` naming the
+field that is wrong.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pkda_datagen.errors import DemonstrationError
+
+FINGER_NAMES: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
+
+
+@dataclass
+class Demonstration:
+    fps: float
+    fingertips_world: np.ndarray
+    wrist_pos_world: np.ndarray
+    palm_rot_world: np.ndarray
+    object_pos_world: np.ndarray
+    object_quat_wxyz: np.ndarray
+    object_mesh: str
+    contacts_obj: np.ndarray
+    contact_fingers: np.ndarray
+    source_kind: str
+    source_id: str
+    licence: str
+    object_collision_meshes: list[str] = field(default_factory=list)
+    object_name: str = ""
+    task: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.fingertips_world.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        return (self.num_frames - 1) / self.fps
+
+    def validate(self) -> None:
+        """Check shapes, finiteness and unit quaternions; raise naming the field."""
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise DemonstrationError(f"field 'fps' must be a positive number, got {self.fps!r}")
+        arrays = {
+            "fingertips_world": (None, 5, 3),
+            "wrist_pos_world": (None, 3),
+            "palm_rot_world": (None, 3, 3),
+            "object_pos_world": (None, 3),
+            "object_quat_wxyz": (None, 4),
+            "contacts_obj": (None, 3),
+            "contact_fingers": (None,),
+        }
+        for name, shape in arrays.items():
+            value = np.asarray(getattr(self, name))
+            setattr(self, name, value)
+            if value.ndim != len(shape) or any(s is not None and s != v for s, v in zip(shape, value.shape)):
+                want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+                raise DemonstrationError(f"field '{name}' must have shape {want}, got {value.shape}")
+            if not np.all(np.isfinite(value)):
+                raise DemonstrationError(f"field '{name}' holds non-finite values (NaN or inf)")
+        T = self.fingertips_world.shape[0]
+        if T < 2:
+            raise DemonstrationError(f"field 'fingertips_world' must hold at least 2 frames, got {T}")
+        for name in ("wrist_pos_world", "palm_rot_world", "object_pos_world", "object_quat_wxyz"):
+            if getattr(self, name).shape[0] != T:
+                raise DemonstrationError(
+                    f"field '{name}' has {getattr(self, name).shape[0]} frames, fingertips_world has {T}"
+                )
+        norms = np.linalg.norm(self.object_quat_wxyz, axis=1)
+        if np.max(np.abs(norms - 1.0)) > 1e-3:
+            raise DemonstrationError(
+                f"field 'object_quat_wxyz' must hold unit quaternions (wxyz); worst norm {norms[np.argmax(np.abs(norms - 1))]:.4f}"
+            )
+        if np.max(np.abs(norms - 1.0)) > 1e-12:
+            self.object_quat_wxyz = self.object_quat_wxyz / norms[:, None]
+        if self.contacts_obj.shape[0] != self.contact_fingers.shape[0]:
+            raise DemonstrationError("fields 'contacts_obj' and 'contact_fingers' must have the same length")
+        if self.contact_fingers.size and (self.contact_fingers.min() < 0 or self.contact_fingers.max() > 4):
+            raise DemonstrationError("field 'contact_fingers' must hold finger indices 0..4 (thumb..little)")
+        self.contact_fingers = self.contact_fingers.astype(np.int64)
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        meta = {
+            "object_mesh": self.object_mesh,
+            "object_collision_meshes": list(self.object_collision_meshes),
+            "source_kind": self.source_kind,
+            "source_id": self.source_id,
+            "licence": self.licence,
+            "object_name": self.object_name,
+            "task": self.task,
+            "extra": self.extra,
+        }
+        with open(path, "wb") as f:
+            np.savez(
+                f,
+                fps=np.float64(self.fps),
+                fingertips_world=self.fingertips_world,
+                wrist_pos_world=self.wrist_pos_world,
+                palm_rot_world=self.palm_rot_world,
+                object_pos_world=self.object_pos_world,
+                object_quat_wxyz=self.object_quat_wxyz,
+                contacts_obj=self.contacts_obj,
+                contact_fingers=self.contact_fingers,
+                meta=np.array(json.dumps(meta)),
+            )
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Demonstration":
+        path = Path(path)
+        if not path.is_file():
+            raise DemonstrationError(f"demonstration file {path} does not exist")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+            raise DemonstrationError(f"demonstration file {path} is truncated or not an .npz: {exc}") from exc
+        required = (
+            "fps", "fingertips_world", "wrist_pos_world", "palm_rot_world",
+            "object_pos_world", "object_quat_wxyz", "contacts_obj", "contact_fingers", "meta",
+        )
+        missing = [k for k in required if k not in arrays]
+        if missing:
+            raise DemonstrationError(f"demonstration file {path} lacks field(s) {missing}")
+        try:
+            meta = json.loads(str(arrays.pop("meta")))
+        except json.JSONDecodeError as exc:
+            raise DemonstrationError(f"demonstration file {path}: field 'meta' is not valid JSON") from exc
+        try:
+            return cls(fps=float(arrays.pop("fps")), **arrays, **meta)
+        except DemonstrationError as exc:
+            raise DemonstrationError(f"demonstration file {path}: {exc}") from exc
+        except TypeError as exc:
+            raise DemonstrationError(f"demonstration file {path}: unexpected content: {exc}") from exc

@@ -1,0 +1,388 @@
+"""Success-gated LeRobot v3 dataset writer.
+
+Writing goes through LeRobot's own API only
+(``LeRobotDataset.create / add_frame / save_episode / finalize``); no parquet or
+video file is written by hand. One :class:`LeRobotEpisodeWriter` owns one
+dataset root; each simulated :class:`~pkda_datagen.records.Episode` becomes one
+LeRobot episode.
+
+Features (per frame, at the control rate ``fps``):
+
+- ``observation.state`` ``(D,) float32``: hand joint positions, ``names`` = the
+  writer's joint names (mapped from the Episode by name, never by position).
+- ``action`` ``(U,) float32``: the absolute actuator targets actually applied
+  (``Episode.ctrl``), ``names`` = actuator names.
+- ``observation.environment_state`` ``(7,) float32``: simulated object pose
+  ``[x, y, z, qw, qx, qy, qz]`` (world metres, quaternion wxyz as everywhere in
+  this project).
+- ``observation.images.<camera>``: one video per camera, ``(H, W, 3)`` uint8
+  frames (absent when no camera is configured).
+- ``tsr_success`` ``(1,) bool``, ``dtw_distance`` ``(1,) float32``,
+  ``pkda_success`` ``(1,) bool``: episode-level verdict flags repeated on every
+  frame so a training script can filter with plain dataset columns. They carry
+  no ``observation.``/``action`` prefix, so LeRobot policies do not treat them
+  as inputs. LeRobot 0.4.4 accepts any numpy dtype string for shape ``(1,)``
+  features (bool, int64 and float32 were all checked to round-trip and to
+  produce valid ``stats.json`` entries).
+- ``task``: LeRobot's per-frame task string.
+
+Sidecars, both under ``<root>/meta/``:
+
+- ``info.json`` gains a ``"license"`` key (the HF dataset-card spelling) and a
+  ``"pkda"`` block with the licence and the writer's version tag. LeRobot
+  rewrites ``info.json`` from its in-memory copy at every ``save_episode()``, so
+  the keys are put in that copy and survive ``finalize()``.
+- ``pkda_episodes.jsonl``: one JSON line per saved episode with ``entry_id``,
+  ``episode_index``, the Verdict as a dict, ``success`` and ``licence``. NaN and
+  infinite floats are written as ``null`` so the file is strict JSON.
+
+Choices the paper leaves open:
+
+- Frame timestamps are ``frame_index / fps`` (LeRobot's default); the Episode's
+  ``control_rate_hz`` must equal ``fps`` (checked).
+- An episode that fails while its frames are being added is discarded (its
+  temporary frame images deleted) and the error re-raised as ExportError; the
+  episodes saved before it stay in the dataset and ``finalize()`` still makes it
+  loadable.
+- Opening an existing non-empty root for appending is not supported yet and
+  raises ExportError.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pkda_datagen.errors import ExportError
+from pkda_datagen.records import Episode, Verdict
+
+ENV_STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "qw", "qx", "qy", "qz")
+EPISODES_SIDECAR = "meta/pkda_episodes.jsonl"
+KEEP_CHOICES: tuple[str, ...] = ("successes", "all")
+STATE_KEY = "observation.state"
+ACTION_KEY = "action"
+ENV_KEY = "observation.environment_state"
+IMAGE_PREFIX = "observation.images."
+FLAG_KEYS: tuple[str, ...] = ("tsr_success", "dtw_distance", "pkda_success")
+
+
+def should_export(verdict: Verdict, keep: str) -> bool:
+    """Whether an episode with this verdict goes into the dataset.
+
+    ``keep="successes"`` exports only episodes with ``verdict.tsr_success``;
+    ``keep="all"`` exports every episode (the ``tsr_success`` / ``pkda_success``
+    columns then tell them apart).
+    """
+    if keep == "successes":
+        return bool(verdict.tsr_success)
+    if keep == "all":
+        return True
+    raise ExportError(f"export 'keep' must be one of {list(KEEP_CHOICES)}, got {keep!r}")
+
+
+def _json_safe(value: Any) -> Any:
+    """Plain-JSON version of ``value``: numpy to Python, NaN/inf to None."""
+    if isinstance(value, Mapping):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _json_safe(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def _index_by_name(have: Sequence[str], want: Sequence[str], what: str, entry_id: str) -> np.ndarray:
+    """Column indices of ``want`` inside ``have``; ExportError naming the missing ones."""
+    position = {name: i for i, name in enumerate(have)}
+    missing = [n for n in want if n not in position]
+    if missing:
+        raise ExportError(
+            f"entry '{entry_id}': episode lacks {what} {missing} that the dataset declares; "
+            f"episode has {list(have)}"
+        )
+    return np.array([position[n] for n in want], dtype=np.int64)
+
+
+class LeRobotEpisodeWriter:
+    """Write Episodes into a new LeRobot v3 dataset at ``root``.
+
+    Use as a context manager (``finalize()`` runs on normal exit and when an
+    exception leaves the block) or call :meth:`finalize` yourself; it is
+    idempotent.
+
+    ``camera_names`` is either a sequence of names that all share
+    ``image_shape`` ``(H, W, 3)``, or a mapping name -> ``(H, W, 3)``. Empty
+    means no image feature. ``vcodec`` is passed to LeRobot (``libsvtav1`` is its
+    default and decodes with every LeRobot backend).
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        repo_id: str,
+        fps: int,
+        robot_type: str,
+        joint_names: Sequence[str],
+        actuator_names: Sequence[str],
+        camera_names: Sequence[str] | Mapping[str, Sequence[int]] = (),
+        licence: str = "",
+        use_videos: bool = True,
+        *,
+        image_shape: Sequence[int] | None = None,
+        vcodec: str = "libsvtav1",
+        image_writer_threads: int = 4,
+    ) -> None:
+        self.root = Path(root)
+        self.repo_id = repo_id
+        self.fps = int(fps)
+        self.robot_type = robot_type
+        self.joint_names = [str(n) for n in joint_names]
+        self.actuator_names = [str(n) for n in actuator_names]
+        self.licence = licence
+        self.use_videos = use_videos
+        self.cameras = self._camera_shapes(camera_names, image_shape)
+        self._finalized = False
+        self._num_saved = 0
+
+        if self.fps <= 0 or self.fps != fps:
+            raise ExportError(f"dataset {repo_id}: 'fps' must be a positive integer, got {fps!r}")
+        for what, names in (("joint_names", self.joint_names), ("actuator_names", self.actuator_names)):
+            if not names:
+                raise ExportError(f"dataset {repo_id}: '{what}' must not be empty")
+            if len(set(names)) != len(names):
+                raise ExportError(f"dataset {repo_id}: '{what}' holds duplicate names {names}")
+        if self.root.exists():
+            if not self.root.is_dir() or any(self.root.iterdir()):
+                raise ExportError(
+                    f"dataset root {self.root} already exists and is not empty; appending to an "
+                    "existing dataset is not supported yet: choose a new or empty output folder"
+                )
+            self.root.rmdir()  # LeRobot creates the root itself and refuses an existing one
+
+        # Imported here so that importing pkda_datagen.export stays cheap.
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+        from lerobot.datasets.utils import write_info
+
+        self._write_info = write_info
+        try:
+            self.dataset = LeRobotDataset.create(
+                repo_id=repo_id,
+                fps=self.fps,
+                features=self.features(),
+                root=self.root,
+                robot_type=robot_type,
+                use_videos=use_videos,
+                image_writer_threads=image_writer_threads if self.cameras else 0,
+                vcodec=vcodec,
+            )
+        except (ValueError, OSError) as exc:
+            raise ExportError(f"dataset {repo_id} at {self.root}: LeRobot refused to create it: {exc}") from exc
+        info = self.dataset.meta.info
+        info["license"] = licence
+        info["pkda"] = {"licence": licence, "episodes_sidecar": EPISODES_SIDECAR, "writer": "pkda-datagen"}
+        write_info(info, self.root)
+        self.sidecar_path = self.root / EPISODES_SIDECAR
+
+    # ------------------------------------------------------------------ features
+    @staticmethod
+    def _camera_shapes(
+        camera_names: Sequence[str] | Mapping[str, Sequence[int]], image_shape: Sequence[int] | None
+    ) -> dict[str, tuple[int, int, int]]:
+        if isinstance(camera_names, Mapping):
+            shapes = {str(k): tuple(int(s) for s in v) for k, v in camera_names.items()}
+        else:
+            names = [str(n) for n in camera_names]
+            if names and image_shape is None:
+                raise ExportError(f"cameras {names} need 'image_shape' (H, W, 3)")
+            shapes = {n: tuple(int(s) for s in image_shape) for n in names}  # type: ignore[union-attr]
+        for name, shape in shapes.items():
+            if len(shape) != 3 or shape[2] != 3 or min(shape) <= 0:
+                raise ExportError(f"camera '{name}': image shape must be (H, W, 3), got {shape}")
+            if "/" in name or not name:
+                raise ExportError(f"camera name {name!r} must be non-empty and contain no '/'")
+        return shapes
+
+    def features(self) -> dict[str, dict]:
+        """The LeRobot feature dictionary this writer declares."""
+        feats: dict[str, dict] = {
+            STATE_KEY: {"dtype": "float32", "shape": (len(self.joint_names),), "names": list(self.joint_names)},
+            ACTION_KEY: {
+                "dtype": "float32",
+                "shape": (len(self.actuator_names),),
+                "names": list(self.actuator_names),
+            },
+            ENV_KEY: {"dtype": "float32", "shape": (7,), "names": list(ENV_STATE_NAMES)},
+            "tsr_success": {"dtype": "bool", "shape": (1,), "names": None},
+            "dtw_distance": {"dtype": "float32", "shape": (1,), "names": None},
+            "pkda_success": {"dtype": "bool", "shape": (1,), "names": None},
+        }
+        for cam, shape in self.cameras.items():
+            feats[IMAGE_PREFIX + cam] = {
+                "dtype": "video" if self.use_videos else "image",
+                "shape": shape,
+                "names": ["height", "width", "channels"],
+            }
+        return feats
+
+    # ------------------------------------------------------------------ writing
+    @property
+    def num_episodes(self) -> int:
+        return self._num_saved
+
+    def _check_episode(self, episode: Episode, entry_id: str) -> None:
+        S = episode.num_steps
+        if S < 1:
+            raise ExportError(f"entry '{entry_id}': episode has no steps")
+        if not math.isclose(float(episode.control_rate_hz), self.fps, rel_tol=1e-6):
+            raise ExportError(
+                f"entry '{entry_id}': episode control rate {episode.control_rate_hz} Hz differs from "
+                f"the dataset fps {self.fps}"
+            )
+        shapes = {
+            "qpos": (episode.qpos, (S, len(episode.joint_names))),
+            "ctrl": (episode.ctrl, (S, len(episode.actuator_names))),
+            "object_pos_world": (episode.object_pos_world, (S, 3)),
+            "object_quat_wxyz": (episode.object_quat_wxyz, (S, 4)),
+        }
+        for name, (arr, want) in shapes.items():
+            if np.shape(arr) != want:
+                raise ExportError(f"entry '{entry_id}': episode field '{name}' has shape {np.shape(arr)}, expected {want}")
+        for cam, shape in self.cameras.items():
+            frames = episode.images.get(cam)
+            if frames is None:
+                raise ExportError(
+                    f"entry '{entry_id}': episode has no frames for camera '{cam}'; it has {sorted(episode.images)}"
+                )
+            if frames.shape != (S, *shape) or frames.dtype != np.uint8:
+                raise ExportError(
+                    f"entry '{entry_id}': camera '{cam}' frames are {frames.dtype}{frames.shape}, "
+                    f"expected uint8{(S, *shape)}"
+                )
+
+    def add_episode(self, episode: Episode, verdict: Verdict, task: str, entry_id: str, success: bool) -> int:
+        """Write every step of ``episode`` as one LeRobot episode; return its index.
+
+        ``success`` is the caller's overall PKDA success flag (``pkda_success``
+        column); ``verdict.tsr_success`` and ``verdict.dtw_distance`` fill their
+        own columns. Gating is the caller's job (see :func:`should_export`).
+        """
+        if self._finalized:
+            raise ExportError(f"dataset {self.repo_id} at {self.root} is finalized; cannot add entry '{entry_id}'")
+        if not isinstance(task, str) or not task:
+            raise ExportError(f"entry '{entry_id}': 'task' must be a non-empty string, got {task!r}")
+        self._check_episode(episode, entry_id)
+        jidx = _index_by_name(episode.joint_names, self.joint_names, "joints", entry_id)
+        aidx = _index_by_name(episode.actuator_names, self.actuator_names, "actuators", entry_id)
+
+        state = np.asarray(episode.qpos, dtype=np.float64)[:, jidx].astype(np.float32)
+        action = np.asarray(episode.ctrl, dtype=np.float64)[:, aidx].astype(np.float32)
+        env = np.concatenate(
+            [np.asarray(episode.object_pos_world), np.asarray(episode.object_quat_wxyz)], axis=1
+        ).astype(np.float32)
+        for name, arr in (("qpos", state), ("ctrl", action), ("object pose", env)):
+            if not np.all(np.isfinite(arr)):
+                raise ExportError(f"entry '{entry_id}': episode {name} holds non-finite values")
+        tsr = np.array([bool(verdict.tsr_success)], dtype=bool)
+        dtw = np.array([verdict.dtw_distance], dtype=np.float32)
+        ok = np.array([bool(success)], dtype=bool)
+
+        ds = self.dataset
+        episode_index = int(ds.meta.total_episodes)
+        try:
+            for t in range(episode.num_steps):
+                frame: dict[str, Any] = {
+                    STATE_KEY: state[t],
+                    ACTION_KEY: action[t],
+                    ENV_KEY: env[t],
+                    "tsr_success": tsr.copy(),
+                    "dtw_distance": dtw.copy(),
+                    "pkda_success": ok.copy(),
+                    "task": task,
+                }
+                for cam in self.cameras:
+                    frame[IMAGE_PREFIX + cam] = episode.images[cam][t]
+                ds.add_frame(frame)
+        except Exception as exc:
+            self._discard_buffer(episode_index)
+            raise ExportError(f"entry '{entry_id}': adding frames to dataset {self.repo_id} failed: {exc}") from exc
+        try:
+            ds.save_episode()
+        except Exception as exc:
+            self._discard_buffer(episode_index)
+            raise ExportError(f"entry '{entry_id}': saving episode {episode_index} of {self.repo_id} failed: {exc}") from exc
+
+        record = {
+            "entry_id": entry_id,
+            "episode_index": episode_index,
+            "task": task,
+            "num_frames": episode.num_steps,
+            "verdict": verdict.to_dict(),
+            "success": bool(success),
+            "licence": self.licence,
+        }
+        with open(self.sidecar_path, "a", encoding="utf-8") as f:
+            f.write(json.dumps(_json_safe(record), allow_nan=False) + "\n")
+        self._num_saved += 1
+        return episode_index
+
+    def _discard_buffer(self, episode_index: int) -> None:
+        """Drop a half-written episode: LeRobot's buffer and its temporary frame images."""
+        ds = self.dataset
+        try:
+            ds._wait_image_writer()
+        except Exception:
+            pass
+        for cam in self.cameras:
+            img_dir = self.root / "images" / (IMAGE_PREFIX + cam) / f"episode-{episode_index:06d}"
+            shutil.rmtree(img_dir, ignore_errors=True)
+        ds.episode_buffer = ds.create_episode_buffer()
+
+    def finalize(self) -> None:
+        """Close LeRobot's writers so the dataset is loadable; safe to call twice."""
+        if self._finalized:
+            return
+        self._finalized = True
+        ds = self.dataset
+        try:
+            ds.stop_image_writer()
+        finally:
+            ds.finalize()
+        # LeRobot leaves empty per-camera folders of temporary PNGs behind.
+        images = self.root / "images"
+        if images.is_dir():
+            for sub in sorted(images.rglob("*"), reverse=True):
+                if sub.is_dir() and not any(sub.iterdir()):
+                    sub.rmdir()
+            if not any(images.iterdir()):
+                images.rmdir()
+
+    @property
+    def finalized(self) -> bool:
+        return self._finalized
+
+    def __enter__(self) -> "LeRobotEpisodeWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.finalize()
+
+    def __repr__(self) -> str:
+        return (
+            f"LeRobotEpisodeWriter(root={str(self.root)!r}, repo_id={self.repo_id!r}, fps={self.fps}, "
+            f"episodes={self._num_saved}, finalized={self._finalized})"
+        )

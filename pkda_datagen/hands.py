@@ -1,0 +1,386 @@
+"""Robot hands described by ``hands/<name>.yaml``, mounted on a 6-DoF floating wrist.
+
+A hand is data, not code: the YAML says where the MJCF comes from, which body is
+the hand's root, how the 6 wrist joints are named and actuated, which point on
+which body is the fingertip of each human finger, which points form the palm
+plane (paper A.1: wrist, index MCP and ring MCP), which human fingers the hand
+leaves out, and the finger actuator gains.  :func:`load_hand` validates the
+YAML and resolves every name against the compiled model, so a typo fails when
+the hand is built, with the list of valid names, not deep inside a rollout.
+
+Example::
+
+    from pkda_datagen.hands import load_hand
+    hand = load_hand("adroit")
+    model = hand.compile()          # floating hand alone, no table, no object
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Literal
+
+import mujoco
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from pkda_datagen.demo import FINGER_NAMES
+from pkda_datagen.errors import HandError
+
+HANDS_DIR = Path(__file__).resolve().parents[1] / "hands"
+MOUNT_BODY = "wrist_mount"
+_SIZE_FIELDS = ("njmax", "nconmax", "nuser_body", "nuser_jnt", "nuser_site", "nuser_tendon",
+                "nuser_actuator", "nuser_sensor", "nuser_geom", "nuser_cam")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ModelSource(_Strict):
+    """Where the MJCF comes from.
+
+    ``package``: a file inside an installed Python package (``package`` + ``file``).
+    ``menagerie``: ``$MENAGERIE_ROOT/<file>`` (falls back to the ``mujoco-menagerie``
+    package layout when installed). ``path``: a file path, relative to the YAML.
+    """
+
+    source: Literal["package", "menagerie", "path"]
+    file: str
+    package: str | None = None
+    root_body: str
+    drop_bodies: list[str] = Field(default_factory=list)
+
+
+class PointOnBody(_Strict):
+    """A point fixed on a body: an existing site, or a body plus a local offset."""
+
+    body: str | None = None
+    site: str | None = None
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @model_validator(mode="after")
+    def _one_of(self) -> "PointOnBody":
+        if (self.body is None) == (self.site is None):
+            raise ValueError("give exactly one of 'body' or 'site'")
+        return self
+
+
+class PalmPoints(_Strict):
+    wrist: PointOnBody
+    index_mcp: PointOnBody
+    ring_mcp: PointOnBody
+
+
+class MountConfig(_Strict):
+    """The 6-DoF floating wrist: slides x, y, z then hinges x, y, z (world axes at zero)."""
+
+    joint_names: tuple[str, str, str, str, str, str] = (
+        "wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz",
+    )
+    translation_range_m: float = 1.5
+    kp_translation: float = 1.0e4
+    kp_rotation: float = 300.0
+    damping_ratio: float = 1.0
+
+
+class FingerActuation(_Strict):
+    """Overrides of the hand's own finger position servos (None keeps the model's)."""
+
+    kp: float | None = None
+    damping_ratio: float | None = None
+    forcerange: float | None = None
+
+
+class HandConfig(_Strict):
+    name: str
+    model: ModelSource
+    mount: MountConfig = Field(default_factory=MountConfig)
+    fingertips: dict[str, PointOnBody]
+    palm: PalmPoints
+    fingers_left_out: list[str] = Field(default_factory=list)
+    finger_actuation: FingerActuation = Field(default_factory=FingerActuation)
+    gravity_compensation: bool = False
+    friction: tuple[float, float, float] | None = None
+
+    @model_validator(mode="after")
+    def _fingers(self) -> "HandConfig":
+        for finger in list(self.fingertips) + self.fingers_left_out:
+            if finger not in FINGER_NAMES:
+                raise ValueError(f"unknown finger {finger!r}; valid fingers: {', '.join(FINGER_NAMES)}")
+        overlap = set(self.fingertips) & set(self.fingers_left_out)
+        if overlap:
+            raise ValueError(f"fingers {sorted(overlap)} are both mapped and left out")
+        missing = [f for f in FINGER_NAMES if f not in self.fingertips and f not in self.fingers_left_out]
+        if missing:
+            raise ValueError(f"fingers {missing} are neither in 'fingertips' nor in 'fingers_left_out'")
+        if "thumb" not in self.fingertips:
+            raise ValueError("the thumb must be mapped (PKDA's pre-grasp is thumb-guided)")
+        return self
+
+
+def _suggest(name: str, valid: list[str]) -> str:
+    close = difflib.get_close_matches(name, valid, n=3)
+    hint = f" Did you mean {', '.join(close)}?" if close else ""
+    shown = ", ".join(valid[:40]) + (" ..." if len(valid) > 40 else "")
+    return f"{hint} Valid names: {shown}"
+
+
+def available_hands() -> list[str]:
+    return sorted(p.stem for p in HANDS_DIR.glob("*.yaml"))
+
+
+def resolve_hand_path(name_or_path: str) -> Path:
+    """``adroit`` -> ``hands/adroit.yaml``; a path to a YAML is used as is."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.is_file():
+            raise HandError(f"hand file {path} does not exist")
+        return path
+    candidate = HANDS_DIR / f"{name_or_path}.yaml"
+    if not candidate.is_file():
+        raise HandError(f"unknown hand {name_or_path!r}.{_suggest(name_or_path, available_hands())}")
+    return candidate
+
+
+def _resolve_model_file(cfg: ModelSource, yaml_path: Path) -> Path:
+    if cfg.source == "package":
+        if not cfg.package:
+            raise HandError(f"{yaml_path}: model.package is required when model.source is 'package'")
+        import importlib.util
+
+        spec = importlib.util.find_spec(cfg.package)
+        if spec is None or not spec.submodule_search_locations:
+            raise HandError(f"{yaml_path}: Python package {cfg.package!r} is not installed (model.package)")
+        path = Path(list(spec.submodule_search_locations)[0]) / cfg.file
+    elif cfg.source == "menagerie":
+        root = os.environ.get("MENAGERIE_ROOT")
+        if root:
+            path = Path(root) / cfg.file
+        else:
+            path = Path(cfg.file)
+            try:
+                import mujoco_menagerie  # type: ignore[import-not-found]
+
+                path = Path(mujoco_menagerie.__file__).parent / cfg.file
+            except ImportError as exc:
+                raise HandError(
+                    f"{yaml_path}: model.source is 'menagerie' but MENAGERIE_ROOT is not set; point it at a "
+                    "folder holding MuJoCo Menagerie (e.g. ../shared/menagerie)"
+                ) from exc
+    else:
+        path = (yaml_path.parent / cfg.file).resolve()
+    if not path.is_file():
+        raise HandError(f"{yaml_path}: model file {path} does not exist (model.file)")
+    return path
+
+
+def _absolute_asset_paths(spec: mujoco.MjSpec, xml_path: Path) -> None:
+    """Make mesh/texture/hfield file names absolute so they survive attach()."""
+    base = xml_path.parent
+    meshdir = base / (spec.meshdir or "")
+    texdir = base / (spec.texturedir or "")
+    for mesh in spec.meshes:
+        if mesh.file and not os.path.isabs(mesh.file):
+            mesh.file = str((meshdir / mesh.file).resolve())
+    for tex in spec.textures:
+        if tex.file and not os.path.isabs(tex.file):
+            tex.file = str((texdir / tex.file).resolve())
+    for hf in spec.hfields:
+        if hf.file and not os.path.isabs(hf.file):
+            hf.file = str((base / hf.file).resolve())
+
+
+@dataclass(frozen=True)
+class HandSpec:
+    """A validated hand: its YAML config plus where its MJCF lives.
+
+    ``mapped_fingers`` lists the human fingers the hand reproduces, in the
+    canonical order; ``tip_site(finger)`` is the name of the site placed at that
+    fingertip in the built model (``hand/<site>`` or ``pkda_tip_<finger>``).
+    """
+
+    config: HandConfig
+    yaml_path: Path
+    model_file: Path
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    @property
+    def mapped_fingers(self) -> list[str]:
+        return [f for f in FINGER_NAMES if f in self.config.fingertips]
+
+    @property
+    def mount_joints(self) -> list[str]:
+        return list(self.config.mount.joint_names)
+
+    @staticmethod
+    def prefixed(name: str) -> str:
+        return f"hand/{name}"
+
+    def tip_site(self, finger: str) -> str:
+        point = self.config.fingertips[finger]
+        return self.prefixed(point.site) if point.site else f"pkda_tip_{finger}"
+
+    def palm_site(self, which: str) -> str:
+        point = getattr(self.config.palm, which)
+        return self.prefixed(point.site) if point.site else f"pkda_palm_{which}"
+
+    def tip_body(self, finger: str, model: mujoco.MjModel) -> int:
+        """Body id of the link carrying the fingertip (the distal phalanx)."""
+        return int(model.site_bodyid[model.site(self.tip_site(finger)).id])
+
+    # --- building ---------------------------------------------------------------------------
+    def _child_spec(self) -> mujoco.MjSpec:
+        child = mujoco.MjSpec.from_file(str(self.model_file))
+        _absolute_asset_paths(child, self.model_file)
+        return child
+
+    def build_spec(self, parent: mujoco.MjSpec | None = None) -> mujoco.MjSpec:
+        """Attach the hand to a 6-DoF floating wrist in ``parent`` (a new spec if None)."""
+        cfg = self.config
+        child = self._child_spec()
+        root = child.body(cfg.model.root_body)
+        if root is None:
+            names = [b.name for b in child.bodies if b.name]
+            raise HandError(
+                f"{self.yaml_path}: model.root_body {cfg.model.root_body!r} not in {self.model_file.name}."
+                + _suggest(cfg.model.root_body, names)
+            )
+        for drop in cfg.model.drop_bodies:
+            body = child.body(drop)
+            if body is None:
+                raise HandError(f"{self.yaml_path}: model.drop_bodies names unknown body {drop!r}")
+            child.delete(body)
+        if parent is None:
+            parent = mujoco.MjSpec()
+            parent.compiler.degree = False
+            for f in ("timestep", "integrator", "cone", "impratio", "iterations", "ls_iterations",
+                      "noslip_iterations", "solver", "tolerance", "jacobian"):
+                setattr(parent.option, f, getattr(child.option, f))
+            parent.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        for f in _SIZE_FIELDS:  # attach() keeps the parent's <size>; take the child's
+            setattr(parent, f, max(getattr(parent, f), getattr(child, f)))
+        self._check_points(child)
+        mount = parent.worldbody.add_body(name=MOUNT_BODY, pos=[0, 0, 0])
+        mount.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.005, 0, 0], mass=1e-3,
+                       contype=0, conaffinity=0, group=3)
+        t_range = cfg.mount.translation_range_m
+        axes = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
+        for i, joint_name in enumerate(cfg.mount.joint_names):
+            slide = i < 3
+            mount.add_joint(
+                name=joint_name,
+                type=mujoco.mjtJoint.mjJNT_SLIDE if slide else mujoco.mjtJoint.mjJNT_HINGE,
+                axis=axes[i % 3],
+                range=[-t_range, t_range] if slide else [-2 * np.pi, 2 * np.pi],
+                limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            )
+        frame = mount.add_frame()
+        hand_root = frame.attach_body(root, "hand/", "")
+        hand_root.pos = [0, 0, 0]
+        for i, joint_name in enumerate(cfg.mount.joint_names):
+            act = parent.add_actuator(name=f"act_{joint_name}", target=joint_name,
+                                      trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            kp = cfg.mount.kp_translation if i < 3 else cfg.mount.kp_rotation
+            act.set_to_position(kp=kp, dampratio=cfg.mount.damping_ratio)
+            act.ctrlrange = [-t_range, t_range] if i < 3 else [-2 * np.pi, 2 * np.pi]
+            act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        for finger, point in cfg.fingertips.items():
+            if point.body:
+                parent.body(self.prefixed(point.body)).add_site(
+                    name=f"pkda_tip_{finger}", pos=list(point.pos), size=[0.004, 0, 0], group=4)
+        for which in ("wrist", "index_mcp", "ring_mcp"):
+            point = getattr(cfg.palm, which)
+            if point.body:
+                parent.body(self.prefixed(point.body)).add_site(
+                    name=f"pkda_palm_{which}", pos=list(point.pos), size=[0.003, 0, 0], group=4)
+        if cfg.gravity_compensation:
+            for body in parent.bodies:
+                if body.name.startswith("hand/"):
+                    body.gravcomp = 1.0
+        if cfg.friction is not None:
+            for geom in parent.geoms:
+                if geom.name.startswith("hand/") or (geom.parent and geom.parent.name.startswith("hand/")):
+                    geom.friction = list(cfg.friction)
+        self._apply_finger_actuation(parent)
+        return parent
+
+    def _check_points(self, child: mujoco.MjSpec) -> None:
+        bodies = [b.name for b in child.bodies if b.name]
+        sites = [s.name for s in child.sites if s.name]
+        points = {f"fingertips.{k}": v for k, v in self.config.fingertips.items()}
+        points.update({f"palm.{k}": getattr(self.config.palm, k) for k in ("wrist", "index_mcp", "ring_mcp")})
+        for key, point in points.items():
+            if point.body and point.body not in bodies:
+                raise HandError(f"{self.yaml_path}: {key}.body {point.body!r} is not a body of "
+                                f"{self.model_file.name}." + _suggest(point.body, bodies))
+            if point.site and point.site not in sites:
+                raise HandError(f"{self.yaml_path}: {key}.site {point.site!r} is not a site of "
+                                f"{self.model_file.name}." + _suggest(point.site, sites))
+
+    def _apply_finger_actuation(self, spec: mujoco.MjSpec) -> None:
+        fa = self.config.finger_actuation
+        if fa.kp is None and fa.forcerange is None:
+            return
+        mount_acts = {f"act_{n}" for n in self.config.mount.joint_names}
+        for act in spec.actuators:
+            if act.name in mount_acts:
+                continue
+            if fa.kp is not None:
+                act.gainprm[0] = fa.kp
+                act.biasprm[1] = -fa.kp
+                act.biasprm[2] = 0.0
+            if fa.forcerange is not None:
+                act.forcerange = [-fa.forcerange, fa.forcerange]
+                act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+
+    def finalize_model(self, model: mujoco.MjModel) -> None:
+        """Post-compile tweaks that need the compiled inertia (finger servo damping)."""
+        fa = self.config.finger_actuation
+        if fa.damping_ratio is None:
+            return
+        mount_acts = {f"act_{n}" for n in self.config.mount.joint_names}
+        for a in range(model.nu):
+            if model.actuator(a).name in mount_acts or model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
+                continue
+            dof = model.jnt_dofadr[model.actuator_trnid[a, 0]]
+            inertia = 1.0 / max(model.dof_invweight0[dof], 1e-12)  # effective inertia at qpos0
+            kp = model.actuator_gainprm[a, 0]
+            model.actuator_biasprm[a, 2] = -2.0 * fa.damping_ratio * np.sqrt(kp * inertia)
+
+    def compile(self) -> mujoco.MjModel:
+        model = self.build_spec().compile()
+        self.finalize_model(model)
+        return model
+
+    @cached_property
+    def hand_joint_names(self) -> list[str]:
+        """Joint names of the floating hand model, mount joints first (model order)."""
+        model = self.build_spec().compile()
+        return [model.joint(j).name for j in range(model.njnt)]
+
+
+def load_hand(name_or_path: str) -> HandSpec:
+    """Load and validate ``hands/<name>.yaml`` (or a YAML path); resolve its model file."""
+    path = resolve_hand_path(name_or_path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise HandError(f"{path}: not valid YAML: {exc}") from exc
+    try:
+        config = HandConfig.model_validate(raw)
+    except ValidationError as exc:
+        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc']) or '(top)'}: {e['msg']}" for e in exc.errors())
+        raise HandError(f"{path}: {problems}") from exc
+    model_file = _resolve_model_file(config.model, path)
+    hand = HandSpec(config=config, yaml_path=path, model_file=model_file)
+    hand.compile()  # resolves every name now, not inside a rollout
+    return hand

@@ -1,0 +1,647 @@
+"""The paper's evaluation metrics (Experiments A and Appendix B.1).
+
+- **Ep** (m) and **Er** (deg): mean object translation / rotation deviation
+  between the simulated and the reference (demonstration) object pose.
+- **SR Grasp**: the object is held within 0.05 m of the target position.
+- **SR Follow**: the object is held stably, without dropping it, throughout the
+  manipulation.
+- **TSR**: the object trajectory is coded into a sequence of action
+  intentions (sliding window, Appendix B.1); the human and robot sequences are
+  compared with a normalised DTW distance; the transfer succeeds below 0.3.
+
+Every threshold lives in :class:`MetricsConfig`. Where the paper leaves a choice
+open, the docstring of the function that makes it says which choice was made.
+Quaternions are wxyz, positions are in the world frame (metres, z up).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from pkda_datagen.records import Episode, Verdict
+
+
+# --------------------------------------------------------------------------- config
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    """All thresholds of the metrics; defaults are the paper's where it gives one.
+
+    Paper values: ``tsr_window`` 10 and ``tsr_step`` 5 (frames at the TSR rate),
+    ``translation_threshold_m`` 0.03, ``tilt_threshold_deg`` 15,
+    ``rotation_threshold_deg`` 5, ``dtw_threshold`` 0.3 (Appendix B.1);
+    ``grasp_target_tolerance_m`` 0.05 (SR Grasp); ``target_deviation_m`` 0.1
+    (o_target, Method C).
+
+    Ours (the paper is silent): ``lifted_height_m`` 0.02 (the reference object
+    counts as lifted above its initial height by more than this; the same 0.02 m
+    the paper's lift reward switches at), ``follow_tolerance_m`` 0.10 (how far the
+    held object may lag the reference while following), ``noise_amplitude_factor``
+    1.5 (a single-window intention segment whose governing feature is below this
+    multiple of its threshold is low-amplitude noise).
+    """
+
+    tsr_window: int = 10
+    tsr_step: int = 5
+    translation_threshold_m: float = 0.03
+    tilt_threshold_deg: float = 15.0
+    rotation_threshold_deg: float = 5.0
+    dtw_threshold: float = 0.3
+    grasp_target_tolerance_m: float = 0.05
+    target_deviation_m: float = 0.1
+    lifted_height_m: float = 0.02
+    follow_tolerance_m: float = 0.10
+    noise_amplitude_factor: float = 1.5
+
+    def __post_init__(self) -> None:
+        if self.tsr_window < 2:
+            raise ValueError(f"MetricsConfig.tsr_window must be >= 2, got {self.tsr_window}")
+        if self.tsr_step < 1:
+            raise ValueError(f"MetricsConfig.tsr_step must be >= 1, got {self.tsr_step}")
+        positive = (
+            "translation_threshold_m",
+            "tilt_threshold_deg",
+            "rotation_threshold_deg",
+            "dtw_threshold",
+            "grasp_target_tolerance_m",
+            "target_deviation_m",
+            "follow_tolerance_m",
+            "noise_amplitude_factor",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"MetricsConfig.{name} must be a positive number, got {value}")
+        if not (self.lifted_height_m >= 0 and math.isfinite(self.lifted_height_m)):
+            raise ValueError(
+                f"MetricsConfig.lifted_height_m must be >= 0, got {self.lifted_height_m}"
+            )
+
+
+class Intention(IntEnum):
+    """Semantic action intentions of Appendix B.1."""
+
+    MOTIONLESS = 0
+    LIFT = 1
+    FALL = 2
+    TRANSLATION = 3
+    TILT = 4
+    ROTATION = 5
+
+
+# ----------------------------------------------------------------------- quaternions
+
+
+def _normalise_quat(q_wxyz: np.ndarray) -> np.ndarray:
+    q = np.asarray(q_wxyz, dtype=float)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _quat_conjugate(q_wxyz: np.ndarray) -> np.ndarray:
+    return np.asarray(q_wxyz, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _quat_multiply(a_wxyz: np.ndarray, b_wxyz: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` (rotation ``b`` first, then ``a``), broadcasting."""
+    a = np.asarray(a_wxyz, dtype=float)
+    b = np.asarray(b_wxyz, dtype=float)
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def quat_geodesic_rad(q1_wxyz: np.ndarray, q2_wxyz: np.ndarray) -> np.ndarray:
+    """Geodesic distance G between two orientations, in radians, in [0, pi].
+
+    ``G = 2 arccos(|<q1, q2>|)`` with the inner product clipped to [0, 1]; the
+    absolute value makes q and -q the same rotation. Inputs broadcast over
+    leading axes (last axis 4, wxyz) and are normalised first, so slightly
+    non-unit quaternions are accepted.
+    """
+    q1 = _normalise_quat(q1_wxyz)
+    q2 = _normalise_quat(q2_wxyz)
+    dot = np.abs(np.sum(q1 * q2, axis=-1))
+    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+
+
+def tilt_rotation_rad(q_first_wxyz: np.ndarray, q_last_wxyz: np.ndarray) -> tuple[float, float]:
+    """Tilt and rotation angle (radians) of the change from ``q_first`` to ``q_last``.
+
+    The relative rotation is taken in the world frame, ``R_rel = R_last R_first^T``
+    (``q_rel = q_last * conj(q_first)``), and decomposed swing-twist about world z:
+    ``q_rel = swing * twist`` with ``twist`` about z and ``swing`` about a
+    horizontal axis. "Rotation" is the twist angle, "tilt" the swing angle (the
+    angle by which world z is tipped); both are in [0, pi]. When the twist is
+    undefined (a swing of exactly pi) it is reported as 0.
+    """
+    q_first = _normalise_quat(q_first_wxyz)
+    q_rel = _quat_multiply(_normalise_quat(q_last_wxyz), _quat_conjugate(q_first))
+    w, z = float(q_rel[0]), float(q_rel[3])
+    wz_norm = math.hypot(w, z)
+    tilt = 2.0 * math.acos(min(1.0, wz_norm))
+    twist = 2.0 * math.atan2(abs(z), abs(w)) if wz_norm > 1e-12 else 0.0
+    return tilt, twist
+
+
+# -------------------------------------------------------------------------- o_target
+
+
+def target_frame(
+    ref_pos_world: np.ndarray, deviation_m: float = MetricsConfig.target_deviation_m
+) -> int:
+    """Index of the paper's o_target in a reference object trajectory ``(T, 3)``.
+
+    o_target is "the pose where the object deviates from its initial position by
+    0.1 m for the first time": the first index ``t`` with
+    ``||pos_t - pos_0|| >= deviation_m``. If the object never deviates that far
+    (the paper is silent), the index of the maximum deviation is returned (the
+    first one on ties), so a trajectory that barely moves still has a target.
+    """
+    pos = np.asarray(ref_pos_world, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] == 0:
+        raise ValueError(f"ref_pos_world must have shape (T>0, 3), got {pos.shape}")
+    deviation = np.linalg.norm(pos - pos[0], axis=1)
+    reached = np.flatnonzero(deviation >= deviation_m)
+    if reached.size:
+        return int(reached[0])
+    return int(np.argmax(deviation))
+
+
+# ------------------------------------------------------------------ intention coding
+
+
+@dataclass(frozen=True)
+class WindowFeatures:
+    """Motion features of one sliding window, first frame to last frame.
+
+    ``dz_m`` signed vertical displacement, ``horizontal_m`` norm of the horizontal
+    (x, y) displacement, ``tilt_rad`` and ``rotation_rad`` the swing and twist
+    angles about world z (see :func:`tilt_rotation_rad`); ``start``/``stop`` the
+    frame range ``[start, stop)``.
+    """
+
+    start: int
+    stop: int
+    dz_m: float
+    horizontal_m: float
+    tilt_rad: float
+    rotation_rad: float
+
+
+def window_starts(num_frames: int, cfg: MetricsConfig = MetricsConfig()) -> list[int]:
+    """Start frames of the sliding windows over ``num_frames`` frames.
+
+    Windows of ``cfg.tsr_window`` frames every ``cfg.tsr_step`` frames starting at
+    0. Our choices (the paper is silent): when the last full window ends before
+    the final frame, one more window ending exactly at the final frame is added,
+    so the end of the motion is never dropped; a trajectory shorter than one
+    window gives a single window over all its frames; none gives no window.
+    """
+    if num_frames <= 0:
+        return []
+    window = cfg.tsr_window
+    if num_frames <= window:
+        return [0]
+    starts = list(range(0, num_frames - window + 1, cfg.tsr_step))
+    if starts[-1] + window < num_frames:
+        starts.append(num_frames - window)
+    return starts
+
+
+def window_features(
+    pos_world: np.ndarray, quat_wxyz: np.ndarray, cfg: MetricsConfig = MetricsConfig()
+) -> list[WindowFeatures]:
+    """Features of every sliding window (:func:`window_starts`), first vs last frame."""
+    pos = np.asarray(pos_world, dtype=float)
+    quat = np.asarray(quat_wxyz, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"pos_world must have shape (T, 3), got {pos.shape}")
+    if quat.shape != (pos.shape[0], 4):
+        raise ValueError(f"quat_wxyz must have shape ({pos.shape[0]}, 4), got {quat.shape}")
+    num_frames = pos.shape[0]
+    features = []
+    for start in window_starts(num_frames, cfg):
+        stop = min(start + cfg.tsr_window, num_frames)
+        dp = pos[stop - 1] - pos[start]
+        tilt, rotation = tilt_rotation_rad(quat[start], quat[stop - 1])
+        features.append(
+            WindowFeatures(
+                start=start,
+                stop=stop,
+                dz_m=float(dp[2]),
+                horizontal_m=float(np.hypot(dp[0], dp[1])),
+                tilt_rad=tilt,
+                rotation_rad=rotation,
+            )
+        )
+    return features
+
+
+def classify_window(features: WindowFeatures, cfg: MetricsConfig = MetricsConfig()) -> int:
+    """Intention label of one window.
+
+    Priority (ours; the paper lists the features but not their order): vertical
+    motion ``|dz| >= translation threshold`` that also dominates the horizontal
+    motion gives lift (dz > 0) or fall; else horizontal motion above the
+    translation threshold gives translation; else a tilt above its threshold gives
+    tilt; else a rotation about world z above its threshold gives rotation; else
+    motionless. Comparisons are ``>=``.
+    """
+    thr = cfg.translation_threshold_m
+    vertical = abs(features.dz_m)
+    if vertical >= thr and vertical >= features.horizontal_m:
+        return int(Intention.LIFT if features.dz_m > 0 else Intention.FALL)
+    if features.horizontal_m >= thr:
+        return int(Intention.TRANSLATION)
+    if features.tilt_rad >= math.radians(cfg.tilt_threshold_deg):
+        return int(Intention.TILT)
+    if features.rotation_rad >= math.radians(cfg.rotation_threshold_deg):
+        return int(Intention.ROTATION)
+    return int(Intention.MOTIONLESS)
+
+
+def amplitude_ratio(
+    label: int, features: WindowFeatures, cfg: MetricsConfig = MetricsConfig()
+) -> float:
+    """Governing feature of ``label`` in a window divided by its threshold.
+
+    Lift/fall: ``|dz|`` over the translation threshold; translation: horizontal
+    displacement over the translation threshold; tilt / rotation: the angle over
+    its threshold. Motionless has no governing feature and gives ``inf`` (never
+    low-amplitude).
+    """
+    if label in (Intention.LIFT, Intention.FALL):
+        return abs(features.dz_m) / cfg.translation_threshold_m
+    if label == Intention.TRANSLATION:
+        return features.horizontal_m / cfg.translation_threshold_m
+    if label == Intention.TILT:
+        return features.tilt_rad / math.radians(cfg.tilt_threshold_deg)
+    if label == Intention.ROTATION:
+        return features.rotation_rad / math.radians(cfg.rotation_threshold_deg)
+    return math.inf
+
+
+def collapse_labels(labels: Sequence[int]) -> list[int]:
+    """Consecutive equal labels merged into one: ``[0, 0, 1, 1, 0] -> [0, 1, 0]``."""
+    out: list[int] = []
+    for label in labels:
+        if not out or out[-1] != int(label):
+            out.append(int(label))
+    return out
+
+
+def remove_noise_segments(
+    labels: Sequence[int], ratios: Sequence[float], cfg: MetricsConfig = MetricsConfig()
+) -> list[int]:
+    """The paper's "low-amplitude noise segment removal", then collapse.
+
+    ``labels`` are per-window labels and ``ratios`` their :func:`amplitude_ratio`.
+    Consecutive equal labels form segments. A segment of a single window is
+    dropped when (a) it is a spike: the segments before and after it carry the
+    same label, or (b) it is low-amplitude: its ratio is below
+    ``cfg.noise_amplitude_factor`` (motionless windows are never low-amplitude,
+    so a single motionless window goes only by rule (a)). Both rules look at the
+    original segments (one pass, no cascade). The rest is collapsed again.
+    Our choice: if every segment would be dropped, the collapsed labels are
+    returned unchanged, so a non-empty trajectory never codes to nothing.
+    """
+    if len(labels) != len(ratios):
+        raise ValueError(f"labels ({len(labels)}) and ratios ({len(ratios)}) differ in length")
+    segments: list[tuple[int, int, int]] = []  # (label, first window, window count)
+    for i, label in enumerate(labels):
+        if segments and segments[-1][0] == int(label):
+            lab, first, count = segments[-1]
+            segments[-1] = (lab, first, count + 1)
+        else:
+            segments.append((int(label), i, 1))
+    kept = []
+    for k, (label, first, count) in enumerate(segments):
+        if count == 1:
+            spike = 0 < k < len(segments) - 1 and segments[k - 1][0] == segments[k + 1][0]
+            low = ratios[first] < cfg.noise_amplitude_factor
+            if spike or low:
+                continue
+        kept.append(label)
+    if not kept:
+        return collapse_labels(labels)
+    return collapse_labels(kept)
+
+
+def code_intentions(
+    pos_world: np.ndarray, quat_wxyz: np.ndarray, cfg: MetricsConfig = MetricsConfig()
+) -> list[int]:
+    """Action intention sequence S of an object trajectory (Appendix B.1).
+
+    ``pos_world (T, 3)``, ``quat_wxyz (T, 4)`` sampled at the rate TSR is computed
+    at (see :func:`resample_pose`). Each sliding window (:func:`window_starts`) is
+    labelled by :func:`classify_window` from its first and last frame, noise
+    segments are removed (:func:`remove_noise_segments`) and the result collapsed,
+    so the sequence holds no two equal neighbours. Labels are :class:`Intention`
+    values as plain ints. An empty trajectory gives ``[]``.
+    """
+    features = window_features(pos_world, quat_wxyz, cfg)
+    labels = [classify_window(f, cfg) for f in features]
+    ratios = [amplitude_ratio(label, f, cfg) for label, f in zip(labels, features)]
+    return remove_noise_segments(labels, ratios, cfg)
+
+
+# ------------------------------------------------------------------------------- DTW
+
+
+def normalised_dtw(seq_a: Sequence[int], seq_b: Sequence[int]) -> float:
+    """Normalised DTW distance between two label sequences, in [0, 1].
+
+    Local cost 0 for equal labels and 1 otherwise (the paper's distance matrix);
+    steps (1, 0), (0, 1), (1, 1); the accumulated cost of the optimal warping path
+    is divided by the number of cells on that path (our reading of
+    "normalised"). Among optimal paths of equal cost the shortest is used, which
+    gives the larger (more conservative) distance. Both empty: 0.0; exactly one
+    empty: 1.0.
+    """
+    a = [int(x) for x in seq_a]
+    b = [int(x) for x in seq_b]
+    if not a and not b:
+        return 0.0
+    if not a or not b:
+        return 1.0
+    n, m = len(a), len(b)
+    inf = (math.inf, math.inf)
+    # best[i][j] = (cost, length) of the lexicographically best path to cell (i, j).
+    best = [[inf] * (m + 1) for _ in range(n + 1)]
+    best[0][0] = (0.0, 0)
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            prev = min(best[i - 1][j - 1], best[i - 1][j], best[i][j - 1])
+            local = 0.0 if a[i - 1] == b[j - 1] else 1.0
+            best[i][j] = (prev[0] + local, prev[1] + 1)
+    cost, length = best[n][m]
+    return float(cost / length)
+
+
+# -------------------------------------------------------------------------- resample
+
+
+class PoseTrajectory(NamedTuple):
+    """A pose trajectory: ``time_s (N,)``, ``pos_world (N, 3)``, ``quat_wxyz (N, 4)``."""
+
+    time_s: np.ndarray
+    pos_world: np.ndarray
+    quat_wxyz: np.ndarray
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Row-wise slerp from ``q0 (N, 4)`` to ``q1 (N, 4)`` at ``u (N,)``, shortest arc."""
+    dot = np.sum(q0 * q1, axis=-1)
+    q1 = np.where(dot[:, None] < 0.0, -q1, q1)
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    small = sin_theta < 1e-9
+    safe = np.where(small, 1.0, sin_theta)
+    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
+    w1 = np.where(small, u, np.sin(u * theta) / safe)
+    return _normalise_quat(w0[:, None] * q0 + w1[:, None] * q1)
+
+
+def resample_pose(
+    time_s: np.ndarray, pos: np.ndarray, quat: np.ndarray, rate_hz: float
+) -> PoseTrajectory:
+    """Resample a pose trajectory onto a uniform grid at ``rate_hz``.
+
+    The grid is ``t_0 + k / rate_hz`` for every k that stays within
+    ``[t_0, t_end]`` (the last sample is not extrapolated, so the grid may end up
+    to one period before ``t_end``). Positions are interpolated linearly,
+    orientations by slerp along the shortest arc (q and -q are the same rotation,
+    sign flips between samples are handled); output quaternions are unit.
+    ``time_s`` must be strictly increasing.
+    """
+    t = np.asarray(time_s, dtype=float)
+    p = np.asarray(pos, dtype=float)
+    q = np.asarray(quat, dtype=float)
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
+        raise ValueError(f"rate_hz must be a positive number, got {rate_hz}")
+    if t.ndim != 1 or t.shape[0] == 0:
+        raise ValueError(f"time_s must have shape (T>0,), got {t.shape}")
+    if p.shape != (t.shape[0], 3) or q.shape != (t.shape[0], 4):
+        raise ValueError(
+            f"pos must be ({t.shape[0]}, 3) and quat ({t.shape[0]}, 4), got {p.shape} and {q.shape}"
+        )
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("time_s must be strictly increasing")
+    q = _normalise_quat(q)
+    count = int(math.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
+    grid = t[0] + np.arange(count) / rate_hz
+    if t.shape[0] == 1:
+        return PoseTrajectory(grid, p.copy(), q.copy())
+    idx = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.shape[0] - 2)
+    u = np.clip((grid - t[idx]) / (t[idx + 1] - t[idx]), 0.0, 1.0)
+    pos_out = p[idx] + u[:, None] * (p[idx + 1] - p[idx])
+    quat_out = _slerp(q[idx], q[idx + 1], u)
+    return PoseTrajectory(grid, pos_out, quat_out)
+
+
+# ----------------------------------------------------------------------------- judge
+
+
+def _finite_prefix(pos: np.ndarray, quat: np.ndarray) -> int:
+    """Number of leading steps whose pose is finite."""
+    bad = ~(np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1))
+    nonfinite = np.flatnonzero(bad)
+    return int(nonfinite[0]) if nonfinite.size else int(pos.shape[0])
+
+
+def _intentions_at_rate(
+    time_s: np.ndarray, pos: np.ndarray, quat: np.ndarray, rate_hz: float, cfg: MetricsConfig
+) -> list[int]:
+    if time_s.shape[0] == 0:
+        return []
+    resampled = resample_pose(time_s, pos, quat, rate_hz)
+    return code_intentions(resampled.pos_world, resampled.quat_wxyz, cfg)
+
+
+def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
+    """The paper's metrics for one simulated rollout.
+
+    - **Ep** (m): mean over steps of ``||pos_sim - pos_ref||``; **Er** (deg): mean
+      over steps of the geodesic distance (:func:`quat_geodesic_rad`). Steps whose
+      simulated pose is non-finite are left out (NaN if none is finite).
+    - **held(t)**: ``hand_object_contact[t] and not object_table_contact[t]`` (and
+      a finite simulated pose).
+    - **SR Grasp**: at some step the object is held and within
+      ``cfg.grasp_target_tolerance_m`` of the target position, the reference
+      position at :func:`target_frame`.
+    - **SR Follow** ("held stably without dropping it throughout"; our reading):
+      SR Grasp, the simulation did not diverge, and at every step after the first
+      successful grasp step at which the reference object is lifted (its z above
+      its initial z by more than ``cfg.lifted_height_m``) the simulated object is
+      held and within ``cfg.follow_tolerance_m`` of the reference position. Steps
+      where the reference object rests (e.g. after it is put down) do not require
+      holding, so releasing the object at the end is not a drop.
+    - **TSR**: the reference and the simulated object trajectories are resampled
+      to ``tsr_rate_hz`` (:func:`resample_pose`), coded
+      (:func:`code_intentions`), compared (:func:`normalised_dtw`); success when
+      the distance is below ``cfg.dtw_threshold`` and the simulation did not
+      diverge. Only the finite prefix of the simulated trajectory is coded.
+    - **fingertip_error_mm**: mean over steps and fingers of
+      ``||fingertips_world - human_fingertips_world||`` in mm (NaN without fingers).
+
+    ``failure_reasons`` lists, in words, each criterion that failed.
+    """
+    t = np.asarray(episode.time_s, dtype=float)
+    pos = np.asarray(episode.object_pos_world, dtype=float)
+    quat = np.asarray(episode.object_quat_wxyz, dtype=float)
+    ref_pos = np.asarray(episode.ref_object_pos_world, dtype=float)
+    ref_quat = np.asarray(episode.ref_object_quat_wxyz, dtype=float)
+    steps = t.shape[0]
+    for name, arr, shape in (
+        ("object_pos_world", pos, (steps, 3)),
+        ("object_quat_wxyz", quat, (steps, 4)),
+        ("ref_object_pos_world", ref_pos, (steps, 3)),
+        ("ref_object_quat_wxyz", ref_quat, (steps, 4)),
+    ):
+        if arr.shape != shape:
+            raise ValueError(f"Episode.{name} must have shape {shape}, got {arr.shape}")
+    if steps == 0:
+        raise ValueError("Episode has no steps")
+    hand_contact = np.asarray(episode.hand_object_contact, dtype=bool).reshape(steps)
+    table_contact = np.asarray(episode.object_table_contact, dtype=bool).reshape(steps)
+
+    reasons: list[str] = []
+    if episode.diverged:
+        reasons.append("simulation diverged")
+
+    # Ep / Er
+    finite = np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1)
+    if finite.any():
+        ep_m = float(np.mean(np.linalg.norm(pos[finite] - ref_pos[finite], axis=1)))
+        er_deg = float(np.degrees(np.mean(quat_geodesic_rad(quat[finite], ref_quat[finite]))))
+    else:
+        ep_m = er_deg = float("nan")
+
+    held = hand_contact & ~table_contact & finite
+    pos_or_zero = np.where(finite[:, None], pos, 0.0)
+    dist_ref = np.where(finite, np.linalg.norm(pos_or_zero - ref_pos, axis=1), np.inf)
+
+    # SR Grasp
+    target_pos = ref_pos[target_frame(ref_pos, cfg.target_deviation_m)]
+    dist_target = np.where(finite, np.linalg.norm(pos_or_zero - target_pos, axis=1), np.inf)
+    grasped = held & (dist_target <= cfg.grasp_target_tolerance_m)
+    sr_grasp = bool(grasped.any())
+    tol = cfg.grasp_target_tolerance_m
+    if not sr_grasp:
+        if held.any():
+            reasons.append(
+                f"never held within {tol:g} m of target "
+                f"(closest while held: {float(dist_target[held].min()):.3f} m)"
+            )
+        else:
+            reasons.append(f"never held within {tol:g} m of target (never held off the table)")
+
+    # SR Follow
+    sr_follow = False
+    if sr_grasp:
+        first_grasp = int(np.flatnonzero(grasped)[0])
+        lifted = ref_pos[:, 2] - ref_pos[0, 2] > cfg.lifted_height_m
+        after = np.arange(steps) > first_grasp
+        dropped = after & lifted & ~held
+        lagging = after & lifted & held & (dist_ref > cfg.follow_tolerance_m)
+        failures = np.flatnonzero(dropped | lagging)
+        if failures.size:
+            k = int(failures[0])
+            if dropped[k]:
+                reasons.append(f"dropped at t={t[k]:.2f} s")
+            else:
+                reasons.append(
+                    f"lost the reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m "
+                    f"at t={t[k]:.2f} s"
+                )
+        else:
+            sr_follow = not episode.diverged
+
+    # TSR
+    n_ok = _finite_prefix(pos, quat)
+    intentions_human = _intentions_at_rate(t, ref_pos, ref_quat, tsr_rate_hz, cfg)
+    intentions_robot = _intentions_at_rate(t[:n_ok], pos[:n_ok], quat[:n_ok], tsr_rate_hz, cfg)
+    dtw = normalised_dtw(intentions_human, intentions_robot)
+    tsr_success = bool(dtw < cfg.dtw_threshold) and not episode.diverged
+    if dtw >= cfg.dtw_threshold:
+        reasons.append(f"TSR DTW {dtw:.2f} >= {cfg.dtw_threshold:g}")
+
+    # fingertip error
+    tips = np.asarray(episode.fingertips_world, dtype=float)
+    human_tips = np.asarray(episode.human_fingertips_world, dtype=float)
+    if tips.size and tips.shape == human_tips.shape:
+        errors = np.linalg.norm(tips - human_tips, axis=-1)
+        errors = errors[np.isfinite(errors)]
+        fingertip_error_mm = float(1000.0 * errors.mean()) if errors.size else float("nan")
+    elif tips.shape != human_tips.shape:
+        raise ValueError(
+            f"Episode.fingertips_world {tips.shape} and human_fingertips_world "
+            f"{human_tips.shape} differ in shape"
+        )
+    else:
+        fingertip_error_mm = float("nan")
+
+    return Verdict(
+        sr_grasp=sr_grasp,
+        sr_follow=sr_follow,
+        ep_m=ep_m,
+        er_deg=er_deg,
+        intentions_human=intentions_human,
+        intentions_robot=intentions_robot,
+        dtw_distance=dtw,
+        tsr_success=tsr_success,
+        fingertip_error_mm=fingertip_error_mm,
+        failure_reasons=reasons,
+    )
+
+
+# ------------------------------------------------------------------------- summarise
+
+
+def _nanmean(values: Sequence[float]) -> float:
+    arr = np.asarray(list(values), dtype=float)
+    arr = arr[np.isfinite(arr)]
+    return float(arr.mean()) if arr.size else float("nan")
+
+
+def summarise(verdicts: Sequence[Verdict]) -> dict:
+    """Aggregate Verdicts as in the paper's tables.
+
+    Keys: ``count``; ``sr_grasp``, ``sr_follow``, ``tsr`` in percent of
+    ``count``; ``ep_m``, ``er_deg``, ``fingertip_error_mm`` means over all
+    verdicts and ``ep_m_grasped``, ``er_deg_grasped`` means over those with SR
+    Grasp. Means skip NaN entries (e.g. diverged rollouts) and are NaN when
+    nothing is left; with no verdicts the rates are NaN too.
+    """
+    count = len(verdicts)
+
+    def rate(flags: list[bool]) -> float:
+        return 100.0 * sum(flags) / count if count else float("nan")
+
+    grasped = [v for v in verdicts if v.sr_grasp]
+    return {
+        "count": count,
+        "sr_grasp": rate([v.sr_grasp for v in verdicts]),
+        "sr_follow": rate([v.sr_follow for v in verdicts]),
+        "tsr": rate([v.tsr_success for v in verdicts]),
+        "ep_m": _nanmean([v.ep_m for v in verdicts]),
+        "er_deg": _nanmean([v.er_deg for v in verdicts]),
+        "ep_m_grasped": _nanmean([v.ep_m for v in grasped]),
+        "er_deg_grasped": _nanmean([v.er_deg for v in grasped]),
+        "fingertip_error_mm": _nanmean([v.fingertip_error_mm for v in verdicts]),
+    }

@@ -1,0 +1,102 @@
+"""Object meshes: visual mesh, convex collision hulls, COM lowering.
+
+Collision geometry comes from the convex hulls shipped with the mesh
+(``contact*.stl`` beside GRAB/ContactDB meshes) when the source lists them;
+otherwise the visual mesh is split with coacd and the hulls are cached under
+``$PKDA_CACHE_DIR/hulls/<sha256 of the mesh>/``.  ``lower_com_m`` moves the
+object's centre of mass down (paper section A: reconstructed meshes are given
+a lower COM for stability).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from pkda_datagen.errors import SourceError
+
+
+class ObjectSettings(BaseModel):
+    """Physical properties of the manipulated object (manifest ``object:``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    density: float = 1250.0
+    friction: tuple[float, float, float] = (1.0, 0.5, 0.01)
+    condim: int = 4
+    hulls: str = "auto"  # auto: shipped hulls when present, else coacd; coacd: always decompose
+    coacd_threshold: float = 0.05
+    lower_com_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class ObjectGeometry:
+    visual_mesh: Path
+    collision_meshes: tuple[Path, ...]
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("PKDA_CACHE_DIR", Path.home() / ".cache" / "pkda-datagen"))
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def convex_decomposition(mesh_path: Path, threshold: float) -> tuple[Path, ...]:
+    """coacd hulls of a mesh, cached by the mesh's hash and the threshold."""
+    import coacd
+    import trimesh
+
+    key = f"{_sha256(mesh_path)[:16]}_{threshold:g}"
+    out = cache_dir() / "hulls" / key
+    done = out / "done"
+    if done.is_file():
+        return tuple(sorted(out.glob("hull*.stl"), key=lambda p: int(p.stem[4:])))
+    mesh = trimesh.load(mesh_path, force="mesh")
+    parts = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), threshold=threshold)
+    tmp = out.with_name(out.name + f".tmp{os.getpid()}")
+    tmp.mkdir(parents=True, exist_ok=True)
+    for i, (verts, faces) in enumerate(parts):
+        trimesh.Trimesh(verts, faces).export(tmp / f"hull{i}.stl")
+    (tmp / "done").write_text(str(len(parts)))
+    if out.exists():
+        import shutil
+
+        shutil.rmtree(tmp)
+    else:
+        tmp.rename(out)
+    return tuple(sorted(out.glob("hull*.stl"), key=lambda p: int(p.stem[4:])))
+
+
+def object_geometry(visual_mesh: str | Path, shipped_hulls: list[str], settings: ObjectSettings,
+                    entry_id: str = "") -> ObjectGeometry:
+    visual = Path(visual_mesh)
+    if not visual.is_file():
+        raise SourceError(f"entry {entry_id!r}: object mesh {visual} does not exist")
+    hulls = tuple(Path(h) for h in shipped_hulls)
+    missing = [h for h in hulls if not h.is_file()]
+    if missing:
+        raise SourceError(f"entry {entry_id!r}: collision hull files missing: {missing[:3]}")
+    if settings.hulls == "coacd" or not hulls:
+        hulls = convex_decomposition(visual, settings.coacd_threshold)
+    return ObjectGeometry(visual, hulls)
+
+
+def mesh_lowest_z(mesh_path: Path, pos_world: np.ndarray, quat_wxyz: np.ndarray) -> float:
+    """Lowest world z of a mesh placed at a pose (used to check rest poses)."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    mesh = trimesh.load(mesh_path, force="mesh")
+    rot = Rotation.from_quat(np.asarray(quat_wxyz)[[1, 2, 3, 0]]).as_matrix()
+    return float((mesh.vertices @ rot.T + pos_world)[:, 2].min())

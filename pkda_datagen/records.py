@@ -1,0 +1,115 @@
+"""Records passed between pipeline stages (DESIGN.md data flow).
+
+``Demonstration`` lives in :mod:`pkda_datagen.demo`; the rest are here:
+
+- :class:`Proposal`: Trajectory Proposer output (retargeted ``Q`` and ``A_primary``).
+- :class:`Episode`: one simulated rollout at the control rate.
+- :class:`Verdict`: the paper's metrics for one Episode.
+
+Arrays of joints travel with their names; quaternions are wxyz.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Proposal:
+    """Retargeted joint trajectory and primary control.
+
+    ``q (T, D)`` at the demonstration rate with ``joint_names``; ``fingertip_error_m
+    (T, K)`` distance between robot and human fingertip per mapped finger;
+    ``palm_error_rad (T,)``; ``a_primary (S, U)`` absolute actuator targets at
+    ``control_rate_hz`` with ``actuator_names``; ``q_control (S, D)`` the fitted joint
+    trajectory sampled at the control rate (what ``a_primary`` aims at).
+    """
+
+    joint_names: list[str]
+    q: np.ndarray
+    demo_fps: float
+    fingertip_error_m: np.ndarray
+    palm_error_rad: np.ndarray
+    actuator_names: list[str]
+    a_primary: np.ndarray
+    q_control: np.ndarray
+    control_rate_hz: float
+    retarget_seconds: float = 0.0
+    frames_per_second: float = 0.0
+
+
+@dataclass
+class Episode:
+    """A full simulated rollout sampled at the control rate.
+
+    - ``time_s (S,)``; ``joint_names`` and ``qpos (S, D)``, ``qvel (S, D)`` of the
+      hand's joints (object excluded); ``actuator_names`` and ``ctrl (S, U)``: the
+      absolute actuator targets actually applied.
+    - ``object_pos_world (S, 3)``, ``object_quat_wxyz (S, 4)``: simulated object
+      mesh-frame pose; ``ref_object_pos_world``/``ref_object_quat_wxyz``: the
+      demonstration's object pose resampled to the same times.
+    - ``finger_names`` (mapped human fingers), ``fingertips_world (S, K, 3)``
+      robot fingertips, ``human_fingertips_world (S, K, 3)`` their human targets,
+      ``fingertip_contact (S, K)`` whether each robot finger touches the object.
+    - ``contact_points_world``: list per step of (n, 3) hand-object contact points.
+    - ``hand_object_contact (S,)`` any hand geom touches the object;
+      ``object_table_contact (S,)`` the object touches the table.
+    - ``sim_qpos (S, nq)``: the full MuJoCo ``qpos`` (hand and object) so the scene
+      can be replayed with ``mj_kinematics`` (e.g. for Rerun).
+    - ``images``: camera name -> (S, H, W, 3) uint8 frames (may be empty).
+    """
+
+    control_rate_hz: float
+    time_s: np.ndarray
+    joint_names: list[str]
+    qpos: np.ndarray
+    qvel: np.ndarray
+    actuator_names: list[str]
+    ctrl: np.ndarray
+    object_pos_world: np.ndarray
+    object_quat_wxyz: np.ndarray
+    ref_object_pos_world: np.ndarray
+    ref_object_quat_wxyz: np.ndarray
+    finger_names: list[str]
+    fingertips_world: np.ndarray
+    human_fingertips_world: np.ndarray
+    fingertip_contact: np.ndarray
+    hand_object_contact: np.ndarray
+    object_table_contact: np.ndarray
+    sim_qpos: np.ndarray
+    contact_points_world: list[np.ndarray] = field(default_factory=list)
+    images: dict[str, np.ndarray] = field(default_factory=dict)
+    diverged: bool = False
+
+    @property
+    def num_steps(self) -> int:
+        return int(self.time_s.shape[0])
+
+
+@dataclass
+class Verdict:
+    """The paper's metrics for one Episode (Experiments A and appendix B.1).
+
+    ``ep_m`` and ``er_deg`` are the mean object translation and rotation
+    deviations; ``intentions_human``/``intentions_robot`` the intention label
+    sequences (0 motionless, 1 lift, 2 fall, 3 translation, 4 tilt, 5 rotation);
+    ``dtw_distance`` the normalised DTW distance and ``tsr_success`` whether it is
+    below the threshold. ``failure_reasons`` says in words what went wrong.
+    """
+
+    sr_grasp: bool
+    sr_follow: bool
+    ep_m: float
+    er_deg: float
+    intentions_human: list[int]
+    intentions_robot: list[int]
+    dtw_distance: float
+    tsr_success: bool
+    fingertip_error_mm: float = float("nan")
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+    failure_reasons: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -1,0 +1,149 @@
+"""The simulation scene: table top at z = 0, the floating hand, the object as a free body.
+
+Composed with ``mujoco.MjSpec``: the hand comes from :class:`HandSpec`, the
+object from :mod:`pkda_datagen.objects` (visual mesh without collision or
+mass, convex hulls with the object's density and friction), a fixed camera
+looks at the object's start pose.  Geom groups: 0 table, 1 object visual,
+3 collision hulls, 4 our marker sites.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from pkda_datagen.hands import HandSpec
+from pkda_datagen.objects import ObjectGeometry, ObjectSettings
+
+OBJECT_BODY = "object"
+OBJECT_JOINT = "object_free"
+TABLE_GEOM = "table"
+
+
+class SimSettings(BaseModel):
+    """Physics and camera settings (manifest ``sim:``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    timestep: float = 0.002
+    cone: str = "elliptic"
+    impratio: float = 10.0
+    iterations: int = 50
+    noslip_iterations: int = 0
+    table_half_size_m: tuple[float, float] = (0.8, 0.8)
+    camera_name: str = "front"
+    camera_offset_m: tuple[float, float, float] = (0.55, -0.45, 0.45)
+    camera_fovy_deg: float = 45.0
+    image_height: int = 240
+    image_width: int = 320
+    divergence_qvel: float = 1.0e3
+
+
+@dataclass
+class Scene:
+    model: mujoco.MjModel
+    hand: HandSpec
+    object_body: int
+    object_qpos_adr: int
+    object_dof_adr: int
+    table_geom: int
+    hand_joint_ids: list[int]
+    hand_qpos_adr: np.ndarray
+    hand_dof_adr: np.ndarray
+    hand_actuator_ids: list[int]
+    object_geoms: set[int] = field(default_factory=set)
+    hand_geoms: set[int] = field(default_factory=set)
+    tip_site_ids: list[int] = field(default_factory=list)
+    tip_body_geoms: list[set[int]] = field(default_factory=list)
+
+    @property
+    def joint_names(self) -> list[str]:
+        return [self.model.joint(j).name for j in self.hand_joint_ids]
+
+    @property
+    def actuator_names(self) -> list[str]:
+        return [self.model.actuator(a).name for a in self.hand_actuator_ids]
+
+
+def _look_at_quat(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    forward = target - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    rot = np.stack([right, up, -forward], axis=1)  # camera looks along -z
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, rot.flatten())
+    return quat
+
+
+def build_scene(hand: HandSpec, geometry: ObjectGeometry, object_settings: ObjectSettings,
+                sim: SimSettings, object_start_pos: np.ndarray, object_start_quat: np.ndarray) -> Scene:
+    spec = hand.build_spec()
+    spec.option.timestep = sim.timestep
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC if sim.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.option.impratio = sim.impratio
+    spec.option.iterations = sim.iterations
+    spec.option.noslip_iterations = sim.noslip_iterations
+    spec.visual.global_.offwidth = max(640, sim.image_width)
+    spec.visual.global_.offheight = max(480, sim.image_height)
+    spec.visual.quality.shadowsize = 0
+    world = spec.worldbody
+    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+                     rgb1=[0.55, 0.5, 0.45], rgb2=[0.5, 0.45, 0.4], width=256, height=256)
+    spec.add_material(name="table_mat", textures=["", "grid"], texrepeat=[8, 8])
+    hx, hy = sim.table_half_size_m
+    world.add_geom(name=TABLE_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, 0.025],
+                   pos=[0, 0, -0.025], material="table_mat", friction=[1.0, 0.005, 0.0001], group=0)
+    world.add_light(name="key", pos=[0.5, -0.5, 2.0], dir=[-0.2, 0.2, -1.0], diffuse=[0.8, 0.8, 0.8],
+                    type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=False)
+    target = np.asarray(object_start_pos, float) + np.array([0.0, 0.0, 0.08])
+    eye = target + np.asarray(sim.camera_offset_m)
+    world.add_camera(name=sim.camera_name, pos=eye.tolist(), quat=_look_at_quat(eye, target).tolist(),
+                     fovy=sim.camera_fovy_deg)
+    body = world.add_body(name=OBJECT_BODY, pos=list(object_start_pos), quat=list(object_start_quat))
+    body.add_freejoint(name=OBJECT_JOINT)
+    spec.add_mesh(name="object_visual", file=str(geometry.visual_mesh))
+    body.add_geom(name="object_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="object_visual",
+                  contype=0, conaffinity=0, group=1, density=0.0, rgba=[0.2, 0.45, 0.8, 1.0])
+    for i, hull in enumerate(geometry.collision_meshes):
+        spec.add_mesh(name=f"object_hull{i}", file=str(hull))
+        body.add_geom(name=f"object_hull{i}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object_hull{i}",
+                      density=object_settings.density, friction=list(object_settings.friction),
+                      condim=object_settings.condim, group=3, rgba=[0.3, 0.4, 0.5, 0.3])
+    model = spec.compile()
+    hand.finalize_model(model)
+    if object_settings.lower_com_m:
+        model.body_ipos[model.body(OBJECT_BODY).id, 2] -= object_settings.lower_com_m
+    return _index(model, hand)
+
+
+def _index(model: mujoco.MjModel, hand: HandSpec) -> Scene:
+    obj = model.body(OBJECT_BODY).id
+    free = model.joint(OBJECT_JOINT).id
+    hand_joints = [j for j in range(model.njnt) if j != free]
+    hand_acts = list(range(model.nu))
+    object_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] == obj and model.geom_contype[g]}
+    table = model.geom(TABLE_GEOM).id
+    hand_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] != 0 and model.geom_bodyid[g] != obj}
+    tip_sites = [model.site(hand.tip_site(f)).id for f in hand.mapped_fingers]
+    tip_geoms = []
+    for s in tip_sites:
+        b = model.site_bodyid[s]
+        # the fingertip link plus any jointless child bodies welded to it (e.g. Allegro *_tip)
+        bodies = {b} | {c for c in range(model.nbody) if model.body_parentid[c] == b and model.body_jntnum[c] == 0}
+        if model.body_jntnum[b] == 0:
+            bodies.add(int(model.body_parentid[b]))
+        tip_geoms.append({g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies})
+    return Scene(
+        model=model, hand=hand, object_body=obj,
+        object_qpos_adr=int(model.jnt_qposadr[free]), object_dof_adr=int(model.jnt_dofadr[free]),
+        table_geom=table, hand_joint_ids=hand_joints,
+        hand_qpos_adr=np.array([model.jnt_qposadr[j] for j in hand_joints]),
+        hand_dof_adr=np.array([model.jnt_dofadr[j] for j in hand_joints]),
+        hand_actuator_ids=hand_acts, object_geoms=object_geoms, hand_geoms=hand_geoms,
+        tip_site_ids=tip_sites, tip_body_geoms=tip_geoms,
+    )

@@ -1,0 +1,58 @@
+"""Input sources: one module per kind, each ``load(input, entry_id) -> Demonstration``.
+
+The registry maps a manifest input's ``kind`` to its pydantic input model and its
+load function: ``grab-myodm`` (MyoSuite's GRAB motions) and ``demo`` (a Demonstration .npz).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from pydantic import BaseModel
+
+from pkda_datagen.demo import Demonstration
+from pkda_datagen.errors import SourceError
+
+
+@dataclass(frozen=True)
+class SourceKind:
+    """One input kind: its manifest model (with a ``kind`` literal) and loader."""
+
+    name: str
+    input_model: type[BaseModel]
+    load: Callable[[Any, str], Demonstration]
+
+
+SOURCE_KINDS: dict[str, SourceKind] = {}
+
+
+def register(kind: SourceKind) -> SourceKind:
+    """Add ``kind`` to :data:`SOURCE_KINDS`; a name may be registered once."""
+    if kind.name in SOURCE_KINDS and SOURCE_KINDS[kind.name] is not kind:
+        raise ValueError(f"source kind {kind.name!r} is already registered")
+    SOURCE_KINDS[kind.name] = kind
+    return kind
+
+
+def load_demonstration(source_input: BaseModel, entry_id: str) -> Demonstration:
+    """Dispatch on ``source_input.kind`` and load the entry's Demonstration."""
+    name = getattr(source_input, "kind", None)
+    if name not in SOURCE_KINDS:
+        raise SourceError(
+            f"entry {entry_id!r}: field 'kind' = {name!r} is not a known source kind; "
+            f"valid kinds: {', '.join(sorted(SOURCE_KINDS))}"
+        )
+    return SOURCE_KINDS[name].load(source_input, entry_id)
+
+
+def _register_builtin() -> None:
+    from pkda_datagen.sources import demo_npz, grab_myodm
+
+    register(SourceKind(name=grab_myodm.SOURCE_KIND, input_model=grab_myodm.GrabMyoDMInput, load=grab_myodm.load))
+    register(SourceKind(name=demo_npz.SOURCE_KIND, input_model=demo_npz.DemoNpzInput, load=demo_npz.load))
+
+
+_register_builtin()
+
+__all__ = ["SourceKind", "SOURCE_KINDS", "register", "load_demonstration"]

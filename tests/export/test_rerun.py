@@ -1,0 +1,142 @@
+"""write_recording: write an .rrd and read it back with rerun.dataframe."""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+import pytest
+
+from pkda_datagen.errors import ExportError
+from pkda_datagen.export.rerun import geom_mesh, rotation_error_deg, write_recording, wxyz_to_xyzw
+
+from . import FINGERS, make_episode, make_model, make_verdict
+
+rr = pytest.importorskip("rerun")
+rdf = pytest.importorskip("rerun.dataframe")
+
+
+def _entities(rec) -> set[str]:
+    return {c.entity_path for c in rec.schema().component_columns()}
+
+
+def _rows(rec, entity: str) -> int:
+    return rec.view(index="time", contents=entity).select().read_all().num_rows
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    model = make_model()
+    episode = make_episode(num_steps=40, fps=20.0)
+    verdict = make_verdict(tsr_success=False, dtw=0.42)
+    path = tmp_path_factory.mktemp("rrd") / "sub" / "entry-1.rrd"
+    human_contacts = np.array([[0.1, 0.0, 0.05], [0.11, 0.01, 0.06]])
+    out = write_recording(path, model, episode, verdict, "entry-1", human_contacts_world=human_contacts)
+    return out, model, episode
+
+
+def test_file_written_and_nonempty(recording):
+    path, _, _ = recording
+    assert path.is_file() and path.stat().st_size > 1000
+    rec = rdf.load_recording(path)
+    assert rec.recording_id() == "entry-1"
+    assert rec.application_id() == "pkda-datagen"
+
+
+def test_expected_entities(recording):
+    path, model, episode = recording
+    ents = _entities(rdf.load_recording(path))
+    expected = {
+        "/world/bodies/palm",
+        "/world/bodies/finger",
+        "/world/bodies/fingertip",
+        "/world/bodies/object",
+        "/world/bodies/object/geom_7_object_mesh",
+        "/world/bodies/palm/geom_1_palm_box",
+        "/world/bodies/world/geom_0_floor",
+        "/world/object_sim",
+        "/world/object_ref",
+        "/world/object_ref/geom_7_object_mesh",  # ghost of the auto-detected object body
+        "/world/object_offset",
+        "/world/fingertips/human",
+        "/world/fingertips/robot",
+        "/world/fingertips/error",
+        "/world/contacts",
+        "/world/human_contacts",
+        "/errors/object_pos_m",
+        "/errors/object_rot_deg",
+        "/intentions/human",
+        "/intentions/robot",
+        "/verdict",
+        "/log",
+    } | {f"/errors/fingertip_mm/{f}" for f in FINGERS}
+    missing = expected - ents
+    assert not missing, f"missing entities {sorted(missing)}"
+    # the palm's collision boxes (group 0 beside a visual-only geom, and group 3) are not drawn
+    assert not any("palm_collision" in e or "palm_hidden" in e for e in ents)
+
+
+def test_row_counts_follow_the_episode(recording):
+    path, _, episode = recording
+    rec = rdf.load_recording(path)
+    S = episode.num_steps
+    for ent in ("/world/bodies/palm", "/world/bodies/object", "/world/fingertips/human", "/errors/object_rot_deg"):
+        assert _rows(rec, ent) == S, ent
+    assert _rows(rec, "/intentions/robot") == len(make_verdict().intentions_robot)
+
+
+def test_body_transform_matches_kinematics(recording):
+    path, model, episode = recording
+    rec = rdf.load_recording(path)
+    table = rec.view(index="time", contents="/world/bodies/fingertip").select().read_all()
+    trans = np.array(table.column("/world/bodies/fingertip:Transform3D:translation").to_pylist()).reshape(-1, 3)
+    quat = np.array(table.column("/world/bodies/fingertip:Transform3D:quaternion").to_pylist()).reshape(-1, 4)
+    data = mujoco.MjData(model)
+    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "fingertip")
+    for t in (0, 17, episode.num_steps - 1):
+        data.qpos[:] = episode.sim_qpos[t]
+        mujoco.mj_kinematics(model, data)
+        np.testing.assert_allclose(trans[t], data.xpos[bid], atol=1e-6)
+        np.testing.assert_allclose(quat[t], wxyz_to_xyzw(data.xquat[bid]), atol=1e-6)
+
+
+def test_helpers():
+    q = np.array([[1.0, 0, 0, 0]])
+    qz90 = np.array([[np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]])
+    np.testing.assert_allclose(rotation_error_deg(q, qz90), [90.0], atol=1e-9)
+    np.testing.assert_allclose(rotation_error_deg(qz90, -qz90), [0.0], atol=1e-6)
+    np.testing.assert_allclose(wxyz_to_xyzw(qz90), [[0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)]])
+    model = make_model()
+    for gid in range(model.ngeom):
+        verts, faces = geom_mesh(model, gid)
+        assert verts.ndim == 2 and verts.shape[1] == 3 and faces.max() < len(verts)
+
+
+def test_shape_errors(tmp_path):
+    model = make_model()
+    episode = make_episode(num_steps=10, fps=20.0)
+    episode.sim_qpos = episode.sim_qpos[:, :-1]
+    path = tmp_path / "bad.rrd"
+    with pytest.raises(ExportError, match="sim_qpos"):
+        write_recording(path, model, episode, make_verdict(), "bad")
+    assert not path.exists()
+
+
+def test_many_bodies_is_fast(tmp_path):
+    """~60 bodies x 300 steps must take a few seconds at most."""
+    bodies = "".join(
+        f'<body name="b{i}" pos="{0.01 * i} 0 0.1"><joint name="j{i}" type="hinge" axis="0 0 1"/>'
+        f'<geom type="capsule" size="0.005 0.01"/></body>'
+        for i in range(60)
+    )
+    model = mujoco.MjModel.from_xml_string(f"<mujoco><worldbody>{bodies}</worldbody></mujoco>")
+    base = make_episode(num_steps=300, fps=30.0, image_shape=None)
+    base.sim_qpos = np.sin(np.linspace(0, 3, 300))[:, None] * np.ones((1, model.nq))
+    start = time.perf_counter()
+    write_recording(tmp_path / "big.rrd", model, base, make_verdict(), "big")
+    elapsed = time.perf_counter() - start
+    print(f"60 bodies x 300 steps: {elapsed:.3f} s")
+    assert elapsed < 5.0, f"took {elapsed:.2f} s"
+    rec = rdf.load_recording(tmp_path / "big.rrd")
+    assert _rows(rec, "/world/bodies/b59") == 300
