@@ -106,6 +106,18 @@ class Demonstration:
             raise DemonstrationError("field 'contact_fingers' must hold finger indices 0..4 (thumb..little)")
         self.contact_fingers = self.contact_fingers.astype(np.int64)
 
+    def cropped(self, num_frames: int) -> "Demonstration":
+        """The first ``num_frames`` frames (contacts kept); for short test horizons."""
+        n = max(2, min(int(num_frames), self.num_frames))
+        return Demonstration(
+            fps=self.fps, fingertips_world=self.fingertips_world[:n], wrist_pos_world=self.wrist_pos_world[:n],
+            palm_rot_world=self.palm_rot_world[:n], object_pos_world=self.object_pos_world[:n],
+            object_quat_wxyz=self.object_quat_wxyz[:n], object_mesh=self.object_mesh,
+            contacts_obj=self.contacts_obj, contact_fingers=self.contact_fingers, source_kind=self.source_kind,
+            source_id=self.source_id, licence=self.licence, object_collision_meshes=list(self.object_collision_meshes),
+            object_name=self.object_name, task=self.task, extra=dict(self.extra),
+        )
+
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         meta = {

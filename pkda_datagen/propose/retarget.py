@@ -10,12 +10,21 @@ For every frame t the robot configuration q_t minimises
   (:mod:`pkda_datagen.palm`, paper A.1);
 - E_s: ||q_t - q_{t-1}||^2, temporal smoothness.
 
-Solved as damped least squares (Levenberg-Marquardt) on the stacked residuals,
-with analytic MuJoCo site Jacobians (``mj_jacSite``), joint limits enforced by
-projection after each step, limited fixed tendons (Adroit's J0/J1 couplings)
-added as penalty residuals, and each frame warm-started from the previous one.
-The first frame is initialised by aligning the robot palm frame with the human
-one in closed form.
+Solver choices:
+
+- Damped least squares (Levenberg-Marquardt) on the stacked residuals, with
+  analytic MuJoCo site Jacobians (``mj_jacSite``) written straight into a
+  preallocated Jacobian; joint limits enforced by projection after each step.
+- Limited fixed tendons (Adroit's J0/J1 couplings) are penalty residuals,
+  evaluated as one matrix product.
+- E_s has a constant Jacobian (the identity), so it enters the normal equations
+  directly (``H += w_s I``) instead of as nv extra residual rows.
+- A trial step only runs forward kinematics; Jacobians are computed once a step
+  is accepted.  A frame stops early when the step or the relative cost decrease
+  falls below the tolerances.
+- Each frame is warm-started from the previous one.  Frame 0 starts from the
+  closed-form palm alignment plus varied finger poses: every start gets a short
+  screening solve, and only the best ones are refined to convergence.
 
 ``variant: finger_wrist_vectors`` is the Table 4 ablation (AnyTeleop/DexMV
 style): E_f compares wrist-to-fingertip vectors, and the robot wrist point is
@@ -34,12 +43,20 @@ from pydantic import BaseModel, ConfigDict
 from scipy.spatial.transform import Rotation
 
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
+from pkda_datagen.errors import HandError
 from pkda_datagen.hands import HandSpec
 from pkda_datagen.palm import palm_frame, palm_frame_angular_jacobian, so3_log
 
 
 class RetargetSettings(BaseModel):
-    """Weights and solver settings of the retargeting (manifest ``retarget:``)."""
+    """Weights and solver settings of the retargeting (manifest ``retarget:``).
+
+    ``first_frame_restarts`` starts are each solved for
+    ``first_frame_screen_iterations``; the ``first_frame_refine`` cheapest are then
+    solved on to ``first_frame_iterations``.  ``tolerance`` stops a frame when the
+    step norm falls below it, ``cost_tolerance`` when an accepted step lowers the
+    cost by less than that fraction.
+    """
 
     model_config = ConfigDict(extra="forbid")
 
@@ -52,8 +69,11 @@ class RetargetSettings(BaseModel):
     max_iterations: int = 8
     first_frame_iterations: int = 100
     first_frame_restarts: int = 8
+    first_frame_screen_iterations: int = 15
+    first_frame_refine: int = 2
     seed: int = 0
     tolerance: float = 1.0e-6
+    cost_tolerance: float = 1.0e-4
 
 
 @dataclass
@@ -69,8 +89,45 @@ class RetargetResult:
         return self.q.shape[0] / max(self.seconds, 1e-9)
 
 
+@dataclass
+class _Target:
+    """What one frame's robot configuration should match."""
+
+    tips: np.ndarray               # (K, 3) human fingertips, mapped fingers only
+    palm_rot: np.ndarray           # (3, 3) human palm frame
+    wrist: np.ndarray              # (3,) human wrist point
+    q_prev: np.ndarray | None      # previous frame's solution (E_s), None on frame 0
+
+
+def fixed_tendon_matrix(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Limited fixed tendons as (coefficients (n, nv), lower (n,), upper (n,)).
+
+    A fixed tendon's length is linear in the joint positions; tendons with any
+    non-joint wrap (spatial tendons) are skipped.
+    """
+    rows, lower, upper = [], [], []
+    for t in range(model.ntendon):
+        if not model.tendon_limited[t]:
+            continue
+        adr, num = model.tendon_adr[t], model.tendon_num[t]
+        wraps = range(adr, adr + num)
+        if any(model.wrap_type[w] != mujoco.mjtWrap.mjWRAP_JOINT for w in wraps):
+            continue
+        coef = np.zeros(model.nv)
+        for w in wraps:
+            coef[model.jnt_dofadr[model.wrap_objid[w]]] += model.wrap_prm[w]
+        rows.append(coef)
+        lower.append(model.tendon_range[t, 0])
+        upper.append(model.tendon_range[t, 1])
+    if not rows:
+        return np.zeros((0, model.nv)), np.zeros(0), np.zeros(0)
+    return np.array(rows), np.array(lower), np.array(upper)
+
+
 class Retargeter:
     """Retargets Demonstrations onto one hand; builds the floating-hand model once.
+
+    Not thread-safe: the MuJoCo data and the residual/Jacobian buffers are reused.
 
     Example::
 
@@ -85,7 +142,7 @@ class Retargeter:
         self.data = mujoco.MjData(self.model)
         m = self.model
         if m.nq != m.nv:
-            raise ValueError("retargeting expects a hand model with hinge/slide joints only (nq == nv)")
+            raise HandError(f"{hand.yaml_path}: retargeting expects hinge/slide joints only (nq == nv)")
         self.joint_names = [m.joint(j).name for j in range(m.njnt)]
         self.fingers = hand.mapped_fingers
         self.finger_index = [FINGER_NAMES.index(f) for f in self.fingers]
@@ -94,136 +151,156 @@ class Retargeter:
         limited = m.jnt_limited.astype(bool)
         self.lower = np.where(limited, m.jnt_range[:, 0], -np.inf)
         self.upper = np.where(limited, m.jnt_range[:, 1], np.inf)
-        self.tendons = self._fixed_tendons()
+        self.tendon_coef, self.tendon_lower, self.tendon_upper = fixed_tendon_matrix(m)
         self.mount_dofs = [m.joint(n).id for n in hand.mount_joints]
-        self._jac = np.zeros((3, m.nv))
+        self._allocate()
 
-    def _fixed_tendons(self) -> list[tuple[np.ndarray, float, float]]:
-        """Limited fixed tendons as (coefficients over dofs, lower, upper)."""
-        m = self.model
-        out = []
-        for t in range(m.ntendon):
-            if not m.tendon_limited[t]:
-                continue
-            coef = np.zeros(m.nv)
-            adr, num = m.tendon_adr[t], m.tendon_num[t]
-            fixed = True
-            for w in range(adr, adr + num):
-                if m.wrap_type[w] != mujoco.mjtWrap.mjWRAP_JOINT:
-                    fixed = False
-                    break
-                coef[m.jnt_dofadr[m.wrap_objid[w]]] += m.wrap_prm[w]
-            if fixed:
-                out.append((coef, float(m.tendon_range[t, 0]), float(m.tendon_range[t, 1])))
-        return out
+    # --- buffers ------------------------------------------------------------------------
+    def _allocate(self) -> None:
+        """Residual layout: fingertips (3K), [wrist (3)], palm rotation (3), tendons (n)."""
+        nv, k = self.model.nv, len(self.tip_sites)
+        wrist_rows = 3 if self.settings.variant == "finger_wrist_vectors" else 0
+        self._tip_rows = slice(0, 3 * k)
+        self._wrist_rows = slice(3 * k, 3 * k + wrist_rows)
+        start = 3 * k + wrist_rows
+        self._palm_rows = slice(start, start + 3)
+        self._tendon_rows = slice(start + 3, start + 3 + len(self.tendon_lower))
+        size = self._tendon_rows.stop
+        self._r = np.zeros(size)
+        self._r_trial = np.zeros(size)
+        self._J = np.zeros((size, nv))
+        self._jac_palm = np.zeros((3, 3, nv))
+        self._jac_tip = np.zeros((3, nv))
+        self._tendon_active = np.zeros(len(self.tendon_lower), dtype=bool)
+        self._diag = np.diag_indices(nv)
 
-    # ------------------------------------------------------------------------------------
+    # --- kinematics ---------------------------------------------------------------------
     def _forward(self, q: np.ndarray) -> None:
         self.data.qpos[:] = q
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)
 
-    def _site_jac(self, site_id: int) -> np.ndarray:
-        mujoco.mj_jacSite(self.model, self.data, self._jac, None, site_id)
-        return self._jac.copy()
-
     def robot_palm_frame(self) -> np.ndarray:
         p = self.data.site_xpos[self.palm_sites]
         return palm_frame(p[0], p[1], p[2])
 
-    def _residuals(self, q: np.ndarray, q_prev: np.ndarray | None, tips_h: np.ndarray,
-                   palm_h: np.ndarray, wrist_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # --- objective ----------------------------------------------------------------------
+    def _evaluate(self, q: np.ndarray, target: _Target, r: np.ndarray) -> float:
+        """Forward kinematics at q, residuals into ``r``; returns the total cost."""
         s = self.settings
         self._forward(q)
-        res, jac = [], []
-        sf, so = np.sqrt(s.w_fingertip), np.sqrt(s.w_palm)
-        tips_r = self.data.site_xpos[self.tip_sites]
-        palm_pts = self.data.site_xpos[self.palm_sites].copy()
-        jac_palm = [self._site_jac(i) for i in self.palm_sites]
+        xpos = self.data.site_xpos
+        sf = np.sqrt(s.w_fingertip)
+        tips = xpos[self.tip_sites]
+        palm_pts = xpos[self.palm_sites]
         if s.variant == "world_fingertips":
-            for k, site in enumerate(self.tip_sites):
-                res.append(sf * (tips_r[k] - tips_h[k]))
-                jac.append(sf * self._site_jac(site))
+            r[self._tip_rows] = (sf * (tips - target.tips)).ravel()
         else:
-            wrist_r, jac_w = palm_pts[0], jac_palm[0]
-            for k, site in enumerate(self.tip_sites):
-                res.append(sf * ((tips_r[k] - wrist_r) - (tips_h[k] - wrist_h)))
-                jac.append(sf * (self._site_jac(site) - jac_w))
-            res.append(sf * (wrist_r - wrist_h))
-            jac.append(sf * jac_w)
-        frame_r = palm_frame(palm_pts[0], palm_pts[1], palm_pts[2])
-        rot_err = so3_log(frame_r @ palm_h.T)
-        omega_jac = palm_frame_angular_jacobian(palm_pts[0], palm_pts[1], palm_pts[2], *jac_palm)
-        res.append(so * rot_err)
-        jac.append(so * omega_jac)
-        if q_prev is not None and s.w_smooth > 0:
-            ss = np.sqrt(s.w_smooth)
-            res.append(ss * (q - q_prev))
-            jac.append(ss * np.eye(len(q)))
-        if self.tendons:
-            st = np.sqrt(s.w_tendon)
-            for coef, lo, hi in self.tendons:
-                length = coef @ q
-                viol = length - hi if length > hi else (length - lo if length < lo else 0.0)
-                res.append(np.array([st * viol]))
-                jac.append((st * coef if viol != 0.0 else np.zeros_like(coef))[None, :])
-        return np.concatenate(res), np.vstack(jac)
+            wrist = palm_pts[0]
+            r[self._tip_rows] = (sf * ((tips - wrist) - (target.tips - target.wrist))).ravel()
+            r[self._wrist_rows] = sf * (wrist - target.wrist)
+        frame = palm_frame(palm_pts[0], palm_pts[1], palm_pts[2])
+        r[self._palm_rows] = np.sqrt(s.w_palm) * so3_log(frame @ target.palm_rot.T)
+        if self.tendon_lower.size:
+            length = self.tendon_coef @ q
+            viol = np.minimum(length - self.tendon_lower, 0.0) + np.maximum(length - self.tendon_upper, 0.0)
+            self._tendon_active = viol != 0.0
+            r[self._tendon_rows] = np.sqrt(s.w_tendon) * viol
+        cost = float(r @ r)
+        if target.q_prev is not None and s.w_smooth > 0:
+            dq = q - target.q_prev
+            cost += s.w_smooth * float(dq @ dq)
+        return cost
 
-    def _solve(self, q: np.ndarray, q_prev: np.ndarray | None, tips_h: np.ndarray, palm_h: np.ndarray,
-               wrist_h: np.ndarray, iterations: int) -> np.ndarray:
+    def _jacobian(self) -> None:
+        """Jacobian of the residuals at the last evaluated q (data and tendon state)."""
         s = self.settings
+        m, d, J = self.model, self.data, self._J
+        sf = np.sqrt(s.w_fingertip)
+        for i, site in enumerate(self.palm_sites):
+            mujoco.mj_jacSite(m, d, self._jac_palm[i], None, site)
+        jac_w = self._jac_palm[0]
+        vectors = s.variant == "finger_wrist_vectors"
+        for k, site in enumerate(self.tip_sites):
+            mujoco.mj_jacSite(m, d, self._jac_tip, None, site)
+            J[3 * k:3 * k + 3] = sf * (self._jac_tip - jac_w) if vectors else sf * self._jac_tip
+        if vectors:
+            J[self._wrist_rows] = sf * jac_w
+        p = d.site_xpos[self.palm_sites]
+        # d log(R_r R_h^T) ~ omega for small errors: the palm residual's Jacobian is W.
+        J[self._palm_rows] = np.sqrt(s.w_palm) * palm_frame_angular_jacobian(
+            p[0], p[1], p[2], self._jac_palm[0], self._jac_palm[1], self._jac_palm[2])
+        if self.tendon_lower.size:
+            J[self._tendon_rows] = np.sqrt(s.w_tendon) * self.tendon_coef * self._tendon_active[:, None]
+
+    def _solve(self, q: np.ndarray, target: _Target, iterations: int) -> tuple[np.ndarray, float]:
+        """Levenberg-Marquardt from q; returns (solution, its cost)."""
+        s = self.settings
+        smooth = target.q_prev is not None and s.w_smooth > 0
         lam = s.damping
-        r, J = self._residuals(q, q_prev, tips_h, palm_h, wrist_h)
-        cost = r @ r
+        cost = self._evaluate(q, target, self._r)
+        self._jacobian()
         for _ in range(iterations):
+            J, r = self._J, self._r
             H = J.T @ J
-            H[np.diag_indices_from(H)] += lam + 1e-9 * np.diag(H)
-            dq = -np.linalg.solve(H, J.T @ r)
-            q_new = np.clip(q + dq, self.lower, self.upper)
-            r_new, J_new = self._residuals(q_new, q_prev, tips_h, palm_h, wrist_h)
-            cost_new = r_new @ r_new
-            if cost_new <= cost:
-                step = np.linalg.norm(q_new - q)
-                q, r, J, cost = q_new, r_new, J_new, cost_new
-                lam = max(lam * 0.3, 1e-9)
-                if step < s.tolerance:
-                    break
-            else:
+            g = J.T @ r
+            if smooth:
+                H[self._diag] += s.w_smooth
+                g += s.w_smooth * (q - target.q_prev)
+            H[self._diag] += lam + 1e-9 * H[self._diag]
+            q_new = np.clip(q - np.linalg.solve(H, g), self.lower, self.upper)
+            cost_new = self._evaluate(q_new, target, self._r_trial)
+            if cost_new > cost:
                 lam *= 10.0
-        return q
+                continue
+            step = float(np.linalg.norm(q_new - q))
+            decrease = cost - cost_new
+            self._r, self._r_trial = self._r_trial, self._r
+            q, cost_old, cost = q_new, cost, cost_new
+            lam = max(lam * 0.3, 1e-9)
+            if step < s.tolerance or decrease <= s.cost_tolerance * cost_old:
+                break
+            self._jacobian()
+        return q, cost
 
-    def _cost(self, q, q_prev, tips_h, palm_h, wrist_h) -> float:
-        r, _ = self._residuals(q, q_prev, tips_h, palm_h, wrist_h)
-        return float(r @ r)
+    # --- frames -------------------------------------------------------------------------
+    def _target(self, demo: Demonstration, t: int, q_prev: np.ndarray | None) -> _Target:
+        return _Target(tips=demo.fingertips_world[t, self.finger_index], palm_rot=demo.palm_rot_world[t],
+                       wrist=demo.wrist_pos_world[t], q_prev=q_prev)
 
-    def solve_first_frame(self, demo: Demonstration, tips_h: np.ndarray) -> np.ndarray:
-        """Multi-start solve of frame 0: palm-aligned guesses with varied finger poses.
+    def first_frame_starts(self, demo: Demonstration) -> list[np.ndarray]:
+        """Starts for frame 0, all with the palm-aligned mount of :meth:`initial_guess`.
 
-        Starts: the model's qpos0, the middle of every finger range, then seeded
-        uniform samples of the finger joints; the lowest-cost solution wins.
+        The model's qpos0, the middle of every finger range, then seeded uniform
+        samples of the finger joints (``first_frame_restarts`` in all, at least 1).
         """
         s = self.settings
         base = self.initial_guess(demo)
         finger = np.ones(self.model.nq, dtype=bool)
         finger[self.mount_dofs] = False
         finite = finger & np.isfinite(self.lower) & np.isfinite(self.upper)
-        rng = np.random.default_rng(s.seed)
         starts = [base]
-        mid = base.copy()
-        mid[finite] = 0.5 * (self.lower[finite] + self.upper[finite])
-        starts.append(mid)
-        for _ in range(max(0, s.first_frame_restarts - 2)):
+        if s.first_frame_restarts >= 2:
+            mid = base.copy()
+            mid[finite] = 0.5 * (self.lower[finite] + self.upper[finite])
+            starts.append(mid)
+        rng = np.random.default_rng(s.seed)
+        for _ in range(s.first_frame_restarts - len(starts)):
             q = base.copy()
             q[finite] = rng.uniform(self.lower[finite], self.upper[finite])
             starts.append(q)
-        best, best_cost = base, np.inf
-        args = (None, tips_h, demo.palm_rot_world[0], demo.wrist_pos_world[0])
-        for q in starts:
-            q = self._solve(q, *args, s.first_frame_iterations)
-            cost = self._cost(q, *args)
-            if cost < best_cost:
-                best, best_cost = q, cost
-        return best
+        return starts
+
+    def solve_first_frame(self, demo: Demonstration) -> np.ndarray:
+        """Multi-start solve of frame 0: screen every start briefly, refine the best."""
+        s = self.settings
+        target = self._target(demo, 0, None)
+        screen = min(s.first_frame_screen_iterations, s.first_frame_iterations)
+        screened = [self._solve(q, target, screen) for q in self.first_frame_starts(demo)]
+        screened.sort(key=lambda qc: qc[1])
+        refined = [self._solve(q, target, s.first_frame_iterations - screen)
+                   for q, _ in screened[:max(1, s.first_frame_refine)]]
+        return min(refined, key=lambda qc: qc[1])[0]
 
     def initial_guess(self, demo: Demonstration) -> np.ndarray:
         """qpos0 (clipped) with the mount aligning the robot palm frame to the human one."""
@@ -233,6 +310,7 @@ class Retargeter:
         self._forward(q)
         frame0 = self.robot_palm_frame()
         rot = demo.palm_rot_world[0] @ frame0.T
+        # Mount hinges x, y, z in a chain: R = Rx Ry Rz, i.e. intrinsic XYZ Euler angles.
         q[self.mount_dofs[3:]] = Rotation.from_matrix(rot).as_euler("XYZ")
         wrist_local = self.data.site_xpos[self.palm_sites[0]].copy()
         q[self.mount_dofs[:3]] = demo.wrist_pos_world[0] - rot @ wrist_local
@@ -241,24 +319,19 @@ class Retargeter:
     def retarget(self, demo: Demonstration) -> RetargetResult:
         s = self.settings
         T = demo.num_frames
-        tips_all = demo.fingertips_world[:, self.finger_index]
         Q = np.zeros((T, self.model.nq))
         tip_err = np.zeros((T, len(self.fingers)))
         palm_err = np.zeros(T)
         start = time.perf_counter()
-        q_prev = None
+        q = self.solve_first_frame(demo)
         for t in range(T):
-            if t == 0:
-                q = self.solve_first_frame(demo, tips_all[0])
-            else:
-                q = self._solve(q, q_prev, tips_all[t], demo.palm_rot_world[t], demo.wrist_pos_world[t],
-                                s.max_iterations)
+            if t > 0:
+                q, _ = self._solve(q, self._target(demo, t, Q[t - 1]), s.max_iterations)
             Q[t] = q
             self._forward(q)
-            tip_err[t] = np.linalg.norm(self.data.site_xpos[self.tip_sites] - tips_all[t], axis=1)
-            rel = self.robot_palm_frame() @ demo.palm_rot_world[t].T
-            palm_err[t] = np.linalg.norm(so3_log(rel))
-            q_prev = q
+            tip_err[t] = np.linalg.norm(self.data.site_xpos[self.tip_sites] - demo.fingertips_world[t, self.finger_index],
+                                        axis=1)
+            palm_err[t] = np.linalg.norm(so3_log(self.robot_palm_frame() @ demo.palm_rot_world[t].T))
         seconds = time.perf_counter() - start
         return RetargetResult(self.joint_names, Q, tip_err, palm_err, seconds)
 

@@ -1,0 +1,34 @@
+# make demo: create .venv (when missing), install, run the quickstart manifest.
+# make test: create .venv (when missing), install, run the test suite.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.pkda-installed
+MENAGERIE_ROOT ?= $(abspath ../shared/menagerie)
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+export MENAGERIE_ROOT
+export MUJOCO_GL ?= egl
+
+.PHONY: demo test ffmpeg bench-retarget clean
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+# torchcodec (LeRobot's video decoder) needs FFmpeg's shared libraries.
+ffmpeg:
+	@command -v ffmpeg >/dev/null 2>&1 || { $(SUDO) apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq ffmpeg >/dev/null; }
+
+demo: $(STAMP) ffmpeg
+	$(VENV)/bin/pkda-datagen manifests/quickstart.yaml
+
+test: $(STAMP) ffmpeg
+	HF_HUB_OFFLINE=1 $(PY) -m pytest -q
+
+bench-retarget: $(STAMP)
+	$(PY) tools/bench_retarget.py
+
+clean:
+	rm -rf out pkda_out .pytest_cache

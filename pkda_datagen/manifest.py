@@ -1,0 +1,272 @@
+"""The manifest: which demonstrations to transfer, to which hand, with which settings.
+
+A manifest is YAML with ``defaults`` and ``entries``; each entry names a source
+(its ``kind`` and inputs), a hand, and overrides of any pipeline setting; the
+entry's settings are ``defaults`` deep-merged with the entry's own.  Example::
+
+    output: out/quickstart          # relative to the manifest's folder
+    defaults:
+      hand: adroit
+      control: {control_rate_hz: 50}
+      export: {keep: successes}
+    entries:
+      - id: mug
+        source: {kind: grab-myodm, task: mug_drink3}
+      - source: {kind: grab-myodm, task: cup_pour1}
+        retarget: {w_palm: 0.01}
+
+:func:`load_manifest` validates everything before any work starts.  Problems in
+the file as a whole (YAML syntax, unknown top-level keys) raise
+:class:`ManifestError`; problems in one entry (unknown field, unknown source
+kind or hand, bad value) are collected per entry as ``entries[i] (id 'x'): field
+'a.b': message`` so the runner can report them and still run the valid entries.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from pkda_datagen.errors import ManifestError
+from pkda_datagen.hands import available_hands
+from pkda_datagen.metrics import MetricsConfig
+from pkda_datagen.objects import ObjectSettings
+from pkda_datagen.propose.control import ControlSettings
+from pkda_datagen.propose.retarget import RetargetSettings
+from pkda_datagen.scene import SimSettings
+from pkda_datagen.sources import SOURCE_KINDS
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class MetricsSettings(_Strict):
+    """The paper's metric constants (Experiments A, appendix B.1); see :class:`MetricsConfig`."""
+
+    tsr_window: int = 10
+    tsr_step: int = 5
+    translation_threshold_m: float = 0.03
+    tilt_threshold_deg: float = 15.0
+    rotation_threshold_deg: float = 5.0
+    dtw_threshold: float = 0.3
+    grasp_target_tolerance_m: float = 0.05
+    target_deviation_m: float = 0.1
+    lifted_height_m: float = 0.02
+    follow_tolerance_m: float = 0.10
+    tsr_rate_hz: float | None = None  # None: the demonstration's own fps
+
+    def config(self) -> MetricsConfig:
+        return MetricsConfig(**self.model_dump(exclude={"tsr_rate_hz"}))
+
+
+class ExportSettings(_Strict):
+    """What is written (manifest ``export:``)."""
+
+    keep: Literal["successes", "all"] = "successes"
+    lerobot: bool = True
+    camera: bool = True
+    use_videos: bool = True
+    rerun: bool = True
+    repo_prefix: str = "pkda"
+    task_text: str | None = None  # None: derived from the source (e.g. "mug drink3")
+
+
+class EntrySettings(_Strict):
+    """Everything an entry can set; defaults are the paper's values where it gives one."""
+
+    hand: str = "adroit"
+    seed: int = 0
+    max_seconds: float | None = Field(default=None, gt=0)  # crop the demonstration (short test horizons)
+    retarget: RetargetSettings = Field(default_factory=RetargetSettings)
+    control: ControlSettings = Field(default_factory=ControlSettings)
+    sim: SimSettings = Field(default_factory=SimSettings)
+    object: ObjectSettings = Field(default_factory=ObjectSettings)
+    metrics: MetricsSettings = Field(default_factory=MetricsSettings)
+    export: ExportSettings = Field(default_factory=ExportSettings)
+
+
+@dataclass
+class Entry:
+    index: int
+    id: str
+    source: BaseModel
+    settings: EntrySettings
+
+    @property
+    def where(self) -> str:
+        return f"entries[{self.index}] (id {self.id!r})"
+
+
+@dataclass
+class InvalidEntry:
+    index: int
+    id: str
+    problems: list[str]
+
+
+@dataclass
+class Manifest:
+    path: Path
+    output: Path
+    entries: list[Entry]
+    invalid: list[InvalidEntry] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.path.stem
+
+
+def _deep_merge(base: dict, override: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def _loc(err: dict) -> str:
+    return ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
+
+
+def _describe(err: dict, model: type[BaseModel] | None) -> str:
+    loc = _loc(err)
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden" and model is not None:
+        parts = [p for p in err["loc"]]
+        valid = _fields_at(model, parts[:-1])
+        if valid:
+            close = difflib.get_close_matches(str(parts[-1]), valid, n=2)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            return f"field '{loc}': unknown field{hint}; valid fields: {', '.join(valid)}"
+    if err["type"] == "literal_error":
+        return f"field '{loc}': {msg}"
+    return f"field '{loc}': {msg}"
+
+
+def _fields_at(model: type[BaseModel], path: list) -> list[str]:
+    current: Any = model
+    for part in path:
+        fields = getattr(current, "model_fields", None)
+        if not fields or part not in fields:
+            return []
+        current = fields[part].annotation
+    fields = getattr(current, "model_fields", None)
+    return sorted(fields) if fields else []
+
+
+def _entry_id(raw: dict, index: int) -> str:
+    if isinstance(raw.get("id"), str) and raw["id"]:
+        return raw["id"]
+    source = raw.get("source") if isinstance(raw.get("source"), dict) else {}
+    base = source.get("task") or (Path(str(source["path"])).stem if source.get("path") else None)
+    return str(base) if base else f"entry{index}"
+
+
+_ID_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+def _validate_entry(index: int, raw: Any, defaults: dict, base_dir: Path) -> Entry | InvalidEntry:
+    if not isinstance(raw, dict):
+        return InvalidEntry(index, f"entry{index}", [f"entries[{index}]: must be a mapping, got {type(raw).__name__}"])
+    entry_id = _entry_id(raw, index)
+    where = f"entries[{index}] (id {entry_id!r})"
+    problems = []
+    if not _ID_RE.match(entry_id):
+        problems.append(f"{where}: field 'id': {entry_id!r} may only hold letters, digits, '_', '-', '.'")
+    source_raw = raw.get("source")
+    source = None
+    if not isinstance(source_raw, dict):
+        problems.append(f"{where}: field 'source' is required: a mapping with 'kind' "
+                        f"(valid kinds: {', '.join(sorted(SOURCE_KINDS))})")
+    else:
+        kind = source_raw.get("kind")
+        if kind not in SOURCE_KINDS:
+            close = difflib.get_close_matches(str(kind), list(SOURCE_KINDS), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            problems.append(f"{where}: field 'source.kind': {kind!r} is not a source kind{hint}; "
+                            f"valid kinds: {', '.join(sorted(SOURCE_KINDS))}")
+        else:
+            model = SOURCE_KINDS[kind].input_model
+            src = dict(source_raw)
+            if "path" in src and src["path"] is not None and not Path(str(src["path"])).is_absolute():
+                src["path"] = str(base_dir / str(src["path"]))
+            try:
+                source = model.model_validate(src)
+            except ValidationError as exc:
+                problems += [f"{where}: {_describe(e, model).replace('field ' + chr(39), 'field ' + chr(39) + 'source.', 1)}"
+                             for e in exc.errors()]
+    settings_raw = _deep_merge(defaults, {k: v for k, v in raw.items() if k not in ("id", "source")})
+    settings = None
+    try:
+        settings = EntrySettings.model_validate(settings_raw)
+    except ValidationError as exc:
+        problems += [f"{where}: {_describe(e, EntrySettings)}" for e in exc.errors()]
+    if settings is not None:
+        hands = available_hands()
+        hand_path = Path(settings.hand)
+        if hand_path.suffix in (".yaml", ".yml"):
+            if not hand_path.is_absolute():
+                settings.hand = str(base_dir / hand_path)
+            if not Path(settings.hand).is_file():
+                problems.append(f"{where}: field 'hand': file {settings.hand} does not exist")
+        elif settings.hand not in hands:
+            close = difflib.get_close_matches(settings.hand, hands, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            problems.append(f"{where}: field 'hand': unknown hand {settings.hand!r}{hint}; "
+                            f"valid hands: {', '.join(hands)} or a path to a hand YAML")
+    if problems or source is None or settings is None:
+        return InvalidEntry(index, entry_id, problems)
+    return Entry(index=index, id=entry_id, source=source, settings=settings)
+
+
+def load_manifest(path: str | Path, output: str | Path | None = None) -> Manifest:
+    """Parse and validate a manifest; see the module docstring for the format."""
+    path = Path(path)
+    if not path.is_file():
+        raise ManifestError(f"manifest {path} does not exist")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ManifestError(f"manifest {path}: not valid YAML: {exc}") from exc
+    if not isinstance(raw, dict):
+        raise ManifestError(f"manifest {path}: must be a mapping with 'entries' (and optional 'defaults', 'output')")
+    unknown = sorted(set(raw) - {"defaults", "entries", "output"})
+    if unknown:
+        raise ManifestError(f"manifest {path}: unknown top-level key(s) {unknown}; valid keys: defaults, entries, output")
+    defaults = raw.get("defaults") or {}
+    if not isinstance(defaults, dict):
+        raise ManifestError(f"manifest {path}: 'defaults' must be a mapping")
+    try:
+        EntrySettings.model_validate(defaults)
+    except ValidationError as exc:
+        raise ManifestError(f"manifest {path}: " + "; ".join(
+            f"defaults: {_describe(e, EntrySettings)}" for e in exc.errors())) from exc
+    entries_raw = raw.get("entries")
+    if not isinstance(entries_raw, list) or not entries_raw:
+        raise ManifestError(f"manifest {path}: 'entries' must be a non-empty list")
+    base_dir = path.resolve().parent
+    entries, invalid = [], []
+    for i, item in enumerate(entries_raw):
+        result = _validate_entry(i, item, defaults, base_dir)
+        (invalid if isinstance(result, InvalidEntry) else entries).append(result)
+    seen: dict[str, int] = {}
+    for e in entries:
+        if e.id in seen:
+            invalid.append(InvalidEntry(e.index, e.id, [f"{e.where}: field 'id': duplicate of entries[{seen[e.id]}]"]))
+        seen.setdefault(e.id, e.index)
+    dup = {x.index for x in invalid}
+    entries = [e for e in entries if e.index not in dup]
+    out = Path(output) if output else Path(raw.get("output") or f"pkda_out/{path.stem}")
+    if not out.is_absolute():
+        out = (base_dir / out).resolve() if output is None else out.resolve()
+    return Manifest(path=path, output=out, entries=entries, invalid=sorted(invalid, key=lambda x: x.index))

@@ -1,0 +1,120 @@
+"""One manifest entry through PKDA's stages, as pure steps the runner calls in order.
+
+    source -> propose -> rollout -> judge
+
+Each step takes the previous step's record and returns its own; nothing here
+writes files (the runner and ``export/`` do).  This slice transfers with the
+primary control alone: the paper's retarget-only baseline (AnyTeleop row of
+Table 1).  ContactAdapt and the Wrist Planner slot in between propose and judge.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from pkda_datagen.demo import Demonstration
+from pkda_datagen.hands import HandSpec, load_hand
+from pkda_datagen.manifest import Entry, EntrySettings
+from pkda_datagen.metrics import judge
+from pkda_datagen.objects import object_geometry
+from pkda_datagen.propose.control import control_times, fit_min_jerk, primary_control
+from pkda_datagen.propose.retarget import Retargeter
+from pkda_datagen.records import Episode, Proposal, Verdict
+from pkda_datagen.scene import Scene, build_scene
+from pkda_datagen.sources import load_demonstration
+
+
+@lru_cache(maxsize=8)
+def cached_hand(name_or_path: str) -> HandSpec:
+    return load_hand(name_or_path)
+
+
+_RETARGETERS: dict[tuple[str, str], Retargeter] = {}
+
+
+def retargeter_for(settings: EntrySettings) -> Retargeter:
+    key = (settings.hand, settings.retarget.model_dump_json())
+    if key not in _RETARGETERS:
+        _RETARGETERS[key] = Retargeter(cached_hand(settings.hand), settings.retarget)
+    return _RETARGETERS[key]
+
+
+def source_stage(entry: Entry) -> Demonstration:
+    demo = load_demonstration(entry.source, entry.id)
+    if entry.settings.max_seconds is not None:
+        demo = demo.cropped(int(round(entry.settings.max_seconds * demo.fps)) + 1)
+    return demo
+
+
+def propose_stage(entry: Entry, demo: Demonstration) -> Proposal:
+    """Retarget (paper eq. 1-4), then fit, inverse dynamics and sample A_primary (A.2)."""
+    settings = entry.settings
+    retargeter = retargeter_for(settings)
+    result = retargeter.retarget(demo)
+    ctl = settings.control
+    traj = fit_min_jerk(result.q, demo.fps, ctl.spline_degree, ctl.jerk_penalty)
+    times = control_times(demo.duration_s, ctl.control_rate_hz)
+    a_primary, q_control = primary_control(retargeter.model, traj, times, ctl.feedforward)
+    actuator_names = [retargeter.model.actuator(a).name for a in range(retargeter.model.nu)]
+    return Proposal(
+        joint_names=result.joint_names, q=result.q, demo_fps=demo.fps,
+        fingertip_error_m=result.fingertip_error_m, palm_error_rad=result.palm_error_rad,
+        actuator_names=actuator_names, a_primary=a_primary, q_control=q_control,
+        control_rate_hz=float(ctl.control_rate_hz), retarget_seconds=result.seconds,
+        frames_per_second=result.frames_per_second,
+    )
+
+
+def scene_for(entry: Entry, demo: Demonstration) -> Scene:
+    settings = entry.settings
+    geometry = object_geometry(demo.object_mesh, demo.object_collision_meshes, settings.object, entry.id)
+    return build_scene(cached_hand(settings.hand), geometry, settings.object, settings.sim,
+                       demo.object_pos_world[0], demo.object_quat_wxyz[0])
+
+
+def rollout_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene) -> Episode:
+    """Open-loop replay of A_primary with physics (the retarget-only transfer)."""
+    from pkda_datagen.rollout import run_episode
+
+    ctrl = _reorder_actuators(proposal, scene)
+    rate = proposal.control_rate_hz
+    q0 = proposal.q_control[0]
+    qd0 = (proposal.q_control[1] - proposal.q_control[0]) * rate if len(proposal.q_control) > 1 else 0 * q0
+    return run_episode(scene, demo, ctrl, q0, qd0, rate, entry.settings.sim,
+                       render=entry.settings.export.camera, hand_joint_names=proposal.joint_names)
+
+
+def _reorder_actuators(proposal: Proposal, scene: Scene) -> np.ndarray:
+    index = {n: i for i, n in enumerate(proposal.actuator_names)}
+    return proposal.a_primary[:, [index[n] for n in scene.actuator_names]]
+
+
+def judge_stage(entry: Entry, demo: Demonstration, episode: Episode) -> Verdict:
+    metrics = entry.settings.metrics
+    rate = metrics.tsr_rate_hz or demo.fps
+    return judge(episode, metrics.config(), tsr_rate_hz=rate)
+
+
+@dataclass
+class Timer:
+    seconds: dict
+
+    def __init__(self) -> None:
+        self.seconds = {}
+
+    def stage(self, name: str):
+        timer = self
+
+        class _Ctx:
+            def __enter__(self_inner):
+                self_inner.start = time.perf_counter()
+
+            def __exit__(self_inner, *exc):
+                timer.seconds[name] = timer.seconds.get(name, 0.0) + time.perf_counter() - self_inner.start
+                return False
+
+        return _Ctx()

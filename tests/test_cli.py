@@ -1,0 +1,85 @@
+"""End to end on real GRAB data with short horizons: good entries finish beside bad ones."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pkda_datagen.cli import main
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cli")
+    corrupt = tmp / "corrupt.npz"
+    corrupt.write_bytes(b"PK\x03\x04 not really a zip")
+    manifest = tmp / "m.yaml"
+    manifest.write_text(f"""
+output: out
+defaults:
+  hand: adroit
+  max_seconds: 1.2
+  control: {{control_rate_hz: 25}}
+  sim: {{image_height: 48, image_width: 64}}
+  export: {{keep: all}}
+entries:
+  - id: mug
+    source: {{kind: grab-myodm, task: mug_drink3}}
+  - id: corrupt
+    source: {{kind: demo, path: {corrupt}}}
+  - id: badhand
+    hand: shadow
+    source: {{kind: grab-myodm, task: mug_drink3}}
+  - id: typo
+    source: {{kind: grab-myodm, task: mug_drink3}}
+    contrl: {{control_rate_hz: 25}}
+  - id: unknown_task
+    source: {{kind: grab-myodm, task: mug_drink}}
+""")
+    code = main([str(manifest), "--no-progress"])
+    return tmp / "out", code
+
+
+def test_exit_code_and_summary(run, capsys):
+    out, code = run
+    assert code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    rows = {r["entry"]: r for r in summary["entries"]}
+    assert set(rows) == {"mug", "corrupt", "badhand", "typo", "unknown_task"}
+    assert rows["mug"]["status"] == "ok" and rows["mug"]["exported"]
+    assert rows["mug"]["retarget_tip_mm"] < 20
+    assert rows["corrupt"]["status"] == "failed" and "truncated or not an .npz" in rows["corrupt"]["reason"]
+    assert rows["badhand"]["status"] == "invalid" and "unknown hand 'shadow'" in rows["badhand"]["reason"]
+    assert rows["typo"]["status"] == "invalid" and "contrl" in rows["typo"]["reason"]
+    assert rows["unknown_task"]["status"] == "failed" and "mug_drink3" in rows["unknown_task"]["reason"]
+    assert summary["totals"]["failed"] == 4
+
+
+def test_dataset_loads_with_lerobot(run):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    out, _ = run
+    root = out / "datasets" / "adroit_25hz"
+    ds = LeRobotDataset("pkda/m_adroit_25hz", root=root)
+    assert ds.num_episodes == 1
+    frame = ds[0]
+    assert frame["observation.state"].shape == (30,)
+    assert frame["action"].shape == (30,)
+    assert frame["observation.environment_state"].shape == (7,)
+    assert frame["observation.images.front"].shape == (3, 48, 64)
+    assert "tsr_success" in frame and "dtw_distance" in frame
+    assert "non-commercial" in ds.meta.info["license"]
+    assert ds.meta.features["observation.state"]["names"][0] == "ARTx"
+
+
+def test_artifacts_and_recording(run):
+    out, _ = run
+    work = out / "work" / "mug"
+    for name in ("demo.npz", "proposal.npz", "verdict.json"):
+        assert (work / name).is_file()
+    assert (out / "rerun" / "mug.rrd").stat().st_size > 10_000
+    verdict = json.loads((work / "verdict.json").read_text())
+    assert set(verdict["seconds"]) >= {"source", "propose", "rollout", "judge", "export"}
+    proposal = np.load(work / "proposal.npz")
+    assert proposal["a_primary"].shape[1] == 30
+    assert (out / "work" / "corrupt" / "error.log").is_file()

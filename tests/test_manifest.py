@@ -1,0 +1,104 @@
+from pathlib import Path
+
+import pytest
+
+from pkda_datagen.errors import ManifestError
+from pkda_datagen.manifest import load_manifest
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "m.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_defaults_merge_and_overrides(tmp_path):
+    m = load_manifest(write(tmp_path, """
+defaults:
+  hand: adroit
+  control: {control_rate_hz: 40}
+  retarget: {w_palm: 0.01}
+entries:
+  - id: a
+    source: {kind: grab-myodm, task: mug_drink3}
+  - source: {kind: grab-myodm, task: cup_pour1}
+    retarget: {w_smooth: 0.5}
+    seed: 3
+"""))
+    assert [e.id for e in m.entries] == ["a", "cup_pour1"]
+    a, b = m.entries
+    assert a.settings.control.control_rate_hz == 40 and b.settings.control.control_rate_hz == 40
+    assert b.settings.retarget.w_palm == 0.01 and b.settings.retarget.w_smooth == 0.5
+    assert a.settings.retarget.w_smooth != 0.5 and b.settings.seed == 3
+    assert m.output == (tmp_path / "pkda_out" / "m").resolve()
+
+
+def test_typo_in_entry_names_entry_field_and_valid_choices(tmp_path):
+    m = load_manifest(write(tmp_path, """
+entries:
+  - id: good
+    source: {kind: grab-myodm, task: mug_drink3}
+  - id: typo
+    source: {kind: grab-myodm, task: mug_drink3}
+    retarget: {w_plam: 0.1}
+"""))
+    assert [e.id for e in m.entries] == ["good"]
+    (bad,) = m.invalid
+    text = " ".join(bad.problems)
+    assert "entries[1] (id 'typo')" in text and "retarget.w_plam" in text
+    assert "did you mean w_palm" in text and "valid fields" in text
+
+
+def test_unknown_hand_and_kind(tmp_path):
+    m = load_manifest(write(tmp_path, """
+entries:
+  - id: h
+    hand: adroid
+    source: {kind: grab-myodm, task: mug_drink3}
+  - id: k
+    source: {kind: grab_myodm, task: mug_drink3}
+"""))
+    problems = {b.id: " ".join(b.problems) for b in m.invalid}
+    assert "unknown hand 'adroid'" in problems["h"] and "adroit, allegro, leap" in problems["h"]
+    assert "did you mean 'grab-myodm'" in problems["k"] and "valid kinds" in problems["k"]
+    assert m.entries == []
+
+
+def test_bad_value_type(tmp_path):
+    m = load_manifest(write(tmp_path, """
+entries:
+  - id: v
+    source: {kind: grab-myodm, task: mug_drink3}
+    control: {control_rate_hz: fast}
+"""))
+    assert "control.control_rate_hz" in m.invalid[0].problems[0]
+
+
+def test_whole_file_errors(tmp_path):
+    with pytest.raises(ManifestError, match="not valid YAML"):
+        load_manifest(write(tmp_path, "entries: [unclosed"))
+    with pytest.raises(ManifestError, match="unknown top-level key"):
+        load_manifest(write(tmp_path, "entries: []\nentires: []"))
+    with pytest.raises(ManifestError, match="non-empty list"):
+        load_manifest(write(tmp_path, "entries: []"))
+    with pytest.raises(ManifestError, match="defaults.*retarget.w_plam"):
+        load_manifest(write(tmp_path, "defaults: {retarget: {w_plam: 1}}\nentries: [{source: {kind: demo, path: x.npz}}]"))
+    with pytest.raises(ManifestError, match="does not exist"):
+        load_manifest(tmp_path / "nope.yaml")
+
+
+def test_duplicate_ids_and_relative_demo_path(tmp_path):
+    m = load_manifest(write(tmp_path, """
+entries:
+  - {id: same, source: {kind: demo, path: a.npz}}
+  - {id: same, source: {kind: demo, path: b.npz}}
+"""))
+    assert [e.id for e in m.entries] == ["same"]
+    assert "duplicate" in m.invalid[0].problems[0]
+    assert m.entries[0].source.path == tmp_path / "a.npz"
+
+
+def test_quickstart_manifest_is_valid():
+    m = load_manifest(Path(__file__).resolve().parents[1] / "manifests" / "quickstart.yaml")
+    assert len(m.entries) == 2 and not m.invalid
+    assert all(e.settings.hand == "adroit" for e in m.entries)
