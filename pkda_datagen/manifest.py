@@ -48,25 +48,6 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class MetricsSettings(_Strict):
-    """The paper's metric constants (Experiments A, appendix B.1); see :class:`MetricsConfig`."""
-
-    tsr_window: int = 10
-    tsr_step: int = 5
-    translation_threshold_m: float = 0.03
-    tilt_threshold_deg: float = 15.0
-    rotation_threshold_deg: float = 5.0
-    dtw_threshold: float = 0.3
-    grasp_target_tolerance_m: float = 0.05
-    target_deviation_m: float = 0.1
-    lifted_height_m: float = 0.02
-    follow_tolerance_m: float = 0.10
-    tsr_rate_hz: float | None = None  # None: the demonstration's own fps
-
-    def config(self) -> MetricsConfig:
-        return MetricsConfig(**self.model_dump(exclude={"tsr_rate_hz"}))
-
-
 class ExportSettings(_Strict):
     """What is written (manifest ``export:``)."""
 
@@ -89,7 +70,7 @@ class EntrySettings(_Strict):
     control: ControlSettings = Field(default_factory=ControlSettings)
     sim: SimSettings = Field(default_factory=SimSettings)
     object: ObjectSettings = Field(default_factory=ObjectSettings)
-    metrics: MetricsSettings = Field(default_factory=MetricsSettings)
+    metrics: MetricsConfig = Field(default_factory=MetricsConfig)
     export: ExportSettings = Field(default_factory=ExportSettings)
 
 

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from pydantic import BaseModel, ConfigDict, model_validator
 from enum import IntEnum
 from typing import NamedTuple, Sequence
 
@@ -29,8 +31,7 @@ from pkda_datagen.records import Episode, Verdict
 # --------------------------------------------------------------------------- config
 
 
-@dataclass(frozen=True)
-class MetricsConfig:
+class MetricsConfig(BaseModel):
     """All thresholds of the metrics; defaults are the paper's where it gives one.
 
     Paper values: ``tsr_window`` 10 and ``tsr_step`` 5 (frames at the TSR rate),
@@ -44,8 +45,16 @@ class MetricsConfig:
     the paper's lift reward switches at), ``follow_tolerance_m`` 0.10 (how far the
     held object may lag the reference while following), ``noise_amplitude_factor``
     1.5 (a single-window intention segment whose governing feature is below this
-    multiple of its threshold is low-amplitude noise).
+    multiple of its threshold is low-amplitude noise), ``grasp_hold_s`` 0.2 (SR
+    Grasp needs the object held without interruption for this long, so an object
+    flung through the target does not count), ``tsr_rate_hz`` (the rate both
+    trajectories are resampled to before intention coding; None: the
+    demonstration's own fps, which the caller passes to :func:`judge`).
+
+    A frozen pydantic model: it is also the manifest's ``metrics:`` section.
     """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
     tsr_window: int = 10
     tsr_step: int = 5
@@ -58,8 +67,11 @@ class MetricsConfig:
     lifted_height_m: float = 0.02
     follow_tolerance_m: float = 0.10
     noise_amplitude_factor: float = 1.5
+    grasp_hold_s: float = 0.2
+    tsr_rate_hz: float | None = None
 
-    def __post_init__(self) -> None:
+    @model_validator(mode="after")
+    def _check(self) -> "MetricsConfig":
         if self.tsr_window < 2:
             raise ValueError(f"MetricsConfig.tsr_window must be >= 2, got {self.tsr_window}")
         if self.tsr_step < 1:
@@ -82,6 +94,9 @@ class MetricsConfig:
             raise ValueError(
                 f"MetricsConfig.lifted_height_m must be >= 0, got {self.lifted_height_m}"
             )
+        if not (self.grasp_hold_s >= 0 and math.isfinite(self.grasp_hold_s)):
+            raise ValueError(f"MetricsConfig.grasp_hold_s must be >= 0, got {self.grasp_hold_s}")
+        return self
 
 
 class Intention(IntEnum):
@@ -161,7 +176,7 @@ def tilt_rotation_rad(q_first_wxyz: np.ndarray, q_last_wxyz: np.ndarray) -> tupl
 
 
 def target_frame(
-    ref_pos_world: np.ndarray, deviation_m: float = MetricsConfig.target_deviation_m
+    ref_pos_world: np.ndarray, deviation_m: float = MetricsConfig.model_fields["target_deviation_m"].default
 ) -> int:
     """Index of the paper's o_target in a reference object trajectory ``(T, 3)``.
 
@@ -473,6 +488,24 @@ def _intentions_at_rate(
     return code_intentions(resampled.pos_world, resampled.quat_wxyz, cfg)
 
 
+def _sustained(mask: np.ndarray, time_s: np.ndarray, min_duration_s: float) -> np.ndarray:
+    """Steps of ``mask`` that belong to an uninterrupted run lasting at least ``min_duration_s``."""
+    out = np.zeros_like(mask, dtype=bool)
+    n = len(mask)
+    i = 0
+    while i < n:
+        if not mask[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and mask[j + 1]:
+            j += 1
+        if time_s[j] - time_s[i] >= min_duration_s - 1e-9:
+            out[i:j + 1] = True
+        i = j + 1
+    return out
+
+
 def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
     """The paper's metrics for one simulated rollout.
 
@@ -483,7 +516,8 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
       a finite simulated pose).
     - **SR Grasp**: at some step the object is held and within
       ``cfg.grasp_target_tolerance_m`` of the target position, the reference
-      position at :func:`target_frame`.
+      position at :func:`target_frame`, and that step belongs to an uninterrupted
+      hold of at least ``cfg.grasp_hold_s``.
     - **SR Follow** ("held stably without dropping it throughout"; our reading):
       SR Grasp, the simulation did not diverge, and at every step after the first
       successful grasp step at which the reference object is lifted (its z above
@@ -539,7 +573,7 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
     # SR Grasp
     target_pos = ref_pos[target_frame(ref_pos, cfg.target_deviation_m)]
     dist_target = np.where(finite, np.linalg.norm(pos_or_zero - target_pos, axis=1), np.inf)
-    grasped = held & (dist_target <= cfg.grasp_target_tolerance_m)
+    grasped = _sustained(held, t, cfg.grasp_hold_s) & (dist_target <= cfg.grasp_target_tolerance_m)
     sr_grasp = bool(grasped.any())
     tol = cfg.grasp_target_tolerance_m
     if not sr_grasp:

@@ -7,11 +7,13 @@ columns are [radial, distal, palmar normal]:
 - radial: from the ring MCP toward the index MCP, made orthogonal to distal;
 - normal: radial x distal, which for a right hand points out of the palm.
 
-The functions are called inside the retargeting loop, so cross products are
-written out (``np.cross`` costs several microseconds of argument handling).
+The functions are called inside the retargeting loop, so single frames are
+computed in plain floats (numpy's per-call overhead would dominate).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -23,15 +25,59 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
+def _unit(v: list[float]) -> tuple[list[float], float]:
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return [v[0] / n, v[1] / n, v[2] / n], n
+
+
+def _palm_axes(wrist: np.ndarray, index_mcp: np.ndarray, ring_mcp: np.ndarray
+               ) -> tuple[list[float], list[float], list[float], float, float, float]:
+    """One frame in plain floats: e1, e2, e3, |d|, r.e2, |u| (notation of the Jacobian)."""
+    w, i, r = wrist.tolist(), index_mcp.tolist(), ring_mcp.tolist()
+    e2, d_norm = _unit([0.5 * (i[k] + r[k]) - w[k] for k in range(3)])
+    rad = [i[k] - r[k] for k in range(3)]
+    r_e2 = rad[0] * e2[0] + rad[1] * e2[1] + rad[2] * e2[2]
+    e1, u_norm = _unit([rad[k] - r_e2 * e2[k] for k in range(3)])
+    e3 = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]]
+    return e1, e2, e3, d_norm, r_e2, u_norm
+
+
 def palm_frame(wrist: np.ndarray, index_mcp: np.ndarray, ring_mcp: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) from points (..., 3); columns radial, distal, normal."""
+    """Rotation matrices (..., 3, 3) from points (..., 3); columns radial, distal, normal.
+
+    A single frame (points of shape (3,)) is computed in plain floats: it runs
+    inside the retargeting loop, where numpy's per-call overhead dominates.
+    """
+    if np.ndim(wrist) == 1:
+        e1, e2, e3, *_ = _palm_axes(np.asarray(wrist), np.asarray(index_mcp), np.asarray(ring_mcp))
+        return np.array([e1, e2, e3]).T
     distal = 0.5 * (index_mcp + ring_mcp) - wrist
-    distal = distal / np.sqrt(np.sum(distal * distal, axis=-1, keepdims=True))
+    distal = distal / np.linalg.norm(distal, axis=-1, keepdims=True)
     radial = index_mcp - ring_mcp
     radial = radial - np.sum(radial * distal, axis=-1, keepdims=True) * distal
-    radial = radial / np.sqrt(np.sum(radial * radial, axis=-1, keepdims=True))
+    radial = radial / np.linalg.norm(radial, axis=-1, keepdims=True)
     normal = _cross(radial, distal)
     return np.stack([radial, distal, normal], axis=-1)
+
+
+def palm_angular_map(wrist: np.ndarray, index_mcp: np.ndarray, ring_mcp: np.ndarray) -> np.ndarray:
+    """(3, 9) matrix A with omega = A @ [dwrist; dindex; dring] for the frame of :func:`palm_frame`.
+
+    omega is the world-frame angular velocity (dR = [omega]x R dt).  With
+    d = distal vector, r = radial vector, u = r made orthogonal to d and the frame
+    columns e1 (radial), e2 (distal), e3 (normal), differentiating the Gram-Schmidt
+    construction gives
+    w.e1 = e3.d'/|d|,  w.e3 = -e1.d'/|d|,  w.e2 = -(e3.r' - (r.e2)(e3.d')/|d|)/|u|,
+    with d' = (index' + ring')/2 - wrist' and r' = index' - ring'.
+    """
+    e1, e2, e3, d_norm, r_e2, u_norm = _palm_axes(np.asarray(wrist), np.asarray(index_mcp),
+                                                  np.asarray(ring_mcp))
+    # Rows: the components w.e1, w.e2, w.e3 as coefficients of (wrist', index', ring').
+    w1 = [c * x / d_norm for c in (-1.0, 0.5, 0.5) for x in e3]       # e3.d'/|d|
+    w3 = [-c * x / d_norm for c in (-1.0, 0.5, 0.5) for x in e1]      # -e1.d'/|d|
+    w2 = [(-c * x + r_e2 * y) / u_norm                                # -(e3.r' - (r.e2) w1)/|u|
+          for c, x, y in zip([0.0] * 3 + [1.0] * 3 + [-1.0] * 3, e3 * 3, w1)]
+    return np.array([e1, e2, e3]).T @ np.array([w1, w2, w3])
 
 
 def palm_frame_angular_jacobian(wrist: np.ndarray, index_mcp: np.ndarray, ring_mcp: np.ndarray,
@@ -39,27 +85,9 @@ def palm_frame_angular_jacobian(wrist: np.ndarray, index_mcp: np.ndarray, ring_m
                                 jac_ring: np.ndarray) -> np.ndarray:
     """(3, nv) angular-velocity Jacobian of :func:`palm_frame` given the points' (3, nv) Jacobians.
 
-    The result W satisfies dR/dq_j = [W[:, j]]x R (world-frame angular velocity).
-    With d = distal vector, r = radial vector, u = r made orthogonal to d and the
-    frame columns e1 (radial), e2 (distal), e3 (normal), differentiating the
-    Gram-Schmidt construction gives
-    w.e1 = e3.d'/|d|,  w.e3 = -e1.d'/|d|,  w.e2 = -(e3.r' - (r.e2)(e3.d')/|d|)/|u|.
+    The result W satisfies dR/dq_j = [W[:, j]]x R; see :func:`palm_angular_map`.
     """
-    frame = palm_frame(wrist, index_mcp, ring_mcp)
-    e1, e2, e3 = frame[:, 0], frame[:, 1], frame[:, 2]
-    d = 0.5 * (index_mcp + ring_mcp) - wrist
-    r = index_mcp - ring_mcp
-    d_norm = float(np.sqrt(d @ d))
-    r_e2 = float(r @ e2)
-    u = r - r_e2 * e2
-    u_norm = float(np.sqrt(u @ u))
-    jac_d = 0.5 * (jac_index + jac_ring) - jac_wrist
-    jac_r = jac_index - jac_ring
-    w1 = (e3 @ jac_d) / d_norm
-    w3 = -(e1 @ jac_d) / d_norm
-    w2 = -((e3 @ jac_r) - r_e2 * w1) / u_norm
-    # sum_i e_i w_i^T as one matrix product: frame @ [w1; w2; w3].
-    return frame @ np.stack([w1, w2, w3])
+    return palm_angular_map(wrist, index_mcp, ring_mcp) @ np.concatenate([jac_wrist, jac_index, jac_ring])
 
 
 def so3_log(rot: np.ndarray) -> np.ndarray:
@@ -68,22 +96,24 @@ def so3_log(rot: np.ndarray) -> np.ndarray:
     The angle is atan2(|skew| / 2, (tr R - 1) / 2), accurate over the whole range.
     Away from pi the vector is angle / (2 sin angle) times the skew part (with the
     first-order form near 0); within 1e-5 of pi, where the skew part vanishes, the
-    axis comes from the symmetric part (R + I) / 2 ~ a a^T and its sign from the
-    skew part.
+    axis comes from the symmetric part, (sym(R) - cos I) / (1 - cos) = a a^T, and its
+    sign from the skew part.  Plain floats, as for :func:`palm_frame`.
     """
-    skew = np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
-    sin2 = float(np.sqrt(skew @ skew))  # 2 sin(angle)
-    cos = (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0) * 0.5
-    angle = float(np.arctan2(0.5 * sin2, cos))
+    m = np.asarray(rot).tolist()
+    skew = [m[2][1] - m[1][2], m[0][2] - m[2][0], m[1][0] - m[0][1]]
+    sin2 = math.sqrt(skew[0] ** 2 + skew[1] ** 2 + skew[2] ** 2)  # 2 sin(angle)
+    angle = math.atan2(0.5 * sin2, 0.5 * (m[0][0] + m[1][1] + m[2][2] - 1.0))
     if angle < 1e-6:
-        return 0.5 * skew
-    if np.pi - angle < 1e-5:
-        sym = 0.5 * (rot + np.eye(3))
-        diag = np.clip(np.diag(sym), 0.0, None)
+        return 0.5 * np.array(skew)
+    if math.pi - angle < 1e-5:
+        rot = np.asarray(rot)
+        cos = math.cos(angle)
+        outer = (0.5 * (rot + rot.T) - cos * np.eye(3)) / (1.0 - cos)  # a a^T
+        diag = np.clip(np.diag(outer), 0.0, None)
         k = int(np.argmax(diag))
-        axis = sym[:, k] / np.sqrt(max(diag[k], 1e-12))
+        axis = outer[:, k] / math.sqrt(max(diag[k], 1e-12))
         axis /= np.linalg.norm(axis)
-        if axis @ skew < 0.0:
+        if axis @ np.array(skew) < 0.0:
             axis = -axis
         return angle * axis
-    return (angle / sin2) * skew
+    return (angle / sin2) * np.array(skew)

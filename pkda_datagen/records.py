@@ -111,5 +111,12 @@ class Verdict:
     stage_seconds: dict[str, float] = field(default_factory=dict)
     failure_reasons: list[str] = field(default_factory=list)
 
+    @property
+    def transfer_success(self) -> bool:
+        """What the exporter calls a success: the object was grasped (SR Grasp) and
+        the intention sequences match (TSR).  A pushed-along object can pass TSR
+        alone; it is not a transferred grasp."""
+        return bool(self.sr_grasp and self.tsr_success)
+
     def to_dict(self) -> dict:
         return asdict(self)

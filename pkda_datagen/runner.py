@@ -58,7 +58,8 @@ class EntryResult:
             "retarget_tip_mm": self.retarget_tip_error_mm, "sim_tip_mm": v.get("fingertip_error_mm", float("nan")),
             "sr_grasp": v.get("sr_grasp"), "sr_follow": v.get("sr_follow"), "ep_m": v.get("ep_m", float("nan")),
             "er_deg": v.get("er_deg", float("nan")), "tsr": v.get("tsr_success"),
-            "dtw": v.get("dtw_distance", float("nan")), "exported": self.exported,
+            "dtw": v.get("dtw_distance", float("nan")),
+            "success": bool(v.get("sr_grasp") and v.get("tsr_success")), "exported": self.exported,
             **{f"s_{k}": self.seconds.get(k, float("nan")) for k in STAGES},
             "reason": self.reason or "; ".join(v.get("failure_reasons", [])),
         }
@@ -177,7 +178,7 @@ def run_entry(entry: Entry, out: Path, sink: DatasetSink, bar: tqdm | None = Non
 
             if export.lerobot and should_export(verdict, export.keep):
                 sink.add(entry, scene, episode, verdict, _task_text(entry, demo), demo.licence,
-                         success=bool(verdict.tsr_success))
+                         success=verdict.transfer_success)
                 result.exported = True
             if export.rerun:
                 from pkda_datagen.export.rerun import write_recording

@@ -35,8 +35,8 @@ class SimSettings(BaseModel):
     noslip_iterations: int = 0
     table_half_size_m: tuple[float, float] = (0.8, 0.8)
     camera_name: str = "front"
-    camera_offset_m: tuple[float, float, float] = (0.55, -0.45, 0.45)
-    camera_fovy_deg: float = 45.0
+    camera_offset_m: tuple[float, float, float] = (0.4, -0.45, 0.12)
+    camera_fovy_deg: float = 50.0
     image_height: int = 240
     image_width: int = 320
     divergence_qvel: float = 1.0e3
@@ -100,7 +100,7 @@ def build_scene(hand: HandSpec, geometry: ObjectGeometry, object_settings: Objec
                    pos=[0, 0, -0.025], material="table_mat", friction=[1.0, 0.005, 0.0001], group=0)
     world.add_light(name="key", pos=[0.5, -0.5, 2.0], dir=[-0.2, 0.2, -1.0], diffuse=[0.8, 0.8, 0.8],
                     type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=False)
-    target = np.asarray(object_start_pos, float) + np.array([0.0, 0.0, 0.08])
+    target = np.asarray(object_start_pos, float) + np.array([0.0, 0.0, 0.18])
     eye = target + np.asarray(sim.camera_offset_m)
     world.add_camera(name=sim.camera_name, pos=eye.tolist(), quat=_look_at_quat(eye, target).tolist(),
                      fovy=sim.camera_fovy_deg)

@@ -486,3 +486,19 @@ def test_config_is_frozen_with_paper_defaults():
         cfg.dtw_threshold = 0.5  # type: ignore[misc]
     with pytest.raises(ValueError):
         MetricsConfig(tsr_step=0)
+
+
+def test_judge_object_flung_through_target_is_no_grasp():
+    """A brief touch while the object flies past the target is not a grasp (grasp_hold_s)."""
+    t, ref_pos, ref_quat = reference_episode_motion()
+    target = ref_pos[target_frame(ref_pos, CFG.target_deviation_m)]
+    obj_pos = np.tile(target, (t.shape[0], 1))
+    obj_pos[:, 0] += np.linspace(-1.0, 1.0, t.shape[0])  # sweeps through the target
+    passing = np.abs(obj_pos[:, 0] - target[0]) < 0.02
+    table = np.zeros(t.shape[0], dtype=bool)
+    flung = judge(make_episode(obj_pos, ref_quat.copy(), ref_pos, ref_quat, passing, table), CFG, 30.0)
+    assert passing.sum() * (1 / RATE) < CFG.grasp_hold_s
+    assert not flung.sr_grasp
+    held_long = judge(make_episode(obj_pos, ref_quat.copy(), ref_pos, ref_quat, np.ones_like(passing), table),
+                      CFG, 30.0)
+    assert held_long.sr_grasp

@@ -75,12 +75,13 @@ FLAG_KEYS: tuple[str, ...] = ("tsr_success", "dtw_distance", "pkda_success")
 def should_export(verdict: Verdict, keep: str) -> bool:
     """Whether an episode with this verdict goes into the dataset.
 
-    ``keep="successes"`` exports only episodes with ``verdict.tsr_success``;
-    ``keep="all"`` exports every episode (the ``tsr_success`` / ``pkda_success``
-    columns then tell them apart).
+    ``keep="successes"`` exports only transferred episodes
+    (``verdict.transfer_success``: SR Grasp and TSR); ``keep="all"`` exports
+    every episode (the ``tsr_success`` / ``pkda_success`` columns then tell them
+    apart).
     """
     if keep == "successes":
-        return bool(verdict.tsr_success)
+        return verdict.transfer_success
     if keep == "all":
         return True
     raise ExportError(f"export 'keep' must be one of {list(KEEP_CHOICES)}, got {keep!r}")

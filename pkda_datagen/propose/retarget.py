@@ -45,7 +45,7 @@ from scipy.spatial.transform import Rotation
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
 from pkda_datagen.errors import HandError
 from pkda_datagen.hands import HandSpec
-from pkda_datagen.palm import palm_frame, palm_frame_angular_jacobian, so3_log
+from pkda_datagen.palm import palm_angular_map, palm_frame, so3_log
 
 
 class RetargetSettings(BaseModel):
@@ -73,7 +73,7 @@ class RetargetSettings(BaseModel):
     first_frame_refine: int = 2
     seed: int = 0
     tolerance: float = 1.0e-6
-    cost_tolerance: float = 1.0e-4
+    cost_tolerance: float = 1.0e-3
 
 
 @dataclass
@@ -227,11 +227,24 @@ class Retargeter:
         if vectors:
             J[self._wrist_rows] = sf * jac_w
         p = d.site_xpos[self.palm_sites]
-        # d log(R_r R_h^T) ~ omega for small errors: the palm residual's Jacobian is W.
-        J[self._palm_rows] = np.sqrt(s.w_palm) * palm_frame_angular_jacobian(
-            p[0], p[1], p[2], self._jac_palm[0], self._jac_palm[1], self._jac_palm[2])
+        # d log(R_r R_h^T) ~ omega for small errors: the palm residual's Jacobian is
+        # the palm frame's angular Jacobian, a (3, 9) map of the palm points' Jacobians.
+        angular = palm_angular_map(p[0], p[1], p[2])
+        J[self._palm_rows] = np.sqrt(s.w_palm) * (angular @ self._jac_palm.reshape(9, -1))
         if self.tendon_lower.size:
             J[self._tendon_rows] = np.sqrt(s.w_tendon) * self.tendon_coef * self._tendon_active[:, None]
+
+    def _step(self, q: np.ndarray, H: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Damped Gauss-Newton step -H^-1 g with the joints held that sit on a limit and
+        whose descent direction points out of it (an active set): clipping a full step
+        instead distorts it, and the solver then crawls along the limits."""
+        held = ((q <= self.lower) & (g > 0.0)) | ((q >= self.upper) & (g < 0.0))
+        if not held.any():
+            return -np.linalg.solve(H, g)
+        free = ~held
+        step = np.zeros_like(q)
+        step[free] = -np.linalg.solve(H[np.ix_(free, free)], g[free])
+        return step
 
     def _solve(self, q: np.ndarray, target: _Target, iterations: int) -> tuple[np.ndarray, float]:
         """Levenberg-Marquardt from q; returns (solution, its cost)."""
@@ -248,7 +261,7 @@ class Retargeter:
                 H[self._diag] += s.w_smooth
                 g += s.w_smooth * (q - target.q_prev)
             H[self._diag] += lam + 1e-9 * H[self._diag]
-            q_new = np.clip(q - np.linalg.solve(H, g), self.lower, self.upper)
+            q_new = np.clip(q + self._step(q, H, g), self.lower, self.upper)
             cost_new = self._evaluate(q_new, target, self._r_trial)
             if cost_new > cost:
                 lam *= 10.0

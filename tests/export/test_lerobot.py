@@ -213,6 +213,9 @@ def test_should_export():
     ok, bad = make_verdict(tsr_success=True), make_verdict(tsr_success=False)
     assert should_export(ok, "successes") and not should_export(bad, "successes")
     assert should_export(ok, "all") and should_export(bad, "all")
+    pushed = make_verdict(tsr_success=True)
+    pushed.sr_grasp = False  # intentions match but the object was only pushed along
+    assert not should_export(pushed, "successes") and should_export(pushed, "all")
     with pytest.raises(ExportError, match="keep"):
         should_export(ok, "some")
 

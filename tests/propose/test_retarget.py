@@ -1,0 +1,135 @@
+"""Round-trip retargeting: robot motion -> its own fingertips and palm -> retarget -> same points.
+
+A trajectory is built from random configurations of the hand itself (mount
+translations within +-0.3 m, rotations within +-1 rad, finger joints anywhere in
+their ranges, Adroit's limited tendons satisfied), linearly interpolated at a
+human-like pace.  Its fingertip points, wrist point and palm frame form a
+Demonstration whose every target is exactly reachable, so the retargeting must
+recover it: fingertips within 2 mm on every frame, palm frame within 1 degree.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[3] / "shared" / "menagerie"))
+
+import functools
+
+import numpy as np
+import pytest
+
+from pkda_datagen.demo import FINGER_NAMES, Demonstration
+from pkda_datagen.hands import load_hand
+from pkda_datagen.palm import palm_frame
+from pkda_datagen.propose.retarget import Retargeter, RetargetSettings, fixed_tendon_matrix
+from tests.test_hands import adroit_four_finger_yaml
+
+HANDS = ("adroit", "allegro", "leap")
+TIP_TOLERANCE_M = 2e-3
+PALM_TOLERANCE_RAD = np.radians(1.0)
+FRAMES_PER_SEGMENT = 25  # 1 s per random keyframe at 25 fps
+
+
+@functools.lru_cache(maxsize=None)
+def retargeter(name: str, variant: str = "world_fingertips") -> Retargeter:
+    return Retargeter(load_hand(name), RetargetSettings(variant=variant))
+
+
+def random_configuration(r: Retargeter, rng: np.random.Generator) -> np.ndarray:
+    """A feasible configuration: joint ranges and limited fixed tendons respected.
+
+    Finger joints are sampled uniformly, then projected onto the tendon slabs and
+    the joint box by alternating projections (the feasible set is convex).
+    """
+    q = rng.uniform(r.lower.clip(-10, 10), r.upper.clip(-10, 10))
+    q[r.mount_dofs[:3]] = rng.uniform(-0.3, 0.3, size=3)
+    q[r.mount_dofs[3:]] = rng.uniform(-1.0, 1.0, size=3)
+    coef, lower, upper = fixed_tendon_matrix(r.model)
+    for _ in range(500):
+        length = coef @ q
+        viol = length - np.clip(length, lower, upper)
+        if np.all(np.abs(viol) < 1e-12):
+            break
+        for k in np.flatnonzero(viol):
+            c = coef[k]
+            q -= (c @ q - np.clip(c @ q, lower[k], upper[k])) * c / (c @ c)
+        q = np.clip(q, r.lower, r.upper)
+    length = coef @ q
+    assert np.all(length >= lower - 1e-9) and np.all(length <= upper + 1e-9)
+    return q
+
+
+def robot_demonstration(r: Retargeter, Q: np.ndarray) -> Demonstration:
+    """A Demonstration made of the robot's own points along Q (T, nq)."""
+    T = Q.shape[0]
+    tips = np.zeros((T, 5, 3))
+    wrist = np.zeros((T, 3))
+    palm = np.zeros((T, 3, 3))
+    for t, q in enumerate(Q):
+        wrist[t], palm[t] = r.palm_at(q)
+        tips[t] = wrist[t]  # filler for the fingers the hand leaves out
+        tips[t, r.finger_index] = r.fingertips_at(q)
+    return Demonstration(
+        fps=25.0, fingertips_world=tips, wrist_pos_world=wrist, palm_rot_world=palm,
+        object_pos_world=np.zeros((T, 3)), object_quat_wxyz=np.tile([1.0, 0, 0, 0], (T, 1)),
+        object_mesh="", contacts_obj=np.zeros((0, 3)), contact_fingers=np.zeros(0, dtype=int),
+        source_kind="test", source_id="round-trip", licence="none",
+    )
+
+
+def random_trajectory(r: Retargeter, seed: int, keyframes: int = 3) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    keys = [random_configuration(r, rng) for _ in range(keyframes)]
+    segments = [np.linspace(a, b, FRAMES_PER_SEGMENT, endpoint=False) for a, b in zip(keys, keys[1:])]
+    return np.concatenate(segments + [keys[-1][None]])
+
+
+def assert_round_trip(r: Retargeter, seed: int) -> tuple[float, float]:
+    demo = robot_demonstration(r, random_trajectory(r, seed))
+    result = r.retarget(demo)
+    worst_tip = float(result.fingertip_error_m.max())
+    worst_palm = float(result.palm_error_rad.max())
+    assert worst_tip < TIP_TOLERANCE_M, f"worst fingertip error {1000 * worst_tip:.2f} mm (seed {seed})"
+    assert worst_palm < PALM_TOLERANCE_RAD, f"worst palm error {np.degrees(worst_palm):.2f} deg (seed {seed})"
+    assert np.all(result.q >= r.lower - 1e-9) and np.all(result.q <= r.upper + 1e-9)
+    return worst_tip, worst_palm
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("hand", HANDS)
+def test_round_trip_world_fingertips(hand: str, seed: int) -> None:
+    assert_round_trip(retargeter(hand), seed)
+
+
+@pytest.mark.parametrize("hand", HANDS)
+def test_round_trip_finger_wrist_vectors(hand: str) -> None:
+    r = retargeter(hand, "finger_wrist_vectors")
+    assert_round_trip(r, 10)
+    demo = robot_demonstration(r, random_trajectory(r, 11))
+    result = r.retarget(demo)
+    wrist = np.array([r.palm_at(q)[0] for q in result.q])
+    assert np.max(np.linalg.norm(wrist - demo.wrist_pos_world, axis=1)) < TIP_TOLERANCE_M
+
+
+def test_round_trip_yaml_only_four_finger_adroit(tmp_path: Path) -> None:
+    hand = load_hand(str(adroit_four_finger_yaml(tmp_path)))
+    r = Retargeter(hand)
+    assert r.fingers == ["thumb", "index", "middle", "ring"]
+    assert r.finger_index == [FINGER_NAMES.index(f) for f in r.fingers]
+    assert_round_trip(r, 5)
+
+
+def test_palm_frame_of_the_robot_is_a_rotation() -> None:
+    r = retargeter("adroit")
+    _, frame = r.palm_at(random_configuration(r, np.random.default_rng(0)))
+    np.testing.assert_allclose(frame @ frame.T, np.eye(3), atol=1e-12)
+    p = r.data.site_xpos[r.palm_sites]
+    np.testing.assert_allclose(frame, palm_frame(p[0], p[1], p[2]))
+
+
+def test_retarget_is_deterministic() -> None:
+    r = retargeter("allegro")
+    demo = robot_demonstration(r, random_trajectory(r, 3, keyframes=2))
+    np.testing.assert_array_equal(r.retarget(demo).q, r.retarget(demo).q)

@@ -1,0 +1,79 @@
+"""Hands described by hands/<name>.yaml: loading, error messages, YAML-only hands."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
+
+import pytest
+import yaml
+
+from pkda_datagen.errors import HandError
+from pkda_datagen.hands import HANDS_DIR, available_hands, load_hand
+
+HANDS = ("adroit", "allegro", "leap")
+
+
+@pytest.mark.parametrize("name", HANDS)
+def test_every_shipped_hand_loads(name: str) -> None:
+    hand = load_hand(name)
+    model = hand.compile()
+    assert hand.name == name
+    assert hand.hand_joint_names[:6] == hand.mount_joints
+    assert "thumb" in hand.mapped_fingers
+    for finger in hand.mapped_fingers:
+        model.site(hand.tip_site(finger))  # raises KeyError if missing
+    for which in ("wrist", "index_mcp", "ring_mcp"):
+        model.site(hand.palm_site(which))
+    assert set(HANDS) <= set(available_hands())
+
+
+def test_unknown_hand_lists_valid_names() -> None:
+    with pytest.raises(HandError) as err:
+        load_hand("alegro")
+    message = str(err.value)
+    assert "'alegro'" in message and "Did you mean allegro" in message
+    for name in HANDS:
+        assert name in message
+
+
+def test_wrong_fingertip_body_names_key_and_suggests(tmp_path: Path) -> None:
+    config = yaml.safe_load((HANDS_DIR / "allegro.yaml").read_text())
+    config["fingertips"]["index"]["body"] = "ff_tipp"
+    path = tmp_path / "allegro_typo.yaml"
+    # A menagerie model path is resolved from $MENAGERIE_ROOT, so the copy works anywhere.
+    path.write_text(yaml.safe_dump(config))
+    with pytest.raises(HandError) as err:
+        load_hand(str(path))
+    message = str(err.value)
+    assert "fingertips.index.body" in message
+    assert "'ff_tipp'" in message
+    assert "Did you mean ff_tip" in message
+
+
+def adroit_four_finger_yaml(tmp_path: Path) -> Path:
+    """Adroit with the little finger left out: a new hand made only of YAML."""
+    config = yaml.safe_load((HANDS_DIR / "adroit.yaml").read_text())
+    config["name"] = "adroit4"
+    del config["fingertips"]["little"]
+    config["fingers_left_out"] = ["little"]
+    path = tmp_path / "adroit4.yaml"
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+def test_yaml_only_hand_builds(tmp_path: Path) -> None:
+    hand = load_hand(str(adroit_four_finger_yaml(tmp_path)))
+    assert hand.name == "adroit4"
+    assert hand.mapped_fingers == ["thumb", "index", "middle", "ring"]
+
+
+def test_finger_both_mapped_and_left_out_is_rejected(tmp_path: Path) -> None:
+    config = yaml.safe_load((HANDS_DIR / "adroit.yaml").read_text())
+    config["fingers_left_out"] = ["little"]
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(config))
+    with pytest.raises(HandError, match="both mapped and left out"):
+        load_hand(str(path))
