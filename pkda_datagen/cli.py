@@ -38,7 +38,11 @@ def main(argv: list[str] | None = None) -> int:
     for bad in manifest.invalid:
         for problem in bad.problems:
             print(f"pkda-datagen: invalid entry: {problem}", file=sys.stderr)
-    report = run_manifest(manifest, progress=not args.no_progress)
+    try:
+        report = run_manifest(manifest, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print("pkda-datagen: interrupted; finished entries and their datasets are saved", file=sys.stderr)
+        return 130
     print(format_table(report.results))
     for path in report.datasets:
         print(f"dataset: {path}")

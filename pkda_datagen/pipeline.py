@@ -58,12 +58,13 @@ def propose_stage(entry: Entry, demo: Demonstration) -> Proposal:
     ctl = settings.control
     traj = fit_min_jerk(result.q, demo.fps, ctl.spline_degree, ctl.jerk_penalty)
     times = control_times(demo.duration_s, ctl.control_rate_hz)
-    a_primary, q_control = primary_control(retargeter.model, traj, times, ctl.feedforward)
+    a_primary, q_control = primary_control(retargeter.model, traj, times, ctl.feedforward,
+                                           lead_s=ctl.zoh_lead / ctl.control_rate_hz)
     actuator_names = [retargeter.model.actuator(a).name for a in range(retargeter.model.nu)]
     return Proposal(
         joint_names=result.joint_names, q=result.q, demo_fps=demo.fps,
         fingertip_error_m=result.fingertip_error_m, palm_error_rad=result.palm_error_rad,
-        actuator_names=actuator_names, a_primary=a_primary, q_control=q_control,
+        actuator_names=actuator_names, a_primary=a_primary, q_control=q_control, qd_control=traj.qd(times),
         control_rate_hz=float(ctl.control_rate_hz), retarget_seconds=result.seconds,
         frames_per_second=result.frames_per_second,
     )
@@ -82,8 +83,7 @@ def rollout_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: 
 
     ctrl = _reorder_actuators(proposal, scene)
     rate = proposal.control_rate_hz
-    q0 = proposal.q_control[0]
-    qd0 = (proposal.q_control[1] - proposal.q_control[0]) * rate if len(proposal.q_control) > 1 else 0 * q0
+    q0, qd0 = proposal.q_control[0], proposal.qd_control[0]
     return run_episode(scene, demo, ctrl, q0, qd0, rate, entry.settings.sim,
                        render=entry.settings.export.camera, hand_joint_names=proposal.joint_names)
 

@@ -23,8 +23,9 @@ class Proposal:
     ``q (T, D)`` at the demonstration rate with ``joint_names``; ``fingertip_error_m
     (T, K)`` distance between robot and human fingertip per mapped finger;
     ``palm_error_rad (T,)``; ``a_primary (S, U)`` absolute actuator targets at
-    ``control_rate_hz`` with ``actuator_names``; ``q_control (S, D)`` the fitted joint
-    trajectory sampled at the control rate (what ``a_primary`` aims at).
+    ``control_rate_hz`` with ``actuator_names``; ``q_control (S, D)`` and
+    ``qd_control (S, D)`` the fitted joint trajectory and its velocity sampled at
+    the control rate (what ``a_primary`` aims at).
     """
 
     joint_names: list[str]
@@ -35,6 +36,7 @@ class Proposal:
     actuator_names: list[str]
     a_primary: np.ndarray
     q_control: np.ndarray
+    qd_control: np.ndarray
     control_rate_hz: float
     retarget_seconds: float = 0.0
     frames_per_second: float = 0.0

@@ -33,6 +33,7 @@ from pkda_datagen import pipeline
 from pkda_datagen.errors import PkdaError
 from pkda_datagen.manifest import Entry, Manifest
 from pkda_datagen.records import Verdict
+from pkda_datagen.sources import demonstration_quality
 
 STAGES = ("source", "propose", "rollout", "judge", "export")
 
@@ -50,6 +51,8 @@ class EntryResult:
     seconds: dict = field(default_factory=dict)
     exported: bool = False
     licence: str = ""
+    demo_quality: str = ""
+    demo_ok: bool | None = None
 
     def row(self) -> dict:
         v = self.verdict or {}
@@ -61,7 +64,9 @@ class EntryResult:
             "dtw": v.get("dtw_distance", float("nan")),
             "success": bool(v.get("sr_grasp") and v.get("tsr_success")), "exported": self.exported,
             **{f"s_{k}": self.seconds.get(k, float("nan")) for k in STAGES},
-            "reason": self.reason or "; ".join(v.get("failure_reasons", [])),
+            "demo_ok": self.demo_ok, "demo_quality": self.demo_quality,
+            "reason": "; ".join(filter(None, [self.reason or "; ".join(v.get("failure_reasons", [])),
+                                              "demo flagged bad" if self.demo_ok is False else ""])),
         }
 
 
@@ -158,7 +163,12 @@ def run_entry(entry: Entry, out: Path, sink: DatasetSink, bar: tqdm | None = Non
         with enter("source"):
             demo = pipeline.source_stage(entry)
             _atomic_write_bytes(work / "demo.npz", lambda tmp: demo.save(tmp))
+            quality = demonstration_quality(entry.source, demo)
         result.licence = demo.licence
+        if quality is not None:
+            result.demo_ok, result.demo_quality = bool(quality.ok), quality.line()
+            if bar is not None:
+                bar.write(quality.line())
         with enter("propose"):
             proposal = pipeline.propose_stage(entry, demo)
             _atomic_write_bytes(work / "proposal.npz", lambda tmp: np.savez(
@@ -275,7 +285,7 @@ def format_table(results: list[EntryResult]) -> str:
     for r in results:
         row = r.row()
         secs = " ".join(f"{num(row[f's_{s}'], '7.1f'):>7}" for s in STAGES)
-        note = row["reason"] if r.status != "ok" or not row["tsr"] else ""
+        note = row["reason"]
         lines.append(
             f"{r.entry_id[:22]:<22} {r.hand[:8]:<8} {num(row['retarget_tip_mm'], '7.1f'):>7} "
             f"{num(row['sim_tip_mm'], '7.1f'):>7} {yn(row['sr_grasp']):>5} {yn(row['sr_follow']):>6} "

@@ -72,6 +72,22 @@ IMAGE_PREFIX = "observation.images."
 FLAG_KEYS: tuple[str, ...] = ("tsr_success", "dtw_distance", "pkda_success")
 
 
+def _quiet_libraries() -> None:
+    """Silence per-episode chatter of the libraries LeRobot drives (our own progress bar is enough)."""
+    import warnings
+
+    import datasets
+
+    datasets.disable_progress_bars()
+    warnings.filterwarnings("ignore", message="Converting input from bool to", category=RuntimeWarning)
+    try:
+        import av.logging
+
+        av.logging.set_level(av.logging.ERROR)
+    except (ImportError, AttributeError):
+        pass
+
+
 def should_export(verdict: Verdict, keep: str) -> bool:
     """Whether an episode with this verdict goes into the dataset.
 
@@ -178,6 +194,8 @@ class LeRobotEpisodeWriter:
         # Imported here so that importing pkda_datagen.export stays cheap.
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
         from lerobot.datasets.utils import write_info
+
+        _quiet_libraries()
 
         self._write_info = write_info
         try:

@@ -11,6 +11,15 @@
    moment arm, solve the actuator forces from tau (least squares over the
    actuated dofs) and invert the affine law; clip to ctrlrange.
 4. Sample at the control rate F into A_primary.
+
+Choices where the paper is silent:
+
+- Inverse dynamics runs with contacts disabled: retargeted fingers may overlap
+  each other, and contact forces between them are not something the motors
+  should produce.
+- A_primary[s] is held for the whole control period [t_s, t_s + 1/F), so it is
+  computed for the middle of that period (``zoh_lead`` = 0.5 of a period); held
+  at t_s exactly, a position servo lags the motion by half a period on average.
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ class ControlSettings(BaseModel):
     spline_degree: int = 5
     jerk_penalty: float = 1.0e-2
     feedforward: bool = True
+    zoh_lead: float = 0.5
 
 
 @dataclass
@@ -86,10 +96,23 @@ def _dense_moment(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
 
 
 def primary_control(model: mujoco.MjModel, traj: JointTrajectory, times: np.ndarray,
-                    feedforward: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """A_primary (S, nu) and the sampled joint trajectory (S, nq) for a floating-hand model."""
+                    feedforward: bool = True, lead_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """A_primary (S, nu) for a floating-hand model and the joint trajectory q(times) (S, nq).
+
+    The targets are computed for ``times + lead_s`` (see the module docstring).
+    """
     if model.nq != model.nv:
         raise SimulationError("primary_control expects a hand model with hinge/slide joints only")
+    saved_flags = model.opt.disableflags
+    model.opt.disableflags = saved_flags | mujoco.mjtDisableBit.mjDSBL_CONTACT
+    try:
+        ctrl = _targets(model, traj, times + lead_s, feedforward)
+    finally:
+        model.opt.disableflags = saved_flags
+    return ctrl, traj.q(times)
+
+
+def _targets(model: mujoco.MjModel, traj: JointTrajectory, times: np.ndarray, feedforward: bool) -> np.ndarray:
     data = mujoco.MjData(model)
     q_all, qd_all, qdd_all = traj.q(times), traj.qd(times), traj.qdd(times)
     ctrl = np.zeros((len(times), model.nu))
@@ -111,4 +134,4 @@ def primary_control(model: mujoco.MjModel, traj: JointTrajectory, times: np.ndar
     ctrl[:, limited] = np.clip(ctrl[:, limited], low[limited], high[limited])
     if not np.all(np.isfinite(ctrl)):
         raise SimulationError("primary control is not finite (inverse dynamics failed)")
-    return ctrl, q_all
+    return ctrl

@@ -22,6 +22,7 @@ class SourceKind:
     name: str
     input_model: type[BaseModel]
     load: Callable[[Any, str], Demonstration]
+    quality: Callable[[Demonstration], Any] | None = None  # returns an object with .ok and .line()
 
 
 SOURCE_KINDS: dict[str, SourceKind] = {}
@@ -46,13 +47,20 @@ def load_demonstration(source_input: BaseModel, entry_id: str) -> Demonstration:
     return SOURCE_KINDS[name].load(source_input, entry_id)
 
 
+def demonstration_quality(source_input: BaseModel, demo: Demonstration) -> Any | None:
+    """The source kind's quality check of a loaded demonstration, if it has one."""
+    kind = SOURCE_KINDS.get(getattr(source_input, "kind", None))
+    return kind.quality(demo) if kind is not None and kind.quality is not None else None
+
+
 def _register_builtin() -> None:
     from pkda_datagen.sources import demo_npz, grab_myodm
 
-    register(SourceKind(name=grab_myodm.SOURCE_KIND, input_model=grab_myodm.GrabMyoDMInput, load=grab_myodm.load))
+    register(SourceKind(name=grab_myodm.SOURCE_KIND, input_model=grab_myodm.GrabMyoDMInput, load=grab_myodm.load,
+                        quality=grab_myodm.quality))
     register(SourceKind(name=demo_npz.SOURCE_KIND, input_model=demo_npz.DemoNpzInput, load=demo_npz.load))
 
 
 _register_builtin()
 
-__all__ = ["SourceKind", "SOURCE_KINDS", "register", "load_demonstration"]
+__all__ = ["SourceKind", "SOURCE_KINDS", "register", "load_demonstration", "demonstration_quality"]

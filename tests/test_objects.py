@@ -1,0 +1,43 @@
+import numpy as np
+import pytest
+import trimesh
+
+from pkda_datagen.errors import SourceError
+from pkda_datagen.objects import ObjectSettings, convex_decomposition, mesh_lowest_z, object_geometry
+
+
+@pytest.fixture()
+def l_shape(tmp_path, monkeypatch):
+    monkeypatch.setenv("PKDA_CACHE_DIR", str(tmp_path / "cache"))
+    mesh = trimesh.util.concatenate([
+        trimesh.creation.box(extents=[0.1, 0.02, 0.02]),
+        trimesh.creation.box(extents=[0.02, 0.1, 0.02], transform=trimesh.transformations.translation_matrix([0.04, 0.04, 0])),
+    ])
+    path = tmp_path / "l.stl"
+    mesh.export(path)
+    return path
+
+
+def test_coacd_hulls_are_cached_by_hash(l_shape, tmp_path):
+    hulls = convex_decomposition(l_shape, threshold=0.05)
+    assert len(hulls) >= 2 and all(h.is_file() for h in hulls)
+    mtime = hulls[0].stat().st_mtime_ns
+    again = convex_decomposition(l_shape, threshold=0.05)
+    assert again == hulls and again[0].stat().st_mtime_ns == mtime
+    assert all(trimesh.load(h).is_convex for h in hulls)
+
+
+def test_object_geometry_prefers_shipped_hulls(l_shape):
+    geo = object_geometry(l_shape, [str(l_shape)], ObjectSettings())
+    assert geo.collision_meshes == (l_shape,)
+    geo = object_geometry(l_shape, [], ObjectSettings())
+    assert len(geo.collision_meshes) >= 2
+
+
+def test_missing_mesh_names_entry(tmp_path):
+    with pytest.raises(SourceError, match="entry 'e7'.*does not exist"):
+        object_geometry(tmp_path / "none.stl", [], ObjectSettings(), "e7")
+
+
+def test_mesh_lowest_z(l_shape):
+    assert mesh_lowest_z(l_shape, np.array([0, 0, 0.5]), np.array([1.0, 0, 0, 0])) == pytest.approx(0.49)

@@ -1,0 +1,49 @@
+"""Scene composition and a short physics check on a real GRAB object."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from pkda_datagen.hands import load_hand
+from pkda_datagen.objects import ObjectSettings, object_geometry
+from pkda_datagen.scene import OBJECT_BODY, SimSettings, build_scene
+from pkda_datagen.sources import load_demonstration
+from pkda_datagen.sources.grab_myodm import GrabMyoDMInput
+
+
+@pytest.fixture(scope="module")
+def mug_scene():
+    demo = load_demonstration(GrabMyoDMInput(kind="grab-myodm", task="mug_drink3"), "t")
+    geo = object_geometry(demo.object_mesh, demo.object_collision_meshes, ObjectSettings())
+    scene = build_scene(load_hand("adroit"), geo, ObjectSettings(), SimSettings(), demo.object_pos_world[0],
+                        demo.object_quat_wxyz[0])
+    return scene, demo
+
+
+def test_scene_indices(mug_scene):
+    scene, _ = mug_scene
+    m = scene.model
+    assert len(scene.hand_joint_ids) == 30 and len(scene.actuator_names) == 30
+    assert scene.joint_names[:6] == ["ARTx", "ARTy", "ARTz", "ARRx", "ARRy", "ARRz"]
+    assert len(scene.object_geoms) == 14  # the mug's shipped contact hulls
+    assert all(m.geom_bodyid[g] == m.body(OBJECT_BODY).id for g in scene.object_geoms)
+    assert len(scene.tip_site_ids) == 5 and all(scene.tip_body_geoms)
+    assert 0.3 < m.body_subtreemass[m.body(OBJECT_BODY).id] < 0.6  # GRAB mug at density 1250
+
+
+def test_object_rests_on_table(mug_scene):
+    scene, demo = mug_scene
+    m = scene.model
+    d = mujoco.MjData(m)
+    # hand parked far away
+    d.qpos[scene.hand_qpos_adr[2]] = 1.0
+    d.ctrl[:] = 0
+    d.ctrl[scene.actuator_names.index("act_ARTz")] = 1.0
+    oq = scene.object_qpos_adr
+    d.qpos[oq:oq + 3] = demo.object_pos_world[0]
+    d.qpos[oq + 3:oq + 7] = demo.object_quat_wxyz[0]
+    for _ in range(500):
+        mujoco.mj_step(m, d)
+    drift = np.linalg.norm(d.qpos[oq:oq + 3] - demo.object_pos_world[0])
+    assert drift < 0.005, drift
+    assert np.isfinite(d.qpos).all()
