@@ -554,7 +554,7 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
     hand_contact = np.asarray(episode.hand_object_contact, dtype=bool).reshape(steps)
     table_contact = np.asarray(episode.object_table_contact, dtype=bool).reshape(steps)
 
-    reasons: list[str] = []
+    reasons: list[str] = list(getattr(episode, "failure_hints", []) or [])
     if episode.diverged:
         reasons.append("simulation diverged")
 

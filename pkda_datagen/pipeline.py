@@ -88,6 +88,14 @@ def rollout_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: 
                        render=entry.settings.export.camera, hand_joint_names=proposal.joint_names)
 
 
+def transfer_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene) -> Episode:
+    """The dynamic half of the transfer, by ``entry.settings.pipeline``.
+
+    ``retarget_only``: open-loop replay of A_primary (paper Table 1, AnyTeleop row).
+    """
+    return rollout_stage(entry, demo, proposal, scene)
+
+
 def _reorder_actuators(proposal: Proposal, scene: Scene) -> np.ndarray:
     index = {n: i for i, n in enumerate(proposal.actuator_names)}
     return proposal.a_primary[:, [index[n] for n in scene.actuator_names]]

@@ -61,6 +61,9 @@ class Episode:
     - ``sim_qpos (S, nq)``: the full MuJoCo ``qpos`` (hand and object) so the scene
       can be replayed with ``mj_kinematics`` (e.g. for Rerun).
     - ``images``: camera name -> (S, H, W, 3) uint8 frames (may be empty).
+    - ``failure_hints``: what an earlier stage already knows went wrong (e.g. "no
+      pre-grasp found"); :func:`pkda_datagen.metrics.judge` puts them first in the
+      Verdict's ``failure_reasons``.
     """
 
     control_rate_hz: float
@@ -84,6 +87,7 @@ class Episode:
     contact_points_world: list[np.ndarray] = field(default_factory=list)
     images: dict[str, np.ndarray] = field(default_factory=dict)
     diverged: bool = False
+    failure_hints: list[str] = field(default_factory=list)
 
     @property
     def num_steps(self) -> int:

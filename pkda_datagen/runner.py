@@ -179,7 +179,7 @@ def run_entry(entry: Entry, out: Path, sink: DatasetSink, bar: tqdm | None = Non
         result.retarget_fps = proposal.frames_per_second
         with enter("rollout"):
             scene = pipeline.scene_for(entry, demo)
-            episode = pipeline.rollout_stage(entry, demo, proposal, scene)
+            episode = pipeline.transfer_stage(entry, demo, proposal, scene)
         with enter("judge"):
             verdict = pipeline.judge_stage(entry, demo, episode)
         with enter("export"):
