@@ -118,8 +118,8 @@ class Demonstration:
             object_name=self.object_name, task=self.task, extra=dict(self.extra),
         )
 
-    def save(self, path: str | Path) -> Path:
-        path = Path(path)
+    def save(self, path) -> Path:
+        """Write the ``.npz`` to a path (or a binary file object)."""
         meta = {
             "object_mesh": self.object_mesh,
             "object_collision_meshes": list(self.object_collision_meshes),
@@ -130,28 +130,42 @@ class Demonstration:
             "task": self.task,
             "extra": self.extra,
         }
-        with open(path, "wb") as f:
-            np.savez(
-                f,
-                fps=np.float64(self.fps),
-                fingertips_world=self.fingertips_world,
-                wrist_pos_world=self.wrist_pos_world,
-                palm_rot_world=self.palm_rot_world,
-                object_pos_world=self.object_pos_world,
-                object_quat_wxyz=self.object_quat_wxyz,
-                contacts_obj=self.contacts_obj,
-                contact_fingers=self.contact_fingers,
-                meta=np.array(json.dumps(meta)),
-            )
+        arrays = dict(
+            fps=np.float64(self.fps),
+            fingertips_world=self.fingertips_world,
+            wrist_pos_world=self.wrist_pos_world,
+            palm_rot_world=self.palm_rot_world,
+            object_pos_world=self.object_pos_world,
+            object_quat_wxyz=self.object_quat_wxyz,
+            contacts_obj=self.contacts_obj,
+            contact_fingers=self.contact_fingers,
+            meta=np.array(json.dumps(meta)),
+        )
+        if isinstance(path, (str, Path)):
+            with open(path, "wb") as f:
+                np.savez(f, **arrays)
+            return Path(path)
+        np.savez(path, **arrays)
         return path
+
+    @classmethod
+    def load_bytes(cls, data: bytes, name: str = "<bytes>") -> "Demonstration":
+        """Load from the bytes of a ``.npz`` (artifacts sent between processes)."""
+        import io
+
+        return cls._from_npz(io.BytesIO(data), name)
 
     @classmethod
     def load(cls, path: str | Path) -> "Demonstration":
         path = Path(path)
         if not path.is_file():
             raise DemonstrationError(f"demonstration file {path} does not exist")
+        return cls._from_npz(path, str(path))
+
+    @classmethod
+    def _from_npz(cls, source, path: str) -> "Demonstration":
         try:
-            with np.load(path, allow_pickle=False) as data:
+            with np.load(source, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in data.files}
         except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
             raise DemonstrationError(f"demonstration file {path} is truncated or not an .npz: {exc}") from exc

@@ -6,17 +6,29 @@ then the absolute actuator targets are applied for ``1 / (rate * timestep)``
 physics steps.  A NaN state, a MuJoCo instability warning or a joint velocity
 above ``sim.divergence_qvel`` stops the rollout and marks it ``diverged``; what
 was recorded up to then is kept (padded with the last valid state).
+
+Reusable pieces (the PKDA pipeline composes them with its own controllers):
+
+- :func:`start_data`: the MjData at the start state;
+- :func:`step_control`: one control period, returns whether it diverged;
+- :class:`EpisodeRecorder`: records one step at a time and builds the Episode;
+- :func:`run_controlled`: the loop, with a controller ``(step, data) -> ctrl``;
+- :func:`run_episode`: :func:`run_controlled` for a fixed control sequence.
 """
 
 from __future__ import annotations
 
+from typing import Callable
+
 import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
 
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
-from scipy.spatial.transform import Rotation, Slerp
 from pkda_datagen.records import Episode
 from pkda_datagen.scene import Scene, SimSettings
+
+Controller = Callable[[int, mujoco.MjData], np.ndarray]
 
 
 def _renderer(scene: Scene, sim: SimSettings) -> mujoco.Renderer:
@@ -51,10 +63,13 @@ def reference_at(demo: Demonstration, times: np.ndarray) -> tuple[np.ndarray, np
     return pos, quat, tips
 
 
-def run_episode(scene: Scene, demo: Demonstration, ctrl: np.ndarray, q_start: np.ndarray,
-                qd_start: np.ndarray, control_rate_hz: float, sim: SimSettings,
-                render: bool = True, hand_joint_names: list[str] | None = None) -> Episode:
-    """Roll ``ctrl (S, nu)`` out from hand state ``q_start`` (ordered like ``hand_joint_names``)."""
+def substeps_for(scene: Scene, control_rate_hz: float) -> int:
+    return max(1, int(round(1.0 / (control_rate_hz * scene.model.opt.timestep))))
+
+
+def start_data(scene: Scene, demo: Demonstration, q_start: np.ndarray, qd_start: np.ndarray,
+               ctrl0: np.ndarray, hand_joint_names: list[str] | None = None) -> mujoco.MjData:
+    """MjData with the hand at ``q_start``/``qd_start`` (by joint name) and the object at rest at its first pose."""
     model = scene.model
     data = mujoco.MjData(model)
     names = hand_joint_names or scene.joint_names
@@ -65,61 +80,129 @@ def run_episode(scene: Scene, demo: Demonstration, ctrl: np.ndarray, q_start: np
     oq = scene.object_qpos_adr
     data.qpos[oq:oq + 3] = demo.object_pos_world[0]
     data.qpos[oq + 3:oq + 7] = demo.object_quat_wxyz[0]
-    data.ctrl[:] = ctrl[0]
+    data.ctrl[:] = ctrl0
     mujoco.mj_forward(model, data)
+    return data
 
-    S = ctrl.shape[0]
-    substeps = max(1, int(round(1.0 / (control_rate_hz * model.opt.timestep))))
-    times = np.arange(S) / control_rate_hz
-    ref_pos, ref_quat, human_tips = reference_at(demo, times)
-    finger_idx = [FINGER_NAMES.index(f) for f in scene.hand.mapped_fingers]
-    K = len(finger_idx)
-    D = len(scene.hand_joint_ids)
-    rec = {
-        "qpos": np.zeros((S, D)), "qvel": np.zeros((S, D)), "ctrl": np.zeros((S, model.nu)),
-        "obj_pos": np.zeros((S, 3)), "obj_quat": np.zeros((S, 4)), "tips": np.zeros((S, K, 3)),
-        "tip_contact": np.zeros((S, K), bool), "hand_obj": np.zeros(S, bool), "obj_table": np.zeros(S, bool),
-        "sim_qpos": np.zeros((S, model.nq)),
-    }
-    contact_points: list[np.ndarray] = []
-    images: list[np.ndarray] = []
-    renderer = _renderer(scene, sim) if render else None
+
+def step_control(model: mujoco.MjModel, data: mujoco.MjData, ctrl: np.ndarray, substeps: int,
+                 sim: SimSettings) -> bool:
+    """Hold ``ctrl`` for one control period; True when the simulation diverged."""
+    data.ctrl[:] = ctrl
+    for _ in range(substeps):
+        mujoco.mj_step(model, data)
+    return bool(not np.all(np.isfinite(data.qpos)) or np.abs(data.qvel).max() > sim.divergence_qvel
+                or data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0)
+
+
+class EpisodeRecorder:
+    """Records a rollout one control step at a time (state *before* the step's control)."""
+
+    def __init__(self, scene: Scene, demo: Demonstration, num_steps: int, control_rate_hz: float,
+                 sim: SimSettings, render: bool = False) -> None:
+        self.scene, self.sim, self.rate = scene, sim, control_rate_hz
+        model = scene.model
+        S = num_steps
+        self.times = np.arange(S) / control_rate_hz
+        self.ref_pos, self.ref_quat, human_tips = reference_at(demo, self.times)
+        finger_idx = [FINGER_NAMES.index(f) for f in scene.hand.mapped_fingers]
+        self.human_tips = human_tips[:, finger_idx]
+        K = len(finger_idx)
+        D = len(scene.hand_joint_ids)
+        self.rec = {
+            "qpos": np.zeros((S, D)), "qvel": np.zeros((S, D)), "ctrl": np.zeros((S, model.nu)),
+            "obj_pos": np.zeros((S, 3)), "obj_quat": np.zeros((S, 4)), "tips": np.zeros((S, K, 3)),
+            "tip_contact": np.zeros((S, K), bool), "hand_obj": np.zeros(S, bool), "obj_table": np.zeros(S, bool),
+            "sim_qpos": np.zeros((S, model.nq)),
+        }
+        self.contact_points: list[np.ndarray] = []
+        self.images: list[np.ndarray] = []
+        self.renderer = _renderer(scene, sim) if render else None
+        self.last = -1
+
+    @property
+    def num_steps(self) -> int:
+        return int(self.times.shape[0])
+
+    def record(self, data: mujoco.MjData, s: int) -> None:
+        _record(self.scene, data, self.rec, s)
+        self.contact_points.append(_hand_object_contacts(self.scene, data, self.rec, s))
+        if self.renderer is not None:
+            self.images.append(_render(self.renderer, data, self.sim.camera_name))
+        self.last = s
+
+    def set_ctrl(self, s: int, ctrl: np.ndarray) -> None:
+        self.rec["ctrl"][s] = ctrl
+
+    def close(self) -> None:
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
+
+    def finish(self, diverged: bool, failure_hints: list[str] | None = None) -> Episode:
+        """The Episode; steps after a divergence repeat the last recorded state."""
+        self.close()
+        S, last, rec = self.num_steps, self.last, self.rec
+        if last < S - 1:
+            for arr in rec.values():
+                arr[last + 1:] = arr[last]
+            self.contact_points += [self.contact_points[-1]] * (S - len(self.contact_points))
+            if self.images:
+                self.images += [self.images[-1]] * (S - len(self.images))
+        scene = self.scene
+        return Episode(
+            control_rate_hz=self.rate, time_s=self.times, joint_names=scene.joint_names,
+            qpos=rec["qpos"], qvel=rec["qvel"], actuator_names=scene.actuator_names, ctrl=rec["ctrl"],
+            object_pos_world=rec["obj_pos"], object_quat_wxyz=rec["obj_quat"],
+            ref_object_pos_world=self.ref_pos, ref_object_quat_wxyz=self.ref_quat,
+            finger_names=list(scene.hand.mapped_fingers), fingertips_world=rec["tips"],
+            human_fingertips_world=self.human_tips, fingertip_contact=rec["tip_contact"],
+            hand_object_contact=rec["hand_obj"], object_table_contact=rec["obj_table"], sim_qpos=rec["sim_qpos"],
+            contact_points_world=self.contact_points,
+            images={self.sim.camera_name: np.stack(self.images)} if self.images else {}, diverged=diverged,
+            failure_hints=list(failure_hints or []),
+        )
+
+
+def run_controlled(scene: Scene, demo: Demonstration, data: mujoco.MjData, num_steps: int,
+                   controller: Controller, control_rate_hz: float, sim: SimSettings, render: bool = False,
+                   on_step: Callable[[int, mujoco.MjData], None] | None = None) -> tuple[Episode, bool]:
+    """Record ``num_steps`` control steps from ``data``; ``controller(s, data)`` gives step s's targets.
+
+    ``on_step(s, data)`` is called after step s is recorded and before its control is
+    applied (e.g. to snapshot the state).  Returns the Episode (without failure hints)
+    and whether it diverged.
+    """
+    model = scene.model
+    substeps = substeps_for(scene, control_rate_hz)
+    recorder = EpisodeRecorder(scene, demo, num_steps, control_rate_hz, sim, render)
     diverged = False
-    last = 0
     try:
-        for s in range(S):
-            _record(scene, data, rec, s)
-            contact_points.append(_hand_object_contacts(scene, data, rec, s))
-            if renderer is not None:
-                images.append(_render(renderer, data, sim.camera_name))
-            last = s
-            data.ctrl[:] = ctrl[s]
-            for _ in range(substeps):
-                mujoco.mj_step(model, data)
-            if (not np.all(np.isfinite(data.qpos)) or np.abs(data.qvel).max() > sim.divergence_qvel
-                    or data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0):
+        for s in range(num_steps):
+            recorder.record(data, s)
+            if on_step is not None:
+                on_step(s, data)
+            ctrl = np.asarray(controller(s, data), dtype=float)
+            recorder.set_ctrl(s, ctrl)
+            if step_control(model, data, ctrl, substeps, sim):
                 diverged = True
                 break
     finally:
-        if renderer is not None:
-            renderer.close()
-    if diverged and last < S - 1:
-        for key, arr in rec.items():
-            arr[last + 1:] = arr[last]
-        contact_points += [contact_points[-1]] * (S - len(contact_points))
-        if images:
-            images += [images[-1]] * (S - len(images))
-    return Episode(
-        control_rate_hz=control_rate_hz, time_s=times, joint_names=scene.joint_names,
-        qpos=rec["qpos"], qvel=rec["qvel"], actuator_names=scene.actuator_names, ctrl=ctrl.copy(),
-        object_pos_world=rec["obj_pos"], object_quat_wxyz=rec["obj_quat"],
-        ref_object_pos_world=ref_pos, ref_object_quat_wxyz=ref_quat,
-        finger_names=list(scene.hand.mapped_fingers), fingertips_world=rec["tips"],
-        human_fingertips_world=human_tips[:, finger_idx], fingertip_contact=rec["tip_contact"],
-        hand_object_contact=rec["hand_obj"], object_table_contact=rec["obj_table"], sim_qpos=rec["sim_qpos"],
-        contact_points_world=contact_points,
-        images={sim.camera_name: np.stack(images)} if images else {}, diverged=diverged,
-    )
+        recorder.close()
+    if diverged:
+        recorder.rec["ctrl"][recorder.last + 1:] = recorder.rec["ctrl"][recorder.last]
+    return recorder.finish(diverged), diverged
+
+
+def run_episode(scene: Scene, demo: Demonstration, ctrl: np.ndarray, q_start: np.ndarray,
+                qd_start: np.ndarray, control_rate_hz: float, sim: SimSettings,
+                render: bool = True, hand_joint_names: list[str] | None = None) -> Episode:
+    """Roll ``ctrl (S, nu)`` out from hand state ``q_start`` (ordered like ``hand_joint_names``)."""
+    data = start_data(scene, demo, q_start, qd_start, ctrl[0], hand_joint_names)
+    episode, _ = run_controlled(scene, demo, data, ctrl.shape[0], lambda s, _d: ctrl[s], control_rate_hz,
+                                sim, render)
+    episode.ctrl = ctrl.copy()
+    return episode
 
 
 def _record(scene: Scene, data: mujoco.MjData, rec: dict, s: int) -> None:

@@ -1,0 +1,64 @@
+"""Settings of the ContactAdapt Optimizer (manifest ``adapt:``).
+
+Paper values (Method C, A.3, A.4): thumb-guided pre-grasp at the "nearest"
+triggering moment, action space rescaling on, contact tolerance eps = 0.06 m,
+distal contact distance phi = 0.002 m, lift switch height 0.02 m, reward
+weights alpha = (10, 10, 20), PPO with an MLP, batch 64, gamma 0.995, clip 0.3,
+target tolerance 0.05 m (SR Grasp's), o_target at 0.1 m deviation (that one is
+``metrics.target_deviation_m``).
+
+Ours (the paper is silent), each explained where it is used:
+
+- ``beta_con`` 1.0, ``beta_sim`` 1.0 (:mod:`pkda_datagen.adapt.reward`): one
+  distal contact is worth as much as a perfect posture match; with alpha_2 = 10
+  a full five-finger contact gives 50 + 10 per step, below the lift stage's
+  20 x (15 - penalties) once the object is up, so the hierarchy holds.
+- ``rho_translation_m`` 0.04, ``rho_rotation_rad`` 0.2: the wrist neighbourhood
+  N(q_pre, rho) of the action space rescaling (:mod:`pkda_datagen.adapt.env`).
+- ``horizon_margin_s`` 0.5: the RL episode runs from the pre-grasp to the
+  target frame plus this margin, so the policy has to *hold* the object at the
+  target for a moment (SR Grasp asks for a 0.2 s hold).
+- ``log_std_init`` -1.6 (std 0.2 of the normalised action) and a zeroed last
+  layer of the action net: the first rollouts reproduce the primary trajectory.
+- Budget: ``max_env_steps`` and ``max_train_seconds`` per task; evaluation
+  every ``eval_every_rollouts`` PPO rollouts; ``n_envs`` None = all cores.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class AdaptSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    guiding_finger: Literal["thumb", "index", "middle"] = "thumb"
+    trigger: Literal["nearest", "distance"] = "nearest"
+    trigger_distance_m: float = Field(default=0.05, gt=0)
+    rescale: bool = True
+    rho_translation_m: float = Field(default=0.04, gt=0)
+    rho_rotation_rad: float = Field(default=0.2, gt=0)
+    contact_tolerance_m: float = Field(default=0.06, gt=0)     # epsilon (CE)
+    contact_distance_m: float = Field(default=0.002, ge=0)     # phi (distal phalanx contact)
+    lift_switch_height_m: float = Field(default=0.02, gt=0)
+    alpha: tuple[float, float, float] = (10.0, 10.0, 20.0)
+    beta_con: float = 1.0
+    beta_sim: float = 1.0
+    target_tolerance_m: float = Field(default=0.05, gt=0)
+    horizon_margin_s: float = Field(default=0.5, ge=0)
+    # trainer (A.4)
+    max_env_steps: int = Field(default=150_000, ge=0)
+    max_train_seconds: float = Field(default=480.0, gt=0)
+    n_envs: int | None = Field(default=None, ge=1)
+    n_steps: int = Field(default=256, ge=8)                     # per env and PPO rollout
+    batch_size: int = Field(default=64, ge=2)
+    n_epochs: int = Field(default=5, ge=1)
+    gamma: float = Field(default=0.995, gt=0, le=1)
+    gae_lambda: float = Field(default=0.95, gt=0, le=1)
+    clip_range: float = Field(default=0.3, gt=0)
+    learning_rate: float = Field(default=3.0e-4, gt=0)
+    net_arch: tuple[int, ...] = (256, 256)
+    log_std_init: float = -1.6
+    eval_every_rollouts: int = Field(default=1, ge=1)

@@ -1,0 +1,225 @@
+"""Stage artifacts: what each stage of an entry leaves under ``<out>/work/<entry-id>/``.
+
+Every stage artifact is stored with a *key*, the hash of everything that
+determines it: the previous stage's key plus this stage's inputs and settings
+(and the package version).  A stage whose stored key matches is skipped; a
+changed setting changes that stage's key and every key after it, so exactly the
+affected stages re-run.  Files are written under a temporary name and renamed,
+so a crash never leaves a half-written artifact behind.
+
+Artifacts travel as bytes (:class:`ArtifactBundle`) so a worker on another
+machine (Ray) can return them to the driver, which is the only writer.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from pkda_datagen import __version__
+from pkda_datagen.demo import Demonstration
+from pkda_datagen.records import Episode, Proposal, Verdict
+
+PIPELINE_STAGES = ("source", "propose", "transfer", "judge")
+FILES = {"source": "demo.npz", "propose": "proposal.npz", "transfer": "episode.npz", "judge": "verdict.json"}
+KEYS_FILE = "keys.json"
+STATUS_FILE = "status.json"
+
+
+def stable_hash(*parts) -> str:
+    """sha256 of a JSON rendering of ``parts`` (dicts sorted), plus the package version."""
+    text = json.dumps([__version__, *parts], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def file_digest(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:20]
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def json_safe(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return json_safe(value.item())
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def to_json_bytes(payload) -> bytes:
+    return json.dumps(json_safe(payload), indent=2).encode()
+
+
+# --- records <-> bytes ---------------------------------------------------------------------------
+def demo_to_bytes(demo: Demonstration) -> bytes:
+    buf = io.BytesIO()
+    demo.save(buf)  # type: ignore[arg-type]
+    return buf.getvalue()
+
+
+def demo_from_bytes(data: bytes) -> Demonstration:
+    return Demonstration.load_bytes(data)
+
+
+def _npz_bytes(**arrays) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def proposal_to_bytes(p: Proposal) -> bytes:
+    scalars = {"demo_fps": p.demo_fps, "control_rate_hz": p.control_rate_hz,
+               "retarget_seconds": p.retarget_seconds, "frames_per_second": p.frames_per_second}
+    return _npz_bytes(
+        joint_names=np.array(p.joint_names), q=p.q, fingertip_error_m=p.fingertip_error_m,
+        palm_error_rad=p.palm_error_rad, actuator_names=np.array(p.actuator_names), a_primary=p.a_primary,
+        q_control=p.q_control, qd_control=p.qd_control, scalars=np.array(json.dumps(scalars)),
+    )
+
+
+def proposal_from_bytes(data: bytes) -> Proposal:
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        scalars = json.loads(str(z["scalars"]))
+        return Proposal(
+            joint_names=[str(n) for n in z["joint_names"]], q=z["q"], fingertip_error_m=z["fingertip_error_m"],
+            palm_error_rad=z["palm_error_rad"], actuator_names=[str(n) for n in z["actuator_names"]],
+            a_primary=z["a_primary"], q_control=z["q_control"], qd_control=z["qd_control"], **scalars,
+        )
+
+
+_EPISODE_LISTS = ("joint_names", "actuator_names", "finger_names", "failure_hints")
+
+
+def episode_to_bytes(ep: Episode) -> bytes:
+    """All Episode arrays; contact points concatenated with per-step counts; images dropped
+    (the export stage renders them from ``sim_qpos``)."""
+    arrays = {}
+    for f in fields(Episode):
+        value = getattr(ep, f.name)
+        if f.name in ("images", "contact_points_world"):
+            continue
+        if f.name in _EPISODE_LISTS:
+            arrays[f.name] = np.array([str(v) for v in value])
+        elif isinstance(value, (bool, float, int)):
+            arrays[f.name] = np.array(value)
+        else:
+            arrays[f.name] = np.asarray(value)
+    counts = np.array([len(c) for c in ep.contact_points_world], dtype=np.int64)
+    arrays["contact_counts"] = counts
+    arrays["contact_points"] = (np.concatenate([np.asarray(c).reshape(-1, 3) for c in ep.contact_points_world])
+                                if counts.sum() else np.zeros((0, 3)))
+    return _npz_bytes(**arrays)
+
+
+def episode_from_bytes(data: bytes) -> Episode:
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        kwargs = {}
+        for f in fields(Episode):
+            if f.name in ("images", "contact_points_world"):
+                continue
+            if f.name not in z.files:
+                continue
+            value = z[f.name]
+            if f.name in _EPISODE_LISTS:
+                kwargs[f.name] = [str(v) for v in value]
+            elif value.ndim == 0:
+                kwargs[f.name] = value.item()
+            else:
+                kwargs[f.name] = value
+        counts, points = z["contact_counts"], z["contact_points"]
+    splits = np.cumsum(counts)[:-1] if len(counts) else []
+    kwargs["contact_points_world"] = list(np.split(points, splits)) if len(counts) else []
+    return Episode(**kwargs)
+
+
+def verdict_from_dict(d: dict) -> Verdict:
+    names = {f.name for f in fields(Verdict)}
+    clean = {k: (float("nan") if v is None and k in ("ep_m", "er_deg", "dtw_distance", "fingertip_error_mm") else v)
+             for k, v in d.items() if k in names}
+    return Verdict(**clean)
+
+
+# --- the store -----------------------------------------------------------------------------------
+@dataclass
+class ArtifactBundle:
+    """Stage artifacts in flight between a worker and the driver: stage -> (key, bytes)."""
+
+    items: dict[str, tuple[str, bytes]] = field(default_factory=dict)
+    log: str = ""
+
+
+class EntryStore:
+    """The work folder of one entry: stage artifacts, their keys, the entry's status."""
+
+    def __init__(self, out: Path, entry_id: str) -> None:
+        self.dir = out / "work" / entry_id
+
+    def keys(self) -> dict[str, str]:
+        path = self.dir / KEYS_FILE
+        if not path.is_file():
+            return {}
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError:
+            return {}
+
+    def has(self, stage: str, key: str) -> bool:
+        return self.keys().get(stage) == key and (self.dir / FILES[stage]).is_file()
+
+    def read(self, stage: str) -> bytes:
+        return (self.dir / FILES[stage]).read_bytes()
+
+    def write_bundle(self, bundle: ArtifactBundle) -> None:
+        keys = self.keys()
+        for stage in PIPELINE_STAGES:
+            if stage in bundle.items:
+                key, data = bundle.items[stage]
+                atomic_write(self.dir / FILES[stage], data)
+                keys[stage] = key
+        atomic_write(self.dir / KEYS_FILE, to_json_bytes(keys))
+        if bundle.log:
+            with open(self.dir / "log.txt", "a") as f:
+                f.write(bundle.log)
+
+    def status(self) -> dict | None:
+        path = self.dir / STATUS_FILE
+        if not path.is_file():
+            return None
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError:
+            return None
+
+    def write_status(self, payload: dict) -> None:
+        atomic_write(self.dir / STATUS_FILE, to_json_bytes(payload))
+
+
+def dataclass_dict(obj) -> dict:
+    return asdict(obj)
