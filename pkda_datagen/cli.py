@@ -1,9 +1,13 @@
-"""Command line: ``pkda-datagen MANIFEST [--out DIR]`` (argument parsing only).
+"""Command line (argument parsing only).
 
 Examples::
 
     pkda-datagen manifests/quickstart.yaml
-    pkda-datagen my_manifest.yaml --out /data/pkda_run --no-progress
+    pkda-datagen big.yaml --workers 2 --out /data/run1
+    pkda-datagen big.yaml --executor ray --address auto      # an existing Ray cluster
+    pkda-datagen big.yaml --only mug_drink3 cup_pour1 --dry-run
+    pkda-datagen big.yaml --retry-failed
+    pkda-datagen report /data/run1
 """
 
 from __future__ import annotations
@@ -14,41 +18,69 @@ import sys
 from pkda_datagen.errors import PkdaError
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def build_run_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
         prog="pkda-datagen",
-        description="Transfer human hand-object demonstrations to robot hands (PKDA) and write LeRobot datasets.",
+        description="Transfer human hand-object demonstrations to robot hands (PKDA) and write LeRobot datasets. "
+                    "Other commands: 'pkda-datagen report OUT'.",
     )
-    parser.add_argument("manifest", help="manifest YAML (see manifests/quickstart.yaml)")
-    parser.add_argument("--out", default=None, help="output folder (default: the manifest's 'output')")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return parser
+    p.add_argument("manifest", help="manifest YAML (see manifests/quickstart.yaml)")
+    p.add_argument("--out", default=None, help="output folder (default: the manifest's 'output')")
+    p.add_argument("--workers", type=int, default=1, help="entries run in parallel (default 1)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or Ray tasks")
+    p.add_argument("--address", default=None, help="Ray cluster address for --executor ray (e.g. auto)")
+    p.add_argument("--only", nargs="+", metavar="ID", help="run only these entry ids")
+    p.add_argument("--limit", type=int, default=None, help="run only the first N entries")
+    p.add_argument("--dry-run", action="store_true", help="validate, resolve inputs and hands, print the plan")
+    p.add_argument("--retry-failed", action="store_true", help="re-run only the entries that failed before")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def build_report_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pkda-datagen report", description="Re-print a run's summary from its artifacts.")
+    p.add_argument("out", help="the output folder of a run")
+    return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "report":
+        from pathlib import Path
+
+        from pkda_datagen.report import print_report
+
+        return print_report(Path(build_report_parser().parse_args(argv[1:]).out))
+    args = build_run_parser().parse_args(argv)
+    if args.workers < 1:
+        print("pkda-datagen: --workers must be at least 1", file=sys.stderr)
+        return 2
     from pkda_datagen.manifest import load_manifest
-    from pkda_datagen.runner import format_table, run_manifest
+    from pkda_datagen.runner import RunOptions, format_report, run_manifest
 
     try:
         manifest = load_manifest(args.manifest, args.out)
+        for bad in manifest.invalid:
+            for problem in bad.problems:
+                print(f"pkda-datagen: invalid entry: {problem}", file=sys.stderr)
+        options = RunOptions(workers=args.workers, executor=args.executor, address=args.address, only=args.only,
+                             limit=args.limit, dry_run=args.dry_run, retry_failed=args.retry_failed,
+                             progress=not args.no_progress)
+        report = run_manifest(manifest, options)
     except PkdaError as exc:
         print(f"pkda-datagen: {exc}", file=sys.stderr)
         return 2
-    for bad in manifest.invalid:
-        for problem in bad.problems:
-            print(f"pkda-datagen: invalid entry: {problem}", file=sys.stderr)
-    try:
-        report = run_manifest(manifest, progress=not args.no_progress)
     except KeyboardInterrupt:
         print("pkda-datagen: interrupted; finished entries and their datasets are saved", file=sys.stderr)
         return 130
-    print(format_table(report.results))
+    if report.dry_run:
+        return 1 if manifest.invalid else 0
+    print(format_report(report))
     for path in report.datasets:
         print(f"dataset: {path}")
     print(f"summary: {report.summary_path}")
     if report.failed:
-        print(f"pkda-datagen: {len(report.failed)} of {len(report.results)} entries failed", file=sys.stderr)
+        print(f"pkda-datagen: {len(report.failed)} of {len(report.rows)} entries failed", file=sys.stderr)
         return 1
     return 0
 

@@ -1,134 +1,252 @@
-"""Runs a manifest: every entry through the pipeline, then export and a summary.
+"""Runs a manifest: plans, dispatches entries to an executor, writes artifacts, exports.
 
-Layout of the output folder::
+Output folder::
 
-    <out>/work/<entry-id>/demo.npz        the Demonstration
-    <out>/work/<entry-id>/proposal.npz    Q and A_primary
-    <out>/work/<entry-id>/verdict.json    metrics, stage timings, failure reasons
-    <out>/work/<entry-id>/error.log       traceback, when the entry failed
-    <out>/datasets/<hand>/                LeRobot v3 dataset per hand
-    <out>/rerun/<entry-id>.rrd            Rerun recording per entry
-    <out>/summary.json                    the summary table
+    <out>/work/<entry-id>/{demo,proposal,episode}.npz, verdict.json   stage artifacts (keyed)
+    <out>/work/<entry-id>/keys.json, status.json, log.txt             keys, last outcome, log
+    <out>/datasets/<hand>_<rate>hz/                                   LeRobot v3 datasets
+    <out>/rerun/<entry-id>.rrd                                        Rerun recordings
+    <out>/summary.json, summary.csv                                   the summary
 
-Files are written to a temporary name and renamed, so a crash never leaves a
-half-written artifact.  One failing entry never stops the others; the datasets
-are finalised on normal exit, on Ctrl-C and on an exception.  A dataset is
-built in ``<hand>.partial`` and replaces the previous run's only when finalised.
+- **Resume**: every stage is keyed (:mod:`pkda_datagen.artifacts`); a stage whose
+  key matches is not run again, so a second run of the same manifest does no
+  pipeline work, and changing only export settings re-runs only the export.  A
+  failure is remembered with its keys and not retried unless ``retry_failed``.
+- **Writing**: only the driver writes.  Datasets are built in
+  ``<name>.partial``, episodes appended in manifest order as entries finish, and
+  finalised on normal exit, Ctrl-C and exceptions, then swapped in.  A dataset
+  left unfinalised by a kill is rebuilt from the episode artifacts on the next
+  run, so no finished episode is lost and none is written twice.  When nothing
+  changed, the existing datasets are kept as they are.
+- **Isolation**: an entry that raises or diverges is recorded with its stage and
+  reason; the others go on.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
 import shutil
-import traceback
-from dataclasses import asdict, dataclass, field
+import sys
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 from tqdm import tqdm
 
-from pkda_datagen import pipeline
-from pkda_datagen.errors import PkdaError
+from pkda_datagen import artifacts as art
+from pkda_datagen.errors import ManifestError, PkdaError
+from pkda_datagen.executors import Task, make_executor
 from pkda_datagen.manifest import Entry, Manifest
-from pkda_datagen.records import Verdict
-from pkda_datagen.sources import demonstration_quality
+from pkda_datagen.report import entry_table, group_rows, group_table, write_summary
+from pkda_datagen.worker import EntryOutcome
 
-STAGES = ("source", "propose", "rollout", "judge", "export")
+RUN_SIGNATURE = "meta/pkda_run.json"
 
 
 @dataclass
-class EntryResult:
-    entry_id: str
-    hand: str
-    status: str  # "ok" | "failed" | "invalid"
-    stage: str = ""
-    reason: str = ""
-    verdict: dict | None = None
-    retarget_tip_error_mm: float = float("nan")
-    retarget_fps: float = float("nan")
-    seconds: dict = field(default_factory=dict)
-    exported: bool = False
-    licence: str = ""
-    demo_quality: str = ""
-    demo_ok: bool | None = None
-
-    def row(self) -> dict:
-        v = self.verdict or {}
-        return {
-            "entry": self.entry_id, "hand": self.hand, "status": self.status,
-            "retarget_tip_mm": self.retarget_tip_error_mm, "sim_tip_mm": v.get("fingertip_error_mm", float("nan")),
-            "sr_grasp": v.get("sr_grasp"), "sr_follow": v.get("sr_follow"), "ep_m": v.get("ep_m", float("nan")),
-            "er_deg": v.get("er_deg", float("nan")), "tsr": v.get("tsr_success"),
-            "dtw": v.get("dtw_distance", float("nan")),
-            "success": bool(v.get("sr_grasp") and v.get("tsr_success")), "exported": self.exported,
-            **{f"s_{k}": self.seconds.get(k, float("nan")) for k in STAGES},
-            "demo_ok": self.demo_ok, "demo_quality": self.demo_quality,
-            "reason": "; ".join(filter(None, [self.reason or "; ".join(v.get("failure_reasons", [])),
-                                              "demo flagged bad" if self.demo_ok is False else ""])),
-        }
+class RunOptions:
+    workers: int = 1
+    executor: str = "local"          # local | ray
+    address: str | None = None
+    only: list[str] | None = None
+    limit: int | None = None
+    dry_run: bool = False
+    retry_failed: bool = False
+    progress: bool = True
 
 
-def _atomic_write_bytes(path: Path, writer) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    writer(tmp)
-    os.replace(tmp, path)
+# --- keys ------------------------------------------------------------------------------------------
+def _input_fingerprint(source) -> dict:
+    """The source input plus a digest of every file it names (so an edited file re-runs)."""
+    dump = source.model_dump(mode="json")
+    digests = {}
+    for name, value in source:
+        if isinstance(value, Path) and value.is_file():
+            digests[name] = art.file_digest(value)
+    return {"input": dump, "files": digests}
 
 
-def _json_safe(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return _json_safe(value.item())
-    return value
+def _hand_fingerprint(hand: str) -> str:
+    from pkda_datagen.hands import resolve_hand_path
+
+    return art.file_digest(resolve_hand_path(hand))
 
 
-def write_json(path: Path, payload) -> None:
-    _atomic_write_bytes(path, lambda tmp: tmp.write_text(json.dumps(_json_safe(payload), indent=2)))
+def stage_keys(entry: Entry) -> dict[str, str]:
+    s = entry.settings
+    source = art.stable_hash("source", _input_fingerprint(entry.source), s.max_seconds)
+    propose = art.stable_hash("propose", source, _hand_fingerprint(s.hand), s.retarget.model_dump(mode="json"),
+                              s.control.model_dump(mode="json"))
+    transfer = art.stable_hash("transfer", propose, s.model_dump(mode="json", exclude={"export", "metrics"}))
+    judge = art.stable_hash("judge", transfer, s.metrics.model_dump(mode="json"))
+    return {"source": source, "propose": propose, "transfer": transfer, "judge": judge}
 
 
-class DatasetSink:
-    """Owns the LeRobot writers (one per hand and control rate); only the driver writes."""
+def export_key(entry: Entry, judge_key: str) -> str:
+    return art.stable_hash("export", judge_key, entry.settings.export.model_dump(mode="json"),
+                           entry.settings.sim.model_dump(mode="json"))
+
+
+# --- planning --------------------------------------------------------------------------------------
+@dataclass
+class EntryPlan:
+    entry: Entry
+    keys: dict[str, str]
+    cached_stages: list[str]
+    action: str  # "cached" | "cached-failure" | "run" | "skip" (not selected this run)
+
+
+def plan_entry(entry: Entry, out: Path, retry_failed: bool) -> EntryPlan:
+    store = art.EntryStore(out, entry.id)
+    keys = stage_keys(entry)
+    cached = []
+    for stage in art.PIPELINE_STAGES:
+        if not store.has(stage, keys[stage]):
+            break
+        cached.append(stage)
+    status = store.status()
+    if len(cached) == len(art.PIPELINE_STAGES) and status and status.get("keys") == keys \
+            and status.get("row", {}).get("status") == "ok":
+        return EntryPlan(entry, keys, cached, "cached")
+    if status and status.get("keys") == keys and status.get("row", {}).get("status") == "failed" \
+            and not retry_failed:
+        return EntryPlan(entry, keys, cached, "cached-failure")
+    return EntryPlan(entry, keys, cached, "run")
+
+
+def select_entries(manifest: Manifest, only: list[str] | None, limit: int | None) -> list[Entry]:
+    entries = manifest.entries
+    if only:
+        known = {e.id for e in entries} | {b.id for b in manifest.invalid}
+        unknown = [i for i in only if i not in known]
+        if unknown:
+            raise ManifestError(f"--only names unknown entry id(s) {unknown}; ids in the manifest: "
+                                f"{', '.join(sorted(known))}")
+        entries = [e for e in entries if e.id in set(only)]
+    if limit is not None:
+        entries = entries[:limit]
+    return entries
+
+
+# --- rows ------------------------------------------------------------------------------------------
+def make_row(entry: Entry, outcome: EntryOutcome, verdict: dict | None, exported: bool,
+             export_seconds: float | None) -> dict:
+    v = verdict or {}
+    seconds = dict(outcome.seconds)
+    if export_seconds is not None:
+        seconds["export"] = export_seconds
+    reason = outcome.reason or "; ".join(v.get("failure_reasons", []) or [])
+    if outcome.demo_ok is False:
+        reason = "; ".join(filter(None, [reason, "demo flagged bad"]))
+    finite = [x for x in seconds.values() if isinstance(x, (int, float)) and math.isfinite(x)]
+    return {
+        "index": entry.index, "entry": entry.id, "source": outcome.source_kind,
+        "hand": Path(entry.settings.hand).stem, "pipeline": getattr(entry.settings, "pipeline", "retarget_only"),
+        "status": outcome.status, "stage": outcome.stage,
+        "retarget_tip_mm": outcome.retarget_tip_error_mm, "sim_tip_mm": v.get("fingertip_error_mm"),
+        "sr_grasp": v.get("sr_grasp"), "sr_follow": v.get("sr_follow"), "ep_m": v.get("ep_m"),
+        "er_deg": v.get("er_deg"), "tsr": v.get("tsr_success"), "dtw": v.get("dtw_distance"),
+        "success": bool(v.get("sr_grasp") and v.get("tsr_success")), "exported": exported,
+        "minutes": sum(finite) / 60.0 if finite else None,
+        **{f"s_{k}": seconds.get(k) for k in ("source", "propose", "transfer", "judge", "export")},
+        "demo_ok": outcome.demo_ok, "demo_quality": outcome.demo_quality, "reason": reason,
+    }
+
+
+def invalid_row(index: int, entry_id: str, problems: list[str]) -> dict:
+    return {"index": index, "entry": entry_id, "source": "", "hand": "", "pipeline": "", "status": "invalid",
+            "stage": "manifest", "retarget_tip_mm": None, "sim_tip_mm": None, "sr_grasp": None,
+            "sr_follow": None, "ep_m": None, "er_deg": None, "tsr": None, "dtw": None, "success": False,
+            "exported": False, "minutes": None, "s_source": None, "s_propose": None, "s_transfer": None,
+            "s_judge": None, "s_export": None, "demo_ok": None, "demo_quality": "", "reason": " | ".join(problems)}
+
+
+# --- export ----------------------------------------------------------------------------------------
+class Exporter:
+    """Driver-side writer of datasets and recordings, fed entries in manifest order."""
 
     def __init__(self, out: Path, manifest_name: str) -> None:
         self.out = out
         self.manifest_name = manifest_name
         self.writers: dict[str, object] = {}
+        self.signatures: dict[str, list] = {}
 
-    def _key(self, hand: str, rate: int) -> str:
-        return f"{Path(hand).stem}_{rate}hz"
+    @staticmethod
+    def dataset_name(entry: Entry) -> str:
+        return f"{Path(entry.settings.hand).stem}_{entry.settings.control.control_rate_hz}hz"
 
-    def add(self, entry: Entry, scene, episode, verdict: Verdict, task: str, licence: str, success: bool) -> str:
+    def existing_signature(self, name: str) -> list | None:
+        path = self.out / "datasets" / name / RUN_SIGNATURE
+        try:
+            return json.loads(path.read_text())["episodes"]
+        except (OSError, json.JSONDecodeError, KeyError):
+            return None
+
+    def add(self, entry: Entry, keys: dict, verdict_dict: dict, write_dataset: bool) -> tuple[bool, float]:
+        """Export one finished entry: its dataset episode (when exportable) and its recording."""
+        from pkda_datagen import pipeline
+        from pkda_datagen.export.lerobot import should_export
+
+        start = time.perf_counter()
+        export = entry.settings.export
+        verdict = art.verdict_from_dict(verdict_dict)
+        exportable = export.lerobot and should_export(verdict, export.keep)
+        store = art.EntryStore(self.out, entry.id)
+        rrd = self.out / "rerun" / f"{entry.id}.rrd"
+        rrd_key = export_key(entry, keys["judge"])
+        status = store.status() or {}
+        need_rrd = export.rerun and not (rrd.is_file() and status.get("rerun_key") == rrd_key)
+        if not (exportable and write_dataset) and not need_rrd:
+            return exportable, time.perf_counter() - start
+        demo = art.demo_from_bytes(store.read("source"))
+        episode = art.episode_from_bytes(store.read("transfer"))
+        scene = pipeline.scene_for(entry, demo)
+        if exportable and write_dataset:
+            if export.camera:
+                from pkda_datagen.export.render import render_episode
+
+                episode.images = {entry.settings.sim.camera_name: render_episode(scene.model, entry.settings.sim,
+                                                                                 episode.sim_qpos)}
+            self._writer_for(entry, episode, demo.licence).add_episode(
+                episode, verdict, task=_task_text(entry, demo), entry_id=entry.id,
+                success=verdict.transfer_success)
+            self.signatures.setdefault(self.dataset_name(entry), []).append([entry.id, export_key(entry, keys["judge"])])
+        if need_rrd:
+            from pkda_datagen.export.rerun import write_recording
+
+            rrd.parent.mkdir(parents=True, exist_ok=True)
+            write_recording(rrd, scene.model, episode, verdict, entry.id,
+                            human_contacts_world=_contacts_world(demo))
+            store.write_status({**status, "rerun_key": rrd_key})
+        return exportable, time.perf_counter() - start
+
+    def _writer_for(self, entry: Entry, episode, licence: str):
         from pkda_datagen.export.lerobot import LeRobotEpisodeWriter
 
-        rate = int(round(episode.control_rate_hz))
-        key = self._key(entry.settings.hand, rate)
-        if key not in self.writers:
-            partial = self.out / "datasets" / f"{key}.partial"
+        name = self.dataset_name(entry)
+        if name not in self.writers:
+            partial = self.out / "datasets" / f"{name}.partial"
             if partial.exists():
                 shutil.rmtree(partial)
-            cameras = {name: tuple(frames.shape[1:]) for name, frames in episode.images.items()}
-            self.writers[key] = LeRobotEpisodeWriter(
-                root=partial, repo_id=f"{entry.settings.export.repo_prefix}/{self.manifest_name}_{key}",
-                fps=rate, robot_type=Path(entry.settings.hand).stem, joint_names=episode.joint_names,
-                actuator_names=episode.actuator_names, camera_names=cameras, licence=licence,
-                use_videos=entry.settings.export.use_videos,
+            cameras = {cam: tuple(frames.shape[1:]) for cam, frames in episode.images.items()}
+            self.writers[name] = LeRobotEpisodeWriter(
+                root=partial, repo_id=f"{entry.settings.export.repo_prefix}/{self.manifest_name}_{name}",
+                fps=int(round(episode.control_rate_hz)), robot_type=Path(entry.settings.hand).stem,
+                joint_names=episode.joint_names, actuator_names=episode.actuator_names, camera_names=cameras,
+                licence=licence, use_videos=entry.settings.export.use_videos,
             )
-        self.writers[key].add_episode(episode, verdict, task=task, entry_id=entry.id, success=success)
-        return key
+        return self.writers[name]
 
     def finalize(self) -> list[Path]:
         done = []
-        for key, writer in self.writers.items():
+        for name, writer in self.writers.items():
             writer.finalize()
-            partial = self.out / "datasets" / f"{key}.partial"
-            final = self.out / "datasets" / key
+            partial = self.out / "datasets" / f"{name}.partial"
+            art.atomic_write(partial / RUN_SIGNATURE, art.to_json_bytes({"episodes": self.signatures.get(name, [])}))
+            final = self.out / "datasets" / name
             if final.exists():
                 shutil.rmtree(final)
             os.replace(partial, final)
@@ -143,152 +261,188 @@ def _task_text(entry: Entry, demo) -> str:
     return (demo.task or demo.source_id).replace("_", " ")
 
 
-def run_entry(entry: Entry, out: Path, sink: DatasetSink, bar: tqdm | None = None) -> EntryResult:
-    """Run one entry's stages; never raises for a failure of the entry itself."""
-    work = out / "work" / entry.id
-    work.mkdir(parents=True, exist_ok=True)
-    (work / "error.log").unlink(missing_ok=True)
-    result = EntryResult(entry_id=entry.id, hand=Path(entry.settings.hand).stem, status="ok")
-    timer = pipeline.Timer()
-    stage = "source"
-
-    def enter(name: str):
-        nonlocal stage
-        stage = name
-        if bar is not None:
-            bar.set_postfix_str(f"{entry.id}: {name}")
-        return timer.stage(name)
-
-    try:
-        with enter("source"):
-            demo = pipeline.source_stage(entry)
-            _atomic_write_bytes(work / "demo.npz", lambda tmp: demo.save(tmp))
-            quality = demonstration_quality(entry.source, demo)
-        result.licence = demo.licence
-        if quality is not None:
-            result.demo_ok, result.demo_quality = bool(quality.ok), quality.line()
-            if bar is not None:
-                bar.write(quality.line())
-        with enter("propose"):
-            proposal = pipeline.propose_stage(entry, demo)
-            _atomic_write_bytes(work / "proposal.npz", lambda tmp: np.savez(
-                open(tmp, "wb"), q=proposal.q, a_primary=proposal.a_primary, q_control=proposal.q_control,
-                joint_names=np.array(proposal.joint_names), actuator_names=np.array(proposal.actuator_names),
-                fingertip_error_m=proposal.fingertip_error_m))
-        result.retarget_tip_error_mm = float(1000 * proposal.fingertip_error_m.mean())
-        result.retarget_fps = proposal.frames_per_second
-        with enter("rollout"):
-            scene = pipeline.scene_for(entry, demo)
-            episode = pipeline.transfer_stage(entry, demo, proposal, scene)
-        with enter("judge"):
-            verdict = pipeline.judge_stage(entry, demo, episode)
-        with enter("export"):
-            export = entry.settings.export
-            from pkda_datagen.export.lerobot import should_export
-
-            if export.lerobot and should_export(verdict, export.keep):
-                sink.add(entry, scene, episode, verdict, _task_text(entry, demo), demo.licence,
-                         success=verdict.transfer_success)
-                result.exported = True
-            if export.rerun:
-                from pkda_datagen.export.rerun import write_recording
-
-                rrd = out / "rerun" / f"{entry.id}.rrd"
-                rrd.parent.mkdir(parents=True, exist_ok=True)
-                contacts = demo.contacts_obj
-                write_recording(rrd, scene.model, episode, verdict, entry.id,
-                                human_contacts_world=_contacts_world(demo, contacts))
-        verdict.stage_seconds = dict(timer.seconds)
-        result.verdict = verdict.to_dict()
-    except KeyboardInterrupt:
-        raise
-    except Exception as exc:  # one failing entry never stops the others
-        result.status = "failed"
-        result.stage = stage
-        kind = "" if isinstance(exc, PkdaError) else f"internal error {type(exc).__name__}: "
-        result.reason = f"{stage}: {kind}{exc}"
-        (work / "error.log").write_text(traceback.format_exc())
-    result.seconds = dict(timer.seconds)
-    write_json(work / "verdict.json", asdict(result))
-    return result
-
-
-def _contacts_world(demo, contacts_obj: np.ndarray) -> np.ndarray | None:
-    """Human contact points placed on the demonstration's object pose at every frame... at frame 0."""
-    if contacts_obj.size == 0:
+def _contacts_world(demo):
+    if demo.contacts_obj.size == 0:
         return None
     from scipy.spatial.transform import Rotation
 
     rot = Rotation.from_quat(demo.object_quat_wxyz[0][[1, 2, 3, 0]]).as_matrix()
-    return contacts_obj @ rot.T + demo.object_pos_world[0]
+    return demo.contacts_obj @ rot.T + demo.object_pos_world[0]
 
 
+# --- the run ---------------------------------------------------------------------------------------
 @dataclass
 class RunReport:
-    results: list[EntryResult]
+    rows: list[dict]
     datasets: list[Path]
     summary_path: Path
+    dry_run: bool = False
+    plans: list[EntryPlan] = field(default_factory=list)
 
     @property
-    def failed(self) -> list[EntryResult]:
-        return [r for r in self.results if r.status != "ok"]
+    def failed(self) -> list[dict]:
+        return [r for r in self.rows if r["status"] != "ok"]
 
 
-def run_manifest(manifest: Manifest, progress: bool = True) -> RunReport:
+def _cached_outcome(entry: Entry, out: Path) -> tuple[EntryOutcome, dict | None]:
+    status = art.EntryStore(out, entry.id).status() or {}
+    row = status.get("row", {})
+    outcome = EntryOutcome(
+        entry_id=entry.id, status=row.get("status", "failed"), stage=row.get("stage", ""),
+        reason=row.get("reason", "") if row.get("status") != "ok" else "",
+        seconds={k[2:]: v for k, v in row.items() if k.startswith("s_") and v is not None and k != "s_export"},
+        retarget_tip_error_mm=row.get("retarget_tip_mm") or float("nan"), demo_ok=row.get("demo_ok"),
+        demo_quality=row.get("demo_quality", ""), source_kind=row.get("source", ""),
+    )
+    verdict = status.get("verdict")
+    return outcome, verdict
+
+
+def dry_run(manifest: Manifest, entries: list[Entry], out: Path, retry_failed: bool) -> RunReport:
+    from pkda_datagen import pipeline
+
+    rows, plans = [], []
+    print(f"plan for {manifest.path} -> {out}")
+    for bad in manifest.invalid:
+        rows.append(invalid_row(bad.index, bad.id, bad.problems))
+        print(f"  {bad.id:<24} INVALID  " + " | ".join(bad.problems))
+    for entry in entries:
+        problem = ""
+        try:
+            pipeline.cached_hand(entry.settings.hand)
+            pipeline.source_stage(entry)
+        except PkdaError as exc:
+            problem = str(exc)
+        plan = plan_entry(entry, out, retry_failed)
+        plans.append(plan)
+        todo = [s for s in art.PIPELINE_STAGES if s not in plan.cached_stages]
+        what = "cached" if plan.action == "cached" else (
+            "failed before (use --retry-failed)" if plan.action == "cached-failure" else f"run {', '.join(todo)}")
+        print(f"  {entry.id:<24} {getattr(entry.source, 'kind', '?'):<12} {Path(entry.settings.hand).stem:<8} "
+              f"{what}" + (f"  ERROR: {problem}" if problem else ""))
+    return RunReport(rows=rows, datasets=[], summary_path=out / "summary.json", dry_run=True, plans=plans)
+
+
+def run_manifest(manifest: Manifest, options: RunOptions | None = None) -> RunReport:
+    """Run the selected entries of ``manifest``; export every finished entry of it."""
+    options = options or RunOptions()
     out = manifest.output
+    selected = {e.id for e in select_entries(manifest, options.only, options.limit)}
+    if options.dry_run:
+        return dry_run(manifest, [e for e in manifest.entries if e.id in selected], out, options.retry_failed)
     out.mkdir(parents=True, exist_ok=True)
-    results: list[EntryResult] = [
-        EntryResult(entry_id=bad.id, hand="", status="invalid", stage="manifest", reason=" | ".join(bad.problems))
-        for bad in manifest.invalid
-    ]
-    sink = DatasetSink(out, manifest.name)
-    datasets: list[Path] = []
-    bar = tqdm(manifest.entries, desc="pkda-datagen", unit="entry", disable=not progress, dynamic_ncols=True)
+    plans = [plan_entry(e, out, options.retry_failed) for e in manifest.entries]
+    for p in plans:
+        previously_failed = (art.EntryStore(out, p.entry.id).status() or {}).get("row", {}).get("status") == "failed"
+        if p.action == "run" and (p.entry.id not in selected or (options.retry_failed and not previously_failed)):
+            p.action = "skip"
+    exporter = Exporter(out, manifest.name)
+    write_datasets = _datasets_need_writing(plans, out, exporter)
+    rows: dict[str, dict] = {b.id: invalid_row(b.index, b.id, b.problems) for b in manifest.invalid}
+    outcomes: dict[str, tuple[EntryOutcome, dict | None]] = {
+        p.entry.id: _cached_outcome(p.entry, out) for p in plans if p.action in ("cached", "cached-failure")}
+    to_run = [p for p in plans if p.action == "run"]
+    by_id = {p.entry.id: p for p in plans}
+    stages: dict[str, str] = {}
+    next_export = 0
+    executor = make_executor(options.executor, options.workers, options.address) if to_run else None
+    bar = tqdm(total=len(to_run), desc="pkda-datagen", unit="entry", disable=not options.progress,
+               dynamic_ncols=True, file=sys.stderr)
+
+    def export_ready() -> None:
+        """Export, in manifest order, every entry whose predecessors are all settled."""
+        nonlocal next_export
+        while next_export < len(plans):
+            plan = plans[next_export]
+            if plan.action == "skip":
+                stored = (art.EntryStore(out, plan.entry.id).status() or {}).get("row")
+                if stored:
+                    rows[plan.entry.id] = stored
+                next_export += 1
+                continue
+            if plan.entry.id not in outcomes:
+                return
+            outcome, verdict = outcomes[plan.entry.id]
+            exported, seconds = False, None
+            if outcome.status == "ok" and verdict is not None:
+                try:
+                    exported, seconds = exporter.add(plan.entry, plan.keys, verdict, write_datasets)
+                except PkdaError as exc:
+                    outcome.status, outcome.stage, outcome.reason = "failed", "export", f"export: {exc}"
+            row = make_row(plan.entry, outcome, verdict, exported, seconds)
+            rows[plan.entry.id] = row
+            store = art.EntryStore(out, plan.entry.id)
+            store.write_status({**(store.status() or {}), "keys": plan.keys, "row": row, "verdict": verdict})
+            next_export += 1
+
+    def collect(outcome: EntryOutcome) -> None:
+        plan = by_id[outcome.entry_id]
+        store = art.EntryStore(out, outcome.entry_id)
+        store.write_bundle(outcome.bundle)
+        verdict = json.loads(store.read("judge")) if store.has("judge", plan.keys["judge"]) else None
+        outcomes[outcome.entry_id] = (outcome, verdict)
+        # remembered with the keys it ran under, so a crash before export loses nothing
+        store.write_status({"keys": plan.keys, "row": make_row(plan.entry, outcome, verdict, False, None),
+                            "verdict": verdict})
+        stages.pop(outcome.entry_id, None)
+        bar.update(1)
+
+    def show(item: tuple[str, str]) -> None:
+        stages[item[0]] = item[1]
+        failed = sum(1 for o, _ in outcomes.values() if o.status != "ok")
+        running = executor.running() if executor is not None else []
+        bar.set_postfix_str(f"failed {failed} | running " + ", ".join(
+            f"{i}:{stages.get(i, 'queued')}" for i in running[:3]) + (" ..." if len(running) > 3 else ""))
+
+    if executor is not None and hasattr(executor, "set_listener"):
+        executor.set_listener(show)
     try:
-        for entry in bar:
-            results.append(run_entry(entry, out, sink, bar))
+        pending = list(to_run)
+        while pending or (executor is not None and executor.running()):
+            while pending and len(executor.running()) < executor.capacity:
+                plan = pending.pop(0)
+                store = art.EntryStore(out, plan.entry.id)
+                executor.submit(Task(plan.entry, plan.keys, {s: store.read(s) for s in plan.cached_stages}))
+            for outcome in executor.wait(timeout=0.5):
+                collect(outcome)
+            for item in executor.drain_progress():
+                show(item)
+            export_ready()
+        export_ready()
     finally:
         bar.close()
-        datasets = sink.finalize()
-        summary_path = out / "summary.json"
-        write_summary(summary_path, manifest, results, datasets)
-    return RunReport(results=results, datasets=datasets, summary_path=summary_path)
+        if executor is not None:
+            executor.close()
+        datasets = exporter.finalize()
+        ordered = sorted(rows.values(), key=lambda r: r["index"])
+        summary_path, _ = write_summary(out, ordered, {"manifest": str(manifest.path)})
+    if not datasets:
+        datasets = sorted(p for p in (out / "datasets").glob("*") if p.is_dir() and not p.name.endswith(".partial"))
+    return RunReport(rows=ordered, datasets=datasets, summary_path=summary_path, plans=plans)
 
 
-def write_summary(path: Path, manifest: Manifest, results: list[EntryResult], datasets: list[Path]) -> None:
-    from pkda_datagen.metrics import summarise
+def _datasets_need_writing(plans: list[EntryPlan], out: Path, exporter: Exporter) -> bool:
+    """False only when nothing will run and every dataset already holds exactly the wanted episodes."""
+    from pkda_datagen.export.lerobot import should_export
 
-    verdicts = [Verdict(**r.verdict) for r in results if r.verdict]
-    payload = {
-        "manifest": str(manifest.path),
-        "pipeline": "retarget-only (primary control; paper Table 1 AnyTeleop row)",
-        "entries": [r.row() for r in results],
-        "totals": {**summarise(verdicts), "failed": sum(r.status != "ok" for r in results),
-                   "entries": len(results)},
-        "datasets": [str(d) for d in datasets],
-    }
-    write_json(path, payload)
+    if any(p.action == "run" for p in plans):
+        return True
+    if any((out / "datasets").glob("*.partial")):
+        return True
+    wanted: dict[str, list] = {}
+    for p in plans:
+        status = art.EntryStore(out, p.entry.id).status() or {}
+        verdict = status.get("verdict")
+        if p.action != "cached" or verdict is None:
+            continue
+        export = p.entry.settings.export
+        if export.lerobot and should_export(art.verdict_from_dict(verdict), export.keep):
+            wanted.setdefault(Exporter.dataset_name(p.entry), []).append([p.entry.id, export_key(p.entry, p.keys["judge"])])
+    for name, episodes in wanted.items():
+        if exporter.existing_signature(name) != episodes:
+            return True
+    return False
 
 
-def format_table(results: list[EntryResult]) -> str:
-    """The summary table printed at the end of a run."""
-    head = (f"{'entry':<22} {'hand':<8} {'tip mm':>7} {'sim mm':>7} {'Grasp':>5} {'Follow':>6} "
-            f"{'Ep m':>6} {'Er deg':>6} {'TSR':>4} {'DTW':>5}  " + " ".join(f"{s[:7]:>7}" for s in STAGES) + "  note")
-    lines = [head, "-" * len(head)]
-
-    def yn(v):
-        return "-" if v is None else ("yes" if v else "no")
-
-    def num(v, fmt):
-        return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
-
-    for r in results:
-        row = r.row()
-        secs = " ".join(f"{num(row[f's_{s}'], '7.1f'):>7}" for s in STAGES)
-        note = row["reason"]
-        lines.append(
-            f"{r.entry_id[:22]:<22} {r.hand[:8]:<8} {num(row['retarget_tip_mm'], '7.1f'):>7} "
-            f"{num(row['sim_tip_mm'], '7.1f'):>7} {yn(row['sr_grasp']):>5} {yn(row['sr_follow']):>6} "
-            f"{num(row['ep_m'], '6.3f'):>6} {num(row['er_deg'], '6.1f'):>6} {yn(row['tsr']):>4} "
-            f"{num(row['dtw'], '5.2f'):>5}  {secs}  {note[:120]}")
-    return "\n".join(lines)
+def format_report(report: RunReport) -> str:
+    return entry_table(report.rows) + "\n\n" + group_table(group_rows(report.rows))

@@ -20,6 +20,7 @@ defaults:
   hand: adroit
   max_seconds: 1.2
   control: {{control_rate_hz: 25}}
+  adapt: {{max_env_steps: 256, n_steps: 64, n_envs: 1}}   # the default pkda pipeline, a token PPO budget
   sim: {{image_height: 48, image_width: 64}}
   export: {{keep: all}}
 entries:
@@ -52,7 +53,10 @@ def test_exit_code_and_summary(run, capsys):
     assert rows["badhand"]["status"] == "invalid" and "unknown hand 'shadow'" in rows["badhand"]["reason"]
     assert rows["typo"]["status"] == "invalid" and "contrl" in rows["typo"]["reason"]
     assert rows["unknown_task"]["status"] == "failed" and "mug_drink3" in rows["unknown_task"]["reason"]
-    assert summary["totals"]["failed"] == 4
+    assert summary["failed"] == 4
+    groups = {(g["source"], g["hand"]): g for g in summary["groups"]}
+    assert (groups["grab-myodm", "adroit"]["entries"], groups["grab-myodm", "adroit"]["failed"]) == (2, 1)
+    assert groups["demo", "adroit"]["failed"] == 1
 
 
 def test_dataset_loads_with_lerobot(run):
@@ -75,11 +79,11 @@ def test_dataset_loads_with_lerobot(run):
 def test_artifacts_and_recording(run):
     out, _ = run
     work = out / "work" / "mug"
-    for name in ("demo.npz", "proposal.npz", "verdict.json"):
+    for name in ("demo.npz", "proposal.npz", "episode.npz", "verdict.json", "keys.json", "status.json"):
         assert (work / name).is_file()
     assert (out / "rerun" / "mug.rrd").stat().st_size > 10_000
-    verdict = json.loads((work / "verdict.json").read_text())
-    assert set(verdict["seconds"]) >= {"source", "propose", "rollout", "judge", "export"}
+    row = json.loads((work / "status.json").read_text())["row"]
+    assert all(row[f"s_{s}"] is not None for s in ("source", "propose", "transfer", "judge", "export"))
     proposal = np.load(work / "proposal.npz")
     assert proposal["a_primary"].shape[1] == 30
-    assert (out / "work" / "corrupt" / "error.log").is_file()
+    assert "truncated" in (out / "work" / "corrupt" / "log.txt").read_text()

@@ -1,0 +1,186 @@
+"""Where entries run: in this process, in a local process pool, or as Ray tasks.
+
+All three take ``(entry, keys, cached)`` and give back an
+:class:`~pkda_datagen.worker.EntryOutcome`; the driver writes every file, so the
+outputs are the same whichever executor ran the entries.
+
+- ``InlineExecutor``: one entry at a time in the driver process (``--workers 1``).
+- ``PoolExecutor``: ``--workers N`` spawned processes; each entry may use
+  ``cpus // N`` cores for its own parallel work (PPO vector environments),
+  published to it as ``PKDA_CPUS_PER_ENTRY``.
+- ``RayExecutor``: ``--executor ray [--address ADDR]``: ``ray.init(address=...)``
+  on an existing cluster (or a local instance without an address); each entry
+  is a Ray task reserving ``cpus_per_entry`` CPUs; results come back to the driver.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import queue
+from collections import deque
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
+from concurrent.futures import wait as futures_wait
+from dataclasses import dataclass
+
+from pkda_datagen.worker import EntryOutcome, execute_entry, init_worker
+
+
+@dataclass
+class Task:
+    entry: object
+    keys: dict
+    cached: dict
+
+
+class _ListQueue:
+    """The progress channel of the inline executor; ``listener`` sees each item at once."""
+
+    def __init__(self) -> None:
+        self.items: list = []
+        self.listener = None
+
+    def put(self, item) -> None:
+        self.items.append(item)
+        if self.listener is not None:
+            self.listener(item)
+
+
+class InlineExecutor:
+    capacity = 1
+
+    def __init__(self) -> None:
+        self._tasks: deque[Task] = deque()
+        self.progress = _ListQueue()
+        init_worker(os.cpu_count() or 1)
+
+    def submit(self, task: Task) -> None:
+        self._tasks.append(task)
+
+    def running(self) -> list[str]:
+        return [t.entry.id for t in self._tasks]
+
+    def set_listener(self, listener) -> None:
+        self.progress.listener = listener
+
+    def wait(self, timeout: float) -> list[EntryOutcome]:
+        if not self._tasks:
+            return []
+        task = self._tasks[0]
+        try:
+            return [execute_entry(task.entry, task.keys, task.cached, self.progress)]
+        finally:
+            self._tasks.popleft()
+
+    def drain_progress(self) -> list[tuple[str, str]]:
+        items, self.progress.items = self.progress.items, []
+        return items
+
+    def close(self) -> None:
+        self._tasks.clear()
+
+
+class PoolExecutor:
+    def __init__(self, workers: int, cpus_per_entry: int) -> None:
+        ctx = mp.get_context("spawn")
+        self.capacity = workers
+        self._manager = ctx.Manager()
+        self.progress = self._manager.Queue()
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
+                                         initargs=(cpus_per_entry,))
+        self._futures: dict = {}
+
+    def submit(self, task: Task) -> None:
+        fut = self._pool.submit(execute_entry, task.entry, task.keys, task.cached, self.progress)
+        self._futures[fut] = task.entry.id
+
+    def running(self) -> list[str]:
+        return list(self._futures.values())
+
+    def wait(self, timeout: float) -> list[EntryOutcome]:
+        if not self._futures:
+            return []
+        done, _ = futures_wait(list(self._futures), timeout=timeout, return_when=FIRST_COMPLETED)
+        outcomes = []
+        for fut in done:
+            entry_id = self._futures.pop(fut)
+            try:
+                outcomes.append(fut.result())
+            except Exception as exc:  # the worker process itself died (e.g. killed, out of memory)
+                outcomes.append(EntryOutcome(entry_id=entry_id, status="failed", stage="worker",
+                                             reason=f"worker process failed: {type(exc).__name__}: {exc}"))
+        return outcomes
+
+    def drain_progress(self) -> list[tuple[str, str]]:
+        items = []
+        while True:
+            try:
+                items.append(self.progress.get_nowait())
+            except (queue.Empty, EOFError, OSError):
+                return items
+
+    def close(self) -> None:
+        for fut in self._futures:
+            fut.cancel()
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        self._manager.shutdown()
+
+
+class RayExecutor:
+    def __init__(self, address: str | None, cpus_per_entry: int, num_cpus: int | None = None) -> None:
+        import ray
+
+        self._ray = ray
+        if not ray.is_initialized():
+            kwargs = {"address": address} if address else {"num_cpus": num_cpus or os.cpu_count()}
+            ray.init(log_to_driver=False, include_dashboard=False, **kwargs)
+        total = int(ray.cluster_resources().get("CPU", 1))
+        self.capacity = max(1, total // max(1, cpus_per_entry))
+        self._remote = ray.remote(num_cpus=cpus_per_entry)(_ray_execute)
+        self._cpus = cpus_per_entry
+        self._refs: dict = {}
+
+    def submit(self, task: Task) -> None:
+        ref = self._remote.remote(task.entry, task.keys, task.cached, self._cpus)
+        self._refs[ref] = task.entry.id
+
+    def running(self) -> list[str]:
+        return list(self._refs.values())
+
+    def wait(self, timeout: float) -> list[EntryOutcome]:
+        if not self._refs:
+            return []
+        done, _ = self._ray.wait(list(self._refs), num_returns=1, timeout=timeout)
+        outcomes = []
+        for ref in done:
+            entry_id = self._refs.pop(ref)
+            try:
+                outcomes.append(self._ray.get(ref))
+            except Exception as exc:  # the task's worker died
+                outcomes.append(EntryOutcome(entry_id=entry_id, status="failed", stage="worker",
+                                             reason=f"Ray task failed: {type(exc).__name__}: {exc}"))
+        return outcomes
+
+    def drain_progress(self) -> list[tuple[str, str]]:
+        return []
+
+    def close(self) -> None:
+        for ref in self._refs:
+            self._ray.cancel(ref, force=True)
+        self._refs.clear()
+
+
+def _ray_execute(entry, keys, cached, cpus_per_entry):
+    init_worker(cpus_per_entry)
+    return execute_entry(entry, keys, cached)
+
+
+def make_executor(kind: str, workers: int, address: str | None = None):
+    cpus = os.cpu_count() or 1
+    if kind == "ray":
+        per_entry = max(1, cpus // max(1, workers)) if not address else max(1, int(os.environ.get(
+            "PKDA_CPUS_PER_ENTRY", "1")))
+        return RayExecutor(address, per_entry, num_cpus=cpus)
+    if workers <= 1:
+        return InlineExecutor()
+    return PoolExecutor(workers, max(1, cpus // workers))

@@ -1,0 +1,120 @@
+"""The run summary: per-entry rows, totals grouped by source kind and hand, as table / JSON / CSV.
+
+``pkda-datagen report OUT`` re-prints it from the artifacts alone
+(``<out>/work/*/status.json``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+
+from pkda_datagen.artifacts import atomic_write, to_json_bytes
+
+TIMED_STAGES = ("source", "propose", "transfer", "judge", "export")
+
+
+def _num(v, fmt: str) -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+
+
+def _yn(v) -> str:
+    return "-" if v is None else ("yes" if v else "no")
+
+
+def _mean(values) -> float:
+    vals = [v for v in values if v is not None and isinstance(v, (int, float)) and math.isfinite(v)]
+    return sum(vals) / len(vals) if vals else float("nan")
+
+
+def _rate(values) -> float:
+    vals = [bool(v) for v in values]
+    return 100.0 * sum(vals) / len(vals) if vals else float("nan")
+
+
+def entry_table(rows: list[dict]) -> str:
+    head = (f"{'entry':<24} {'hand':<8} {'status':<7} {'tip mm':>6} {'Grasp':>5} {'Follow':>6} {'Ep m':>6} "
+            f"{'Er deg':>6} {'TSR':>4} {'DTW':>5} {'min':>5}  note")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['entry'][:24]:<24} {r['hand'][:8]:<8} {r['status'][:7]:<7} {_num(r['retarget_tip_mm'], '6.1f'):>6} "
+            f"{_yn(r['sr_grasp']):>5} {_yn(r['sr_follow']):>6} {_num(r['ep_m'], '6.3f'):>6} "
+            f"{_num(r['er_deg'], '6.1f'):>6} {_yn(r['tsr']):>4} {_num(r['dtw'], '5.2f'):>5} "
+            f"{_num(r['minutes'], '5.1f'):>5}  {r['reason'][:110]}")
+    return "\n".join(lines)
+
+
+def group_rows(rows: list[dict]) -> list[dict]:
+    """Totals per (source kind, hand): rates in percent over the entries that ran."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r.get("source", ""), r["hand"]), []).append(r)
+    out = []
+    for (source, hand), members in sorted(groups.items()):
+        judged = [m for m in members if m["sr_grasp"] is not None]
+        out.append({
+            "source": source, "hand": hand, "entries": len(members), "judged": len(judged),
+            "failed": sum(m["status"] != "ok" for m in members),
+            "sr_grasp": _rate(m["sr_grasp"] for m in judged), "sr_follow": _rate(m["sr_follow"] for m in judged),
+            "ep_m": _mean(m["ep_m"] for m in judged), "er_deg": _mean(m["er_deg"] for m in judged),
+            "tsr": _rate(m["tsr"] for m in judged), "success": _rate(m["success"] for m in judged),
+            "minutes_per_task": _mean(m["minutes"] for m in members),
+            "exported": sum(bool(m["exported"]) for m in members),
+        })
+    return out
+
+
+def group_table(groups: list[dict]) -> str:
+    head = (f"{'source':<12} {'hand':<8} {'n':>4} {'failed':>6} {'Grasp%':>6} {'Follow%':>7} {'Ep m':>6} "
+            f"{'Er deg':>6} {'TSR%':>5} {'min/task':>8} {'exported':>8}")
+    lines = [head, "-" * len(head)]
+    for g in groups:
+        lines.append(
+            f"{g['source'][:12]:<12} {g['hand'][:8]:<8} {g['entries']:>4} {g['failed']:>6} "
+            f"{_num(g['sr_grasp'], '6.1f'):>6} {_num(g['sr_follow'], '7.1f'):>7} {_num(g['ep_m'], '6.3f'):>6} "
+            f"{_num(g['er_deg'], '6.1f'):>6} {_num(g['tsr'], '5.1f'):>5} {_num(g['minutes_per_task'], '8.2f'):>8} "
+            f"{g['exported']:>8}")
+    return "\n".join(lines)
+
+
+def write_summary(out: Path, rows: list[dict], extra: dict) -> tuple[Path, Path]:
+    groups = group_rows(rows)
+    payload = {**extra, "groups": groups, "entries": rows,
+               "failed": sum(r["status"] != "ok" for r in rows), "count": len(rows)}
+    json_path, csv_path = out / "summary.json", out / "summary.csv"
+    atomic_write(json_path, to_json_bytes(payload))
+    buf = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buf, fieldnames=list(rows[0].keys()))
+        writer.writeheader()
+        writer.writerows(rows)
+    atomic_write(csv_path, buf.getvalue().encode())
+    return json_path, csv_path
+
+
+def rows_from_artifacts(out: Path) -> list[dict]:
+    rows = []
+    for status in sorted((out / "work").glob("*/status.json")):
+        try:
+            payload = json.loads(status.read_text())
+        except json.JSONDecodeError:
+            continue
+        if "row" in payload:
+            rows.append(payload["row"])
+    rows.sort(key=lambda r: (r.get("index", 1 << 30), r["entry"]))
+    return rows
+
+
+def print_report(out: Path) -> int:
+    rows = rows_from_artifacts(out)
+    if not rows:
+        print(f"pkda-datagen report: no entry results under {out / 'work'}")
+        return 1
+    print(entry_table(rows))
+    print()
+    print(group_table(group_rows(rows)))
+    return 0

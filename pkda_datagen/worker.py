@@ -1,0 +1,140 @@
+"""Runs one entry's pipeline stages in a worker (this process, a pool process or a Ray task).
+
+A worker receives the entry, the stage keys the driver computed and the bytes of
+the stages already done, runs the missing stages, and returns an
+:class:`EntryOutcome` carrying the new artifacts as bytes.  It writes no files:
+the driver does (see :mod:`pkda_datagen.runner`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import logging
+import os
+import time
+import traceback
+import warnings
+from dataclasses import dataclass, field
+
+from pkda_datagen import artifacts as art
+from pkda_datagen.errors import PkdaError
+from pkda_datagen.manifest import Entry
+from pkda_datagen.sources import demonstration_quality
+
+
+@dataclass
+class EntryOutcome:
+    entry_id: str
+    status: str = "ok"          # ok | failed
+    stage: str = ""             # the stage that failed
+    reason: str = ""
+    bundle: art.ArtifactBundle = field(default_factory=art.ArtifactBundle)
+    seconds: dict[str, float] = field(default_factory=dict)
+    retarget_tip_error_mm: float = float("nan")
+    retarget_fps: float = float("nan")
+    demo_ok: bool | None = None
+    demo_quality: str = ""
+    licence: str = ""
+    source_kind: str = ""
+    task: str = ""
+
+
+def _for_transfer(entry: Entry) -> Entry:
+    """The entry as the transfer stage sees it: no camera (the export stage renders)."""
+    export = entry.settings.export.model_copy(update={"camera": False})
+    return dataclasses.replace(entry, settings=entry.settings.model_copy(update={"export": export}))
+
+
+def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], progress=None) -> EntryOutcome:
+    """Run the stages of ``entry`` whose artifacts are not in ``cached``; never raises for the entry."""
+    from pkda_datagen import pipeline
+
+    out = EntryOutcome(entry_id=entry.id, source_kind=getattr(entry.source, "kind", ""))
+    log_buf = io.StringIO()
+    handler = logging.StreamHandler(log_buf)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    root = logging.getLogger()
+    root.addHandler(handler)
+    stage = "source"
+
+    def enter(name: str) -> None:
+        nonlocal stage
+        stage = name
+        if progress is not None:
+            try:
+                progress.put((entry.id, name))
+            except Exception:  # a progress channel must never fail the entry
+                pass
+
+    def timed(name: str, fn):
+        enter(name)
+        start = time.perf_counter()
+        value = fn()
+        out.seconds[name] = out.seconds.get(name, 0.0) + time.perf_counter() - start
+        return value
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        try:
+            if "source" in cached:
+                demo = art.demo_from_bytes(cached["source"])
+            else:
+                demo = timed("source", lambda: pipeline.source_stage(entry))
+                out.bundle.items["source"] = (keys["source"], art.demo_to_bytes(demo))
+            out.licence, out.task = demo.licence, demo.task or demo.source_id
+            quality = demonstration_quality(entry.source, demo)
+            if quality is not None:
+                out.demo_ok, out.demo_quality = bool(quality.ok), quality.line()
+            if "propose" in cached:
+                proposal = art.proposal_from_bytes(cached["propose"])
+            else:
+                proposal = timed("propose", lambda: pipeline.propose_stage(entry, demo))
+                out.bundle.items["propose"] = (keys["propose"], art.proposal_to_bytes(proposal))
+            out.retarget_tip_error_mm = float(1000 * proposal.fingertip_error_m.mean())
+            out.retarget_fps = float(proposal.frames_per_second)
+            if "transfer" in cached:
+                episode = art.episode_from_bytes(cached["transfer"])
+            else:
+                def transfer():
+                    scene = pipeline.scene_for(entry, demo)
+                    return pipeline.transfer_stage(_for_transfer(entry), demo, proposal, scene)
+
+                episode = timed("transfer", transfer)
+                out.bundle.items["transfer"] = (keys["transfer"], art.episode_to_bytes(episode))
+            if "judge" in cached:
+                verdict_dict = art.json.loads(cached["judge"])
+            else:
+                verdict = timed("judge", lambda: pipeline.judge_stage(entry, demo, episode))
+                verdict.stage_seconds = dict(out.seconds)
+                verdict_dict = verdict.to_dict()
+                out.bundle.items["judge"] = (keys["judge"], art.to_json_bytes(verdict_dict))
+            if episode.diverged:
+                out.status, out.stage = "failed", "transfer"
+                out.reason = "transfer: simulation diverged (NaN or exploding velocities)"
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:  # one failing entry never stops the others
+            out.status, out.stage = "failed", stage
+            kind = "" if isinstance(exc, PkdaError) else f"internal error {type(exc).__name__}: "
+            out.reason = f"{stage}: {kind}{exc}"
+            logging.getLogger("pkda_datagen").error("entry %s failed in %s:\n%s", entry.id, stage,
+                                                    traceback.format_exc())
+        finally:
+            root.removeHandler(handler)
+        for w in caught:
+            log_buf.write(f"warning: {w.category.__name__}: {w.message}\n")
+    out.bundle.log = log_buf.getvalue()
+    return out
+
+
+def init_worker(cpus_per_entry: int) -> None:
+    """Process-pool initializer: one torch thread, and how many cores this entry may use."""
+    os.environ["PKDA_CPUS_PER_ENTRY"] = str(cpus_per_entry)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass

@@ -1,0 +1,200 @@
+"""The manifest runner: resume, export-only re-runs, kill -9, failure isolation, executors."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pkda_datagen import pipeline
+from pkda_datagen.cli import main
+from pkda_datagen.manifest import load_manifest
+from pkda_datagen.runner import RunOptions, run_manifest
+
+TASKS = ("mug_drink3", "cup_pour1", "duck_lift", "waterbottle_lift")
+
+
+def write_manifest(folder: Path, tasks=TASKS, export="{keep: all}", extra_entries: str = "") -> Path:
+    entries = "\n".join(f"  - {{id: {t.split('_')[0]}, source: {{kind: grab-myodm, task: {t}}}}}" for t in tasks)
+    path = folder / "m.yaml"
+    path.write_text(f"""
+output: out
+defaults:
+  pipeline: retarget_only
+  max_seconds: 1.0
+  control: {{control_rate_hz: 25}}
+  sim: {{image_height: 32, image_width: 40}}
+  export: {export}
+entries:
+{entries}
+{extra_entries}""")
+    return path
+
+
+def dataset_content(root: Path) -> list[tuple[str, np.ndarray]]:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    info = json.loads((root / "meta" / "info.json").read_text())
+    ds = LeRobotDataset(f"pkda/m_{root.name}", root=root)
+    assert ds.num_episodes == info["total_episodes"]
+    lines = [json.loads(line) for line in (root / "meta" / "pkda_episodes.jsonl").read_text().splitlines()]
+    states = []
+    for ep in range(ds.num_episodes):
+        start = ds.meta.episodes["dataset_from_index"][ep]
+        stop = ds.meta.episodes["dataset_to_index"][ep]
+        states.append(np.stack([ds.hf_dataset[i]["observation.state"].numpy() for i in range(start, stop)]))
+    return [(line["entry_id"], s) for line, s in zip(lines, states)]
+
+
+class StageSpy:
+    def __init__(self, monkeypatch):
+        self.calls = []
+        for name in ("source_stage", "propose_stage", "transfer_stage", "judge_stage"):
+            original = getattr(pipeline, name)
+            monkeypatch.setattr(pipeline, name, self._wrap(name, original))
+
+    def _wrap(self, name, fn):
+        def wrapped(*args, **kwargs):
+            self.calls.append(name)
+            return fn(*args, **kwargs)
+        return wrapped
+
+
+def test_second_run_does_no_work_and_export_change_reruns_only_export(tmp_path, monkeypatch):
+    path = write_manifest(tmp_path, TASKS[:2])
+    first = run_manifest(load_manifest(path), RunOptions(progress=False))
+    assert [r["status"] for r in first.rows] == ["ok", "ok"]
+    info = tmp_path / "out" / "datasets" / "adroit_25hz" / "meta" / "info.json"
+    mtime = info.stat().st_mtime_ns
+    spy = StageSpy(monkeypatch)
+    second = run_manifest(load_manifest(path), RunOptions(progress=False))
+    assert spy.calls == []
+    assert info.stat().st_mtime_ns == mtime
+    assert [r["sr_grasp"] for r in second.rows] == [r["sr_grasp"] for r in first.rows]
+    # export settings only: no pipeline stage, the dataset is rewritten
+    path = write_manifest(tmp_path, TASKS[:2], export="{keep: all, repo_prefix: other}")
+    run_manifest(load_manifest(path), RunOptions(progress=False))
+    assert spy.calls == []
+    assert info.stat().st_mtime_ns != mtime
+    # a metrics setting re-runs the judge only
+    path.write_text(path.read_text().replace("  control:", "  metrics: {grasp_hold_s: 0.1}\n  control:"))
+    run_manifest(load_manifest(path), RunOptions(progress=False))
+    assert sorted(set(spy.calls)) == ["judge_stage"]
+
+
+def test_failure_is_isolated_remembered_and_retried(tmp_path, monkeypatch):
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(b"PK\x03\x04 broken")
+    path = write_manifest(tmp_path, TASKS[:2], extra_entries=f"  - {{id: bad, source: {{kind: demo, path: {corrupt}}}}}")
+    original = pipeline.propose_stage
+
+    def flaky(entry, demo):
+        if entry.id == "cup":
+            raise RuntimeError("solver exploded")
+        return original(entry, demo)
+
+    monkeypatch.setattr(pipeline, "propose_stage", flaky)
+    report = run_manifest(load_manifest(path), RunOptions(progress=False))
+    rows = {r["entry"]: r for r in report.rows}
+    assert rows["mug"]["status"] == "ok" and rows["mug"]["exported"]
+    assert rows["cup"]["status"] == "failed" and rows["cup"]["stage"] == "propose"
+    assert "solver exploded" in rows["cup"]["reason"]
+    assert rows["bad"]["status"] == "failed" and "truncated or not an .npz" in rows["bad"]["reason"]
+    assert "RuntimeError" in (tmp_path / "out" / "work" / "cup" / "log.txt").read_text()
+    monkeypatch.setattr(pipeline, "propose_stage", original)
+    spy = StageSpy(monkeypatch)
+    again = run_manifest(load_manifest(path), RunOptions(progress=False))
+    assert spy.calls == [] and {r["entry"]: r["status"] for r in again.rows}["cup"] == "failed"
+    retried = run_manifest(load_manifest(path), RunOptions(progress=False, retry_failed=True))
+    assert {r["entry"]: r["status"] for r in retried.rows} == {"mug": "ok", "cup": "ok", "bad": "failed"}
+    assert "source_stage" in spy.calls and spy.calls.count("source_stage") == 1  # only 'bad' re-read its source
+    assert code_of(path) == 1
+
+
+def code_of(path: Path) -> int:
+    return main([str(path), "--no-progress"])
+
+
+def test_divergence_is_a_failure_with_its_stage(tmp_path, monkeypatch):
+    path = write_manifest(tmp_path, TASKS[:1])
+    original = pipeline.transfer_stage
+
+    def diverging(*args):
+        episode = original(*args)
+        episode.diverged = True
+        return episode
+
+    monkeypatch.setattr(pipeline, "transfer_stage", diverging)
+    (row,) = run_manifest(load_manifest(path), RunOptions(progress=False)).rows
+    assert row["status"] == "failed" and row["stage"] == "transfer" and "diverged" in row["reason"]
+
+
+def test_selection_and_dry_run(tmp_path, capsys):
+    path = write_manifest(tmp_path)
+    report = run_manifest(load_manifest(path), RunOptions(progress=False, only=["duck"]))
+    assert [r["entry"] for r in report.rows] == ["duck"]
+    report = run_manifest(load_manifest(path), RunOptions(progress=False, limit=2))
+    assert [r["entry"] for r in report.rows] == ["mug", "cup", "duck"]  # duck is already done
+    assert main([str(path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "mug" in out and "cached" in out and "run source, propose, transfer, judge" in out  # bottle
+    assert not (tmp_path / "out" / "work" / "waterbottle").exists()
+    assert main([str(path), "--only", "nope"]) == 2
+    assert main(["report", str(tmp_path / "out")]) == 0
+    assert "grab-myodm" in capsys.readouterr().out
+    csv = (tmp_path / "out" / "summary.csv").read_text().splitlines()
+    assert csv[0].startswith("index,entry") and len(csv) == 4
+
+
+def test_kill9_mid_run_then_resume_matches_an_uninterrupted_run(tmp_path):
+    killed, clean = tmp_path / "killed", tmp_path / "clean"
+    killed.mkdir(), clean.mkdir()
+    for folder in (killed, clean):
+        write_manifest(folder)
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    cmd = [sys.executable, "-m", "pkda_datagen.cli", "m.yaml", "--no-progress"]
+    proc = subprocess.Popen(cmd, cwd=killed, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    marker = killed / "out" / "work" / "cup" / "status.json"
+    while not marker.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "out" / "datasets" / "adroit_25hz").exists()
+    assert subprocess.run(cmd, cwd=killed, env=env, capture_output=True).returncode == 0
+    assert subprocess.run(cmd, cwd=clean, env=env, capture_output=True).returncode == 0
+    got = dataset_content(killed / "out" / "datasets" / "adroit_25hz")
+    want = dataset_content(clean / "out" / "datasets" / "adroit_25hz")
+    assert [e for e, _ in got] == [e for e, _ in want] == ["mug", "cup", "duck", "waterbottle"]
+    for (_, a), (_, b) in zip(got, want):
+        np.testing.assert_array_equal(a, b)
+    assert not list((killed / "out" / "datasets").glob("*.partial"))
+
+
+def test_two_workers_and_ray_give_the_same_verdicts(tmp_path):
+    pytest.importorskip("ray")
+    import ray
+
+    folders = {k: tmp_path / k for k in ("inline", "pool", "ray")}
+    for folder in folders.values():
+        folder.mkdir()
+        write_manifest(folder)
+    verdicts = {}
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        for kind, folder in folders.items():
+            options = RunOptions(progress=False, workers=2 if kind != "inline" else 1,
+                                 executor="ray" if kind == "ray" else "local")
+            report = run_manifest(load_manifest(folder / "m.yaml"), options)
+            verdicts[kind] = [(r["entry"], r["sr_grasp"], r["sr_follow"], r["tsr"], r["ep_m"], r["dtw"])
+                              for r in report.rows]
+    finally:
+        ray.shutdown()
+    assert verdicts["inline"] == verdicts["pool"] == verdicts["ray"]
+    assert len(verdicts["inline"]) == 4
