@@ -30,6 +30,7 @@ from pkda_datagen.demo import FINGER_NAMES, Demonstration
 from pkda_datagen.hands import load_hand
 from pkda_datagen.palm import palm_frame
 from pkda_datagen.propose.retarget import Retargeter, RetargetSettings, fixed_tendon_matrix
+from pkda_datagen.propose.roundtrip import random_configuration, robot_demonstration
 from tests.test_hands import adroit_four_finger_yaml
 
 HANDS = ("adroit", "allegro", "leap")
@@ -42,48 +43,6 @@ W_SMOOTH_MOVING = 1e-5
 @functools.lru_cache(maxsize=None)
 def retargeter(name: str, variant: str = "world_fingertips", w_smooth: float = W_SMOOTH_MOVING) -> Retargeter:
     return Retargeter(load_hand(name), RetargetSettings(variant=variant, w_smooth=w_smooth))
-
-
-def random_configuration(r: Retargeter, rng: np.random.Generator) -> np.ndarray:
-    """A feasible configuration: joint ranges and limited fixed tendons respected.
-
-    Finger joints are sampled uniformly, then projected onto the tendon slabs and
-    the joint box by alternating projections (the feasible set is convex).
-    """
-    q = rng.uniform(r.lower.clip(-10, 10), r.upper.clip(-10, 10))
-    q[r.mount_dofs[:3]] = rng.uniform(-0.3, 0.3, size=3)
-    q[r.mount_dofs[3:]] = rng.uniform(-1.0, 1.0, size=3)
-    coef, lower, upper = fixed_tendon_matrix(r.model)
-    for _ in range(500):
-        length = coef @ q
-        viol = length - np.clip(length, lower, upper)
-        if np.all(np.abs(viol) < 1e-12):
-            break
-        for k in np.flatnonzero(viol):
-            c = coef[k]
-            q -= (c @ q - np.clip(c @ q, lower[k], upper[k])) * c / (c @ c)
-        q = np.clip(q, r.lower, r.upper)
-    length = coef @ q
-    assert np.all(length >= lower - 1e-9) and np.all(length <= upper + 1e-9)
-    return q
-
-
-def robot_demonstration(r: Retargeter, Q: np.ndarray) -> Demonstration:
-    """A Demonstration made of the robot's own points along Q (T, nq)."""
-    T = Q.shape[0]
-    tips = np.zeros((T, 5, 3))
-    wrist = np.zeros((T, 3))
-    palm = np.zeros((T, 3, 3))
-    for t, q in enumerate(Q):
-        wrist[t], palm[t] = r.palm_at(q)
-        tips[t] = wrist[t]  # filler for the fingers the hand leaves out
-        tips[t, r.finger_index] = r.fingertips_at(q)
-    return Demonstration(
-        fps=25.0, fingertips_world=tips, wrist_pos_world=wrist, palm_rot_world=palm,
-        object_pos_world=np.zeros((T, 3)), object_quat_wxyz=np.tile([1.0, 0, 0, 0], (T, 1)),
-        object_mesh="", contacts_obj=np.zeros((0, 3)), contact_fingers=np.zeros(0, dtype=int),
-        source_kind="test", source_id="round-trip", licence="none",
-    )
 
 
 def random_trajectory(r: Retargeter, seed: int, keyframes: int = 3) -> np.ndarray:

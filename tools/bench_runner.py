@@ -1,0 +1,74 @@
+"""Runner benchmark: wall time of an 8-entry manifest with 1 and 2 workers, and the runner's
+own overhead per entry (wall time not spent inside the pipeline stages or the export).
+
+Runs the retarget-only pipeline on 8 TCDM tasks (GRAB/MyoDM) in fresh output folders,
+``--repeats`` times per worker count, and prints medians.
+
+    .venv/bin/python tools/bench_runner.py [--repeats 3] [--max-seconds 2.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+TASKS = ("mug_drink3", "cup_pour1", "duck_lift", "waterbottle_lift", "banana_pass1", "stapler_lift",
+         "toothpaste_lift", "spheremedium_lift")
+
+
+def write_manifest(folder: Path, max_seconds: float) -> Path:
+    entries = "\n".join(f"  - {{id: {t}, source: {{kind: grab-myodm, task: {t}}}}}" for t in TASKS)
+    path = folder / "bench.yaml"
+    path.write_text(f"""output: out
+defaults:
+  pipeline: retarget_only
+  max_seconds: {max_seconds}
+  control: {{control_rate_hz: 25}}
+  sim: {{image_height: 96, image_width: 128}}
+  export: {{keep: all}}
+entries:
+{entries}
+""")
+    return path
+
+
+def one_run(workers: int, max_seconds: float) -> tuple[float, float, int]:
+    from pkda_datagen.manifest import load_manifest
+    from pkda_datagen.runner import RunOptions, run_manifest
+
+    with tempfile.TemporaryDirectory() as tmp:
+        manifest = load_manifest(write_manifest(Path(tmp), max_seconds))
+        start = time.perf_counter()
+        report = run_manifest(manifest, RunOptions(workers=workers, progress=False))
+        wall = time.perf_counter() - start
+        stage_total = sum(v for r in report.rows for k, v in r.items() if k.startswith("s_") and v)
+        failed = len(report.failed)
+    return wall, stage_total, failed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--max-seconds", type=float, default=2.0, help="demonstration length per entry")
+    args = parser.parse_args()
+    one_run(1, 0.4)  # warm caches (MyoDM data, meshes) so every measured run starts alike
+    print(f"8 entries, retarget-only, {args.max_seconds:g} s of demonstration each, {os.cpu_count()} cores, "
+          f"median of {args.repeats}")
+    print(f"{'workers':>7} {'wall s':>8} {'stages s':>9} {'overhead s/entry':>17} {'failed':>6}")
+    for workers in (1, 2):
+        runs = [one_run(workers, args.max_seconds) for _ in range(args.repeats)]
+        wall = statistics.median(r[0] for r in runs)
+        stages = statistics.median(r[1] for r in runs)
+        # with 1 worker the stages run back to back, so wall - stages is the runner's own time
+        overhead = statistics.median((r[0] - r[1]) / len(TASKS) for r in runs) if workers == 1 else float("nan")
+        print(f"{workers:>7} {wall:>8.1f} {stages:>9.1f} {overhead:>17.2f} {max(r[2] for r in runs):>6}")
+
+
+if __name__ == "__main__":
+    main()
