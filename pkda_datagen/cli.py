@@ -8,6 +8,7 @@ Examples::
     pkda-datagen big.yaml --only mug_drink3 cup_pour1 --dry-run
     pkda-datagen big.yaml --retry-failed
     pkda-datagen report /data/run1
+    pkda-datagen check-hand hands/leap.yaml
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ def build_run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pkda-datagen",
         description="Transfer human hand-object demonstrations to robot hands (PKDA) and write LeRobot datasets. "
-                    "Other commands: 'pkda-datagen report OUT'.",
+                    "Other commands: 'pkda-datagen report OUT', 'pkda-datagen check-hand HAND.yaml'.",
     )
     p.add_argument("manifest", help="manifest YAML (see manifests/quickstart.yaml)")
     p.add_argument("--out", default=None, help="output folder (default: the manifest's 'output')")
@@ -45,6 +46,14 @@ def build_report_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "check-hand":
+        from pkda_datagen.check_hand import main as check_hand_main
+
+        paths = argv[1:]
+        if not paths:
+            print("usage: pkda-datagen check-hand hands/NAME.yaml [...]", file=sys.stderr)
+            return 2
+        return check_hand_main(paths)
     if argv and argv[0] == "report":
         from pathlib import Path
 
