@@ -59,6 +59,11 @@ def _register_builtin() -> None:
     register(SourceKind(name=grab_myodm.SOURCE_KIND, input_model=grab_myodm.GrabMyoDMInput, load=grab_myodm.load,
                         quality=grab_myodm.quality))
     register(SourceKind(name=demo_npz.SOURCE_KIND, input_model=demo_npz.DemoNpzInput, load=demo_npz.load))
+    from pkda_datagen.sources import dexycb, grab, hold, taco, video
+
+    for module, model in ((grab, grab.GrabInput), (dexycb, dexycb.DexYCBInput), (taco, taco.TacoInput),
+                          (hold, hold.HoldInput), (video, video.VideoInput)):
+        register(SourceKind(name=module.SOURCE_KIND, input_model=model, load=module.load, quality=grab_myodm.quality))
 
 
 _register_builtin()

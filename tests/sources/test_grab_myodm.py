@@ -203,7 +203,7 @@ def test_registry_dispatches_and_rejects_unknown_kinds():
     assert demo.source_id == "cup_pour1"
 
     class Other(pydantic.BaseModel):
-        kind: str = "video"
+        kind: str = "no-such-kind"  # ("video" is a real kind since issue 5)
 
     with pytest.raises(SourceError) as err:
         load_demonstration(Other(), "e2")
