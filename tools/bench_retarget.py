@@ -58,16 +58,34 @@ def myodm_task(tcdm_name: str, available: list[str]) -> str:
 
 def bench_hand(hand: str, tasks: list[str]) -> dict[str, float]:
     retargeter = Retargeter(load_hand(hand))
-    tips, palms, fps = [], [], []
+    tips, palms, fps, contact = [], [], [], []
     for task in tasks:
         demo = load_demonstration(GrabMyoDMInput(kind="grab-myodm", task=task), task)
         result = retargeter.retarget(demo)
         tips.append(result.fingertip_error_m.ravel())
         palms.append(result.palm_error_rad)
         fps.append(result.frames_per_second)
+        contact.append(contact_point_errors(retargeter, demo, result.q))
     tip_mm = 1000.0 * np.concatenate(tips)
+    contact_mm = 1000.0 * np.concatenate(contact)
     return {"tip_mean": float(tip_mm.mean()), "tip_p95": float(np.percentile(tip_mm, 95)),
-            "palm_deg": float(np.degrees(np.concatenate(palms)).mean()), "fps": float(np.median(fps))}
+            "palm_deg": float(np.degrees(np.concatenate(palms)).mean()), "fps": float(np.median(fps)),
+            "contact_mean": float(contact_mm.mean()) if contact_mm.size else float("nan")}
+
+
+def contact_point_errors(retargeter: Retargeter, demo, q: np.ndarray) -> np.ndarray:
+    """At the demonstration's grasp frame: robot fingertip to the human contact point (m), per mapped finger."""
+    from scipy.spatial.transform import Rotation
+
+    frame = int(demo.extra.get("grasp_frame", 0))
+    rot = Rotation.from_quat(demo.object_quat_wxyz[frame][[1, 2, 3, 0]]).as_matrix()
+    tips = retargeter.fingertips_at(q[frame])
+    errors = []
+    for point, finger in zip(demo.contacts_obj, demo.contact_fingers):
+        if finger in retargeter.finger_index:
+            world = rot @ point + demo.object_pos_world[frame]
+            errors.append(np.linalg.norm(tips[retargeter.finger_index.index(finger)] - world))
+    return np.array(errors)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,10 +96,14 @@ def main(argv: list[str] | None = None) -> int:
     available = available_tasks()
     tasks = [myodm_task(t, available) for t in TCDM_TASKS[:args.tasks]]
     print(f"{len(tasks)} TCDM tasks; one process, BLAS threads = {os.environ['OMP_NUM_THREADS']}")
-    print(f"{'hand':<8} {'tip mean mm':>11} {'tip p95 mm':>10} {'palm deg':>8} {'fps (median)':>12}")
+    print(f"{'hand':<8} {'tip mean mm':>11} {'tip p95 mm':>10} {'palm deg':>8} {'fps (median)':>12} "
+          f"{'contact mm':>10}")
     for hand in args.hands:
         row = bench_hand(hand, tasks)
-        print(f"{hand:<8} {row['tip_mean']:>11.2f} {row['tip_p95']:>10.2f} {row['palm_deg']:>8.2f} {row['fps']:>12.0f}")
+        print(f"{hand:<8} {row['tip_mean']:>11.2f} {row['tip_p95']:>10.2f} {row['palm_deg']:>8.2f} {row['fps']:>12.0f} "
+              f"{row['contact_mean']:>10.1f}")
+    print("contact mm: at each task's grasp frame, robot fingertip to the human contact point on the object "
+          "surface (mean over mapped fingers with a contact)")
     return 0
 
 
