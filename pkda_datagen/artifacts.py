@@ -25,6 +25,7 @@ import numpy as np
 
 from pkda_datagen import __version__
 from pkda_datagen.demo import Demonstration
+from pkda_datagen.digest import sha256_file
 from pkda_datagen.records import Episode, Proposal, Verdict
 
 PIPELINE_STAGES = ("source", "propose", "transfer", "judge")
@@ -40,11 +41,7 @@ def stable_hash(*parts) -> str:
 
 
 def file_digest(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:20]
+    return sha256_file(path)[:20]
 
 
 def atomic_write(path: Path, data: bytes) -> None:
@@ -58,16 +55,20 @@ def atomic_write(path: Path, data: bytes) -> None:
 
 
 def json_safe(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
+    """Plain-JSON version of ``value``: numpy to Python, NaN/inf to None."""
     if isinstance(value, dict):
         return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [json_safe(v) for v in value]
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return json_safe(value.item())
     if isinstance(value, np.ndarray):
         return json_safe(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return value if math.isfinite(value) else None
     if isinstance(value, Path):
         return str(value)
     return value

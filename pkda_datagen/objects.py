@@ -10,7 +10,6 @@ a lower COM for stability).
 
 from __future__ import annotations
 
-import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
+from pkda_datagen.digest import sha256_file
 from pkda_datagen.errors import SourceError
 
 
@@ -44,20 +44,12 @@ def cache_dir() -> Path:
     return Path(os.environ.get("PKDA_CACHE_DIR", Path.home() / ".cache" / "pkda-datagen"))
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def convex_decomposition(mesh_path: Path, threshold: float) -> tuple[Path, ...]:
     """coacd hulls of a mesh, cached by the mesh's hash and the threshold."""
     import coacd
     import trimesh
 
-    key = f"{_sha256(mesh_path)[:16]}_{threshold:g}"
+    key = f"{sha256_file(mesh_path)[:16]}_{threshold:g}"
     out = cache_dir() / "hulls" / key
     done = out / "done"
     if done.is_file():

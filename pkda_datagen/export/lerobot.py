@@ -59,6 +59,7 @@ from typing import Any
 
 import numpy as np
 
+from pkda_datagen.artifacts import json_safe
 from pkda_datagen.errors import ExportError
 from pkda_datagen.records import Episode, Verdict
 
@@ -101,26 +102,6 @@ def should_export(verdict: Verdict, keep: str) -> bool:
     if keep == "all":
         return True
     raise ExportError(f"export 'keep' must be one of {list(KEEP_CHOICES)}, got {keep!r}")
-
-
-def _json_safe(value: Any) -> Any:
-    """Plain-JSON version of ``value``: numpy to Python, NaN/inf to None."""
-    if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _json_safe(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    if isinstance(value, Path):
-        return str(value)
-    return value
 
 
 def _index_by_name(have: Sequence[str], want: Sequence[str], what: str, entry_id: str) -> np.ndarray:
@@ -355,7 +336,7 @@ class LeRobotEpisodeWriter:
             "licence": self.licence,
         }
         with open(self.sidecar_path, "a", encoding="utf-8") as f:
-            f.write(json.dumps(_json_safe(record), allow_nan=False) + "\n")
+            f.write(json.dumps(json_safe(record), allow_nan=False) + "\n")
         self._num_saved += 1
         return episode_index
 

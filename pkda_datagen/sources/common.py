@@ -41,6 +41,7 @@ from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import DemonstrationError, SourceError
 from pkda_datagen.objects import cache_dir
 from pkda_datagen.palm import palm_frame
+from pkda_datagen.sources.grab_myodm import grasp_contacts as grab_myodm_grasp_contacts
 from pkda_datagen.sources.grab_myodm import (
     CONTACT_THRESHOLD_M,
     moving_mask,
@@ -286,14 +287,10 @@ def fill_gaps(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 def grasp_contacts(mesh: trimesh.Trimesh, tips_world: np.ndarray, obj_pos_world: np.ndarray,
                    obj_quat_wxyz: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
-    """Grasp frame, signed tip distances (5,) and nearest surface points (5, 3), object frame."""
-    moving = moving_mask(obj_pos_world, obj_quat_wxyz)
-    frames = np.array([int(np.argmax(moving))]) if moving.any() else np.arange(tips_world.shape[0])
-    tips_obj = world_to_object(tips_world[frames], obj_pos_world[frames], obj_quat_wxyz[frames])
-    dist, closest = surface_distance(mesh, tips_obj.reshape(-1, 3))
-    dist, closest = dist.reshape(len(frames), 5), closest.reshape(len(frames), 5, 3)
-    k = int(np.argmin(np.abs(dist).sum(axis=1)))
-    return int(frames[k]), dist[k], closest[k]
+    """Grasp frame, signed tip distances (5,) and nearest surface points (5, 3), object frame
+    (the grab-myodm rule: the first frame the object moves)."""
+    return grab_myodm_grasp_contacts(mesh, tips_world, obj_pos_world, obj_quat_wxyz,
+                                     moving_mask(obj_pos_world, obj_quat_wxyz))
 
 
 def build_demonstration(

@@ -375,7 +375,7 @@ def _object_files(root: Path, obj: str, entry_id: str) -> tuple[Path, list[Path]
     return visual, hulls
 
 
-def _grasp_contacts(
+def grasp_contacts(
     mesh: trimesh.Trimesh,
     tips_world: np.ndarray,
     obj_pos_world: np.ndarray,
@@ -412,7 +412,7 @@ def load(source: GrabMyoDMInput, entry_id: str) -> Demonstration:
     palm_centre_palm = np.einsum("ji,j->i", palm_rot[0], hand.palm_centre_world[0] - hand.wrist_pos_world[0])
 
     moving = moving_mask(record.object_pos_world, record.object_quat_wxyz)
-    grasp, tip_dist, tip_closest_obj = _grasp_contacts(
+    grasp, tip_dist, tip_closest_obj = grasp_contacts(
         load_mesh(str(visual)), hand.fingertips_world, record.object_pos_world, record.object_quat_wxyz, moving
     )
     fingers = np.flatnonzero(tip_dist < CONTACT_THRESHOLD_M)
