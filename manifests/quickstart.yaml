@@ -1,12 +1,16 @@
-# The embedded default: two real GRAB demonstrations (MyoSuite's MyoDM files) on Adroit.
-# Until the ContactAdapt stage lands this is the paper's retarget-only baseline
-# (primary control alone, the AnyTeleop row of Table 1), so `keep: all` writes the
-# rollouts even when they fail, flagged by the tsr_success / pkda_success columns.
+# The embedded default: two real GRAB demonstrations (MyoSuite's MyoDM files) on Adroit, through the
+# full PKDA pipeline: approach on the primary control, grasp and lift with the residual PPO policy
+# (ContactAdapt), the rest with the Wrist Trajectory Planner. The PPO budget is kept modest so
+# `make demo` takes a few minutes on 2 cores (the default budget is `adapt.max_env_steps: 150000`,
+# `adapt.max_train_seconds: 480` per task); `keep: all` writes failed rollouts too, flagged by the
+# tsr_success / pkda_success columns.
 output: ../out/quickstart
 defaults:
   hand: adroit
+  pipeline: pkda
   seed: 0
   control: {control_rate_hz: 50}
+  adapt: {max_env_steps: 40000, max_train_seconds: 150}
   export: {keep: all}
 entries:
   - id: mug_drink3

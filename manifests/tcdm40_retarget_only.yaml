@@ -3,6 +3,7 @@
 output: ../out/tcdm40_retarget_only
 defaults:
   hand: adroit
+  pipeline: retarget_only
   control: {control_rate_hz: 50}
   export: {keep: all, camera: false, rerun: false}
 entries:

@@ -34,10 +34,12 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.errors import ManifestError
 from pkda_datagen.hands import available_hands
 from pkda_datagen.metrics import MetricsConfig
 from pkda_datagen.objects import ObjectSettings
+from pkda_datagen.plan import PlannerSettings
 from pkda_datagen.propose.control import ControlSettings
 from pkda_datagen.propose.retarget import RetargetSettings
 from pkda_datagen.scene import SimSettings
@@ -64,10 +66,13 @@ class EntrySettings(_Strict):
     """Everything an entry can set; defaults are the paper's values where it gives one."""
 
     hand: str = "adroit"
+    pipeline: Literal["pkda", "retarget_only"] = "pkda"  # retarget_only: primary control alone (Table 1 AnyTeleop row)
     seed: int = 0
     max_seconds: float | None = Field(default=None, gt=0)  # crop the demonstration (short test horizons)
     retarget: RetargetSettings = Field(default_factory=RetargetSettings)
     control: ControlSettings = Field(default_factory=ControlSettings)
+    adapt: AdaptSettings = Field(default_factory=AdaptSettings)
+    plan: PlannerSettings = Field(default_factory=PlannerSettings)
     sim: SimSettings = Field(default_factory=SimSettings)
     object: ObjectSettings = Field(default_factory=ObjectSettings)
     metrics: MetricsConfig = Field(default_factory=MetricsConfig)
@@ -145,6 +150,17 @@ def _fields_at(model: type[BaseModel], path: list) -> list[str]:
     return sorted(fields) if fields else []
 
 
+def _paths_relative_to(model: BaseModel, base_dir: Path) -> BaseModel:
+    """Every relative ``Path`` field of a source input (nested models too) made relative to ``base_dir``."""
+    updates = {}
+    for name, value in model:
+        if isinstance(value, Path) and not value.is_absolute():
+            updates[name] = base_dir / value
+        elif isinstance(value, BaseModel):
+            updates[name] = _paths_relative_to(value, base_dir)
+    return model.model_copy(update=updates) if updates else model
+
+
 def _entry_id(raw: dict, index: int) -> str:
     if isinstance(raw.get("id"), str) and raw["id"]:
         return raw["id"]
@@ -178,11 +194,8 @@ def _validate_entry(index: int, raw: Any, defaults: dict, base_dir: Path) -> Ent
                             f"valid kinds: {', '.join(sorted(SOURCE_KINDS))}")
         else:
             model = SOURCE_KINDS[kind].input_model
-            src = dict(source_raw)
-            if "path" in src and src["path"] is not None and not Path(str(src["path"])).is_absolute():
-                src["path"] = str(base_dir / str(src["path"]))
             try:
-                source = model.model_validate(src)
+                source = _paths_relative_to(model.model_validate(source_raw), base_dir)
             except ValidationError as exc:
                 problems += [f"{where}: {_describe(e, model).replace('field ' + chr(39), 'field ' + chr(39) + 'source.', 1)}"
                              for e in exc.errors()]

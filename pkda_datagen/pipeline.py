@@ -1,11 +1,17 @@
 """One manifest entry through PKDA's stages, as pure steps the runner calls in order.
 
-    source -> propose -> rollout -> judge
+    source -> propose -> transfer -> judge
 
 Each step takes the previous step's record and returns its own; nothing here
-writes files (the runner and ``export/`` do).  This slice transfers with the
-primary control alone: the paper's retarget-only baseline (AnyTeleop row of
-Table 1).  ContactAdapt and the Wrist Planner slot in between propose and judge.
+writes files (the runner and ``export/`` do).  ``transfer`` is chosen by the
+entry's ``pipeline``:
+
+- ``pkda`` (default): the approach on A_primary up to the pre-grasp, grasp and
+  lift with the residual PPO policy (ContactAdapt, :mod:`pkda_datagen.adapt`),
+  the rest of the demonstration with the Wrist Trajectory Planner
+  (:mod:`pkda_datagen.plan`), recorded as ONE Episode at the control rate;
+- ``retarget_only``: open-loop replay of A_primary, the paper's retarget-only
+  baseline (Table 1, AnyTeleop row).
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from pkda_datagen.metrics import judge
 from pkda_datagen.objects import object_geometry
 from pkda_datagen.propose.control import control_times, fit_min_jerk, primary_control
 from pkda_datagen.propose.retarget import Retargeter
-from pkda_datagen.records import Episode, Proposal, Verdict
+from pkda_datagen.records import Episode, Grasp, Proposal, Verdict
 from pkda_datagen.scene import Scene, build_scene
 from pkda_datagen.sources import load_demonstration
 
@@ -89,11 +95,18 @@ def rollout_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: 
 
 
 def transfer_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene) -> Episode:
-    """The dynamic half of the transfer, by ``entry.settings.pipeline``.
+    """The dynamic half of the transfer, by ``entry.settings.pipeline`` (see the module docstring)."""
+    return transfer_stage_with_grasp(entry, demo, proposal, scene)[0]
 
-    ``retarget_only``: open-loop replay of A_primary (paper Table 1, AnyTeleop row).
-    """
-    return rollout_stage(entry, demo, proposal, scene)
+
+def transfer_stage_with_grasp(entry: Entry, demo: Demonstration, proposal: Proposal,
+                              scene: Scene) -> tuple[Episode, Grasp | None]:
+    """:func:`transfer_stage` plus the ContactAdapt record (None for ``retarget_only``)."""
+    if entry.settings.pipeline == "retarget_only":
+        return rollout_stage(entry, demo, proposal, scene), None
+    from pkda_datagen.adapt.transfer import pkda_transfer
+
+    return pkda_transfer(entry.settings, demo, proposal, scene, _reorder_actuators(proposal, scene))
 
 
 def _reorder_actuators(proposal: Proposal, scene: Scene) -> np.ndarray:

@@ -126,3 +126,39 @@ class Verdict:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass
+class Grasp:
+    """What ContactAdapt produced for one entry (paper Method C; DESIGN.md data flow).
+
+    Control steps index the Episode.  ``pregrasp_step`` (None when no pre-grasp
+    was found), ``pregrasp_qpos``/``pregrasp_qvel`` the hand's joint state there
+    (ordered like the Episode's ``joint_names``); ``target_step`` and the target
+    object pose ``target_pos_world``/``target_quat_wxyz``; ``grasp_end_step`` the
+    step the Wrist Trajectory Planner takes over; ``model`` the trained SB3 PPO
+    residual policy (None when the primary trajectory already reached the target
+    or nothing was trained); ``env_steps`` and ``train_seconds`` what training
+    used; ``reached_ce``/``reached_ht``/``reached_target`` what the returned
+    policy's deterministic grasp phase achieved; ``zero_residual_error_m`` the
+    largest qpos deviation of the zero-residual rollout from the primary
+    trajectory (0 when the residual starts at zero); ``failure_notes`` in words.
+    """
+
+    pregrasp_step: int | None
+    pregrasp_qpos: np.ndarray | None
+    pregrasp_qvel: np.ndarray | None
+    target_step: int
+    target_pos_world: np.ndarray
+    target_quat_wxyz: np.ndarray
+    grasp_end_step: int
+    guiding_finger: str
+    model: object | None = None
+    env_steps: int = 0
+    train_seconds: float = 0.0
+    reached_ce: bool = False
+    reached_ht: bool = False
+    reached_target: bool = False
+    zero_residual_error_m: float = float("nan")
+    stopped_by: str = ""
+    failure_notes: list[str] = field(default_factory=list)

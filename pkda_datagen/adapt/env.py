@@ -1,0 +1,249 @@
+"""The residual grasp environment of ContactAdapt (paper Method C, A.4).
+
+An episode starts at the pre-grasp state of the primary trajectory (restored
+exactly with ``mj_setState``) and at control step ``t`` applies
+``A_primary[t] + scale * delta_a_t`` with the policy's ``delta_a_t`` in
+[-1, 1]^nu, clipped to the actuators' control ranges.
+
+**Action space rescaling.**  Finger actuators: ``scale`` is half their control
+range, so the residual can reach the full range of motion from any primary
+target.  Wrist (mount) actuators with rescaling on: ``scale = rho`` (translation
+``rho_translation_m``, rotation ``rho_rotation_rad``), i.e. the wrist target
+stays in the neighbourhood N(A_primary[t], rho), which at the first step is
+N(q_pre, rho) around the pre-grasp wrist; the neighbourhood travels with the
+primary wrist trajectory so the primary lift is kept (our reading: a
+neighbourhood fixed at q_pre would forbid the 0.1 m lift to o_target for any
+rho < 0.1 m).  Rescaling off (the Table 5 ablation): wrist ``scale`` is half the
+mount's control range (+-1.5 m, +-2 pi rad), the global workspace.
+
+**Observation** (A.4), in this order: hand joint positions (D) and velocities
+(D, times 0.1), grasp points in world (K x 3, at the current object pose),
+fingertips (K x 3), object pose (pos 3, quat wxyz 4), target pose (3 + 4),
+fingertip-to-grasp-point distances E_pos (K), geodesic rotation deviation to
+the target D_ori (1), normalised time in [0, 1] (1).  Derived quantities are
+recomputed with ``mj_forward`` before observing (it does not change the state),
+so the env and the full-episode rollout see identical observations.
+
+**Horizon**: from the pre-grasp step until ``RLConfig.end_step`` (target frame
+plus ``horizon_margin_s``).  An episode terminates early only when the
+simulation diverges (reward 0 for that step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from pkda_datagen.adapt.configure import STATE_SPEC, RLConfig, object_to_world
+from pkda_datagen.adapt.reward import RewardState, RewardTerms, RewardWeights, unified_reward
+from pkda_datagen.adapt.settings import AdaptSettings
+from pkda_datagen.metrics import quat_geodesic_rad
+from pkda_datagen.rollout import step_control, substeps_for
+from pkda_datagen.scene import Scene, SimSettings
+
+
+def distal_contacts(model: mujoco.MjModel, data: mujoco.MjData, tip_geoms: list[np.ndarray],
+                    object_geoms: np.ndarray, phi_m: float) -> np.ndarray:
+    """Whether each distal phalanx is within ``phi_m`` of the object (K,) bool.
+
+    A bounding-sphere test skips far pairs; the rest use ``mj_geomDistance``
+    (signed: penetration is negative) with ``distmax = phi_m``.
+    """
+    out = np.zeros(len(tip_geoms), dtype=bool)
+    xpos, rbound = data.geom_xpos, model.geom_rbound
+    for k, geoms in enumerate(tip_geoms):
+        for g1 in geoms:
+            gap = np.linalg.norm(xpos[object_geoms] - xpos[g1], axis=1) - rbound[object_geoms] - rbound[g1]
+            for g2 in object_geoms[gap <= phi_m]:
+                if mujoco.mj_geomDistance(model, data, int(g1), int(g2), phi_m, None) <= phi_m:
+                    out[k] = True
+                    break
+            if out[k]:
+                break
+    return out
+
+
+@dataclass
+class GraspTask:
+    """Everything one task's env needs (picklable: goes to the SubprocVecEnv workers).
+
+    ``a_primary (S, nu)`` in scene actuator order; ``q_fingers_target (S, F)`` the
+    retargeted finger joints at the control rate; ``action_scale (nu,)``.
+    """
+
+    scene: Scene
+    config: RLConfig
+    a_primary: np.ndarray
+    q_fingers_target: np.ndarray
+    finger_qpos_adr: np.ndarray
+    action_scale: np.ndarray
+    ctrl_low: np.ndarray
+    ctrl_high: np.ndarray
+    tip_geoms: list[np.ndarray]
+    object_geoms: np.ndarray
+    object_start_z: float
+    weights: RewardWeights
+    phi_m: float
+    target_tolerance_m: float
+    control_rate_hz: float
+    sim: SimSettings
+
+    @classmethod
+    def build(cls, scene: Scene, config: RLConfig, a_primary: np.ndarray, q_control: np.ndarray,
+              q_joint_names: list[str], settings: AdaptSettings, control_rate_hz: float,
+              sim: SimSettings, object_start_z: float) -> "GraspTask":
+        model = scene.model
+        mount = scene.hand.mount_joints
+        finger_joints = [n for n in scene.joint_names if n not in mount]
+        col = {n: i for i, n in enumerate(q_joint_names)}
+        q_fingers_target = q_control[:, [col[n] for n in finger_joints]]
+        finger_qpos_adr = np.array([model.jnt_qposadr[model.joint(n).id] for n in finger_joints])
+        low, high = model.actuator_ctrlrange[:, 0].copy(), model.actuator_ctrlrange[:, 1].copy()
+        limited = model.actuator_ctrllimited.astype(bool)
+        low[~limited], high[~limited] = -np.inf, np.inf
+        scale = np.zeros(model.nu)
+        for a in range(model.nu):
+            joint = model.joint(model.actuator_trnid[a, 0]).name if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT else ""
+            half = 0.5 * (high[a] - low[a]) if limited[a] else 1.0
+            if joint in mount:
+                translation = mount.index(joint) < 3
+                if settings.rescale:
+                    scale[a] = settings.rho_translation_m if translation else settings.rho_rotation_rad
+                else:
+                    scale[a] = half
+            else:
+                scale[a] = half
+        tip_geoms = [np.array(sorted(g for g in geoms if model.geom_contype[g] or model.geom_conaffinity[g]), int)
+                     for geoms in scene.tip_body_geoms]
+        return cls(
+            scene=scene, config=config, a_primary=a_primary, q_fingers_target=q_fingers_target,
+            finger_qpos_adr=finger_qpos_adr, action_scale=scale, ctrl_low=low, ctrl_high=high,
+            tip_geoms=tip_geoms, object_geoms=np.array(sorted(scene.object_geoms), int),
+            object_start_z=float(object_start_z),
+            weights=RewardWeights(alpha=tuple(settings.alpha), beta_con=settings.beta_con,
+                                  beta_sim=settings.beta_sim, contact_tolerance_m=settings.contact_tolerance_m,
+                                  lift_switch_height_m=settings.lift_switch_height_m),
+            phi_m=settings.contact_distance_m, target_tolerance_m=settings.target_tolerance_m,
+            control_rate_hz=control_rate_hz, sim=sim,
+        )
+
+    # ---------------------------------------------------------------- pieces
+    @property
+    def num_actuators(self) -> int:
+        return int(self.a_primary.shape[1])
+
+    def primary_at(self, s: int) -> np.ndarray:
+        return self.a_primary[min(s, self.a_primary.shape[0] - 1)]
+
+    def compose_ctrl(self, s: int, delta: np.ndarray) -> np.ndarray:
+        """``clip(A_primary[s] + scale * delta)``, ``delta`` clipped to [-1, 1]."""
+        delta = np.clip(np.asarray(delta, dtype=float), -1.0, 1.0)
+        return np.clip(self.primary_at(s) + self.action_scale * delta, self.ctrl_low, self.ctrl_high)
+
+    def object_pose(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        oq = self.scene.object_qpos_adr
+        return data.qpos[oq:oq + 3].copy(), data.qpos[oq + 3:oq + 7].copy()
+
+    def tips_and_points(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        pos, quat = self.object_pose(data)
+        tips = data.site_xpos[self.scene.tip_site_ids].copy()
+        return tips, object_to_world(self.config.grasp_points_obj, pos, quat)
+
+    def observe(self, data: mujoco.MjData, s: int) -> np.ndarray:
+        scene, cfg = self.scene, self.config
+        tips, points = self.tips_and_points(data)
+        pos, quat = self.object_pose(data)
+        t_norm = (s - cfg.pregrasp_step) / max(1, cfg.horizon)
+        return np.concatenate([
+            data.qpos[scene.hand_qpos_adr], 0.1 * data.qvel[scene.hand_dof_adr],
+            points.ravel(), tips.ravel(), pos, quat, cfg.target_pos_world, cfg.target_quat_wxyz,
+            np.linalg.norm(tips - points, axis=1),
+            [float(quat_geodesic_rad(quat, cfg.target_quat_wxyz))], [np.clip(t_norm, 0.0, 1.0)],
+        ]).astype(np.float32)
+
+    def reward_state(self, data: mujoco.MjData, s: int) -> RewardState:
+        cfg = self.config
+        tips, points = self.tips_and_points(data)
+        pos, quat = self.object_pose(data)
+        sel = cfg.grasp_finger_index
+        return RewardState(
+            tip_to_grasp_m=np.linalg.norm(tips[sel] - points[sel], axis=1),
+            distal_contact=distal_contacts(self.scene.model, data, self.tip_geoms, self.object_geoms, self.phi_m),
+            thumb_index=cfg.thumb_index,
+            q_fingers=data.qpos[self.finger_qpos_adr].copy(),
+            q_fingers_target=self.q_fingers_target[min(s, self.q_fingers_target.shape[0] - 1)],
+            height_m=float(pos[2] - self.object_start_z), object_pos_world=pos, object_quat_wxyz=quat,
+            target_pos_world=cfg.target_pos_world, target_quat_wxyz=cfg.target_quat_wxyz,
+        )
+
+    def held(self, data: mujoco.MjData) -> bool:
+        """Any hand geom touches the object and the object does not touch the table (judge's "held")."""
+        scene = self.scene
+        hand = table = False
+        for g1, g2 in data.contact.geom[:data.ncon]:
+            g1, g2 = int(g1), int(g2)
+            if g1 in scene.object_geoms or g2 in scene.object_geoms:
+                other = g2 if g1 in scene.object_geoms else g1
+                table |= other == scene.table_geom
+                hand |= other in scene.hand_geoms
+        return hand and not table
+
+    def target_distance(self, data: mujoco.MjData) -> float:
+        pos, _ = self.object_pose(data)
+        return float(np.linalg.norm(pos - self.config.target_pos_world))
+
+    def restore(self, data: mujoco.MjData) -> None:
+        mujoco.mj_setState(self.scene.model, data, self.config.pregrasp_state, STATE_SPEC)
+        mujoco.mj_forward(self.scene.model, data)
+
+
+class ResidualGraspEnv(gym.Env):
+    """Gymnasium env of one task's grasp phase; ``info`` carries ce, ht, held, target_m, reached."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, task: GraspTask) -> None:
+        if task.config.pregrasp_step is None or task.config.pregrasp_state is None:
+            raise ValueError("ResidualGraspEnv needs a pre-grasp state (RLConfig.pregrasp_step is None)")
+        self.task = task
+        self.model = task.scene.model
+        self.data = mujoco.MjData(self.model)
+        self.substeps = substeps_for(task.scene, task.control_rate_hz)
+        nu = task.num_actuators
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(nu,), dtype=np.float32)
+        task.restore(self.data)
+        obs = task.observe(self.data, task.config.pregrasp_step)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=obs.shape, dtype=np.float32)
+        self.s = task.config.pregrasp_step
+        self.d_closest = 0.0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        task = self.task
+        task.restore(self.data)
+        self.s = task.config.pregrasp_step
+        self.d_closest = float(np.sum(task.reward_state(self.data, self.s).tip_to_grasp_m))
+        return task.observe(self.data, self.s), {}
+
+    def step(self, action):
+        task = self.task
+        ctrl = task.compose_ctrl(self.s, action)
+        diverged = step_control(self.model, self.data, ctrl, self.substeps, task.sim)
+        self.s += 1
+        truncated = self.s >= task.config.end_step
+        if diverged:
+            info = {"ce": False, "ht": False, "held": False, "target_m": np.inf, "reached": False,
+                    "diverged": True, "ctrl": ctrl}
+            return np.zeros(self.observation_space.shape, np.float32), 0.0, True, False, info
+        mujoco.mj_forward(self.model, self.data)
+        terms: RewardTerms = unified_reward(task.reward_state(self.data, self.s), self.d_closest, task.weights)
+        self.d_closest = terms.d_closest_m
+        held = task.held(self.data)
+        target_m = task.target_distance(self.data)
+        info = {"ce": terms.ce, "ht": terms.ht, "held": held, "target_m": target_m,
+                "reached": bool(held and terms.ht and target_m <= task.target_tolerance_m),
+                "diverged": False, "ctrl": ctrl, "terms": terms}
+        return task.observe(self.data, self.s), float(terms.total), False, truncated, info

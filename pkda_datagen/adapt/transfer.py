@@ -1,0 +1,162 @@
+"""The full PKDA transfer of one entry, recorded as ONE Episode at the control rate.
+
+1. RL-Configurator (:mod:`.configure`): simulate A_primary, choose the pre-grasp
+   step ``p`` and the target; the grasp phase ends at ``g = end_step``.
+2. RL-Trainer (:mod:`.train`): PPO on the residual env from the pre-grasp.
+3. One rollout from the start (the same simulation as the primary one, so
+   steps ``< p`` repeat it exactly and the state at ``p`` is the env's start):
+   steps ``[0, p)`` apply A_primary, ``[p, g)`` the deterministic policy
+   (A_primary + residual), ``[g, S)`` the Wrist Trajectory Planner with the
+   fingers holding the last grasp targets (:mod:`pkda_datagen.plan`).
+
+``T_grasp`` for the planner is the wrist pose *commanded* at the last RL step
+(the servo target, not the sagging measured pose), so the commanded signal is
+continuous at the hand-over and keeps the servo's static offset against gravity
+and grip forces; ``o_grasp`` is the simulated object pose at step ``g``.
+
+Stage failures go into ``Episode.failure_hints`` (and ``Grasp.failure_notes``):
+no pre-grasp, never CE, never HT, target not reached, dropped during planning.
+Without a pre-grasp the Episode is the primary rollout (retarget-only).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from pkda_datagen.adapt.configure import RLConfig, configure
+from pkda_datagen.adapt.env import GraspTask
+from pkda_datagen.adapt.train import TrainResult, train_residual
+from pkda_datagen.demo import Demonstration
+from pkda_datagen.plan import WristTrajectoryPlanner, mount_pose, object_pose_matrix
+from pkda_datagen.records import Episode, Grasp, Proposal
+from pkda_datagen.rollout import run_controlled, start_data
+from pkda_datagen.scene import Scene
+
+
+class PhaseController:
+    """Approach on A_primary, grasp with the policy, then the planner (see the module docstring)."""
+
+    def __init__(self, task: GraspTask, policy, planner_settings, ref_pos: np.ndarray, ref_quat: np.ndarray) -> None:
+        self.task = task
+        self.policy = policy
+        self.planner_settings = planner_settings
+        self.ref_pos, self.ref_quat = ref_pos, ref_quat
+        model = task.scene.model
+        mount = task.scene.hand.mount_joints
+        self.mount_act = np.array([model.actuator(f"act_{n}").id for n in mount])
+        self.mount_qpos = np.array([model.jnt_qposadr[model.joint(n).id] for n in mount])
+        self.planner: WristTrajectoryPlanner | None = None
+        self.last_ctrl: np.ndarray | None = None
+        self.mount_prev: np.ndarray | None = None
+
+    @property
+    def pregrasp_step(self) -> int:
+        return int(self.task.config.pregrasp_step)
+
+    @property
+    def grasp_end_step(self) -> int:
+        return int(self.task.config.end_step)
+
+    def __call__(self, s: int, data: mujoco.MjData) -> np.ndarray:
+        task = self.task
+        if s < self.pregrasp_step:
+            ctrl = task.primary_at(s).copy()
+        elif s < self.grasp_end_step:
+            mujoco.mj_forward(task.scene.model, data)
+            if self.policy is None:
+                delta = np.zeros(task.num_actuators)
+            else:
+                delta, _ = self.policy.predict(task.observe(data, s), deterministic=True)
+            ctrl = task.compose_ctrl(s, delta)
+        else:
+            if self.planner is None:
+                commanded = self.last_ctrl if self.last_ctrl is not None else task.primary_at(s)
+                self.mount_prev = commanded[self.mount_act].copy()
+                pos, quat = task.object_pose(data)
+                self.planner = WristTrajectoryPlanner(
+                    ref_pos_world=self.ref_pos, ref_quat_wxyz=self.ref_quat, control_rate_hz=task.control_rate_hz,
+                    grasp_step=s, wrist_grasp=mount_pose(self.mount_prev),
+                    object_grasp=object_pose_matrix(pos, quat), settings=self.planner_settings)
+                self.held_ctrl = commanded.copy()
+            ctrl = self.held_ctrl.copy()
+            self.mount_prev = self.planner.mount_targets(s, self.mount_prev)
+            ctrl[self.mount_act] = self.mount_prev
+            ctrl = np.clip(ctrl, task.ctrl_low, task.ctrl_high)
+        self.last_ctrl = ctrl
+        return ctrl
+
+
+def _grasp_record(cfg: RLConfig, episode: Episode | None, guiding: str, result: TrainResult | None,
+                  notes: list[str]) -> Grasp:
+    p = cfg.pregrasp_step
+    prim = cfg.primary
+    best = result.best if result is not None else None
+    return Grasp(
+        pregrasp_step=p, pregrasp_qpos=None if p is None else prim.qpos[p].copy(),
+        pregrasp_qvel=None if p is None else prim.qvel[p].copy(), target_step=cfg.target_step,
+        target_pos_world=cfg.target_pos_world, target_quat_wxyz=cfg.target_quat_wxyz,
+        grasp_end_step=cfg.end_step, guiding_finger=guiding,
+        model=None if result is None else result.model, env_steps=0 if result is None else result.env_steps,
+        train_seconds=0.0 if result is None else result.seconds,
+        reached_ce=bool(best and best.ever_ce), reached_ht=bool(best and best.ever_ht),
+        reached_target=bool(best and best.reached),
+        zero_residual_error_m=float("nan") if result is None else result.zero_residual_error_m,
+        stopped_by="" if result is None else result.stopped_by, failure_notes=list(notes),
+    )
+
+
+def _planning_drop(episode: Episode, start: int, lifted_height_m: float) -> str | None:
+    ref = episode.ref_object_pos_world
+    lifted = ref[:, 2] - ref[0, 2] > lifted_height_m
+    held = episode.hand_object_contact & ~episode.object_table_contact
+    was_held = held[start] if start < episode.num_steps else False
+    bad = np.flatnonzero((np.arange(episode.num_steps) >= start) & lifted & ~held)
+    if was_held and bad.size:
+        return f"dropped during wrist planning at t={episode.time_s[bad[0]]:.2f} s"
+    if not was_held and start < episode.num_steps:
+        return "object not held at the hand-over to the wrist planner"
+    return None
+
+
+def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scene,
+                  a_primary: np.ndarray) -> tuple[Episode, Grasp]:
+    """Configure, train and roll out one entry (``settings``: its EntrySettings)."""
+    adapt = settings.adapt
+    rate = proposal.control_rate_hz
+    names = proposal.joint_names
+    q0, qd0 = proposal.q_control[0], proposal.qd_control[0]
+    cfg = configure(scene, demo, a_primary, q0, qd0, names, rate, adapt, settings.metrics, settings.sim)
+    notes = list(cfg.notes)
+    render = settings.export.camera
+    S = a_primary.shape[0]
+    if cfg.pregrasp_step is None or cfg.pregrasp_state is None:
+        notes = notes or ["no pre-grasp found"]
+        data = start_data(scene, demo, q0, qd0, a_primary[0], names)
+        episode, _ = run_controlled(scene, demo, data, S, lambda s, _d: a_primary[s], rate, settings.sim, render)
+        episode.failure_hints = list(notes)
+        return episode, _grasp_record(cfg, episode, adapt.guiding_finger, None, notes)
+
+    task = GraspTask.build(scene, cfg, a_primary, proposal.q_control, names, adapt, rate, settings.sim,
+                           object_start_z=float(demo.object_pos_world[0, 2]))
+    p, g = cfg.pregrasp_step, cfg.end_step
+    result = train_residual(task, adapt, seed=settings.seed, primary_qpos=cfg.primary.sim_qpos[p:g + 1])
+    best = result.best
+    if best is not None and not best.ever_ce:
+        notes.append(f"ContactAdapt: fingertips never all within {adapt.contact_tolerance_m:g} m "
+                     "of their grasp points (never CE)")
+    if best is not None and not best.ever_ht:
+        notes.append("ContactAdapt: thumb and another finger never touched the object together (never HT)")
+    if best is not None and not best.reached:
+        notes.append(f"ContactAdapt: target not reached (closest {best.min_target_m:.3f} m, "
+                     f"{result.env_steps} env steps, {result.seconds:.0f} s)")
+
+    data = start_data(scene, demo, q0, qd0, a_primary[0], names)
+    controller = PhaseController(task, result.model, settings.plan, cfg.primary.ref_object_pos_world,
+                                 cfg.primary.ref_object_quat_wxyz)
+    episode, _ = run_controlled(scene, demo, data, S, controller, rate, settings.sim, render)
+    drop = _planning_drop(episode, g, settings.metrics.lifted_height_m) if g < S - 1 else None
+    if drop:
+        notes.append(drop)
+    episode.failure_hints = list(notes)
+    return episode, _grasp_record(cfg, episode, adapt.guiding_finger, result, notes)

@@ -1,0 +1,144 @@
+"""Wrist Trajectory Planner (paper Method D).
+
+After the grasp phase the hand is assumed to hold the object without relative
+sliding, so the wrist follows the object:
+
+    T_t = o_t . (T_grasp^-1 . o_grasp)^-1 = o_t . o_grasp^-1 . T_grasp
+
+with every pose a world-frame rigid transform (4x4, ``a . b`` = apply ``b``
+first, in ``a``'s frame) and ``.`` the matrix product.  This is the
+composition we use: it is the paper's formula expanded, and it is the one that
+keeps the wrist's pose *relative to the object* constant,
+``o_t^-1 . T_t = o_grasp^-1 . T_grasp`` (the other order,
+``T_grasp . o_grasp^-1 . o_t``, would apply the object's motion in the wrist
+frame and is wrong for a world-frame ``o_t``).
+
+- ``o_t``: the demonstration's object pose at control step ``t`` (the
+  trajectory the object should follow); ``o_grasp`` and ``T_grasp``: the
+  *simulated* object pose and wrist pose at the last RL step.
+- Hand-over blend (ours; the paper is silent): the simulated object rarely
+  sits exactly on the reference at the end of RL, and the formula would then
+  jump the wrist by that offset at once.  The offset
+  ``delta = o_ref(t_grasp)^-1 . o_grasp`` (in the object frame) is blended from
+  itself to the identity over ``blend_s``:
+  ``T_t = o_t . delta(u) . o_grasp^-1 . T_grasp`` with ``u = (t - t_grasp) / blend_s``
+  clipped to [0, 1] (position linearly, rotation by slerp), so ``T`` equals
+  ``T_grasp`` at the hand-over and the paper's formula from ``blend_s`` on.
+- The wrist pose is the mount body frame: slides x, y, z then hinges x, y, z in
+  a chain, ``R = Rx(a) Ry(b) Rz(c)`` (intrinsic "XYZ" Euler angles, as
+  ``hands.py`` builds it and ``retarget.initial_guess`` solves it); the
+  angles are unwrapped to the branch nearest the previous target.  The mount's
+  position servos (PD, critically damped) track it; each control step aims at
+  the pose at the *end* of its period (``lead_periods`` = 1), which offsets the
+  servo's velocity lag.
+- Fingers hold the learned grasp: their targets stay at the last ones the policy
+  applied.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial.transform import Rotation, Slerp
+
+
+class PlannerSettings(BaseModel):
+    """Settings of the Wrist Trajectory Planner (manifest ``plan:``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    blend_s: float = Field(default=0.3, ge=0)
+    lead_periods: float = Field(default=1.0, ge=0)
+
+
+def pose_matrix(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rot
+    T[:3, 3] = pos
+    return T
+
+
+def pose_inverse(T: np.ndarray) -> np.ndarray:
+    R, p = T[:3, :3], T[:3, 3]
+    return pose_matrix(-R.T @ p, R.T)
+
+
+def quat_wxyz_to_rotation(quat_wxyz: np.ndarray) -> Rotation:
+    q = np.asarray(quat_wxyz, dtype=float)
+    return Rotation.from_quat(q[..., [1, 2, 3, 0]])
+
+
+def object_pose_matrix(pos_world: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
+    return pose_matrix(np.asarray(pos_world, float), quat_wxyz_to_rotation(quat_wxyz).as_matrix())
+
+
+def mount_pose(q_mount: np.ndarray) -> np.ndarray:
+    """World pose of the mount frame from its 6 joints (tx, ty, tz, rx, ry, rz): R = Rx Ry Rz."""
+    q = np.asarray(q_mount, dtype=float)
+    return pose_matrix(q[:3], Rotation.from_euler("XYZ", q[3:6]).as_matrix())
+
+
+def _nearest_branch(angles: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    return previous + (angles - previous + np.pi) % (2 * np.pi) - np.pi
+
+
+def mount_joints(T: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+    """The 6 mount joint values of world pose ``T``; hinge angles on the Euler branch nearest ``previous``."""
+    e = Rotation.from_matrix(T[:3, :3]).as_euler("XYZ")
+    if previous is None:
+        return np.concatenate([T[:3, 3], e])
+    prev = np.asarray(previous, dtype=float)[3:6]
+    alt = np.array([e[0] + np.pi, np.pi - e[1], e[2] + np.pi])  # the same rotation
+    options = [_nearest_branch(e, prev), _nearest_branch(alt, prev)]
+    best = min(options, key=lambda a: float(np.sum((a - prev) ** 2)))
+    return np.concatenate([T[:3, 3], best])
+
+
+@dataclass
+class WristTrajectoryPlanner:
+    """``T_t = o_t . delta(t) . o_grasp^-1 . T_grasp`` (see the module docstring).
+
+    ``ref_pos_world (S, 3)``/``ref_quat_wxyz (S, 4)``: the demonstration's
+    object pose at the control steps; ``grasp_step``: the hand-over step.
+    """
+
+    ref_pos_world: np.ndarray
+    ref_quat_wxyz: np.ndarray
+    control_rate_hz: float
+    grasp_step: int
+    wrist_grasp: np.ndarray        # T_grasp (4x4)
+    object_grasp: np.ndarray       # o_grasp (4x4), simulated
+    settings: PlannerSettings
+
+    def __post_init__(self) -> None:
+        g = self.grasp_step
+        self._relative = pose_inverse(self.object_grasp) @ self.wrist_grasp          # o_grasp^-1 . T_grasp
+        offset = pose_inverse(object_pose_matrix(self.ref_pos_world[g], self.ref_quat_wxyz[g])) @ self.object_grasp
+        self._offset_pos = offset[:3, 3].copy()
+        self._offset_slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([offset[:3, :3], np.eye(3)])))
+
+    def _reference(self, t_steps: float) -> np.ndarray:
+        S = self.ref_pos_world.shape[0]
+        x = float(np.clip(t_steps, 0, S - 1))
+        i = min(int(np.floor(x)), S - 2) if S > 1 else 0
+        u = x - i if S > 1 else 0.0
+        j = min(i + 1, S - 1)
+        pos = (1 - u) * self.ref_pos_world[i] + u * self.ref_pos_world[j]
+        rots = quat_wxyz_to_rotation(np.stack([self.ref_quat_wxyz[i], self.ref_quat_wxyz[j]]))
+        rot = Slerp([0.0, 1.0], rots)([u]).as_matrix()[0]
+        return pose_matrix(pos, rot)
+
+    def offset(self, t_steps: float) -> np.ndarray:
+        blend_steps = self.settings.blend_s * self.control_rate_hz
+        u = 1.0 if blend_steps <= 0 else float(np.clip((t_steps - self.grasp_step) / blend_steps, 0.0, 1.0))
+        return pose_matrix((1 - u) * self._offset_pos, self._offset_slerp([u]).as_matrix()[0])
+
+    def wrist_pose(self, t_steps: float) -> np.ndarray:
+        """Planned wrist (mount) pose at (fractional) control step ``t_steps``."""
+        return self._reference(t_steps) @ self.offset(t_steps) @ self._relative
+
+    def mount_targets(self, step: int, previous: np.ndarray) -> np.ndarray:
+        """Mount joint targets for control step ``step`` (pose at ``step + lead_periods``)."""
+        return mount_joints(self.wrist_pose(step + self.settings.lead_periods), previous)

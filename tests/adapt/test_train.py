@@ -1,0 +1,110 @@
+"""Short-horizon ContactAdapt on a real GRAB task: the residual starts at zero, the pipeline judges.
+
+A few thousand PPO env steps on 2 workers (about a minute on 2 cores).
+"""
+
+import numpy as np
+import pytest
+
+from pkda_datagen import pipeline
+from pkda_datagen.adapt.configure import configure
+from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv
+from pkda_datagen.adapt.train import evaluate, train_residual
+from pkda_datagen.manifest import load_manifest
+from pkda_datagen.records import Grasp, Verdict
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    path = tmp_path_factory.mktemp("adapt") / "m.yaml"
+    path.write_text("""
+defaults:
+  max_seconds: 1.6
+  seed: 3
+  export: {camera: false}
+  adapt: {max_env_steps: 2048, n_steps: 256, n_envs: 2, horizon_margin_s: 0.2}
+entries: [{id: mug, source: {kind: grab-myodm, task: mug_drink3}}]
+""")
+    entry = load_manifest(path).entries[0]
+    demo = pipeline.source_stage(entry)
+    proposal = pipeline.propose_stage(entry, demo)
+    scene = pipeline.scene_for(entry, demo)
+    return entry, demo, proposal, scene
+
+
+@pytest.fixture(scope="module")
+def task(setup):
+    entry, demo, proposal, scene = setup
+    s = entry.settings
+    a = pipeline._reorder_actuators(proposal, scene)
+    cfg = configure(scene, demo, a, proposal.q_control[0], proposal.qd_control[0], proposal.joint_names,
+                    proposal.control_rate_hz, s.adapt, s.metrics, s.sim)
+    assert cfg.pregrasp_step is not None and cfg.pregrasp_step < cfg.target_step < cfg.end_step
+    return GraspTask.build(scene, cfg, a, proposal.q_control, proposal.joint_names, s.adapt,
+                           proposal.control_rate_hz, s.sim, demo.object_pos_world[0, 2])
+
+
+def test_pregrasp_is_contact_free_and_nearest(task):
+    cfg = task.config
+    p = cfg.pregrasp_step
+    assert not cfg.primary.hand_object_contact[:p + 1].any()
+    first_contact = np.flatnonzero(cfg.primary.hand_object_contact)
+    end = min(first_contact[0] if first_contact.size else len(cfg.guide_distance_m), cfg.target_step + 1)
+    assert cfg.guide_distance_m[p] == cfg.guide_distance_m[:end].min()
+
+
+def test_action_rescaling(task, setup):
+    entry = setup[0]
+    model = task.scene.model
+    wrist = [model.actuator(f"act_{n}").id for n in task.scene.hand.mount_joints]
+    np.testing.assert_allclose(task.action_scale[wrist], [0.04] * 3 + [0.2] * 3)
+    fingers = np.setdiff1d(np.arange(model.nu), wrist)
+    np.testing.assert_allclose(task.action_scale[fingers], 0.5 * np.diff(model.actuator_ctrlrange[fingers], axis=1)[:, 0])
+    off = entry.settings.adapt.model_copy(update={"rescale": False})
+    unscaled = GraspTask.build(task.scene, task.config, task.a_primary, np.zeros((task.a_primary.shape[0], len(
+        task.scene.joint_names))), task.scene.joint_names, off, task.control_rate_hz, task.sim, task.object_start_z)
+    assert unscaled.action_scale[wrist[0]] == pytest.approx(1.5) and unscaled.action_scale[wrist[3]] == pytest.approx(2 * np.pi)
+    # zero residual = the primary targets
+    np.testing.assert_array_equal(task.compose_ctrl(task.config.pregrasp_step, np.zeros(model.nu)),
+                                  task.a_primary[task.config.pregrasp_step])
+
+
+def test_zero_residual_reproduces_the_primary_trajectory(task):
+    cfg = task.config
+    env = ResidualGraspEnv(task)
+    ev = evaluate(None, env)
+    primary = cfg.primary.sim_qpos[cfg.pregrasp_step:cfg.end_step + 1]
+    assert ev.sim_qpos.shape == primary.shape
+    np.testing.assert_array_equal(ev.sim_qpos, primary)
+    obs, _ = env.reset()
+    assert env.observation_space.contains(obs)
+
+
+def test_ppo_starts_at_zero_residual(task, setup):
+    entry = setup[0]
+    cfg = task.config
+    primary = cfg.primary.sim_qpos[cfg.pregrasp_step:cfg.end_step + 1]
+    result = train_residual(task, entry.settings.adapt.model_copy(update={"max_env_steps": 512, "n_steps": 128}),
+                            seed=1, primary_qpos=primary)
+    if result.model is not None:  # the first evaluation (zeroed action net) equals the primary trajectory
+        assert result.zero_residual_error_m == 0.0
+        np.testing.assert_array_equal(result.evaluations[0].sim_qpos, primary)
+        assert result.env_steps >= 512
+
+
+def test_pkda_pipeline_produces_one_episode_and_a_verdict(setup):
+    entry, demo, proposal, scene = setup
+    episode, grasp = pipeline.transfer_stage_with_grasp(entry, demo, proposal, scene)
+    assert isinstance(grasp, Grasp)
+    S = proposal.a_primary.shape[0]
+    assert episode.num_steps == S and episode.ctrl.shape == (S, scene.model.nu)
+    assert grasp.zero_residual_error_m == 0.0
+    assert grasp.pregrasp_step is not None and grasp.pregrasp_step < grasp.grasp_end_step <= S - 1
+    assert 0 < grasp.env_steps <= 2048 + 512 or grasp.reached_target
+    # the approach is the primary trajectory, untouched
+    retarget_only = pipeline.rollout_stage(entry, demo, proposal, scene)
+    p = grasp.pregrasp_step
+    np.testing.assert_array_equal(episode.sim_qpos[:p + 1], retarget_only.sim_qpos[:p + 1])
+    verdict = pipeline.judge_stage(entry, demo, episode)
+    assert isinstance(verdict, Verdict)
+    assert verdict.failure_reasons[:len(episode.failure_hints)] == episode.failure_hints

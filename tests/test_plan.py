@@ -1,0 +1,80 @@
+"""Wrist Trajectory Planner: frames, composition order and the mount's Euler chain."""
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from pkda_datagen.hands import load_hand
+from pkda_datagen.plan import (PlannerSettings, WristTrajectoryPlanner, mount_joints, mount_pose,
+                               object_pose_matrix, pose_inverse)
+
+
+def quat(rot: Rotation) -> np.ndarray:
+    return rot.as_quat()[[3, 0, 1, 2]]
+
+
+def test_mount_pose_matches_the_compiled_mount_chain():
+    hand = load_hand("adroit")
+    model = hand.compile()
+    data = mujoco.MjData(model)
+    q = np.array([0.1, -0.2, 0.3, 0.4, -0.7, 1.2])
+    for name, value in zip(hand.mount_joints, q):
+        data.qpos[model.jnt_qposadr[model.joint(name).id]] = value
+    mujoco.mj_kinematics(model, data)
+    body = model.body("wrist_mount").id
+    T = mount_pose(q)
+    np.testing.assert_allclose(data.xpos[body], T[:3, 3], atol=1e-12)
+    np.testing.assert_allclose(data.xmat[body].reshape(3, 3), T[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(mount_joints(T, q), q, atol=1e-9)
+
+
+def test_mount_joints_stay_on_the_branch_nearest_the_previous_target():
+    q = np.array([0, 0, 0, 3.1, 0.2, -3.1])
+    T = mount_pose(q)
+    near = mount_joints(T, q + np.array([0, 0, 0, 0.01, 0, -0.01]))
+    np.testing.assert_allclose(near, q, atol=1e-9)
+    wrapped = mount_joints(T, np.array([0, 0, 0, 3.1 + 2 * np.pi, 0.2, -3.1]))
+    np.testing.assert_allclose(wrapped[3], 3.1 + 2 * np.pi, atol=1e-9)
+    np.testing.assert_allclose(mount_pose(wrapped), T, atol=1e-9)
+
+
+def test_wrist_keeps_its_pose_relative_to_the_object():
+    rng = np.random.default_rng(1)
+    S = 40
+    rots = Rotation.from_rotvec(np.linspace(0, 1, S)[:, None] * np.array([0.3, -0.5, 0.9]))
+    ref_pos = np.stack([np.linspace(0, 0.2, S), np.zeros(S), np.linspace(0.05, 0.3, S)], 1)
+    ref_quat = np.stack([quat(r) for r in rots])
+    g = 5
+    o_grasp = object_pose_matrix(ref_pos[g], ref_quat[g])  # simulated object exactly on the reference
+    T_grasp = mount_pose(np.concatenate([rng.normal(size=3) * 0.1, rng.normal(size=3)]))
+    planner = WristTrajectoryPlanner(ref_pos, ref_quat, 50.0, g, T_grasp, o_grasp, PlannerSettings(blend_s=0.0))
+    relative = pose_inverse(o_grasp) @ T_grasp
+    for t in (g, 12, 30, S - 1):
+        T_t = planner.wrist_pose(t)
+        np.testing.assert_allclose(pose_inverse(object_pose_matrix(ref_pos[t], ref_quat[t])) @ T_t, relative,
+                                   atol=1e-9)
+    np.testing.assert_allclose(planner.wrist_pose(g), T_grasp, atol=1e-9)
+    # the paper's form o_t (T_grasp^-1 o_grasp)^-1
+    t = 20
+    paper = object_pose_matrix(ref_pos[t], ref_quat[t]) @ np.linalg.inv(np.linalg.inv(T_grasp) @ o_grasp)
+    np.testing.assert_allclose(planner.wrist_pose(t), paper, atol=1e-9)
+
+
+def test_handover_offset_is_blended_out():
+    S = 60
+    ref_pos = np.stack([np.zeros(S), np.zeros(S), np.linspace(0.0, 0.3, S)], 1)
+    ref_quat = np.tile([1.0, 0, 0, 0], (S, 1))
+    g = 10
+    o_sim = object_pose_matrix(ref_pos[g] + np.array([0.02, 0, -0.01]), ref_quat[g])  # lags the reference
+    T_grasp = mount_pose(np.array([0.05, 0.0, 0.2, 0.0, 1.0, 0.0]))
+    planner = WristTrajectoryPlanner(ref_pos, ref_quat, 50.0, g, T_grasp, o_sim, PlannerSettings(blend_s=0.2))
+    np.testing.assert_allclose(planner.wrist_pose(g), T_grasp, atol=1e-12)  # continuous at the hand-over
+    after = g + 10  # 0.2 s at 50 Hz: the paper's formula from here on
+    paper = object_pose_matrix(ref_pos[after], ref_quat[after]) @ pose_inverse(o_sim) @ T_grasp
+    np.testing.assert_allclose(planner.wrist_pose(after), paper, atol=1e-12)
+    half = g + 5  # half way through the blend, half the offset (identity rotations: a pure translation)
+    paper_half = object_pose_matrix(ref_pos[half], ref_quat[half]) @ pose_inverse(o_sim) @ T_grasp
+    np.testing.assert_allclose(planner.wrist_pose(half)[:3, 3] - paper_half[:3, 3], [0.01, 0.0, -0.005], atol=1e-12)
+    with pytest.raises(Exception):
+        PlannerSettings(blend_s=-1)

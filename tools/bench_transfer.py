@@ -1,0 +1,117 @@
+"""Transfer benchmark: the paper's Table 1 columns for PKDA and retarget-only, side by side.
+
+    .venv/bin/python tools/bench_transfer.py manifests/tcdm40_retarget_only.yaml [--tasks a,b] [--limit N]
+        [--pipelines pkda,retarget_only] [--json out.json]
+
+Every entry is loaded and retargeted once; each pipeline then transfers it from
+the same Proposal and scene (the manifest's own ``pipeline`` is overridden), and
+is judged with the paper's metrics.  Printed per entry and in total: SR Grasp,
+SR Follow, Ep, Er (means over the grasped entries, as the paper reports them),
+TSR, minutes per task (transfer stage, i.e. configure + train + rollout for
+PKDA) and the PPO env steps used.  Nothing is exported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from pkda_datagen import pipeline  # noqa: E402
+from pkda_datagen.manifest import load_manifest  # noqa: E402
+from pkda_datagen.metrics import summarise  # noqa: E402
+
+
+def _pct(x: float) -> str:
+    return "-" if not math.isfinite(x) else f"{x:5.1f}%"
+
+
+def _num(x: float, fmt: str) -> str:
+    return "-" if x is None or not math.isfinite(x) else format(x, fmt)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("manifest")
+    parser.add_argument("--tasks", default="", help="comma-separated entry ids to run (default: all)")
+    parser.add_argument("--limit", type=int, default=0, help="run only the first N entries")
+    parser.add_argument("--pipelines", default="pkda,retarget_only")
+    parser.add_argument("--json", default="", help="write the per-entry rows and totals here")
+    args = parser.parse_args(argv)
+
+    manifest = load_manifest(args.manifest)
+    entries = manifest.entries
+    if args.tasks:
+        wanted = [t.strip() for t in args.tasks.split(",") if t.strip()]
+        entries = [e for e in entries if e.id in wanted]
+        missing = set(wanted) - {e.id for e in entries}
+        if missing:
+            print(f"bench_transfer: unknown entries {sorted(missing)}", file=sys.stderr)
+            return 2
+    if args.limit:
+        entries = entries[:args.limit]
+    pipelines = [p.strip() for p in args.pipelines.split(",") if p.strip()]
+    rows: list[dict] = []
+    verdicts: dict[str, list] = {p: [] for p in pipelines}
+    print(f"{'entry':<24} {'pipeline':<14} {'Grasp':>5} {'Follow':>6} {'Ep m':>6} {'Er deg':>6} {'TSR':>4} "
+          f"{'DTW':>5} {'min':>5} {'steps':>7}  notes", flush=True)
+    for entry in entries:
+        demo = pipeline.source_stage(entry)
+        proposal = pipeline.propose_stage(entry, demo)
+        for name in pipelines:
+            settings = entry.settings.model_copy(update={"pipeline": name})
+            settings.export = settings.export.model_copy(update={"camera": False})
+            run_entry = type(entry)(index=entry.index, id=entry.id, source=entry.source, settings=settings)
+            scene = pipeline.scene_for(run_entry, demo)
+            start = time.perf_counter()
+            episode, grasp = pipeline.transfer_stage_with_grasp(run_entry, demo, proposal, scene)
+            minutes = (time.perf_counter() - start) / 60.0
+            verdict = pipeline.judge_stage(run_entry, demo, episode)
+            verdicts[name].append(verdict)
+            steps = grasp.env_steps if grasp is not None else 0
+            row = {"entry": entry.id, "pipeline": name, "sr_grasp": verdict.sr_grasp, "sr_follow": verdict.sr_follow,
+                   "ep_m": verdict.ep_m, "er_deg": verdict.er_deg, "tsr": verdict.tsr_success,
+                   "dtw": verdict.dtw_distance, "minutes": minutes, "env_steps": steps,
+                   "pregrasp_step": None if grasp is None else grasp.pregrasp_step,
+                   "reached_target": None if grasp is None else grasp.reached_target,
+                   "stopped_by": None if grasp is None else grasp.stopped_by,
+                   "reasons": verdict.failure_reasons}
+            rows.append(row)
+            yn = lambda v: "yes" if v else "no"  # noqa: E731
+            print(f"{entry.id[:24]:<24} {name:<14} {yn(verdict.sr_grasp):>5} {yn(verdict.sr_follow):>6} "
+                  f"{_num(verdict.ep_m, '6.3f'):>6} {_num(verdict.er_deg, '6.1f'):>6} {yn(verdict.tsr_success):>4} "
+                  f"{verdict.dtw_distance:5.2f} {minutes:5.2f} {steps:7d}  {'; '.join(verdict.failure_reasons)[:110]}",
+                  flush=True)
+    print()
+    print(f"{'pipeline':<14} {'n':>3} {'SR Grasp':>8} {'SR Follow':>9} {'Ep m':>6} {'Er deg':>6} {'TSR':>6} "
+          f"{'min/task med':>12} {'mean':>5} {'steps med':>9}")
+    totals = {}
+    for name in pipelines:
+        s = summarise(verdicts[name])
+        mine = [r for r in rows if r["pipeline"] == name]
+        minutes = np.array([r["minutes"] for r in mine]) if mine else np.array([np.nan])
+        steps = np.array([r["env_steps"] for r in mine]) if mine else np.array([0])
+        totals[name] = {**s, "minutes_median": float(np.median(minutes)), "minutes_mean": float(np.mean(minutes)),
+                        "env_steps_median": float(np.median(steps))}
+        print(f"{name:<14} {s['count']:>3} {_pct(s['sr_grasp']):>8} {_pct(s['sr_follow']):>9} "
+              f"{_num(s['ep_m_grasped'], '6.3f'):>6} {_num(s['er_deg_grasped'], '6.1f'):>6} {_pct(s['tsr']):>6} "
+              f"{np.median(minutes):12.2f} {np.mean(minutes):5.2f} {np.median(steps):9.0f}")
+    print("(Ep, Er: means over the grasped entries; minutes: the transfer stage per task)")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"manifest": str(manifest.path), "rows": rows, "totals": totals},
+                                              indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
