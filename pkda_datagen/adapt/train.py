@@ -111,6 +111,12 @@ def zero_residual_policy(model) -> None:
         model.policy.action_net.bias.zero_()
 
 
+def cores_for_this_entry() -> int:
+    """The cores the runner gave this entry (``PKDA_CPUS_PER_ENTRY``), else all of them."""
+    given = os.environ.get("PKDA_CPUS_PER_ENTRY")
+    return max(1, int(given)) if given and given.isdigit() else max(1, os.cpu_count() or 1)
+
+
 def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
                    primary_qpos: np.ndarray | None = None) -> TrainResult:
     """Train the residual policy for ``task``; ``primary_qpos (H+1, nq)`` to check the zero start."""
@@ -130,7 +136,7 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
         return TrainResult(None, 0, time.perf_counter() - start, zero, [zero], zero_err,
                            "primary trajectory reaches the target" if zero.reached else "no budget")
 
-    n_envs = settings.n_envs or max(1, os.cpu_count() or 1)
+    n_envs = settings.n_envs or cores_for_this_entry()
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # a 2x256 MLP gains nothing from threads; spinning OpenMP threads starve the workers
     torch.manual_seed(seed)
