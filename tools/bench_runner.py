@@ -48,8 +48,9 @@ def one_run(workers: int, max_seconds: float) -> tuple[float, float, int]:
         report = run_manifest(manifest, RunOptions(workers=workers, progress=False))
         wall = time.perf_counter() - start
         stage_total = sum(v for r in report.rows for k, v in r.items() if k.startswith("s_") and v)
+        export_total = sum(r["s_export"] or 0.0 for r in report.rows)
         failed = len(report.failed)
-    return wall, stage_total, failed
+    return wall, stage_total, failed, export_total
 
 
 def main() -> None:
@@ -60,14 +61,18 @@ def main() -> None:
     one_run(1, 0.4)  # warm caches (MyoDM data, meshes) so every measured run starts alike
     print(f"8 entries, retarget-only, {args.max_seconds:g} s of demonstration each, {os.cpu_count()} cores, "
           f"median of {args.repeats}")
-    print(f"{'workers':>7} {'wall s':>8} {'stages s':>9} {'overhead s/entry':>17} {'failed':>6}")
+    print(f"{'workers':>7} {'wall s':>8} {'stages s':>9} {'of which export s':>17} {'overhead s/entry':>17} "
+          f"{'failed':>6}")
     for workers in (1, 2):
         runs = [one_run(workers, args.max_seconds) for _ in range(args.repeats)]
         wall = statistics.median(r[0] for r in runs)
         stages = statistics.median(r[1] for r in runs)
         # with 1 worker the stages run back to back, so wall - stages is the runner's own time
         overhead = statistics.median((r[0] - r[1]) / len(TASKS) for r in runs) if workers == 1 else float("nan")
-        print(f"{workers:>7} {wall:>8.1f} {stages:>9.1f} {overhead:>17.2f} {max(r[2] for r in runs):>6}")
+        export = statistics.median(r[3] for r in runs)
+        print(f"{workers:>7} {wall:>8.1f} {stages:>9.1f} {export:>17.1f} {overhead:>17.2f} {max(r[2] for r in runs):>6}")
+    print("stages: summed seconds inside source/propose/transfer/judge (workers) and export (the driver, "
+          "serial: rendering and video encoding)")
 
 
 if __name__ == "__main__":
