@@ -24,7 +24,6 @@ Output folder::
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os

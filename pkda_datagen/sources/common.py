@@ -45,8 +45,6 @@ from pkda_datagen.sources.grab_myodm import grasp_contacts as grab_myodm_grasp_c
 from pkda_datagen.sources.grab_myodm import (
     CONTACT_THRESHOLD_M,
     moving_mask,
-    surface_distance,
-    world_to_object,
 )
 
 TIPS_21 = (4, 8, 12, 16, 20)

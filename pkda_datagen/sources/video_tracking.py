@@ -195,7 +195,6 @@ def reprojection_error_px(joints_cam: np.ndarray, track: HandTrack, K: Intrinsic
 
 def smooth_tracks(joints: np.ndarray, valid: np.ndarray, sigma: float, max_gap: int) -> tuple[np.ndarray, np.ndarray]:
     """Fill gaps <= ``max_gap`` frames, then Gaussian-smooth each run; returns joints and the new valid mask."""
-    T = joints.shape[0]
     out = joints.copy()
     mask = valid.copy()
     idx = np.flatnonzero(valid)

@@ -11,7 +11,6 @@ import functools
 
 import mujoco
 import numpy as np
-import pytest
 
 from pkda_datagen.hands import load_hand
 from pkda_datagen.propose.control import JointTrajectory, control_times, fit_min_jerk, primary_control

@@ -26,10 +26,10 @@ import functools
 import numpy as np
 import pytest
 
-from pkda_datagen.demo import FINGER_NAMES, Demonstration
+from pkda_datagen.demo import FINGER_NAMES
 from pkda_datagen.hands import load_hand
 from pkda_datagen.palm import palm_frame
-from pkda_datagen.propose.retarget import Retargeter, RetargetSettings, fixed_tendon_matrix
+from pkda_datagen.propose.retarget import Retargeter, RetargetSettings
 from pkda_datagen.propose.roundtrip import random_configuration, robot_demonstration
 from tests.test_hands import adroit_four_finger_yaml
 
