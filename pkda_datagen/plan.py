@@ -32,7 +32,9 @@ frame and is wrong for a world-frame ``o_t``).
   the pose at the *end* of its period (``lead_periods`` = 1), which offsets the
   servo's velocity lag.
 - Fingers hold the learned grasp: their targets stay at the last ones the policy
-  applied.
+  applied, plus a squeeze (ours): each target is pushed further along its servo
+  error by ``squeeze_gain`` (capped at ``squeeze_max_rad``, ramped in over
+  ``squeeze_ramp_s``); see :mod:`pkda_datagen.adapt.transfer`.
 """
 
 from __future__ import annotations
@@ -51,6 +53,9 @@ class PlannerSettings(BaseModel):
 
     blend_s: float = Field(default=0.3, ge=0)
     lead_periods: float = Field(default=1.0, ge=0)
+    squeeze_gain: float = Field(default=1.0, ge=0)
+    squeeze_max_rad: float = Field(default=0.25, ge=0)
+    squeeze_ramp_s: float = Field(default=0.1, ge=0)
 
 
 def pose_matrix(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:

@@ -1,7 +1,6 @@
 """transfer_stage dispatch and the adapt:/plan:/pipeline: settings."""
 
 import numpy as np
-import pytest
 
 from pkda_datagen import pipeline
 from pkda_datagen.manifest import load_manifest

@@ -20,6 +20,10 @@ Ours (the paper is silent), each explained where it is used:
   target for a moment (SR Grasp asks for a 0.2 s hold).
 - ``log_std_init`` -1.6 (std 0.2 of the normalised action) and a zeroed last
   layer of the action net: the first rollouts reproduce the primary trajectory.
+- ``touch_hold_s`` 0.2 (SR Grasp's ``metrics.grasp_hold_s``) and
+  ``handover_stable_s`` 0.1: which trained policy is kept and where the
+  planner takes over (:mod:`pkda_datagen.adapt.train`, ``evaluate`` and
+  ``handover_step``).
 - Budget: ``max_env_steps`` and ``max_train_seconds`` per task; evaluation
   every ``eval_every_rollouts`` PPO rollouts; ``n_envs`` None = all cores.
 """
@@ -48,6 +52,8 @@ class AdaptSettings(BaseModel):
     beta_sim: float = 1.0
     target_tolerance_m: float = Field(default=0.05, gt=0)
     horizon_margin_s: float = Field(default=0.5, ge=0)
+    touch_hold_s: float = Field(default=0.2, ge=0)
+    handover_stable_s: float = Field(default=0.1, ge=0)
     # trainer (A.4)
     max_env_steps: int = Field(default=150_000, ge=0)
     max_train_seconds: float = Field(default=480.0, gt=0)

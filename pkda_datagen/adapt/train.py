@@ -16,11 +16,28 @@
   ``eval_every_rollouts`` PPO rollouts (and once before learning) the policy is
   evaluated deterministically in the main process; training stops as soon as
   an evaluation *reaches the target*: at some step the object is held with HT
-  within ``target_tolerance_m`` of o_target, and it is still held, with HT
-  (thumb plus another distal phalanx), at the last step of the grasp phase (ours: the planner takes over a *stable* grasp,
-  Method D's T_grasp; a primary trajectory that touches the target and drops
-  the object before the hand-over is trained on).  The policy of the best evaluation
-  (reached first, then the higher return) is the one returned.
+  within ``target_tolerance_m`` of o_target, it is held within that tolerance
+  for an uninterrupted ``touch_hold_s`` (SR Grasp's hold), and the last state
+  of the grasp phase is a valid hand-over (:func:`handover_step`: held with HT
+  (thumb plus another distal phalanx) for the last ``handover_stable_s``, and
+  lifted) (ours: the planner takes over a *stable* grasp, Method D's T_grasp;
+  a primary trajectory that touches the target and drops the object before the
+  hand-over is trained on; measured on cup_pour1: a policy that touched the
+  target for one step and ended the phase with a momentary thumb-only contact
+  stopped training at 4k steps and dropped the cup right after the hand-over).
+- Which policy is returned (ours; the paper is silent on a budget that runs
+  out).  Every evaluation, the zero residual (the primary, evaluated before
+  learning) included, is ranked by ``(reached, touched, handover, return)``:
+  *reached* as above; *touched*: held (the judge's "held": a hand geom touches
+  the object, the table does not) within ``target_tolerance_m`` of o_target
+  for an uninterrupted ``touch_hold_s`` (SR Grasp's criterion, so a
+  policy that the judge would grasp with is never traded for return); *handover*:
+  some state of the grasp phase at or after the first touch (anywhere when it
+  never touched) is a valid hand-over to the planner (:func:`handover_step`).
+  The return only breaks ties, since a policy can earn return (contact and
+  imitation terms) while losing the object that the primary lifted.  When
+  nothing beats the primary the zero residual is returned
+  (``TrainResult.kept_primary``).
 - Returns are normalised for the learner (SB3 ``VecNormalize``, rewards only,
   running std of the discounted return): the unified reward spans 0 to ~300 per
   step, and unscaled the value targets reach 10^4.  The reward itself is the
@@ -53,6 +70,59 @@ class Evaluation:
     min_target_m: float
     sim_qpos: np.ndarray
     env_steps_at: int = 0
+    touched: bool = False
+    handover: int | None = None    # control step (of the full trajectory) to hand over at, see handover_step
+
+    def rank(self) -> tuple:
+        """Larger is better: reached, touched (sustained), a valid hand-over, return."""
+        return (self.reached, self.touched, self.handover is not None, self.episode_return)
+
+
+def _runs_at_least(mask: np.ndarray, n: int) -> np.ndarray:
+    """Entries of ``mask`` inside an uninterrupted True run of at least ``n`` entries."""
+    out = np.zeros(len(mask), dtype=bool)
+    i = 0
+    while i < len(mask):
+        if not mask[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < len(mask) and mask[j + 1]:
+            j += 1
+        if j - i + 1 >= n:
+            out[i:j + 1] = True
+        i = j + 1
+    return out
+
+
+def handover_step(first_step: int, held_ht: np.ndarray, lifted: np.ndarray, touched: np.ndarray,
+                  stable_steps: int) -> int | None:
+    """The state to hand the grasp over to the Wrist Trajectory Planner at (ours; the paper hands over
+    at the end of the grasp phase and assumes the object is held there).
+
+    ``held_ht[i]``, ``lifted[i]``, ``touched[i]``: flags of the state after the
+    i-th RL action, i.e. of control step ``first_step + i``.  Valid hand-over
+    states are held with HT (thumb plus another distal phalanx), lifted
+    (above ``lift_switch_height_m``) and held with HT for the ``stable_steps``
+    states up to them; when the episode touched the target, only states from
+    the first touch on count.  The *latest* valid state is chosen, so the
+    paper's hand-over at the end of the grasp phase is kept whenever the grasp
+    is still good there; an earlier one is used when the policy loses the
+    object before the end (a planner taking over an object that is already
+    falling cannot save it).  None when there is no valid state.
+    """
+    ok = np.asarray(held_ht, bool) & np.asarray(lifted, bool)
+    stable = np.asarray(held_ht, bool).copy()
+    k = max(1, int(stable_steps))
+    run = np.zeros(len(stable), dtype=int)
+    for i, v in enumerate(stable):
+        run[i] = (run[i - 1] + 1 if i else 1) if v else 0
+    ok &= run >= k
+    hits = np.flatnonzero(np.asarray(touched, bool))
+    if hits.size:
+        ok[:hits[0]] = False
+    idx = np.flatnonzero(ok)
+    return None if idx.size == 0 else int(first_step + idx[-1])
 
 
 @dataclass
@@ -64,6 +134,7 @@ class TrainResult:
     evaluations: list[Evaluation] = field(default_factory=list)
     zero_residual_error_m: float = float("nan")
     stopped_by: str = ""
+    kept_primary: bool = False
 
 
 def _make_env(task: GraspTask, seed: int):
@@ -78,11 +149,20 @@ def _make_env(task: GraspTask, seed: int):
     return thunk
 
 
-def evaluate(policy_model, env: ResidualGraspEnv) -> Evaluation:
-    """Deterministic episode of ``policy_model`` (None: zero residual) in ``env``."""
+def evaluate(policy_model, env: ResidualGraspEnv, touch_hold_s: float = 0.2, stable_s: float = 0.1) -> Evaluation:
+    """Deterministic episode of ``policy_model`` (None: zero residual) in ``env``.
+
+    ``touch_hold_s``: the sustained hold within the target tolerance that
+    counts as *touched* (SR Grasp's ``grasp_hold_s``); ``stable_s``: how long
+    the grasp must have been held with HT before a valid hand-over state
+    (:func:`handover_step`).
+    """
     obs, _ = env.reset()
+    task = env.task
     total, touched, ce, ht, best = 0.0, False, False, False, np.inf
     qpos = [env.data.qpos.copy()]
+    held_ht, near, lifted = [], [], []
+    lift_m = task.weights.lift_switch_height_m
     done = False
     info: dict = {}
     while not done:
@@ -97,9 +177,21 @@ def evaluate(policy_model, env: ResidualGraspEnv) -> Evaluation:
         ht |= info["ht"]
         best = min(best, info["target_m"])
         qpos.append(env.data.qpos.copy())
+        diverged = info.get("diverged", False)
+        held_ht.append(bool(info["held"] and info["ht"]) and not diverged)
+        near.append(bool(info["held"] and info["target_m"] <= task.target_tolerance_m) and not diverged)
+        z = env.data.qpos[task.scene.object_qpos_adr + 2] if not diverged else -np.inf
+        lifted.append(bool(z - task.object_start_z > lift_m))
         done = terminated or truncated
-    reached = bool(touched and info.get("held", False) and info.get("ht", False) and not info.get("diverged", False))
-    return Evaluation(total, reached, ce, ht, float(best), np.array(qpos))
+    rate = task.control_rate_hz
+    first_step = int(task.config.pregrasp_step) + 1
+    sustained = _runs_at_least(np.array(near, bool), int(round(touch_hold_s * rate)) + 1)
+    hand = handover_step(first_step, np.array(held_ht, bool), np.array(lifted, bool), sustained,
+                         int(round(stable_s * rate)))
+    last = first_step + len(held_ht) - 1
+    reached = bool(touched and sustained.any() and hand == last and not info.get("diverged", False))
+    return Evaluation(total, reached, ce, ht, float(best), np.array(qpos), touched=bool(sustained.any()),
+                      handover=hand)
 
 
 def zero_residual_policy(model) -> None:
@@ -127,14 +219,19 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
 
     start = time.perf_counter()
     eval_env = ResidualGraspEnv(task)
-    zero = evaluate(None, eval_env)
+
+    def run_eval(policy_model) -> Evaluation:
+        return evaluate(policy_model, eval_env, settings.touch_hold_s, settings.handover_stable_s)
+
+    zero = run_eval(None)
     zero_err = float("nan")
     if primary_qpos is not None:
         n = min(len(primary_qpos), len(zero.sim_qpos))
         zero_err = float(np.abs(zero.sim_qpos[:n] - primary_qpos[:n]).max())
     if zero.reached or settings.max_env_steps == 0:
         return TrainResult(None, 0, time.perf_counter() - start, zero, [zero], zero_err,
-                           "primary trajectory reaches the target" if zero.reached else "no budget")
+                           "primary trajectory reaches the target" if zero.reached else "no budget",
+                           kept_primary=True)
 
     n_envs = settings.n_envs or cores_for_this_entry()
     threads = torch.get_num_threads()
@@ -151,16 +248,16 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
         policy_kwargs={"net_arch": list(settings.net_arch), "log_std_init": settings.log_std_init},
     )
     zero_residual_policy(model)
-    first = evaluate(model, eval_env)
+    first = run_eval(model)
     if primary_qpos is not None:
         n = min(len(primary_qpos), len(first.sim_qpos))
         zero_err = max(zero_err, float(np.abs(first.sim_qpos[:n] - primary_qpos[:n]).max()))
-    evaluations = [first]
+    evaluations = [zero, first]
     state = {"best": first, "best_params": copy.deepcopy(model.policy.state_dict()), "rollouts": 0,
              "stopped_by": "env step budget"}
 
     def better(a: Evaluation, b: Evaluation) -> bool:
-        return (a.reached, a.ever_ht, a.episode_return) > (b.reached, b.ever_ht, b.episode_return)
+        return a.rank() > b.rank()
 
     class _Callback(BaseCallback):
         def _on_step(self) -> bool:
@@ -173,7 +270,7 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
             state["rollouts"] += 1
             if state["rollouts"] % settings.eval_every_rollouts:
                 return
-            ev = evaluate(self.model, eval_env)
+            ev = run_eval(self.model)
             ev.env_steps_at = self.num_timesteps
             evaluations.append(ev)
             if better(ev, state["best"]):
@@ -189,5 +286,6 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
         venv.close()
         torch.set_num_threads(threads)
     model.policy.load_state_dict(state["best_params"])
+    kept = state["best"] is first
     return TrainResult(model, env_steps, time.perf_counter() - start, state["best"], evaluations, zero_err,
-                       state["stopped_by"])
+                       state["stopped_by"], kept_primary=kept)

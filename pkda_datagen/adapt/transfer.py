@@ -5,9 +5,31 @@
 2. RL-Trainer (:mod:`.train`): PPO on the residual env from the pre-grasp.
 3. One rollout from the start (the same simulation as the primary one, so
    steps ``< p`` repeat it exactly and the state at ``p`` is the env's start):
-   steps ``[0, p)`` apply A_primary, ``[p, g)`` the deterministic policy
-   (A_primary + residual), ``[g, S)`` the Wrist Trajectory Planner with the
-   fingers holding the last grasp targets (:mod:`pkda_datagen.plan`).
+   steps ``[0, p)`` apply A_primary, ``[p, h)`` the deterministic policy
+   (A_primary + residual), ``[h, S)`` the Wrist Trajectory Planner with the
+   fingers holding the last grasp targets plus a squeeze (:mod:`pkda_datagen.plan`).
+
+Hand-over step ``h`` (ours; the paper hands over at the end of the grasp phase
+``g``): the one the returned policy's evaluation chose
+(:func:`pkda_datagen.adapt.train.handover_step`): the latest state of the grasp
+phase held with thumb + another finger, lifted, and held so for 0.1 s; ``g``
+when there is none (the note then says the object was not held).  The
+returned policy is the zero residual (``policy`` None, i.e. A_primary) when no
+trained evaluation ranked above it.
+
+Squeeze (ours; the paper only says the hand holds the object without sliding):
+at the hand-over the finger targets are the last ones applied, pushed further
+along their own servo error, ``c + squeeze_gain * (c - q)`` with ``q`` the
+measured joint position, each change capped at ``squeeze_max_rad`` and clipped
+to the control range, ramped in over ``squeeze_ramp_s``.  A finger pressing on
+the object (its target beyond the contact pose) closes harder; a free finger
+(target reached, ``c = q``) does not move.  The fingers' position servos have
+no force range here, so the cap bounds the extra grip force (``kp`` x cap).
+Measured on cup_pour1 (one trained policy, 40k env steps, hand-over at 1.16 s):
+targets merely frozen, the cup slipped out at 1.44 s; with the squeeze (gain
+1, cap 0.25 rad) at 1.96 s (Ep 0.098 -> 0.055 m); gain 3 or a 0.5 rad cap
+changed little.  Easing the wrist from its primary motion into the plan (a
+smoothstep over 0.2-0.4 s, tried) made it worse and is not used.
 
 ``T_grasp`` for the planner is the wrist pose *commanded* at the last RL step
 (the servo target, not the sagging measured pose), so the commanded signal is
@@ -37,15 +59,27 @@ from pkda_datagen.scene import Scene
 class PhaseController:
     """Approach on A_primary, grasp with the policy, then the planner (see the module docstring)."""
 
-    def __init__(self, task: GraspTask, policy, planner_settings, ref_pos: np.ndarray, ref_quat: np.ndarray) -> None:
+    def __init__(self, task: GraspTask, policy, planner_settings, ref_pos: np.ndarray, ref_quat: np.ndarray,
+                 handover_step: int | None = None) -> None:
         self.task = task
         self.policy = policy
         self.planner_settings = planner_settings
+        g = int(task.config.end_step)
+        self.handover = g if handover_step is None else int(np.clip(handover_step, task.config.pregrasp_step, g))
         self.ref_pos, self.ref_quat = ref_pos, ref_quat
         model = task.scene.model
         mount = task.scene.hand.mount_joints
         self.mount_act = np.array([model.actuator(f"act_{n}").id for n in mount])
         self.mount_qpos = np.array([model.jnt_qposadr[model.joint(n).id] for n in mount])
+        # finger position servos on joints: their joint's qpos address (the squeeze)
+        fingers, adr = [], []
+        for a in range(model.nu):
+            if a in self.mount_act or model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
+                continue
+            fingers.append(a)
+            adr.append(model.jnt_qposadr[model.actuator_trnid[a, 0]])
+        self.finger_act, self.finger_qpos = np.array(fingers, int), np.array(adr, int)
+        self.squeeze = np.zeros(len(fingers))
         self.planner: WristTrajectoryPlanner | None = None
         self.last_ctrl: np.ndarray | None = None
         self.mount_prev: np.ndarray | None = None
@@ -56,7 +90,16 @@ class PhaseController:
 
     @property
     def grasp_end_step(self) -> int:
-        return int(self.task.config.end_step)
+        """The first step on the planner (the hand-over)."""
+        return self.handover
+
+    def _squeeze(self, commanded: np.ndarray, data: mujoco.MjData) -> np.ndarray:
+        ps = self.planner_settings
+        c = commanded[self.finger_act]
+        err = c - data.qpos[self.finger_qpos]
+        extra = np.clip(ps.squeeze_gain * err, -ps.squeeze_max_rad, ps.squeeze_max_rad)
+        low, high = self.task.ctrl_low[self.finger_act], self.task.ctrl_high[self.finger_act]
+        return np.clip(c + extra, low, high) - c
 
     def __call__(self, s: int, data: mujoco.MjData) -> np.ndarray:
         task = self.task
@@ -79,7 +122,11 @@ class PhaseController:
                     grasp_step=s, wrist_grasp=mount_pose(self.mount_prev),
                     object_grasp=object_pose_matrix(pos, quat), settings=self.planner_settings)
                 self.held_ctrl = commanded.copy()
+                self.squeeze = self._squeeze(commanded, data)
             ctrl = self.held_ctrl.copy()
+            ramp = self.planner_settings.squeeze_ramp_s * task.control_rate_hz
+            u = 1.0 if ramp <= 0 else min(1.0, (s - self.handover + 1) / ramp)
+            ctrl[self.finger_act] += u * self.squeeze
             self.mount_prev = self.planner.mount_targets(s, self.mount_prev)
             ctrl[self.mount_act] = self.mount_prev
             ctrl = np.clip(ctrl, task.ctrl_low, task.ctrl_high)
@@ -88,7 +135,7 @@ class PhaseController:
 
 
 def _grasp_record(cfg: RLConfig, episode: Episode | None, guiding: str, result: TrainResult | None,
-                  notes: list[str]) -> Grasp:
+                  notes: list[str], handover: int | None = None) -> Grasp:
     p = cfg.pregrasp_step
     prim = cfg.primary
     best = result.best if result is not None else None
@@ -96,8 +143,9 @@ def _grasp_record(cfg: RLConfig, episode: Episode | None, guiding: str, result: 
         pregrasp_step=p, pregrasp_qpos=None if p is None else prim.qpos[p].copy(),
         pregrasp_qvel=None if p is None else prim.qvel[p].copy(), target_step=cfg.target_step,
         target_pos_world=cfg.target_pos_world, target_quat_wxyz=cfg.target_quat_wxyz,
-        grasp_end_step=cfg.end_step, guiding_finger=guiding,
-        model=None if result is None else result.model, env_steps=0 if result is None else result.env_steps,
+        grasp_end_step=cfg.end_step if handover is None else handover, guiding_finger=guiding,
+        model=None if result is None or result.kept_primary else result.model,
+        env_steps=0 if result is None else result.env_steps,
         train_seconds=0.0 if result is None else result.seconds,
         reached_ce=bool(best and best.ever_ce), reached_ht=bool(best and best.ever_ht),
         reached_target=bool(best and best.reached),
@@ -142,21 +190,29 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
     p, g = cfg.pregrasp_step, cfg.end_step
     result = train_residual(task, adapt, seed=settings.seed, primary_qpos=cfg.primary.sim_qpos[p:g + 1])
     best = result.best
+    h = g if best is None or best.handover is None else int(best.handover)
+    if result.kept_primary and result.env_steps > 0:
+        notes.append(f"ContactAdapt: no trained policy ranked above the primary (zero residual) after "
+                     f"{result.env_steps} env steps; kept the primary")
+    if h < g:
+        notes.append(f"handed over to the wrist planner at t={h / rate:.2f} s, before the end of the grasp "
+                     f"phase (t={g / rate:.2f} s): the last state held with thumb + another finger and lifted")
     if best is not None and not best.ever_ce:
         notes.append(f"ContactAdapt: fingertips never all within {adapt.contact_tolerance_m:g} m "
                      "of their grasp points (never CE)")
     if best is not None and not best.ever_ht:
         notes.append("ContactAdapt: thumb and another finger never touched the object together (never HT)")
     if best is not None and not best.reached:
-        notes.append(f"ContactAdapt: target not reached (closest {best.min_target_m:.3f} m, "
-                     f"{result.env_steps} env steps, {result.seconds:.0f} s)")
+        notes.append(f"ContactAdapt: target not reached with a hold to a stable hand-over (closest "
+                     f"{best.min_target_m:.3f} m, {result.env_steps} env steps, {result.seconds:.0f} s)")
 
     data = start_data(scene, demo, q0, qd0, a_primary[0], names)
-    controller = PhaseController(task, result.model, settings.plan, cfg.primary.ref_object_pos_world,
-                                 cfg.primary.ref_object_quat_wxyz)
+    policy = None if result.kept_primary else result.model
+    controller = PhaseController(task, policy, settings.plan, cfg.primary.ref_object_pos_world,
+                                 cfg.primary.ref_object_quat_wxyz, handover_step=h)
     episode, _ = run_controlled(scene, demo, data, S, controller, rate, settings.sim, render)
-    drop = _planning_drop(episode, g, settings.metrics.lifted_height_m) if g < S - 1 else None
+    drop = _planning_drop(episode, h, settings.metrics.lifted_height_m) if h < S - 1 else None
     if drop:
         notes.append(drop)
     episode.failure_hints = list(notes)
-    return episode, _grasp_record(cfg, episode, adapt.guiding_finger, result, notes)
+    return episode, _grasp_record(cfg, episode, adapt.guiding_finger, result, notes, handover=h)

@@ -108,3 +108,29 @@ def test_pkda_pipeline_produces_one_episode_and_a_verdict(setup):
     verdict = pipeline.judge_stage(entry, demo, episode)
     assert isinstance(verdict, Verdict)
     assert verdict.failure_reasons[:len(episode.failure_hints)] == episode.failure_hints
+
+
+def test_squeeze_pushes_pressing_fingers_only(task):
+    import mujoco
+
+    from pkda_datagen.adapt.transfer import PhaseController
+    from pkda_datagen.plan import PlannerSettings
+
+    cfg = task.config
+    settings = PlannerSettings(squeeze_gain=1.0, squeeze_max_rad=0.05)
+    ctl = PhaseController(task, None, settings, cfg.primary.ref_object_pos_world, cfg.primary.ref_object_quat_wxyz)
+    assert ctl.grasp_end_step == cfg.end_step  # no hand-over step given: the end of the grasp phase
+    data = mujoco.MjData(task.scene.model)
+    task.restore(data)
+    q = data.qpos[ctl.finger_qpos]
+    commanded = np.zeros(task.num_actuators)
+    commanded[ctl.finger_act] = q
+    commanded[ctl.finger_act[0]] = q[0] + 0.02       # pressing a little: pushed by gain x error
+    commanded[ctl.finger_act[1]] = q[1] - 0.2        # pressing hard the other way: capped
+    extra = ctl._squeeze(commanded, data)
+    low, high = task.ctrl_low[ctl.finger_act], task.ctrl_high[ctl.finger_act]
+    want = np.zeros(len(q))
+    want[0], want[1] = 0.02, -0.05
+    want = np.clip(commanded[ctl.finger_act] + want, low, high) - commanded[ctl.finger_act]
+    np.testing.assert_allclose(extra, want, atol=1e-12)
+    assert np.all(extra[2:] == 0) or np.allclose(extra[2:], 0)

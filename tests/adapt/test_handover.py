@@ -1,0 +1,40 @@
+"""Hand-over step and policy ranking of the RL-Trainer (pure functions, no simulation)."""
+
+import numpy as np
+
+from pkda_datagen.adapt.train import Evaluation, _runs_at_least, handover_step
+
+
+def _ev(ret, reached=False, touched=False, handover=None):
+    return Evaluation(ret, reached, True, True, 0.1, np.zeros((1, 1)), touched=touched, handover=handover)
+
+
+def test_handover_is_the_latest_stable_lifted_hold():
+    held = np.array([0, 1, 1, 1, 1, 1, 1, 0, 0], bool)
+    lifted = np.array([0, 0, 1, 1, 1, 1, 1, 1, 1], bool)
+    none = np.zeros(9, bool)
+    # states 3..6 have held for >= 3 states and are lifted; the latest is 6 -> step 10 + 6
+    assert handover_step(10, held, lifted, none, 3) == 16
+    # held to the end: the paper's hand-over at the last state
+    assert handover_step(10, np.ones(9, bool), np.ones(9, bool), none, 3) == 18
+    # never lifted while held: none
+    assert handover_step(10, held, np.zeros(9, bool), none, 1) is None
+    # after a touch only: the touch at state 7 leaves no valid state
+    touched = np.zeros(9, bool)
+    touched[7] = True
+    assert handover_step(10, held, lifted, touched, 1) is None
+
+
+def test_runs_at_least():
+    m = np.array([1, 1, 0, 1, 1, 1, 0, 1], bool)
+    np.testing.assert_array_equal(_runs_at_least(m, 3), [0, 0, 0, 1, 1, 1, 0, 0])
+
+
+def test_touching_the_target_ranks_above_return():
+    primary = _ev(100.0, touched=True)
+    trained = _ev(5000.0, touched=False, handover=40)
+    assert primary.rank() > trained.rank()
+    assert _ev(1.0, reached=True).rank() > _ev(9e9, touched=True, handover=3).rank()
+    # a valid hand-over breaks the tie before the return does
+    assert _ev(1.0, touched=True, handover=3).rank() > _ev(9e9, touched=True).rank()
+    assert _ev(2.0).rank() > _ev(1.0).rank()
