@@ -37,14 +37,16 @@ def _rate(values) -> float:
 
 def entry_table(rows: list[dict]) -> str:
     head = (f"{'entry':<24} {'hand':<8} {'status':<7} {'tip mm':>6} {'Grasp':>5} {'Follow':>6} {'Ep m':>6} "
-            f"{'Er deg':>6} {'TSR':>4} {'DTW':>5} {'min':>5}  note")
+            f"{'Er deg':>6} {'TSR':>4} {'DTW':>5} " + " ".join(f"{s[:6] + ' s':>8}" for s in TIMED_STAGES)
+            + "  note")
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
             f"{r['entry'][:24]:<24} {r['hand'][:8]:<8} {r['status'][:7]:<7} {_num(r['retarget_tip_mm'], '6.1f'):>6} "
             f"{_yn(r['sr_grasp']):>5} {_yn(r['sr_follow']):>6} {_num(r['ep_m'], '6.3f'):>6} "
             f"{_num(r['er_deg'], '6.1f'):>6} {_yn(r['tsr']):>4} {_num(r['dtw'], '5.2f'):>5} "
-            f"{_num(r['minutes'], '5.1f'):>5}  {r['reason'][:110]}")
+            + " ".join(f"{_num(r.get('s_' + s), '8.1f'):>8}" for s in TIMED_STAGES)
+            + f"  {r['reason'][:110]}")
     return "\n".join(lines)
 
 
