@@ -18,7 +18,7 @@ import io
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -221,6 +221,3 @@ class EntryStore:
     def write_status(self, payload: dict) -> None:
         atomic_write(self.dir / STATUS_FILE, to_json_bytes(payload))
 
-
-def dataclass_dict(obj) -> dict:
-    return asdict(obj)

@@ -16,8 +16,6 @@ entry's ``pipeline``:
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -119,23 +117,3 @@ def judge_stage(entry: Entry, demo: Demonstration, episode: Episode) -> Verdict:
     rate = metrics.tsr_rate_hz or demo.fps
     return judge(episode, metrics, tsr_rate_hz=rate)
 
-
-@dataclass
-class Timer:
-    seconds: dict
-
-    def __init__(self) -> None:
-        self.seconds = {}
-
-    def stage(self, name: str):
-        timer = self
-
-        class _Ctx:
-            def __enter__(self_inner):
-                self_inner.start = time.perf_counter()
-
-            def __exit__(self_inner, *exc):
-                timer.seconds[name] = timer.seconds.get(name, 0.0) + time.perf_counter() - self_inner.start
-                return False
-
-        return _Ctx()
