@@ -11,12 +11,16 @@ mount:
   kp_translation: 10000.0
   kp_rotation: 300.0
   damping_ratio: 1.0
-# Centre of the distal sphere of each fingertip capsule (tip body frame, z distal).
+  # rotate the hand so its palm faces the way Adroit's does at mount zero, away from the mount's
+  # Euler-angle singularity (hands.PALM_FRAME_AT_MOUNT_ZERO)
+  align_palm: true
+# The pad: on the surface of each tip capsule (radius 0.012) on its flexion side (+x in the
+# tip body frame, z distal), level with the centre of the distal sphere (z 0.029; thumb 0.043).
 fingertips:
-  thumb: {body: th_tip, pos: [0.0, 0.0, 0.043]}
-  index: {body: ff_tip, pos: [0.0, 0.0, 0.029]}
-  middle: {body: mf_tip, pos: [0.0, 0.0, 0.029]}
-  ring: {body: rf_tip, pos: [0.0, 0.0, 0.029]}
+  thumb: {body: th_tip, pos: [0.012, 0.0, 0.043]}
+  index: {body: ff_tip, pos: [0.012, 0.0, 0.029]}
+  middle: {body: mf_tip, pos: [0.012, 0.0, 0.029]}
+  ring: {body: rf_tip, pos: [0.012, 0.0, 0.029]}
 fingers_left_out: [little]
 palm:
   wrist: {body: palm, pos: [-0.0093, 0.0, -0.095]}

@@ -11,6 +11,10 @@ mount:
   kp_translation: 10000.0
   kp_rotation: 300.0
   damping_ratio: 1.0
+  # align_palm (hands.PALM_FRAME_AT_MOUNT_ZERO) is left off here: it cut the diverged retarget-only
+  # replays of the 40 TCDM tasks from 4 to 1, but random fast round trips then fell into retargeting
+  # local minima on 6 of 16 seeds instead of 3 of 16 (palm rolled by 13-18 degrees).
+  align_palm: false
 # Middle of the fingertip pad mesh near its distal end (distal body frame, -y distal).
 fingertips:
   thumb: {body: th_ds, pos: [0.0, -0.057, -0.0145]}

@@ -34,6 +34,13 @@ from pkda_datagen.errors import HandError
 
 HANDS_DIR = Path(__file__).resolve().parents[1] / "hands"
 MOUNT_BODY = "wrist_mount"
+# Columns radial, distal, normal (palm.py) of the palm frame at mount zero with ``mount.align_palm``:
+# radial +x, distal +z, normal -y, Adroit's own orientation on its mount (within 5 degrees).  The
+# mount's hinges form intrinsic XYZ Euler angles, singular at ry = +-90 deg; from this orientation
+# the palm poses of the 40 TCDM demonstrations keep |cos ry| >= 0.26 (Adroit, measured), while
+# Allegro's and LEAP's native orientation (distal +x, normal +z) brought 18 of the 40 within
+# |cos ry| < 0.2, where 5 (Allegro) and 4 (LEAP) of the retarget-only replays diverged.
+PALM_FRAME_AT_MOUNT_ZERO = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # rows x, y, z
 _SIZE_FIELDS = ("njmax", "nconmax", "nuser_body", "nuser_jnt", "nuser_site", "nuser_tendon",
                 "nuser_actuator", "nuser_sensor", "nuser_geom", "nuser_cam")
 
@@ -87,6 +94,9 @@ class MountConfig(_Strict):
     kp_translation: float = 1.0e4
     kp_rotation: float = 300.0
     damping_ratio: float = 1.0
+    # Rotate the hand under the mount so that at mount zero (fingers at qpos0) its palm frame is
+    # PALM_FRAME_AT_MOUNT_ZERO: see HandSpec.build_spec.
+    align_palm: bool = False
 
 
 class FingerActuation(_Strict):
@@ -311,7 +321,25 @@ class HandSpec:
                 if geom.name.startswith("hand/") or (geom.parent and geom.parent.name.startswith("hand/")):
                     geom.friction = list(cfg.friction)
         self._apply_finger_actuation(parent)
+        if cfg.mount.align_palm:
+            self._align_palm(parent, hand_root)
         return parent
+
+    def _align_palm(self, spec: mujoco.MjSpec, hand_root) -> None:
+        """Turn the hand root about the mount origin so the palm frame at mount zero is
+        :data:`PALM_FRAME_AT_MOUNT_ZERO` (``mount.align_palm``)."""
+        from pkda_datagen.palm import palm_frame
+
+        model = spec.compile()
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        points = [data.site(self.palm_site(w)).xpos for w in ("wrist", "index_mcp", "ring_mcp")]
+        frame = palm_frame(*points)
+        turn = PALM_FRAME_AT_MOUNT_ZERO @ frame.T
+        quat_turn, quat = np.zeros(4), np.zeros(4)
+        mujoco.mju_mat2Quat(quat_turn, turn.flatten())
+        mujoco.mju_mulQuat(quat, quat_turn, np.asarray(hand_root.quat, float))
+        hand_root.quat = quat.tolist()
 
     def _check_points(self, child: mujoco.MjSpec) -> None:
         bodies = [b.name for b in child.bodies if b.name]

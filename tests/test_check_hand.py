@@ -26,8 +26,9 @@ def test_wrong_fingertip_body_fails_with_the_valid_names(tmp_path, capsys):
 
 
 def test_fingertip_point_at_the_knuckle_fails_the_distal_check(tmp_path):
-    text = (HANDS / "allegro.yaml").read_text().replace(
-        "index: {body: ff_tip, pos: [0.0, 0.0, 0.029]}", "index: {body: ff_proximal, pos: [0.0, 0.0, 0.0]}")
+    original = (HANDS / "allegro.yaml").read_text()
+    text = original.replace("index: {body: ff_tip, pos: [0.012, 0.0, 0.029]}", "index: {body: ff_proximal, pos: [0.0, 0.0, 0.0]}")
+    assert text != original
     path = tmp_path / "allegro_knuckle.yaml"
     path.write_text(text)
     checks = {c.name: c for c in check_hand(str(path))}

@@ -7,11 +7,14 @@ from pathlib import Path
 
 os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
 
+import mujoco
+import numpy as np
 import pytest
 import yaml
 
 from pkda_datagen.errors import HandError
-from pkda_datagen.hands import HANDS_DIR, available_hands, load_hand
+from pkda_datagen.hands import HANDS_DIR, PALM_FRAME_AT_MOUNT_ZERO, available_hands, load_hand
+from pkda_datagen.palm import palm_frame
 
 HANDS = ("adroit", "allegro", "leap")
 
@@ -77,3 +80,32 @@ def test_finger_both_mapped_and_left_out_is_rejected(tmp_path: Path) -> None:
     path.write_text(yaml.safe_dump(config))
     with pytest.raises(HandError, match="both mapped and left out"):
         load_hand(str(path))
+
+
+def _palm_frame_at_mount_zero(hand) -> np.ndarray:
+    model = hand.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    return palm_frame(*[data.site(hand.palm_site(w)).xpos for w in ("wrist", "index_mcp", "ring_mcp")])
+
+
+@pytest.mark.parametrize("name", ["allegro", "leap"])
+def test_align_palm_turns_the_palm_to_the_common_frame(name: str, tmp_path: Path) -> None:
+    data = yaml.safe_load((HANDS_DIR / f"{name}.yaml").read_text())
+    data["model"]["file"] = str(Path(os.environ["MENAGERIE_ROOT"]) / data["model"]["file"])
+    data["model"]["source"] = "path"
+    frames = {}
+    for align in (True, False):
+        data["mount"]["align_palm"] = align
+        path = tmp_path / f"{name}_{align}.yaml"
+        path.write_text(yaml.safe_dump(data))
+        frames[align] = _palm_frame_at_mount_zero(load_hand(str(path)))
+    np.testing.assert_allclose(frames[True], PALM_FRAME_AT_MOUNT_ZERO, atol=1e-9)
+    # without it the Menagerie orientation is kept: distal along +x, 90 degrees from the common frame
+    assert frames[False][:, 1] @ np.array([1.0, 0.0, 0.0]) > 0.99
+
+
+def test_adroit_already_faces_the_common_frame() -> None:
+    frame = _palm_frame_at_mount_zero(load_hand("adroit"))
+    angle = np.degrees(np.arccos(np.clip((np.trace(frame @ PALM_FRAME_AT_MOUNT_ZERO.T) - 1) / 2, -1, 1)))
+    assert angle < 5.0

@@ -1,7 +1,7 @@
 """Transfer benchmark: the paper's Table 1 columns for PKDA and retarget-only, side by side.
 
     .venv/bin/python tools/bench_transfer.py manifests/tcdm40_retarget_only.yaml [--tasks a,b] [--limit N]
-        [--pipelines pkda,retarget_only] [--json out.json]
+        [--pipelines pkda,retarget_only] [--hand allegro] [--json out.json] [--rows rows.jsonl]
 
 Every entry is loaded and retargeted once; each pipeline then transfers it from
 the same Proposal and scene (the manifest's own ``pipeline`` is overridden), and
@@ -9,6 +9,12 @@ is judged with the paper's metrics.  Printed per entry and in total: SR Grasp,
 SR Follow, Ep, Er (means over the grasped entries, as the paper reports them),
 TSR, minutes per task (transfer stage, i.e. configure + train + rollout for
 PKDA) and the PPO env steps used.  Nothing is exported.
+
+``--rows FILE`` appends each finished (entry, pipeline) row to FILE as one JSON
+line and skips the rows already there, so a long run (the 40 TCDM tasks take
+about an hour per hand here) can be stopped and resumed in parts; the totals
+cover every row in the file that the current selection asks for.  ``--hand``
+overrides every entry's hand (the same parameters otherwise, as Table 3).
 """
 
 from __future__ import annotations
@@ -20,9 +26,11 @@ import os
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
@@ -40,6 +48,35 @@ def _num(x: float, fmt: str) -> str:
     return "-" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
+def _load_rows(path: Path) -> dict[tuple[str, str], dict]:
+    """Finished rows of an earlier run, by (entry, pipeline); a half-written last line is ignored."""
+    done: dict[tuple[str, str], dict] = {}
+    if not path.exists():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        done[(row["entry"], row["pipeline"])] = row
+    return done
+
+
+def _row_verdict(row: dict) -> SimpleNamespace:
+    """The fields :func:`summarise` reads, from a row."""
+    return SimpleNamespace(sr_grasp=row["sr_grasp"], sr_follow=row["sr_follow"], tsr_success=row["tsr"],
+                           ep_m=row["ep_m"], er_deg=row["er_deg"],
+                           fingertip_error_mm=row.get("fingertip_error_mm", float("nan")))
+
+
+def _print_row(row: dict, resumed: bool = False) -> None:
+    yn = lambda v: "yes" if v else "no"  # noqa: E731
+    notes = ("(resumed) " if resumed else "") + "; ".join(row["reasons"])
+    print(f"{row['entry'][:24]:<24} {row['pipeline']:<14} {yn(row['sr_grasp']):>5} {yn(row['sr_follow']):>6} "
+          f"{_num(row['ep_m'], '6.3f'):>6} {_num(row['er_deg'], '6.1f'):>6} {yn(row['tsr']):>4} "
+          f"{row['dtw']:5.2f} {row['minutes']:5.2f} {row['env_steps']:7d}  {notes[:110]}", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("manifest")
@@ -47,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--limit", type=int, default=0, help="run only the first N entries")
     parser.add_argument("--pipelines", default="pkda,retarget_only")
     parser.add_argument("--json", default="", help="write the per-entry rows and totals here")
+    parser.add_argument("--rows", default="", help="JSON-lines file of finished rows: append, and skip those there")
+    parser.add_argument("--hand", default="", help="override every entry's hand (name or hands/*.yaml path)")
     args = parser.parse_args(argv)
 
     manifest = load_manifest(args.manifest)
@@ -61,14 +100,24 @@ def main(argv: list[str] | None = None) -> int:
     if args.limit:
         entries = entries[:args.limit]
     pipelines = [p.strip() for p in args.pipelines.split(",") if p.strip()]
+    done = _load_rows(Path(args.rows)) if args.rows else {}
     rows: list[dict] = []
-    verdicts: dict[str, list] = {p: [] for p in pipelines}
     print(f"{'entry':<24} {'pipeline':<14} {'Grasp':>5} {'Follow':>6} {'Ep m':>6} {'Er deg':>6} {'TSR':>4} "
           f"{'DTW':>5} {'min':>5} {'steps':>7}  notes", flush=True)
     for entry in entries:
+        if args.hand:
+            entry = type(entry)(index=entry.index, id=entry.id, source=entry.source,
+                                settings=entry.settings.model_copy(update={"hand": args.hand}))
+        todo = [name for name in pipelines if (entry.id, name) not in done]
+        for name in pipelines:
+            if name not in todo:
+                rows.append(done[(entry.id, name)])
+                _print_row(rows[-1], resumed=True)
+        if not todo:
+            continue
         demo = pipeline.source_stage(entry)
         proposal = pipeline.propose_stage(entry, demo)
-        for name in pipelines:
+        for name in todo:
             settings = entry.settings.model_copy(update={"pipeline": name})
             settings.export = settings.export.model_copy(update={"camera": False})
             run_entry = type(entry)(index=entry.index, id=entry.id, source=entry.source, settings=settings)
@@ -77,7 +126,6 @@ def main(argv: list[str] | None = None) -> int:
             episode, grasp = pipeline.transfer_stage_with_grasp(run_entry, demo, proposal, scene)
             minutes = (time.perf_counter() - start) / 60.0
             verdict = pipeline.judge_stage(run_entry, demo, episode)
-            verdicts[name].append(verdict)
             steps = grasp.env_steps if grasp is not None else 0
             row = {"entry": entry.id, "pipeline": name, "sr_grasp": verdict.sr_grasp, "sr_follow": verdict.sr_follow,
                    "ep_m": verdict.ep_m, "er_deg": verdict.er_deg, "tsr": verdict.tsr_success,
@@ -85,20 +133,20 @@ def main(argv: list[str] | None = None) -> int:
                    "pregrasp_step": None if grasp is None else grasp.pregrasp_step,
                    "reached_target": None if grasp is None else grasp.reached_target,
                    "stopped_by": None if grasp is None else grasp.stopped_by,
+                   "fingertip_error_mm": verdict.fingertip_error_mm, "hand": settings.hand,
                    "reasons": verdict.failure_reasons}
             rows.append(row)
-            yn = lambda v: "yes" if v else "no"  # noqa: E731
-            print(f"{entry.id[:24]:<24} {name:<14} {yn(verdict.sr_grasp):>5} {yn(verdict.sr_follow):>6} "
-                  f"{_num(verdict.ep_m, '6.3f'):>6} {_num(verdict.er_deg, '6.1f'):>6} {yn(verdict.tsr_success):>4} "
-                  f"{verdict.dtw_distance:5.2f} {minutes:5.2f} {steps:7d}  {'; '.join(verdict.failure_reasons)[:110]}",
-                  flush=True)
+            if args.rows:
+                with open(args.rows, "a") as f:
+                    f.write(json.dumps(row, default=float) + "\n")
+            _print_row(row)
     print()
     print(f"{'pipeline':<14} {'n':>3} {'SR Grasp':>8} {'SR Follow':>9} {'Ep m':>6} {'Er deg':>6} {'TSR':>6} "
           f"{'min/task med':>12} {'mean':>5} {'steps med':>9}")
     totals = {}
     for name in pipelines:
-        s = summarise(verdicts[name])
         mine = [r for r in rows if r["pipeline"] == name]
+        s = summarise([_row_verdict(r) for r in mine])
         minutes = np.array([r["minutes"] for r in mine]) if mine else np.array([np.nan])
         steps = np.array([r["env_steps"] for r in mine]) if mine else np.array([0])
         totals[name] = {**s, "minutes_median": float(np.median(minutes)), "minutes_mean": float(np.mean(minutes)),

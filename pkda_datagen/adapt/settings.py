@@ -24,6 +24,11 @@ Ours (the paper is silent), each explained where it is used:
   ``handover_stable_s`` 0.1: which trained policy is kept and where the
   planner takes over (:mod:`pkda_datagen.adapt.train`, ``evaluate`` and
   ``handover_step``).
+- ``judge_whole_episode`` on: candidate policies are ranked by their whole
+  episode (approach, policy, Wrist Trajectory Planner), judged with the
+  paper's metrics, and training stops at the first transfer success that also
+  follows the reference (SR Follow; :mod:`pkda_datagen.adapt.train`); off: by
+  the grasp phase alone.
 - Budget: ``max_env_steps`` and ``max_train_seconds`` per task; evaluation
   every ``eval_every_rollouts`` PPO rollouts; ``n_envs`` None = all cores.
 """
@@ -68,3 +73,4 @@ class AdaptSettings(BaseModel):
     net_arch: tuple[int, ...] = (256, 256)
     log_std_init: float = -1.6
     eval_every_rollouts: int = Field(default=1, ge=1)
+    judge_whole_episode: bool = True

@@ -27,17 +27,29 @@
   stopped training at 4k steps and dropped the cup right after the hand-over).
 - Which policy is returned (ours; the paper is silent on a budget that runs
   out).  Every evaluation, the zero residual (the primary, evaluated before
-  learning) included, is ranked by ``(reached, touched, handover, return)``:
-  *reached* as above; *touched*: held (the judge's "held": a hand geom touches
-  the object, the table does not) within ``target_tolerance_m`` of o_target
-  for an uninterrupted ``touch_hold_s`` (SR Grasp's criterion, so a
-  policy that the judge would grasp with is never traded for return); *handover*:
-  some state of the grasp phase at or after the first touch (anywhere when it
-  never touched) is a valid hand-over to the planner (:func:`handover_step`).
-  The return only breaks ties, since a policy can earn return (contact and
-  imitation terms) while losing the object that the primary lifted.  When
-  nothing beats the primary the zero residual is returned
-  (``TrainResult.kept_primary``).
+  learning) included, is ranked by :meth:`Evaluation.rank`.  When the caller
+  passes ``final_judge`` (the full transfer does), an evaluation with a valid
+  hand-over or a sustained touch is also played on as the *whole* episode
+  (approach, this policy, the Wrist Trajectory Planner to the end of the
+  demonstration) and judged with the paper's metrics; the judged outcome ranks
+  first (transfer success with SR Follow, transfer success, SR Grasp, TSR,
+  SR Follow), because a policy that reaches the target in the grasp phase and
+  loses the object to the planner gives nothing to export (measured on
+  duck_inspect1: the thumb + index pinch of the best grasp-phase policy dropped
+  the duck during planning).  SR Follow ranks on top since TSR's DTW on
+  intention labels forgives a late drop (duck_inspect1 passed TSR with the duck
+  thrown 1.9 m), and such a rollout is poor training data.  Training then stops
+  at the first transfer success that follows, rather than at the first
+  *reached*, and a primary trajectory that already does is kept untrained.
+  After the judged outcome: *reached* as above; *touched*: held (the judge's
+  "held": a hand geom touches the object, the table does not) within
+  ``target_tolerance_m`` of o_target for an uninterrupted ``touch_hold_s``
+  (SR Grasp's criterion); *handover*: some state of the grasp phase at or
+  after the first touch (anywhere when it never touched) is a valid hand-over
+  to the planner (:func:`handover_step`).  The return only breaks ties, since
+  a policy can earn return (contact and imitation terms) while losing the
+  object that the primary lifted.  When nothing beats the primary the zero
+  residual is returned (``TrainResult.kept_primary``).
 - Returns are normalised for the learner (SB3 ``VecNormalize``, rewards only,
   running std of the discounted return): the unified reward spans 0 to ~300 per
   step, and unscaled the value targets reach 10^4.  The reward itself is the
@@ -51,12 +63,34 @@ from __future__ import annotations
 import copy
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv
 from pkda_datagen.adapt.settings import AdaptSettings
+
+
+@dataclass(frozen=True)
+class FinalOutcome:
+    """The judged outcome of a whole episode played with one evaluation's policy (see ``final_judge``)."""
+
+    transfer_success: bool
+    sr_grasp: bool
+    tsr: bool
+    sr_follow: bool
+
+    @property
+    def followed(self) -> bool:
+        """A transfer success that also follows the reference (SR Follow): nothing left to train for."""
+        return self.transfer_success and self.sr_follow
+
+    def rank(self) -> tuple:
+        return (self.followed, self.transfer_success, self.sr_grasp, self.tsr, self.sr_follow)
+
+
+NOT_JUDGED = (False, False, False, False, False)
 
 
 @dataclass
@@ -72,10 +106,18 @@ class Evaluation:
     env_steps_at: int = 0
     touched: bool = False
     handover: int | None = None    # control step (of the full trajectory) to hand over at, see handover_step
+    final: FinalOutcome | None = None  # the whole episode, judged (None: not judged)
 
     def rank(self) -> tuple:
-        """Larger is better: reached, touched (sustained), a valid hand-over, return."""
-        return (self.reached, self.touched, self.handover is not None, self.episode_return)
+        """Larger is better: the judged whole episode, reached, touched (sustained), a valid hand-over, return."""
+        final = NOT_JUDGED if self.final is None else self.final.rank()
+        return (*final, self.reached, self.touched, self.handover is not None, self.episode_return)
+
+    @property
+    def done(self) -> bool:
+        """Training can stop: the judged episode is a transfer success that follows the reference (SR
+        Follow), or (not judged) the target is reached."""
+        return self.final.followed if self.final is not None else self.reached
 
 
 def _runs_at_least(mask: np.ndarray, n: int) -> np.ndarray:
@@ -209,29 +251,42 @@ def cores_for_this_entry() -> int:
     return max(1, int(given)) if given and given.isdigit() else max(1, os.cpu_count() or 1)
 
 
+FinalJudge = Callable[[object | None, Evaluation], FinalOutcome]
+
+
 def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
-                   primary_qpos: np.ndarray | None = None) -> TrainResult:
-    """Train the residual policy for ``task``; ``primary_qpos (H+1, nq)`` to check the zero start."""
+                   primary_qpos: np.ndarray | None = None, final_judge: FinalJudge | None = None) -> TrainResult:
+    """Train the residual policy for ``task``; ``primary_qpos (H+1, nq)`` to check the zero start.
+
+    ``final_judge(policy_or_None, evaluation)`` plays the whole episode with that
+    policy, handing over at ``evaluation.handover``, and judges it (see the
+    module docstring); without it, evaluations rank on the grasp phase alone.
+    """
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     start = time.perf_counter()
     eval_env = ResidualGraspEnv(task)
 
     def run_eval(policy_model) -> Evaluation:
-        return evaluate(policy_model, eval_env, settings.touch_hold_s, settings.handover_stable_s)
+        ev = evaluate(policy_model, eval_env, settings.touch_hold_s, settings.handover_stable_s)
+        if final_judge is not None and (ev.handover is not None or ev.touched):
+            ev.final = final_judge(policy_model, ev)
+        return ev
 
     zero = run_eval(None)
     zero_err = float("nan")
     if primary_qpos is not None:
         n = min(len(primary_qpos), len(zero.sim_qpos))
         zero_err = float(np.abs(zero.sim_qpos[:n] - primary_qpos[:n]).max())
-    if zero.reached or settings.max_env_steps == 0:
-        return TrainResult(None, 0, time.perf_counter() - start, zero, [zero], zero_err,
-                           "primary trajectory reaches the target" if zero.reached else "no budget",
-                           kept_primary=True)
+    if zero.done or settings.max_env_steps == 0:
+        why = "no budget"
+        if zero.done:
+            why = "primary trajectory transfers" if zero.final is not None else "primary trajectory reaches the target"
+        return TrainResult(None, 0, time.perf_counter() - start, zero, [zero], zero_err, why, kept_primary=True)
 
     n_envs = settings.n_envs or cores_for_this_entry()
     threads = torch.get_num_threads()
@@ -247,6 +302,7 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
         learning_rate=settings.learning_rate, seed=seed, verbose=0, device="cpu",
         policy_kwargs={"net_arch": list(settings.net_arch), "log_std_init": settings.log_std_init},
     )
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger leaves a folder per run in /tmp
     zero_residual_policy(model)
     first = run_eval(model)
     if primary_qpos is not None:
@@ -264,7 +320,7 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
             if time.perf_counter() - start > settings.max_train_seconds:
                 state["stopped_by"] = "wall-clock budget"
                 return False
-            return not state["best"].reached
+            return not state["best"].done
 
         def _on_rollout_end(self) -> None:
             state["rollouts"] += 1
@@ -276,8 +332,8 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
             if better(ev, state["best"]):
                 state["best"] = ev
                 state["best_params"] = copy.deepcopy(self.model.policy.state_dict())
-            if ev.reached:
-                state["stopped_by"] = "reached the target"
+            if ev.done:
+                state["stopped_by"] = "transfer success, followed" if ev.final is not None else "reached the target"
 
     try:
         model.learn(total_timesteps=settings.max_env_steps, callback=_Callback())

@@ -17,6 +17,15 @@ when there is none (the note then says the object was not held).  The
 returned policy is the zero residual (``policy`` None, i.e. A_primary) when no
 trained evaluation ranked above it.
 
+Model selection (ours, ``adapt.judge_whole_episode``): during training every
+candidate policy with a valid hand-over is played as this same whole episode
+and judged with the paper's metrics; the best judged one is returned
+(:mod:`pkda_datagen.adapt.train`).  Measured on the first 12 TCDM tasks at a
+40k-step budget: alarmclock_see1 and cup_pour1, grasped and then dropped under
+grasp-phase ranking, now follow their demonstrations; alarmclock_lift and
+duck_lift keep their primary trajectory without training; TSR 50 -> 75 %,
+SR Follow 25 -> 41.7 %, median minutes per task 1.70 -> 1.22.
+
 Squeeze (ours; the paper only says the hand holds the object without sliding):
 at the hand-over the finger targets are the last ones applied, pushed further
 along their own servo error, ``c + squeeze_gain * (c - q)`` with ``q`` the
@@ -48,8 +57,9 @@ import numpy as np
 
 from pkda_datagen.adapt.configure import RLConfig, configure
 from pkda_datagen.adapt.env import GraspTask
-from pkda_datagen.adapt.train import TrainResult, train_residual
+from pkda_datagen.adapt.train import Evaluation, FinalOutcome, TrainResult, train_residual
 from pkda_datagen.demo import Demonstration
+from pkda_datagen.metrics import judge
 from pkda_datagen.plan import WristTrajectoryPlanner, mount_pose, object_pose_matrix
 from pkda_datagen.records import Episode, Grasp, Proposal
 from pkda_datagen.rollout import run_controlled, start_data
@@ -154,6 +164,25 @@ def _grasp_record(cfg: RLConfig, episode: Episode | None, guiding: str, result: 
     )
 
 
+def _grasp_phase_notes(result: TrainResult, adapt, h: int, g: int, rate: float) -> list[str]:
+    best, notes = result.best, []
+    if result.kept_primary and result.env_steps > 0:
+        notes.append(f"ContactAdapt: no trained policy ranked above the primary (zero residual) after "
+                     f"{result.env_steps} env steps; kept the primary")
+    if h < g:
+        notes.append(f"handed over to the wrist planner at t={h / rate:.2f} s, before the end of the grasp "
+                     f"phase (t={g / rate:.2f} s): the last state held with thumb + another finger and lifted")
+    if best is not None and not best.ever_ce:
+        notes.append(f"ContactAdapt: fingertips never all within {adapt.contact_tolerance_m:g} m "
+                     "of their grasp points (never CE)")
+    if best is not None and not best.ever_ht:
+        notes.append("ContactAdapt: thumb and another finger never touched the object together (never HT)")
+    if best is not None and not best.reached:
+        notes.append(f"ContactAdapt: target not reached with a hold to a stable hand-over (closest "
+                     f"{best.min_target_m:.3f} m, {result.env_steps} env steps, {result.seconds:.0f} s)")
+    return notes
+
+
 def _planning_drop(episode: Episode, start: int, lifted_height_m: float) -> str | None:
     ref = episode.ref_object_pos_world
     lifted = ref[:, 2] - ref[0, 2] > lifted_height_m
@@ -188,29 +217,28 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
     task = GraspTask.build(scene, cfg, a_primary, proposal.q_control, names, adapt, rate, settings.sim,
                            object_start_z=float(demo.object_pos_world[0, 2]))
     p, g = cfg.pregrasp_step, cfg.end_step
-    result = train_residual(task, adapt, seed=settings.seed, primary_qpos=cfg.primary.sim_qpos[p:g + 1])
+
+    def whole_episode(policy, handover: int, with_camera: bool = False) -> Episode:
+        data = start_data(scene, demo, q0, qd0, a_primary[0], names)
+        controller = PhaseController(task, policy, settings.plan, cfg.primary.ref_object_pos_world,
+                                     cfg.primary.ref_object_quat_wxyz, handover_step=handover)
+        return run_controlled(scene, demo, data, S, controller, rate, settings.sim, with_camera)[0]
+
+    def final_judge(policy, ev: Evaluation) -> FinalOutcome:
+        episode = whole_episode(policy, g if ev.handover is None else int(ev.handover))
+        v = judge(episode, settings.metrics, tsr_rate_hz=settings.metrics.tsr_rate_hz or demo.fps)
+        return FinalOutcome(transfer_success=v.transfer_success, sr_grasp=v.sr_grasp, tsr=v.tsr_success,
+                            sr_follow=v.sr_follow)
+
+    result = train_residual(task, adapt, seed=settings.seed, primary_qpos=cfg.primary.sim_qpos[p:g + 1],
+                            final_judge=final_judge if adapt.judge_whole_episode else None)
     best = result.best
     h = g if best is None or best.handover is None else int(best.handover)
-    if result.kept_primary and result.env_steps > 0:
-        notes.append(f"ContactAdapt: no trained policy ranked above the primary (zero residual) after "
-                     f"{result.env_steps} env steps; kept the primary")
-    if h < g:
-        notes.append(f"handed over to the wrist planner at t={h / rate:.2f} s, before the end of the grasp "
-                     f"phase (t={g / rate:.2f} s): the last state held with thumb + another finger and lifted")
-    if best is not None and not best.ever_ce:
-        notes.append(f"ContactAdapt: fingertips never all within {adapt.contact_tolerance_m:g} m "
-                     "of their grasp points (never CE)")
-    if best is not None and not best.ever_ht:
-        notes.append("ContactAdapt: thumb and another finger never touched the object together (never HT)")
-    if best is not None and not best.reached:
-        notes.append(f"ContactAdapt: target not reached with a hold to a stable hand-over (closest "
-                     f"{best.min_target_m:.3f} m, {result.env_steps} env steps, {result.seconds:.0f} s)")
-
-    data = start_data(scene, demo, q0, qd0, a_primary[0], names)
+    transferred = best is not None and best.final is not None and best.final.transfer_success
+    if not transferred:  # what went wrong, stage by stage (a judged success needs no excuses)
+        notes.extend(_grasp_phase_notes(result, adapt, h, g, rate))
     policy = None if result.kept_primary else result.model
-    controller = PhaseController(task, policy, settings.plan, cfg.primary.ref_object_pos_world,
-                                 cfg.primary.ref_object_quat_wxyz, handover_step=h)
-    episode, _ = run_controlled(scene, demo, data, S, controller, rate, settings.sim, render)
+    episode = whole_episode(policy, h, render)
     drop = _planning_drop(episode, h, settings.metrics.lifted_height_m) if h < S - 1 else None
     if drop:
         notes.append(drop)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from pkda_datagen.adapt.train import Evaluation, _runs_at_least, handover_step
+from pkda_datagen.adapt.train import Evaluation, FinalOutcome, _runs_at_least, handover_step
 
 
 def _ev(ret, reached=False, touched=False, handover=None):
@@ -38,3 +38,31 @@ def test_touching_the_target_ranks_above_return():
     # a valid hand-over breaks the tie before the return does
     assert _ev(1.0, touched=True, handover=3).rank() > _ev(9e9, touched=True).rank()
     assert _ev(2.0).rank() > _ev(1.0).rank()
+
+
+def _final(success=False, grasp=False, tsr=False, follow=False):
+    return FinalOutcome(transfer_success=success, sr_grasp=grasp, tsr=tsr, sr_follow=follow)
+
+
+def test_the_judged_whole_episode_ranks_first():
+    reached_but_dropped = _ev(9e9, reached=True, touched=True, handover=5)
+    reached_but_dropped.final = _final(grasp=True)
+    transfers = _ev(1.0, handover=3)
+    transfers.final = _final(success=True, grasp=True, tsr=True)
+    assert transfers.rank() > reached_but_dropped.rank()
+    follows = _ev(0.5, handover=3)
+    follows.final = _final(success=True, grasp=True, tsr=True, follow=True)
+    assert follows.rank() > transfers.rank()
+    # a judged failure still ranks by the grasp phase, and an unjudged evaluation below any judged success
+    unjudged = _ev(9e9, reached=True, touched=True, handover=5)
+    assert transfers.rank() > unjudged.rank()
+    assert reached_but_dropped.rank() > _ev(1e10, touched=True, handover=5).rank()
+
+
+def test_training_stops_on_a_followed_transfer_or_unjudged_reach():
+    ev = _ev(1.0, reached=True, handover=3)
+    assert ev.done                        # not judged: the grasp phase's "reached"
+    ev.final = _final(success=True, grasp=True, tsr=True)
+    assert not ev.done                    # judged: a success that does not follow trains on
+    ev.final = _final(success=True, grasp=True, tsr=True, follow=True)
+    assert ev.done

@@ -9,7 +9,8 @@ import pytest
 from pkda_datagen import pipeline
 from pkda_datagen.adapt.configure import configure
 from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv
-from pkda_datagen.adapt.train import evaluate, train_residual
+from pkda_datagen.adapt.settings import AdaptSettings
+from pkda_datagen.adapt.train import FinalOutcome, evaluate, train_residual
 from pkda_datagen.manifest import load_manifest
 from pkda_datagen.records import Grasp, Verdict
 
@@ -100,7 +101,7 @@ def test_pkda_pipeline_produces_one_episode_and_a_verdict(setup):
     assert episode.num_steps == S and episode.ctrl.shape == (S, scene.model.nu)
     assert grasp.zero_residual_error_m == 0.0
     assert grasp.pregrasp_step is not None and grasp.pregrasp_step < grasp.grasp_end_step <= S - 1
-    assert 0 < grasp.env_steps <= 2048 + 512 or grasp.reached_target
+    assert 0 < grasp.env_steps <= 2048 + 512 or grasp.stopped_by == "primary trajectory transfers"
     # the approach is the primary trajectory, untouched
     retarget_only = pipeline.rollout_stage(entry, demo, proposal, scene)
     p = grasp.pregrasp_step
@@ -134,3 +135,52 @@ def test_squeeze_pushes_pressing_fingers_only(task):
     want = np.clip(commanded[ctl.finger_act] + want, low, high) - commanded[ctl.finger_act]
     np.testing.assert_allclose(extra, want, atol=1e-12)
     assert np.all(extra[2:] == 0) or np.allclose(extra[2:], 0)
+
+
+def _task_for(tmp_path, yaml_text: str) -> tuple[GraspTask, AdaptSettings]:
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml_text)
+    entry = load_manifest(path).entries[0]
+    demo = pipeline.source_stage(entry)
+    proposal = pipeline.propose_stage(entry, demo)
+    scene = pipeline.scene_for(entry, demo)
+    s = entry.settings
+    a = pipeline._reorder_actuators(proposal, scene)
+    cfg = configure(scene, demo, a, proposal.q_control[0], proposal.qd_control[0], proposal.joint_names,
+                    proposal.control_rate_hz, s.adapt, s.metrics, s.sim)
+    return GraspTask.build(scene, cfg, a, proposal.q_control, proposal.joint_names, s.adapt,
+                           proposal.control_rate_hz, s.sim, demo.object_pos_world[0, 2]), s.adapt
+
+
+def test_a_primary_that_transfers_is_kept_untrained(tmp_path):
+    # duck_lift's primary trajectory lifts the duck with thumb + fingers: its zero residual has a hand-over
+    task, adapt = _task_for(tmp_path, """
+defaults: {max_seconds: 2.5, adapt: {n_envs: 1}}
+entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
+""")
+    judged = []
+
+    def judge(policy, ev):
+        judged.append((policy, ev.handover))
+        return FinalOutcome(transfer_success=True, sr_grasp=True, tsr=True, sr_follow=True)
+
+    result = train_residual(task, adapt, seed=1, final_judge=judge)
+    zero = result.evaluations[0]
+    assert zero.handover is not None
+    assert judged == [(None, zero.handover)]
+    assert result.kept_primary and result.env_steps == 0 and result.stopped_by == "primary trajectory transfers"
+
+
+def test_a_judged_failure_trains_on(task, setup):
+    adapt = setup[0].settings.adapt.model_copy(update={"max_env_steps": 256, "n_steps": 128})
+    calls = []
+
+    def judge(policy, ev):
+        calls.append(policy)
+        return FinalOutcome(transfer_success=False, sr_grasp=False, tsr=False, sr_follow=False)
+
+    result = train_residual(task, adapt, seed=1, final_judge=judge)
+    assert result.env_steps >= 256 and result.stopped_by != "primary trajectory transfers"
+    judged = [ev for ev in result.evaluations if ev.final is not None]
+    assert len(judged) == len(calls)
+    assert all(ev.handover is not None or ev.touched for ev in judged)
