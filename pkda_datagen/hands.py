@@ -370,15 +370,18 @@ class HandSpec:
                 act.forcerange = [-fa.forcerange, fa.forcerange]
                 act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
 
+    def finger_servo_ids(self, model: mujoco.MjModel) -> list[int]:
+        """Actuator ids of the finger servos: every actuator on a joint that is not a mount joint."""
+        mount_acts = {f"act_{n}" for n in self.config.mount.joint_names}
+        return [a for a in range(model.nu)
+                if model.actuator(a).name not in mount_acts and model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT]
+
     def finalize_model(self, model: mujoco.MjModel) -> None:
         """Post-compile tweaks that need the compiled inertia (finger servo damping)."""
         fa = self.config.finger_actuation
         if fa.damping_ratio is None:
             return
-        mount_acts = {f"act_{n}" for n in self.config.mount.joint_names}
-        for a in range(model.nu):
-            if model.actuator(a).name in mount_acts or model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
-                continue
+        for a in self.finger_servo_ids(model):
             dof = model.jnt_dofadr[model.actuator_trnid[a, 0]]
             inertia = 1.0 / max(model.dof_invweight0[dof], 1e-12)  # effective inertia at qpos0
             kp = model.actuator_gainprm[a, 0]

@@ -49,7 +49,7 @@ class MetricsConfig(BaseModel):
     Grasp needs the object held without interruption for this long, so an object
     flung through the target does not count), ``tsr_rate_hz`` (the rate both
     trajectories are resampled to before intention coding; None: the
-    demonstration's own fps, which the caller passes to :func:`judge`).
+    demonstration's own fps, see :meth:`tsr_rate_for`).
 
     A frozen pydantic model: it is also the manifest's ``metrics:`` section.
     """
@@ -69,6 +69,10 @@ class MetricsConfig(BaseModel):
     noise_amplitude_factor: float = 1.5
     grasp_hold_s: float = 0.2
     tsr_rate_hz: float | None = None
+
+    def tsr_rate_for(self, demo_fps: float) -> float:
+        """The rate to pass :func:`judge` for a demonstration recorded at ``demo_fps``."""
+        return self.tsr_rate_hz or demo_fps
 
     @model_validator(mode="after")
     def _check(self) -> "MetricsConfig":

@@ -114,6 +114,5 @@ def _reorder_actuators(proposal: Proposal, scene: Scene) -> np.ndarray:
 
 def judge_stage(entry: Entry, demo: Demonstration, episode: Episode) -> Verdict:
     metrics = entry.settings.metrics
-    rate = metrics.tsr_rate_hz or demo.fps
-    return judge(episode, metrics, tsr_rate_hz=rate)
+    return judge(episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(demo.fps))
 

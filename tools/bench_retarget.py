@@ -28,6 +28,7 @@ import numpy as np
 
 os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
 
+from pkda_datagen.adapt.configure import object_to_world  # noqa: E402
 from pkda_datagen.errors import PkdaError  # noqa: E402
 from pkda_datagen.hands import load_hand  # noqa: E402
 from pkda_datagen.propose.retarget import Retargeter  # noqa: E402
@@ -75,16 +76,11 @@ def bench_hand(hand: str, tasks: list[str]) -> dict[str, float]:
 
 def contact_point_errors(retargeter: Retargeter, demo, q: np.ndarray) -> np.ndarray:
     """At the demonstration's grasp frame: robot fingertip to the human contact point (m), per mapped finger."""
-    from scipy.spatial.transform import Rotation
-
     frame = int(demo.extra.get("grasp_frame", 0))
-    rot = Rotation.from_quat(demo.object_quat_wxyz[frame][[1, 2, 3, 0]]).as_matrix()
     tips = retargeter.fingertips_at(q[frame])
-    errors = []
-    for point, finger in zip(demo.contacts_obj, demo.contact_fingers):
-        if finger in retargeter.finger_index:
-            world = rot @ point + demo.object_pos_world[frame]
-            errors.append(np.linalg.norm(tips[retargeter.finger_index.index(finger)] - world))
+    contacts_world = object_to_world(demo.contacts_obj, demo.object_pos_world[frame], demo.object_quat_wxyz[frame])
+    errors = [np.linalg.norm(tips[retargeter.finger_index.index(finger)] - point)
+              for point, finger in zip(contacts_world, demo.contact_fingers) if finger in retargeter.finger_index]
     return np.array(errors)
 
 

@@ -38,7 +38,7 @@ entries:
     return path
 
 
-def one_run(workers: int, max_seconds: float) -> tuple[float, float, int]:
+def one_run(workers: int, max_seconds: float) -> tuple[float, float, int, float]:
     from pkda_datagen.manifest import load_manifest
     from pkda_datagen.runner import RunOptions, run_manifest
 

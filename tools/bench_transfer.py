@@ -25,6 +25,7 @@ import math
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -106,8 +107,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{'DTW':>5} {'min':>5} {'steps':>7}  notes", flush=True)
     for entry in entries:
         if args.hand:
-            entry = type(entry)(index=entry.index, id=entry.id, source=entry.source,
-                                settings=entry.settings.model_copy(update={"hand": args.hand}))
+            entry = replace(entry, settings=entry.settings.model_copy(update={"hand": args.hand}))
         todo = [name for name in pipelines if (entry.id, name) not in done]
         for name in pipelines:
             if name not in todo:
@@ -118,9 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         demo = pipeline.source_stage(entry)
         proposal = pipeline.propose_stage(entry, demo)
         for name in todo:
-            settings = entry.settings.model_copy(update={"pipeline": name})
-            settings.export = settings.export.model_copy(update={"camera": False})
-            run_entry = type(entry)(index=entry.index, id=entry.id, source=entry.source, settings=settings)
+            settings = entry.settings.model_copy(update={
+                "pipeline": name, "export": entry.settings.export.model_copy(update={"camera": False})})
+            run_entry = replace(entry, settings=settings)
             scene = pipeline.scene_for(run_entry, demo)
             start = time.perf_counter()
             episode, grasp = pipeline.transfer_stage_with_grasp(run_entry, demo, proposal, scene)

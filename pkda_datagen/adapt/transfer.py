@@ -80,16 +80,10 @@ class PhaseController:
         model = task.scene.model
         mount = task.scene.hand.mount_joints
         self.mount_act = np.array([model.actuator(f"act_{n}").id for n in mount])
-        self.mount_qpos = np.array([model.jnt_qposadr[model.joint(n).id] for n in mount])
-        # finger position servos on joints: their joint's qpos address (the squeeze)
-        fingers, adr = [], []
-        for a in range(model.nu):
-            if a in self.mount_act or model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
-                continue
-            fingers.append(a)
-            adr.append(model.jnt_qposadr[model.actuator_trnid[a, 0]])
-        self.finger_act, self.finger_qpos = np.array(fingers, int), np.array(adr, int)
-        self.squeeze = np.zeros(len(fingers))
+        # finger position servos on joints and their joint's qpos address (the squeeze)
+        self.finger_act = np.array(task.scene.hand.finger_servo_ids(model), int)
+        self.finger_qpos = model.jnt_qposadr[model.actuator_trnid[self.finger_act, 0]]
+        self.squeeze = np.zeros(len(self.finger_act))
         self.planner: WristTrajectoryPlanner | None = None
         self.last_ctrl: np.ndarray | None = None
         self.mount_prev: np.ndarray | None = None
@@ -144,7 +138,7 @@ class PhaseController:
         return ctrl
 
 
-def _grasp_record(cfg: RLConfig, episode: Episode | None, guiding: str, result: TrainResult | None,
+def _grasp_record(cfg: RLConfig, guiding: str, result: TrainResult | None,
                   notes: list[str], handover: int | None = None) -> Grasp:
     p = cfg.pregrasp_step
     prim = cfg.primary
@@ -212,7 +206,7 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
         data = start_data(scene, demo, q0, qd0, a_primary[0], names)
         episode, _ = run_controlled(scene, demo, data, S, lambda s, _d: a_primary[s], rate, settings.sim, render)
         episode.failure_hints = list(notes)
-        return episode, _grasp_record(cfg, episode, adapt.guiding_finger, None, notes)
+        return episode, _grasp_record(cfg, adapt.guiding_finger, None, notes)
 
     task = GraspTask.build(scene, cfg, a_primary, proposal.q_control, names, adapt, rate, settings.sim,
                            object_start_z=float(demo.object_pos_world[0, 2]))
@@ -226,7 +220,7 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
 
     def final_judge(policy, ev: Evaluation) -> FinalOutcome:
         episode = whole_episode(policy, g if ev.handover is None else int(ev.handover))
-        v = judge(episode, settings.metrics, tsr_rate_hz=settings.metrics.tsr_rate_hz or demo.fps)
+        v = judge(episode, settings.metrics, tsr_rate_hz=settings.metrics.tsr_rate_for(demo.fps))
         return FinalOutcome(transfer_success=v.transfer_success, sr_grasp=v.sr_grasp, tsr=v.tsr_success,
                             sr_follow=v.sr_follow)
 
@@ -243,4 +237,4 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
     if drop:
         notes.append(drop)
     episode.failure_hints = list(notes)
-    return episode, _grasp_record(cfg, episode, adapt.guiding_finger, result, notes, handover=h)
+    return episode, _grasp_record(cfg, adapt.guiding_finger, result, notes, handover=h)
