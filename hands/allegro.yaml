@@ -10,6 +10,10 @@ mount:
   translation_range_m: 1.5
   kp_translation: 10000.0
   kp_rotation: 300.0
+  # Rotor inertia on the wrist hinges keeps the replay stable near the Euler singularity
+  # (ry = +-90 deg). Retarget-only over the 40 TCDM tasks: diverged replays 4 -> 0 on LEAP,
+  # 1 -> 0 on Allegro; 0.002 / 0.005 / 0.02 all stop them.
+  armature_rotation: 0.005
   damping_ratio: 1.0
   # rotate the hand so its palm faces the way Adroit's does at mount zero, away from the mount's
   # Euler-angle singularity (hands.PALM_FRAME_AT_MOUNT_ZERO)

@@ -10,6 +10,10 @@ mount:
   translation_range_m: 1.5
   kp_translation: 10000.0
   kp_rotation: 300.0
+  # Rotor inertia on the wrist hinges keeps the replay stable near the Euler singularity
+  # (ry = +-90 deg). Retarget-only over the 40 TCDM tasks: diverged replays 4 -> 0 on LEAP,
+  # 1 -> 0 on Allegro; 0.002 / 0.005 / 0.02 all stop them.
+  armature_rotation: 0.005
   damping_ratio: 1.0
   # align_palm (hands.PALM_FRAME_AT_MOUNT_ZERO) is left off here: it cut the diverged retarget-only
   # replays of the 40 TCDM tasks from 4 to 1, but random fast round trips then fell into retargeting
@@ -30,3 +34,9 @@ finger_actuation:
   kp: 10.0
   damping_ratio: 1.0
 gravity_compensation: true
+# The retargeted LEAP fingers (1.5x human size) reach human fingertips that sit close together, and
+# with self-collision the links block each other: on duck_lift the free fingertips lagged their
+# targets by 15-52 mm before any object contact, 1-3 mm without. Retarget-only over the 40 TCDM
+# tasks (with the armature above): SR Grasp 2.5 -> 10 %, TSR 5 -> 12.5 %. The object and the table
+# still collide with the hand.
+self_collision: false

@@ -94,6 +94,9 @@ class MountConfig(_Strict):
     kp_translation: float = 1.0e4
     kp_rotation: float = 300.0
     damping_ratio: float = 1.0
+    # Rotor inertia (kg m^2) added to the three hinges: it keeps the joint-space inertia invertible
+    # where the hinges' Euler chain is near its singularity (ry = +-90 deg).
+    armature_rotation: float = Field(default=0.0, ge=0)
     # Rotate the hand under the mount so that at mount zero (fingers at qpos0) its palm frame is
     # PALM_FRAME_AT_MOUNT_ZERO: see HandSpec.build_spec.
     align_palm: bool = False
@@ -117,6 +120,8 @@ class HandConfig(_Strict):
     finger_actuation: FingerActuation = Field(default_factory=FingerActuation)
     gravity_compensation: bool = False
     friction: tuple[float, float, float] | None = None
+    # False: the hand's links do not collide with each other (the object and the table still do).
+    self_collision: bool = True
 
     @model_validator(mode="after")
     def _fingers(self) -> "HandConfig":
@@ -292,6 +297,7 @@ class HandSpec:
                 axis=axes[i % 3],
                 range=[-t_range, t_range] if slide else [-2 * np.pi, 2 * np.pi],
                 limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                armature=0.0 if slide else cfg.mount.armature_rotation,
             )
         frame = mount.add_frame()
         hand_root = frame.attach_body(root, "hand/", "")
@@ -321,6 +327,14 @@ class HandSpec:
                 if geom.name.startswith("hand/") or (geom.parent and geom.parent.name.startswith("hand/")):
                     geom.friction = list(cfg.friction)
         self._apply_finger_actuation(parent)
+        if not cfg.self_collision:
+            hand_bodies = [b.name for b in parent.bodies if b.name.startswith("hand/")]
+            for i, first in enumerate(hand_bodies):
+                for second in hand_bodies[i + 1:]:
+                    parent.add_exclude(bodyname1=first, bodyname2=second)
+            for pair in list(parent.pairs):  # explicit <pair>s ignore excludes (Adroit lists 19)
+                if pair.geomname1.startswith("hand/") and pair.geomname2.startswith("hand/"):
+                    parent.delete(pair)
         if cfg.mount.align_palm:
             self._align_palm(parent, hand_root)
         return parent

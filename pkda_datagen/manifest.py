@@ -53,7 +53,7 @@ class _Strict(BaseModel):
 class ExportSettings(_Strict):
     """What is written (manifest ``export:``)."""
 
-    keep: Literal["successes", "all"] = "successes"
+    keep: Literal["successes", "followed", "all"] = "successes"
     lerobot: bool = True
     camera: bool = True
     use_videos: bool = True

@@ -25,6 +25,7 @@ import math
 import os
 import sys
 import time
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
@@ -155,6 +156,14 @@ def main(argv: list[str] | None = None) -> int:
               f"{_num(s['ep_m_grasped'], '6.3f'):>6} {_num(s['er_deg_grasped'], '6.1f'):>6} {_pct(s['tsr']):>6} "
               f"{np.median(minutes):12.2f} {np.mean(minutes):5.2f} {np.median(steps):9.0f}")
     print("(Ep, Er: means over the grasped entries; minutes: the transfer stage per task)")
+    for name in pipelines:
+        mine = [r for r in rows if r["pipeline"] == name]
+        exported = sum(bool(r["sr_grasp"] and r["tsr"]) for r in mine)
+        stops = Counter(r["stopped_by"] for r in mine if r.get("stopped_by"))
+        line = f"{name}: SR Grasp and TSR (exported) {exported}/{len(mine)}"
+        if stops:
+            line += "; training ended by " + ", ".join(f"{why} {n}" for why, n in stops.most_common())
+        print(line)
     if args.json:
         Path(args.json).write_text(json.dumps({"manifest": str(manifest.path), "rows": rows, "totals": totals},
                                               indent=2, default=float))

@@ -37,34 +37,12 @@ import numpy as np
 from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
 from pkda_datagen.metrics import MetricsConfig, target_frame
+from pkda_datagen.poses import object_to_world, world_to_object
 from pkda_datagen.records import Episode
 from pkda_datagen.rollout import run_controlled, start_data
 from pkda_datagen.scene import Scene, SimSettings
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
-
-
-def quat_wxyz_to_mat(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) wxyz."""
-    q = np.asarray(quat_wxyz, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def object_to_world(points_obj: np.ndarray, pos_world: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
-    """Points (..., P, 3) in the object frame to world, for poses (..., 3)/(..., 4) (broadcast)."""
-    rot = quat_wxyz_to_mat(quat_wxyz)
-    return np.einsum("...ij,...pj->...pi", rot, np.asarray(points_obj, float)) + np.asarray(pos_world)[..., None, :]
-
-
-def world_to_object(points_world: np.ndarray, pos_world: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
-    rot = quat_wxyz_to_mat(quat_wxyz)
-    return np.einsum("...ji,...pj->...pi", rot, np.asarray(points_world, float) - np.asarray(pos_world)[..., None, :])
 
 
 def demo_grasp_frame(demo: Demonstration, moved_m: float = 0.01) -> int:

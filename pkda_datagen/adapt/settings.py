@@ -31,6 +31,12 @@ Ours (the paper is silent), each explained where it is used:
   the grasp phase alone.
 - Budget: ``max_env_steps`` and ``max_train_seconds`` per task; evaluation
   every ``eval_every_rollouts`` PPO rollouts; ``n_envs`` None = all cores.
+  ``extra_env_steps`` / ``extra_train_seconds`` (0 = off): training goes on past
+  that budget by up to these amounts while no candidate is a (judged) transfer
+  success yet, so the extra time goes only to the tasks still failing; a
+  success found on the extra time ends training at once.  Measured on the 40
+  TCDM tasks (Adroit, 40k steps / 150 s plus 60k / 180 s): 8 of the 17 tasks
+  that failed at 40k (and were not wineglasses) transferred, at 46-88k steps.
 """
 
 from __future__ import annotations
@@ -62,6 +68,8 @@ class AdaptSettings(BaseModel):
     # trainer (A.4)
     max_env_steps: int = Field(default=150_000, ge=0)
     max_train_seconds: float = Field(default=480.0, gt=0)
+    extra_env_steps: int = Field(default=0, ge=0)              # only while nothing transfers yet
+    extra_train_seconds: float = Field(default=0.0, ge=0)
     n_envs: int | None = Field(default=None, ge=1)
     n_steps: int = Field(default=256, ge=8)                     # per env and PPO rollout
     batch_size: int = Field(default=64, ge=2)

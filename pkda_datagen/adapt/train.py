@@ -12,7 +12,9 @@
   the first evaluation reproduces the primary trajectory; ``log_std_init``
   keeps the first exploration small.  :func:`train_residual` checks this and
   reports the deviation (``zero_residual_error_m``).
-- Budget: ``max_env_steps`` and ``max_train_seconds``.  After every
+- Budget: ``max_env_steps`` and ``max_train_seconds``, extended by
+  ``extra_env_steps`` / ``extra_train_seconds`` while the best evaluation is not
+  yet a (judged) transfer success (:attr:`Evaluation.succeeded`).  After every
   ``eval_every_rollouts`` PPO rollouts (and once before learning) the policy is
   evaluated deterministically in the main process; training stops as soon as
   an evaluation *reaches the target*: at some step the object is held with HT
@@ -112,6 +114,11 @@ class Evaluation:
         """Larger is better: the judged whole episode, reached, touched (sustained), a valid hand-over, return."""
         final = NOT_JUDGED if self.final is None else self.final.rank()
         return (*final, self.reached, self.touched, self.handover is not None, self.episode_return)
+
+    @property
+    def succeeded(self) -> bool:
+        """Worth exporting as it is: a judged transfer success, or (not judged) the target reached."""
+        return self.final.transfer_success if self.final is not None else self.reached
 
     @property
     def done(self) -> bool:
@@ -271,10 +278,13 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
     start = time.perf_counter()
     eval_env = ResidualGraspEnv(task)
 
-    def run_eval(policy_model) -> Evaluation:
+    def run_eval(policy_model, same_as: Evaluation | None = None) -> Evaluation:
         ev = evaluate(policy_model, eval_env, settings.touch_hold_s, settings.handover_stable_s)
         if final_judge is not None and (ev.handover is not None or ev.touched):
-            ev.final = final_judge(policy_model, ev)
+            if same_as is not None and ev.handover == same_as.handover and np.array_equal(ev.sim_qpos, same_as.sim_qpos):
+                ev.final = same_as.final  # the same grasp phase gives the same whole episode (deterministic)
+            else:
+                ev.final = final_judge(policy_model, ev)
         return ev
 
     zero = run_eval(None)
@@ -304,21 +314,25 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
     )
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger leaves a folder per run in /tmp
     zero_residual_policy(model)
-    first = run_eval(model)
+    first = run_eval(model, same_as=zero)
     if primary_qpos is not None:
         n = min(len(primary_qpos), len(first.sim_qpos))
         zero_err = max(zero_err, float(np.abs(first.sim_qpos[:n] - primary_qpos[:n]).max()))
     evaluations = [zero, first]
     state = {"best": first, "best_params": copy.deepcopy(model.policy.state_dict()), "rollouts": 0,
-             "stopped_by": "env step budget"}
+             "stopped_by": "env step budget", "succeeded_at_s": 0.0}
 
     def better(a: Evaluation, b: Evaluation) -> bool:
         return a.rank() > b.rank()
 
     class _Callback(BaseCallback):
         def _on_step(self) -> bool:
-            if time.perf_counter() - start > settings.max_train_seconds:
-                state["stopped_by"] = "wall-clock budget"
+            extended = not state["best"].succeeded  # the extra budget is only for a task still failing
+            seconds = settings.max_train_seconds + (settings.extra_train_seconds if extended else 0.0)
+            if time.perf_counter() - start > seconds:
+                late = state["best"].succeeded and state["succeeded_at_s"] > settings.max_train_seconds
+                # a success found on the extra time ends training at once: the base time is spent
+                state["stopped_by"] = "transfer success in the extra budget" if late else "wall-clock budget"
                 return False
             return not state["best"].done
 
@@ -330,6 +344,8 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
             ev.env_steps_at = self.num_timesteps
             evaluations.append(ev)
             if better(ev, state["best"]):
+                if ev.succeeded and not state["best"].succeeded:
+                    state["succeeded_at_s"] = time.perf_counter() - start
                 state["best"] = ev
                 state["best_params"] = copy.deepcopy(self.model.policy.state_dict())
             if ev.done:
@@ -337,6 +353,10 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
 
     try:
         model.learn(total_timesteps=settings.max_env_steps, callback=_Callback())
+        if (settings.extra_env_steps and not state["best"].succeeded
+                and state["stopped_by"] == "env step budget"):  # still failing: the extra budget
+            state["stopped_by"] = "extended env step budget"
+            model.learn(total_timesteps=settings.extra_env_steps, callback=_Callback(), reset_num_timesteps=False)
         env_steps = int(model.num_timesteps)
     finally:
         venv.close()

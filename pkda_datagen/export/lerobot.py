@@ -65,7 +65,7 @@ from pkda_datagen.records import Episode, Verdict
 
 ENV_STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "qw", "qx", "qy", "qz")
 EPISODES_SIDECAR = "meta/pkda_episodes.jsonl"
-KEEP_CHOICES: tuple[str, ...] = ("successes", "all")
+KEEP_CHOICES: tuple[str, ...] = ("successes", "followed", "all")
 STATE_KEY = "observation.state"
 ACTION_KEY = "action"
 ENV_KEY = "observation.environment_state"
@@ -93,12 +93,16 @@ def should_export(verdict: Verdict, keep: str) -> bool:
     """Whether an episode with this verdict goes into the dataset.
 
     ``keep="successes"`` exports only transferred episodes
-    (``verdict.transfer_success``: SR Grasp and TSR); ``keep="all"`` exports
+    (``verdict.transfer_success``: SR Grasp and TSR, the paper's gate);
+    ``keep="followed"`` only those that also follow the reference (SR Follow:
+    TSR alone forgives an object thrown away after the grasp); ``keep="all"`` exports
     every episode (the ``tsr_success`` / ``pkda_success`` columns then tell them
     apart).
     """
     if keep == "successes":
         return verdict.transfer_success
+    if keep == "followed":
+        return verdict.transfer_success and verdict.sr_follow
     if keep == "all":
         return True
     raise ExportError(f"export 'keep' must be one of {list(KEEP_CHOICES)}, got {keep!r}")

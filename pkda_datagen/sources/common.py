@@ -38,6 +38,7 @@ import trimesh
 from scipy.spatial.transform import Rotation, Slerp
 
 from pkda_datagen.demo import Demonstration
+from pkda_datagen.poses import quat_wxyz_to_mat
 from pkda_datagen.errors import DemonstrationError, SourceError
 from pkda_datagen.objects import cache_dir
 from pkda_datagen.palm import palm_frame
@@ -108,11 +109,6 @@ def matrix_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
         if q[i] @ q[i - 1] < 0.0:
             q[i] = -q[i]
     return q.reshape(*rot.shape[:-2], 4)
-
-
-def quat_wxyz_to_matrix(quat_wxyz: np.ndarray) -> np.ndarray:
-    q = np.asarray(quat_wxyz, dtype=np.float64)
-    return Rotation.from_quat(q.reshape(-1, 4)[:, [1, 2, 3, 0]]).as_matrix().reshape(*q.shape[:-1], 3, 3)
 
 
 def is_rotation(rot: np.ndarray, tol: float = 1e-3) -> bool:
@@ -268,7 +264,7 @@ def resample(fps_in: float, fps_out: float, points: np.ndarray, obj_pos: np.ndar
     pos = np.stack([np.interp(t_out, t_in, obj_pos[:, k]) for k in range(3)], axis=1)
     slerp = Slerp(t_in, Rotation.from_quat(obj_quat_wxyz[:, [1, 2, 3, 0]]))
     quat = slerp(t_out).as_quat()[:, [3, 0, 1, 2]]
-    return pts.reshape(n_out, *points.shape[1:]), pos, matrix_to_quat_wxyz(quat_wxyz_to_matrix(quat))
+    return pts.reshape(n_out, *points.shape[1:]), pos, matrix_to_quat_wxyz(quat_wxyz_to_mat(quat))
 
 
 def fill_gaps(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -348,7 +344,7 @@ def build_demonstration(
 
 
 __all__ = [
-    "RigidTransform", "axis_angle_to_matrix", "matrix_to_quat_wxyz", "quat_wxyz_to_matrix", "is_rotation",
+    "RigidTransform", "axis_angle_to_matrix", "matrix_to_quat_wxyz", "is_rotation",
     "table_frame_from_plane", "table_frame_from_object_rest", "load_mesh_checked", "cached_mesh", "resample",
     "fill_gaps", "grasp_contacts", "build_demonstration", "resolve_aux", "base_folder", "require_file",
     "require_dir", "check_shape", "TIPS_21",

@@ -21,6 +21,15 @@ Choices (all measured there, restated here):
   STL coordinates are the body frame. In the 5 *legacy* files (6-D
   ``object_init``) the position carries a constant offset, removed with
   ``object[:, :3] - (object[1, :3] - object_init[:3])``.
+- **Scenes sunk into the table** (the 5 wineglass files sit 57 mm inside it, the
+  hand correctly on the glass): with ``rest_on_table`` (default) the whole scene
+  (object and hand) is raised so the object's lowest visual-mesh point at the
+  first frame is on the table top, when it is more than ``rest_tolerance_m``
+  (5 mm) below it.  Objects floating above the table (flashlight +15 mm,
+  headphones +13 mm) are left: the simulated object settles by a short fall,
+  whereas a sunk one is ejected by the solver and wedges the hand in the table.
+  Measured on wineglass_toast1 before the fix: the simulated fingertips stayed
+  13-17 cm from their grasp points and never touched the glass.
 - **fps = 25.** The files stamp 0.02 s per row (a simulation step), but TCDM
   replays the identical rows at 25 Hz and the authors' GRAB resampling code
   targets 25 fps; the stamped 50 Hz would make motions twice too fast.
@@ -45,6 +54,7 @@ Choices (all measured there, restated here):
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import functools
 import os
@@ -57,10 +67,11 @@ from typing import ClassVar, Literal
 import mujoco
 import numpy as np
 import trimesh
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.palm import palm_frame
+from pkda_datagen.poses import quat_wxyz_to_mat, world_to_object
 from pkda_datagen.errors import SourceError
 from pkda_datagen.sources.myodm_data import (
     MYOSUITE_VERSION,
@@ -129,6 +140,10 @@ class GrabMyoDMInput(BaseModel):
 
     kind: Literal["grab-myodm"]
     task: str
+    #: Lift the whole scene (hand and object) out of the table when the object's lowest mesh point
+    #: at the first frame is more than ``rest_tolerance_m`` below the table top (see the docstring).
+    rest_on_table: bool = True
+    rest_tolerance_m: float = Field(default=0.005, ge=0)
 
 
 # ----------------------------------------------------------------------------- data files
@@ -220,6 +235,12 @@ class HandFrames:
     palm_centre_world: np.ndarray  # (T, 3) mean of the index..little MCP joint centres
     wrist_rot_world: np.ndarray  # (T, 3, 3) lunate body axes
 
+    def shifted(self, offset_world: np.ndarray) -> "HandFrames":
+        """The same hand translated by ``offset_world`` (3,)."""
+        o = np.asarray(offset_world, dtype=np.float64)
+        return HandFrames(self.fingertips_world + o, self.wrist_pos_world + o, self.index_mcp_world + o,
+                          self.ring_mcp_world + o, self.palm_centre_world + o, self.wrist_rot_world)
+
 
 class MyoHandKinematics:
     """The MyoHand compiled once; :meth:`forward` replays MyoDM ``robot`` rows."""
@@ -283,26 +304,6 @@ def hand_kinematics() -> MyoHandKinematics:
 # ----------------------------------------------------------------------------- geometry
 
 
-def quat_wxyz_to_mat(quat_wxyz: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions (wxyz) -> (..., 3, 3) rotation matrices."""
-    q = quat_wxyz / np.linalg.norm(quat_wxyz, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=-2,
-    )
-
-
-def world_to_object(points_world: np.ndarray, pos_world: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
-    """Points (T, K, 3) in world -> object mesh frame, given poses (T, 3) and (T, 4)."""
-    rot = quat_wxyz_to_mat(quat_wxyz)
-    return np.einsum("tji,tkj->tki", rot, points_world - pos_world[:, None, :])
-
-
 def object_motion_from_rest(pos_world: np.ndarray, quat_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per frame: displacement (m) and rotation angle (deg) from frame 0."""
     disp = np.linalg.norm(pos_world - pos_world[0], axis=1)
@@ -353,6 +354,13 @@ def tip_surface_distances(demo: Demonstration, frames: np.ndarray | None = None)
 
 
 # ----------------------------------------------------------------------------- load
+
+
+def table_lift_m(mesh: trimesh.Trimesh, pos_world: np.ndarray, quat_wxyz: np.ndarray,
+                 tolerance_m: float) -> float:
+    """How far (m, >= 0) to raise a scene whose object, at this pose, sinks more than ``tolerance_m`` into the table."""
+    lowest = float((mesh.vertices @ quat_wxyz_to_mat(quat_wxyz).T)[:, 2].min() + pos_world[2])
+    return -lowest if lowest < -tolerance_m else 0.0
 
 
 def _unknown_task(entry_id: str, task: str, valid: list[str]) -> SourceError:
@@ -411,6 +419,13 @@ def load(source: GrabMyoDMInput, entry_id: str) -> Demonstration:
     # The MCPs are rigid w.r.t. the lunate, so the palm centre is a constant offset in the palm frame.
     palm_centre_palm = np.einsum("ji,j->i", palm_rot[0], hand.palm_centre_world[0] - hand.wrist_pos_world[0])
 
+    table_lift = 0.0
+    if source.rest_on_table:
+        table_lift = table_lift_m(load_mesh(str(visual)), record.object_pos_world[0], record.object_quat_wxyz[0],
+                                  source.rest_tolerance_m)
+        lift = np.array([0.0, 0.0, table_lift])
+        record = dataclasses.replace(record, object_pos_world=record.object_pos_world + lift)
+        hand = hand.shifted(lift)
     moving = moving_mask(record.object_pos_world, record.object_quat_wxyz)
     grasp, tip_dist, tip_closest_obj = grasp_contacts(
         load_mesh(str(visual)), hand.fingertips_world, record.object_pos_world, record.object_quat_wxyz, moving
@@ -435,6 +450,7 @@ def load(source: GrabMyoDMInput, entry_id: str) -> Demonstration:
         task=source.task,
         extra={
             "legacy": record.legacy,
+            "table_lift_m": round(float(table_lift), 6),
             "rows_dropped": ROWS_DROPPED,
             "myodm_file": path.name,
             "myosuite_version": MYOSUITE_VERSION,
@@ -531,6 +547,6 @@ def palm_normal_to_object_deg(demo: Demonstration) -> np.ndarray:
 __all__ = [
     "GrabMyoDMInput", "available_tasks", "load", "quality", "DemoQuality", "MyoHandKinematics",
     "hand_kinematics", "palm_frame", "read_myodm_file", "tip_surface_distances", "moving_mask",
-    "palm_normal_to_object_deg", "palm_centre_world", "quat_wxyz_to_mat", "world_to_object", "LICENCE", "FPS_REAL",
+    "palm_normal_to_object_deg", "palm_centre_world", "table_lift_m", "LICENCE", "FPS_REAL",
     "MYODM_JOINT_NAMES", "TIP_SITES",
 ]

@@ -43,6 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
+from pkda_datagen.poses import quat_wxyz_to_mat
 from pkda_datagen.sources import video_tracking
 from pkda_datagen.sources.common import (
     build_demonstration,
@@ -51,7 +52,6 @@ from pkda_datagen.sources.common import (
     is_rotation,
     load_mesh_checked,
     matrix_to_quat_wxyz,
-    quat_wxyz_to_matrix,
     resolve_aux,
 )
 from pkda_datagen.sources.hold import HoldInput, com_lowering_hint, read_hold, to_table_frame
@@ -112,7 +112,7 @@ def read_object_track(path: Path, entry_id: str) -> tuple[np.ndarray, np.ndarray
         norms = np.linalg.norm(q, axis=1)
         if np.any(np.abs(norms - 1.0) > 1e-3):
             raise SourceError(f"entry {entry_id!r}: object track file {path}: quat_wxyz_cam must be unit quaternions")
-        rot = quat_wxyz_to_matrix(q / norms[:, None])
+        rot = quat_wxyz_to_mat(q / norms[:, None])
     else:
         raise SourceError(f"entry {entry_id!r}: object track file {path} needs 'pose_cam' (N,4,4) or 'pos_cam' (N,3) + "
                           f"'quat_wxyz_cam' (N,4); it has {sorted(data)}")

@@ -1,9 +1,9 @@
-"""RL-Configurator pieces without a simulator: pre-grasp selection, grasp points, frames."""
+"""RL-Configurator pieces without a simulator: pre-grasp selection and grasp fingers."""
 
 import numpy as np
 import pytest
 
-from pkda_datagen.adapt.configure import grasp_fingers, object_to_world, select_pregrasp, world_to_object
+from pkda_datagen.adapt.configure import grasp_fingers, select_pregrasp
 
 
 def test_nearest_is_the_closest_contact_free_state_before_first_contact():
@@ -31,22 +31,6 @@ def test_no_pregrasp_when_touching_from_the_start():
     assert choice.step is None and "no pre-grasp" in choice.note
     with pytest.raises(ValueError):
         select_pregrasp(np.array([0.1]), np.array([False]), 5, "sometimes")
-
-
-def test_object_frame_round_trip():
-    rng = np.random.default_rng(0)
-    pts = rng.normal(size=(4, 3))
-    quat = rng.normal(size=4)
-    quat /= np.linalg.norm(quat)
-    pos = np.array([0.1, -0.2, 0.3])
-    world = object_to_world(pts, pos, quat)
-    np.testing.assert_allclose(world_to_object(world, pos, quat), pts, atol=1e-12)
-    # 90 degrees about z maps x to y
-    qz = np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
-    np.testing.assert_allclose(object_to_world(np.array([[1.0, 0, 0]]), np.zeros(3), qz), [[0, 1.0, 0]], atol=1e-12)
-    # broadcast over a trajectory of poses
-    many = object_to_world(pts[None], np.zeros((5, 3)), np.tile(quat, (5, 1)))
-    assert many.shape == (5, 4, 3)
 
 
 def test_grasp_fingers_use_the_human_contacts():

@@ -182,5 +182,35 @@ def test_a_judged_failure_trains_on(task, setup):
     result = train_residual(task, adapt, seed=1, final_judge=judge)
     assert result.env_steps >= 256 and result.stopped_by != "primary trajectory transfers"
     judged = [ev for ev in result.evaluations if ev.final is not None]
-    assert len(judged) == len(calls)
+    zero, first = result.evaluations[:2]
+    # the zeroed network replays the zero residual exactly, so its whole episode is not judged again
+    np.testing.assert_array_equal(first.sim_qpos, zero.sim_qpos)
+    shared = int(first.final is not None and first.final is zero.final)
+    assert shared == int(zero.final is not None)
+    assert len(judged) == len(calls) + shared
     assert all(ev.handover is not None or ev.touched for ev in judged)
+
+
+def test_the_extra_budget_goes_to_a_failing_task_only(task, setup, tmp_path):
+    adapt = setup[0].settings.adapt.model_copy(update={"max_env_steps": 256, "n_steps": 128,
+                                                       "extra_env_steps": 256})
+
+    def failing(policy, ev):
+        return FinalOutcome(transfer_success=False, sr_grasp=False, tsr=False, sr_follow=False)
+
+    failed = train_residual(task, adapt, seed=1, final_judge=failing)
+    assert failed.env_steps >= 512 and failed.stopped_by == "extended env step budget"
+
+    # duck_lift's primary hands over; judged a transfer success that does not follow, it trains on
+    # (not done) but stops at the normal budget
+    duck, duck_adapt = _task_for(tmp_path, """
+defaults: {max_seconds: 2.5, adapt: {n_envs: 1, max_env_steps: 128, n_steps: 128, extra_env_steps: 256}}
+entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
+""")
+
+    def unfollowed(policy, ev):
+        return FinalOutcome(transfer_success=True, sr_grasp=True, tsr=True, sr_follow=False)
+
+    kept = train_residual(duck, duck_adapt, seed=1, final_judge=unfollowed)
+    assert kept.best.succeeded and not kept.best.done
+    assert 128 <= kept.env_steps < 384 and kept.stopped_by == "env step budget"

@@ -216,6 +216,11 @@ def test_should_export():
     pushed = make_verdict(tsr_success=True)
     pushed.sr_grasp = False  # intentions match but the object was only pushed along
     assert not should_export(pushed, "successes") and should_export(pushed, "all")
+    thrown = make_verdict(tsr_success=True)
+    thrown.sr_follow = False  # grasped and TSR passes, but the object left the reference trajectory
+    assert should_export(thrown, "successes") and not should_export(thrown, "followed")
+    ok.sr_follow = True
+    assert should_export(ok, "followed") and not should_export(bad, "followed")
     with pytest.raises(ExportError, match="keep"):
         should_export(ok, "some")
 

@@ -17,6 +17,7 @@ import pytest
 
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
+from pkda_datagen.poses import quat_wxyz_to_mat, world_to_object
 from pkda_datagen.sources import SOURCE_KINDS, load_demonstration, myodm_data
 from pkda_datagen.sources import grab_myodm as g
 
@@ -30,7 +31,7 @@ def demo_of(task: str) -> Demonstration:
 
 def lowest_mesh_z(demo: Demonstration, frame: int) -> float:
     mesh = g.load_mesh(demo.object_mesh)
-    rot = g.quat_wxyz_to_mat(demo.object_quat_wxyz[frame])
+    rot = quat_wxyz_to_mat(demo.object_quat_wxyz[frame])
     return float((mesh.vertices @ rot.T + demo.object_pos_world[frame])[:, 2].min())
 
 
@@ -120,8 +121,29 @@ def test_rest_pose_lies_on_the_table(task):
     assert abs(lowest_mesh_z(demo_of(task), 0)) < 0.005
 
 
-def test_wineglass_is_the_known_table_offset_exception():
-    assert lowest_mesh_z(demo_of("wineglass_drink1"), 0) == pytest.approx(-0.057, abs=0.003)
+def test_wineglass_scene_is_raised_out_of_the_table():
+    """The wineglass files sit 57 mm inside the table; rest_on_table lifts object and hand together."""
+    raised = demo_of("wineglass_drink1")
+    sunk = g.load(g.GrabMyoDMInput(kind="grab-myodm", task="wineglass_drink1", rest_on_table=False), "sunk")
+    assert lowest_mesh_z(sunk, 0) == pytest.approx(-0.057, abs=0.003)
+    assert lowest_mesh_z(raised, 0) == pytest.approx(0.0, abs=1e-6)
+    lift = raised.extra["table_lift_m"]
+    assert lift == pytest.approx(0.057, abs=0.003) and sunk.extra["table_lift_m"] == 0.0
+    offset = np.array([0.0, 0.0, lift])
+    assert np.allclose(raised.object_pos_world, sunk.object_pos_world + offset, atol=1e-6)
+    assert np.allclose(raised.fingertips_world, sunk.fingertips_world + offset, atol=1e-6)
+    assert np.allclose(raised.wrist_pos_world, sunk.wrist_pos_world + offset, atol=1e-6)
+    assert np.allclose(raised.contacts_obj, sunk.contacts_obj, atol=1e-9)  # the grasp is unchanged
+
+
+def test_table_lift_leaves_resting_and_floating_objects():
+    mesh = g.load_mesh(demo_of("mug_drink3").object_mesh)
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    low = float(mesh.vertices[:, 2].min())
+    assert g.table_lift_m(mesh, np.array([0, 0, -low - 0.004]), identity, 0.005) == 0.0   # 4 mm in: tolerated
+    assert g.table_lift_m(mesh, np.array([0, 0, -low + 0.015]), identity, 0.005) == 0.0   # floating: left
+    assert g.table_lift_m(mesh, np.array([0, 0, -low - 0.02]), identity, 0.005) == pytest.approx(0.02)
+    assert demo_of("mug_drink3").extra["table_lift_m"] == 0.0
 
 
 def test_row0_glitch_is_dropped():
@@ -142,7 +164,7 @@ def test_fingertips_near_the_object_at_the_grasp_frame():
     d_contacts, _ = g.surface_distance(g.load_mesh(demo.object_mesh), demo.contacts_obj)
     assert np.abs(d_contacts).max() < 1e-6
     # and near the tips they belong to
-    tips_obj = g.world_to_object(
+    tips_obj = world_to_object(
         demo.fingertips_world[[k]], demo.object_pos_world[[k]], demo.object_quat_wxyz[[k]]
     )[0]
     assert np.linalg.norm(tips_obj[demo.contact_fingers] - demo.contacts_obj, axis=1).max() < 0.05
