@@ -145,8 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'pipeline':<14} {'n':>3} {'SR Grasp':>8} {'SR Follow':>9} {'Ep m':>6} {'Er deg':>6} {'TSR':>6} "
           f"{'min/task med':>12} {'mean':>5} {'steps med':>9}")
     totals = {}
-    for name in pipelines:
-        mine = [r for r in rows if r["pipeline"] == name]
+    by_pipeline = {name: [r for r in rows if r["pipeline"] == name] for name in pipelines}
+    for name, mine in by_pipeline.items():
         s = summarise([_row_verdict(r) for r in mine])
         minutes = np.array([r["minutes"] for r in mine]) if mine else np.array([np.nan])
         steps = np.array([r["env_steps"] for r in mine]) if mine else np.array([0])
@@ -156,8 +156,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{_num(s['ep_m_grasped'], '6.3f'):>6} {_num(s['er_deg_grasped'], '6.1f'):>6} {_pct(s['tsr']):>6} "
               f"{np.median(minutes):12.2f} {np.mean(minutes):5.2f} {np.median(steps):9.0f}")
     print("(Ep, Er: means over the grasped entries; minutes: the transfer stage per task)")
-    for name in pipelines:
-        mine = [r for r in rows if r["pipeline"] == name]
+    for name, mine in by_pipeline.items():
         exported = sum(bool(r["sr_grasp"] and r["tsr"]) for r in mine)
         stops = Counter(r["stopped_by"] for r in mine if r.get("stopped_by"))
         line = f"{name}: SR Grasp and TSR (exported) {exported}/{len(mine)}"

@@ -38,10 +38,10 @@ import mujoco
 import numpy as np
 
 from pkda_datagen.adapt.configure import STATE_SPEC, RLConfig
-from pkda_datagen.poses import object_to_world
 from pkda_datagen.adapt.reward import RewardState, RewardTerms, RewardWeights, unified_reward
 from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.metrics import quat_geodesic_rad
+from pkda_datagen.poses import object_to_world
 from pkda_datagen.rollout import step_control, substeps_for
 from pkda_datagen.scene import Scene, SimSettings
 

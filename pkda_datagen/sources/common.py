@@ -38,10 +38,10 @@ import trimesh
 from scipy.spatial.transform import Rotation, Slerp
 
 from pkda_datagen.demo import Demonstration
-from pkda_datagen.poses import quat_wxyz_to_mat
 from pkda_datagen.errors import DemonstrationError, SourceError
 from pkda_datagen.objects import cache_dir
 from pkda_datagen.palm import palm_frame
+from pkda_datagen.poses import quat_wxyz_to_mat
 from pkda_datagen.sources.grab_myodm import grasp_contacts as grab_myodm_grasp_contacts
 from pkda_datagen.sources.grab_myodm import (
     CONTACT_THRESHOLD_M,

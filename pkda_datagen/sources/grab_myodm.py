@@ -419,16 +419,16 @@ def load(source: GrabMyoDMInput, entry_id: str) -> Demonstration:
     # The MCPs are rigid w.r.t. the lunate, so the palm centre is a constant offset in the palm frame.
     palm_centre_palm = np.einsum("ji,j->i", palm_rot[0], hand.palm_centre_world[0] - hand.wrist_pos_world[0])
 
+    mesh = load_mesh(str(visual))
     table_lift = 0.0
     if source.rest_on_table:
-        table_lift = table_lift_m(load_mesh(str(visual)), record.object_pos_world[0], record.object_quat_wxyz[0],
-                                  source.rest_tolerance_m)
+        table_lift = table_lift_m(mesh, record.object_pos_world[0], record.object_quat_wxyz[0], source.rest_tolerance_m)
         lift = np.array([0.0, 0.0, table_lift])
         record = dataclasses.replace(record, object_pos_world=record.object_pos_world + lift)
         hand = hand.shifted(lift)
     moving = moving_mask(record.object_pos_world, record.object_quat_wxyz)
     grasp, tip_dist, tip_closest_obj = grasp_contacts(
-        load_mesh(str(visual)), hand.fingertips_world, record.object_pos_world, record.object_quat_wxyz, moving
+        mesh, hand.fingertips_world, record.object_pos_world, record.object_quat_wxyz, moving
     )
     fingers = np.flatnonzero(tip_dist < CONTACT_THRESHOLD_M)
 
