@@ -1,7 +1,8 @@
 """Transfer benchmark: the paper's Table 1 columns for PKDA and retarget-only, side by side.
 
     .venv/bin/python tools/bench_transfer.py manifests/tcdm40_retarget_only.yaml [--tasks a,b] [--limit N]
-        [--pipelines pkda,retarget_only] [--hand allegro] [--json out.json] [--rows rows.jsonl]
+        [--pipelines pkda,retarget_only] [--hand allegro] [--adapt extra_env_steps=0] [--json out.json]
+        [--rows rows.jsonl]
 
 Every entry is loaded and retargeted once; each pipeline then transfers it from
 the same Proposal and scene (the manifest's own ``pipeline`` is overridden), and
@@ -14,7 +15,9 @@ PKDA) and the PPO env steps used.  Nothing is exported.
 line and skips the rows already there, so a long run (the 40 TCDM tasks take
 about an hour per hand here) can be stopped and resumed in parts; the totals
 cover every row in the file that the current selection asks for.  ``--hand``
-overrides every entry's hand (the same parameters otherwise, as Table 3).
+overrides every entry's hand (the same parameters otherwise, as Table 3);
+``--adapt KEY=VALUE,...`` overrides ContactAdapt settings of every entry
+(validated as the manifest's ``adapt:``).
 """
 
 from __future__ import annotations
@@ -36,8 +39,11 @@ os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+from pydantic import ValidationError  # noqa: E402
 
 from pkda_datagen import pipeline  # noqa: E402
+from pkda_datagen.adapt.settings import AdaptSettings  # noqa: E402
 from pkda_datagen.manifest import load_manifest  # noqa: E402
 from pkda_datagen.metrics import summarise  # noqa: E402
 
@@ -88,7 +94,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", default="", help="write the per-entry rows and totals here")
     parser.add_argument("--rows", default="", help="JSON-lines file of finished rows: append, and skip those there")
     parser.add_argument("--hand", default="", help="override every entry's hand (name or hands/*.yaml path)")
+    parser.add_argument("--adapt", default="", help="override adapt settings of every entry, e.g. "
+                        "extra_env_steps=0,extra_train_seconds=0")
     args = parser.parse_args(argv)
+    try:
+        adapt_overrides = {k.strip(): yaml.safe_load(v) for k, v in
+                           (item.split("=", 1) for item in args.adapt.split(",") if item.strip())}
+    except ValueError:
+        print(f"bench_transfer: --adapt takes KEY=VALUE pairs separated by commas, got {args.adapt!r}", file=sys.stderr)
+        return 2
 
     manifest = load_manifest(args.manifest)
     entries = manifest.entries
@@ -109,6 +123,13 @@ def main(argv: list[str] | None = None) -> int:
     for entry in entries:
         if args.hand:
             entry = replace(entry, settings=entry.settings.model_copy(update={"hand": args.hand}))
+        if adapt_overrides:
+            try:
+                adapt = AdaptSettings.model_validate({**entry.settings.adapt.model_dump(), **adapt_overrides})
+            except ValidationError as exc:
+                print(f"bench_transfer: --adapt: {exc}", file=sys.stderr)
+                return 2
+            entry = replace(entry, settings=entry.settings.model_copy(update={"adapt": adapt}))
         todo = [name for name in pipelines if (entry.id, name) not in done]
         for name in pipelines:
             if name not in todo:
