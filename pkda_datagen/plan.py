@@ -16,14 +16,30 @@ frame and is wrong for a world-frame ``o_t``).
 - ``o_t``: the demonstration's object pose at control step ``t`` (the
   trajectory the object should follow); ``o_grasp`` and ``T_grasp``: the
   *simulated* object pose and wrist pose at the last RL step.
-- Hand-over blend (ours; the paper is silent): the simulated object rarely
+- Hand-over offset (ours; the paper is silent): the simulated object rarely
   sits exactly on the reference at the end of RL, and the formula would then
   jump the wrist by that offset at once.  The offset
-  ``delta = o_ref(t_grasp)^-1 . o_grasp`` (in the object frame) is blended from
-  itself to the identity over ``blend_s``:
+  ``delta = o_ref(t_grasp)^-1 . o_grasp`` (in the object frame) enters as
   ``T_t = o_t . delta(u) . o_grasp^-1 . T_grasp`` with ``u = (t - t_grasp) / blend_s``
-  clipped to [0, 1] (position linearly, rotation by slerp), so ``T`` equals
-  ``T_grasp`` at the hand-over and the paper's formula from ``blend_s`` on.
+  clipped to [0, 1], so ``T`` equals ``T_grasp`` at the hand-over.  Its
+  position is blended linearly from itself to zero over ``blend_s``.  Its
+  rotation (``rotation_offset``) is either kept (``keep``): the
+  object is then held with the orientation it has at the hand-over and turned
+  by the reference's own world-frame rotation from there on (``R_t R_t'^T``
+  between any two steps equals the reference's, which is what TSR's tilt and
+  rotation features read); or slerped to the identity over ``blend_s``
+  (``blend``: the paper's formula from ``blend_s`` on, which turns the wrist by
+  the whole rotation offset in that time).  Measured on toothbrush_lift
+  (Adroit, the 9 judged candidate policies of one 100k-step training): the
+  grasp sits ~145 deg off the reference about the brush's long axis, and
+  ``blend`` turned the hand by that much in 0.3 s and threw the brush (0 of 9
+  transfer successes); with ``keep`` 5 of 9 are transfer successes.
+  ``judged`` (the default): the full transfer plays every candidate policy
+  with both and keeps the better judged one (:mod:`pkda_datagen.adapt.transfer`);
+  a planner built with it keeps the offset.  Keeping alone is no better overall:
+  on the first 17 TCDM tasks (Adroit, 40k + 60k steps) it gained eyeglasses and
+  fryingpan a SR Follow but lost duck_inspect1 (13 transfer successes against
+  14 blended) and hammer_use1 ended 122 deg off the reference instead of 30.
 - The wrist pose is the mount body frame: slides x, y, z then hinges x, y, z in
   a chain, ``R = Rx(a) Ry(b) Rz(c)`` (intrinsic "XYZ" Euler angles, as
   ``hands.py`` builds it and ``retarget.initial_guess`` solves it); the
@@ -40,6 +56,7 @@ frame and is wrong for a world-frame ``o_t``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -52,6 +69,7 @@ class PlannerSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     blend_s: float = Field(default=0.3, ge=0)
+    rotation_offset: Literal["keep", "blend", "judged"] = "judged"
     lead_periods: float = Field(default=1.0, ge=0)
     squeeze_gain: float = Field(default=1.0, ge=0)
     squeeze_max_rad: float = Field(default=0.25, ge=0)
@@ -138,7 +156,8 @@ class WristTrajectoryPlanner:
     def offset(self, t_steps: float) -> np.ndarray:
         blend_steps = self.settings.blend_s * self.control_rate_hz
         u = 1.0 if blend_steps <= 0 else float(np.clip((t_steps - self.grasp_step) / blend_steps, 0.0, 1.0))
-        return pose_matrix((1 - u) * self._offset_pos, self._offset_slerp([u]).as_matrix()[0])
+        rotation_u = u if self.settings.rotation_offset == "blend" else 0.0
+        return pose_matrix((1 - u) * self._offset_pos, self._offset_slerp([rotation_u]).as_matrix()[0])
 
     def wrist_pose(self, t_steps: float) -> np.ndarray:
         """Planned wrist (mount) pose at (fractional) control step ``t_steps``."""

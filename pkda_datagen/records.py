@@ -142,7 +142,9 @@ class Grasp:
     used; ``reached_ce``/``reached_ht``/``reached_target`` what the returned
     policy's deterministic grasp phase achieved; ``zero_residual_error_m`` the
     largest qpos deviation of the zero-residual rollout from the primary
-    trajectory (0 when the residual starts at zero); ``failure_notes`` in words.
+    trajectory (0 when the residual starts at zero); ``failure_notes`` in words;
+    ``rotation_offset`` the Wrist Trajectory Planner's rotation-offset mode the
+    episode was played with (``keep``/``blend``, see :mod:`pkda_datagen.plan`).
     """
 
     pregrasp_step: int | None
@@ -161,4 +163,5 @@ class Grasp:
     reached_target: bool = False
     zero_residual_error_m: float = float("nan")
     stopped_by: str = ""
+    rotation_offset: str = ""
     failure_notes: list[str] = field(default_factory=list)

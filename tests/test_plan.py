@@ -78,3 +78,35 @@ def test_handover_offset_is_blended_out():
     np.testing.assert_allclose(planner.wrist_pose(half)[:3, 3] - paper_half[:3, 3], [0.01, 0.0, -0.005], atol=1e-12)
     with pytest.raises(Exception):
         PlannerSettings(blend_s=-1)
+
+
+def _held_object(planner: WristTrajectoryPlanner, T_grasp: np.ndarray, o_grasp: np.ndarray, t: int) -> np.ndarray:
+    """The object pose the planned wrist pose implies, the grasp (o_grasp^-1 T_grasp) held fixed."""
+    return planner.wrist_pose(t) @ pose_inverse(T_grasp) @ o_grasp
+
+
+def test_rotation_offset_kept_or_blended_out():
+    S = 60
+    g = 10
+    rots = Rotation.from_rotvec(np.linspace(0, 1, S)[:, None] * np.array([0.0, 0.8, 0.4]))  # tilt and turn
+    ref_pos = np.stack([np.linspace(0, 0.1, S), np.zeros(S), np.linspace(0.0, 0.3, S)], 1)
+    ref_quat = np.stack([quat(r) for r in rots])
+    grasp_rot = rots[g] * Rotation.from_rotvec([2.5, 0.0, 0.0])  # held ~143 deg off the reference
+    o_sim = object_pose_matrix(ref_pos[g] + np.array([0.01, 0.0, -0.01]), quat(grasp_rot))
+    T_grasp = mount_pose(np.array([0.05, 0.0, 0.2, 0.3, 0.2, 0.1]))
+    kept = WristTrajectoryPlanner(ref_pos, ref_quat, 50.0, g, T_grasp, o_sim,
+                                  PlannerSettings(blend_s=0.2, rotation_offset="keep"))
+    blended = WristTrajectoryPlanner(ref_pos, ref_quat, 50.0, g, T_grasp, o_sim,
+                                     PlannerSettings(blend_s=0.2, rotation_offset="blend"))
+    for planner in (kept, blended):
+        np.testing.assert_allclose(planner.wrist_pose(g), T_grasp, atol=1e-12)  # continuous at the hand-over
+    for t in (g + 10, 35, S - 1):  # after the blend: on the reference's position either way
+        ref = object_pose_matrix(ref_pos[t], ref_quat[t])
+        for planner in (kept, blended):
+            np.testing.assert_allclose(_held_object(planner, T_grasp, o_sim, t)[:3, 3], ref[:3, 3], atol=1e-12)
+        # blend: on the reference's orientation; keep: the reference's world-frame rotation since the hand-over
+        np.testing.assert_allclose(_held_object(blended, T_grasp, o_sim, t)[:3, :3], ref[:3, :3], atol=1e-12)
+        turned = ref[:3, :3] @ rots[g].as_matrix().T
+        np.testing.assert_allclose(_held_object(kept, T_grasp, o_sim, t)[:3, :3], turned @ o_sim[:3, :3], atol=1e-12)
+    with pytest.raises(Exception):
+        PlannerSettings(rotation_offset="snap")

@@ -155,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
                    "pregrasp_step": None if grasp is None else grasp.pregrasp_step,
                    "reached_target": None if grasp is None else grasp.reached_target,
                    "stopped_by": None if grasp is None else grasp.stopped_by,
+                   "rotation_offset": None if grasp is None else grasp.rotation_offset,
                    "fingertip_error_mm": verdict.fingertip_error_mm, "hand": settings.hand,
                    "reasons": verdict.failure_reasons}
             rows.append(row)

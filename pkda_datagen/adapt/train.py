@@ -82,6 +82,7 @@ class FinalOutcome:
     sr_grasp: bool
     tsr: bool
     sr_follow: bool
+    rotation_offset: str = ""  # the planner's rotation-offset mode it was played with (plan.rotation_offset)
 
     @property
     def followed(self) -> bool:

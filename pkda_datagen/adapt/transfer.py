@@ -26,6 +26,12 @@ grasp-phase ranking, now follow their demonstrations; alarmclock_lift and
 duck_lift keep their primary trajectory without training; TSR 50 -> 75 %,
 SR Follow 25 -> 41.7 %, median minutes per task 1.70 -> 1.22.
 
+Planner mode (``plan.rotation_offset``, see :mod:`pkda_datagen.plan`): with
+``judged`` every candidate is played and judged with the rotation offset kept
+and blended out, and the better (on a tie: the smaller Er) is its outcome; the final
+episode is played with the mode of the returned evaluation
+(``Grasp.rotation_offset``).
+
 Squeeze (ours; the paper only says the hand holds the object without sliding):
 at the hand-over the finger targets are the last ones applied, pushed further
 along their own servo error, ``c + squeeze_gain * (c - q)`` with ``q`` the
@@ -212,17 +218,27 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
                            object_start_z=float(demo.object_pos_world[0, 2]))
     p, g = cfg.pregrasp_step, cfg.end_step
 
-    def whole_episode(policy, handover: int, with_camera: bool = False) -> Episode:
+    modes = rotation_offset_modes(settings.plan)
+
+    def whole_episode(policy, handover: int, mode: str, with_camera: bool = False) -> Episode:
         data = start_data(scene, demo, q0, qd0, a_primary[0], names)
-        controller = PhaseController(task, policy, settings.plan, cfg.primary.ref_object_pos_world,
+        plan = settings.plan.model_copy(update={"rotation_offset": mode})
+        controller = PhaseController(task, policy, plan, cfg.primary.ref_object_pos_world,
                                      cfg.primary.ref_object_quat_wxyz, handover_step=handover)
         return run_controlled(scene, demo, data, S, controller, rate, settings.sim, with_camera)[0]
 
     def final_judge(policy, ev: Evaluation) -> FinalOutcome:
-        episode = whole_episode(policy, g if ev.handover is None else int(ev.handover))
-        v = judge(episode, settings.metrics, tsr_rate_hz=settings.metrics.tsr_rate_for(demo.fps))
-        return FinalOutcome(transfer_success=v.transfer_success, sr_grasp=v.sr_grasp, tsr=v.tsr_success,
-                            sr_follow=v.sr_follow)
+        best, best_key = None, None
+        for mode in modes:  # the better judged planner mode wins; on a tie the smaller Er, then the first
+            episode = whole_episode(policy, g if ev.handover is None else int(ev.handover), mode)
+            v = judge(episode, settings.metrics, tsr_rate_hz=settings.metrics.tsr_rate_for(demo.fps))
+            out = FinalOutcome(transfer_success=v.transfer_success, sr_grasp=v.sr_grasp, tsr=v.tsr_success,
+                               sr_follow=v.sr_follow, rotation_offset=mode)
+            er = float(v.er_deg) if np.isfinite(v.er_deg) else np.inf
+            key = (out.rank(), -er)
+            if best_key is None or key > best_key:
+                best, best_key = out, key
+        return best
 
     result = train_residual(task, adapt, seed=settings.seed, primary_qpos=cfg.primary.sim_qpos[p:g + 1],
                             final_judge=final_judge if adapt.judge_whole_episode else None)
@@ -232,9 +248,17 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
     if not transferred:  # what went wrong, stage by stage (a judged success needs no excuses)
         notes.extend(_grasp_phase_notes(result, adapt, h, g, rate))
     policy = None if result.kept_primary else result.model
-    episode = whole_episode(policy, h, render)
+    mode = best.final.rotation_offset if best is not None and best.final is not None else modes[0]
+    episode = whole_episode(policy, h, mode, render)
     drop = _planning_drop(episode, h, settings.metrics.lifted_height_m) if h < S - 1 else None
     if drop:
         notes.append(drop)
     episode.failure_hints = list(notes)
-    return episode, _grasp_record(cfg, adapt.guiding_finger, result, notes, handover=h)
+    grasp = _grasp_record(cfg, adapt.guiding_finger, result, notes, handover=h)
+    grasp.rotation_offset = mode
+    return episode, grasp
+
+
+def rotation_offset_modes(plan) -> list[str]:
+    """The planner modes a candidate policy is played with: both for ``judged``, else the one set."""
+    return ["keep", "blend"] if plan.rotation_offset == "judged" else [plan.rotation_offset]

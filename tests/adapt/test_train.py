@@ -214,3 +214,47 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
     kept = train_residual(duck, duck_adapt, seed=1, final_judge=unfollowed)
     assert kept.best.succeeded and not kept.best.done
     assert 128 <= kept.env_steps < 384 and kept.stopped_by == "env step budget"
+
+
+
+@pytest.fixture(scope="module")
+def judged_duck(tmp_path_factory):
+    path = tmp_path_factory.mktemp("judged") / "m.yaml"
+    path.write_text("""
+defaults: {max_seconds: 2.5, adapt: {n_envs: 1, max_env_steps: 0}, plan: {rotation_offset: judged},
+           export: {camera: false}}
+entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
+""")
+    entry = load_manifest(path).entries[0]
+    demo = pipeline.source_stage(entry)
+    return entry, demo, pipeline.propose_stage(entry, demo), pipeline.scene_for(entry, demo)
+
+
+@pytest.mark.parametrize("outcomes, chosen", [
+    ([(False, 5.0), (True, 50.0)], "blend"),   # the only success wins
+    ([(True, 30.0), (True, 10.0)], "blend"),   # a tie: the smaller Er
+    ([(True, 10.0), (True, 10.0)], "keep"),    # a full tie: the first
+    ([(True, 10.0), (False, 1.0)], "keep"),
+])
+def test_judged_rotation_offset_plays_both_modes_and_keeps_the_better(judged_duck, monkeypatch, outcomes, chosen):
+    from types import SimpleNamespace
+
+    from pkda_datagen.adapt import transfer
+
+    entry, demo, proposal, scene = judged_duck
+    played = []
+
+    def fake_judge(episode, cfg, tsr_rate_hz):  # keep is played first, then blend
+        ok, er = outcomes[len(played) % 2]
+        played.append(episode)
+        return SimpleNamespace(transfer_success=ok, sr_grasp=ok, tsr_success=ok, sr_follow=ok, er_deg=er)
+
+    monkeypatch.setattr(transfer, "judge", fake_judge)
+    episode, grasp = pipeline.transfer_stage_with_grasp(entry, demo, proposal, scene)
+    assert len(played) == 2  # duck_lift's zero residual has a hand-over: judged once per mode
+    assert grasp.rotation_offset == chosen
+    # the two modes differ after the hand-over only; the final episode is the chosen one
+    h = grasp.grasp_end_step
+    np.testing.assert_array_equal(played[0].sim_qpos[:h + 1], played[1].sim_qpos[:h + 1])
+    assert not np.array_equal(played[0].sim_qpos, played[1].sim_qpos)
+    np.testing.assert_array_equal(episode.sim_qpos, played[["keep", "blend"].index(chosen)].sim_qpos)
