@@ -248,7 +248,7 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
     if not transferred:  # what went wrong, stage by stage (a judged success needs no excuses)
         notes.extend(_grasp_phase_notes(result, adapt, h, g, rate))
     policy = None if result.kept_primary else result.model
-    mode = best.final.rotation_offset if best is not None and best.final is not None else modes[0]
+    mode = (best.final.rotation_offset if best is not None and best.final is not None else "") or modes[0]
     episode = whole_episode(policy, h, mode, render)
     drop = _planning_drop(episode, h, settings.metrics.lifted_height_m) if h < S - 1 else None
     if drop:
