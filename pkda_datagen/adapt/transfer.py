@@ -145,7 +145,7 @@ class PhaseController:
 
 
 def _grasp_record(cfg: RLConfig, guiding: str, result: TrainResult | None,
-                  notes: list[str], handover: int | None = None) -> Grasp:
+                  notes: list[str], handover: int | None = None, rotation_offset: str = "") -> Grasp:
     p = cfg.pregrasp_step
     prim = cfg.primary
     best = result.best if result is not None else None
@@ -160,7 +160,8 @@ def _grasp_record(cfg: RLConfig, guiding: str, result: TrainResult | None,
         reached_ce=bool(best and best.ever_ce), reached_ht=bool(best and best.ever_ht),
         reached_target=bool(best and best.reached),
         zero_residual_error_m=float("nan") if result is None else result.zero_residual_error_m,
-        stopped_by="" if result is None else result.stopped_by, failure_notes=list(notes),
+        stopped_by="" if result is None else result.stopped_by, rotation_offset=rotation_offset,
+        failure_notes=list(notes),
     )
 
 
@@ -254,9 +255,7 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
     if drop:
         notes.append(drop)
     episode.failure_hints = list(notes)
-    grasp = _grasp_record(cfg, adapt.guiding_finger, result, notes, handover=h)
-    grasp.rotation_offset = mode
-    return episode, grasp
+    return episode, _grasp_record(cfg, adapt.guiding_finger, result, notes, handover=h, rotation_offset=mode)
 
 
 def rotation_offset_modes(plan) -> list[str]:
