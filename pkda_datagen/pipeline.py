@@ -85,7 +85,7 @@ def rollout_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: 
     """Open-loop replay of A_primary with physics (the retarget-only transfer)."""
     from pkda_datagen.rollout import run_episode
 
-    ctrl = _reorder_actuators(proposal, scene)
+    ctrl = primary_in_scene_order(proposal, scene)
     rate = proposal.control_rate_hz
     q0, qd0 = proposal.q_control[0], proposal.qd_control[0]
     return run_episode(scene, demo, ctrl, q0, qd0, rate, entry.settings.sim,
@@ -97,17 +97,20 @@ def transfer_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene:
     return transfer_stage_with_grasp(entry, demo, proposal, scene)[0]
 
 
-def transfer_stage_with_grasp(entry: Entry, demo: Demonstration, proposal: Proposal,
-                              scene: Scene) -> tuple[Episode, Grasp | None]:
-    """:func:`transfer_stage` plus the ContactAdapt record (None for ``retarget_only``)."""
+def transfer_stage_with_grasp(entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene,
+                              on_judged=None) -> tuple[Episode, Grasp | None]:
+    """:func:`transfer_stage` plus the ContactAdapt record (None for ``retarget_only``); ``on_judged``
+    is passed to :func:`pkda_datagen.adapt.transfer.pkda_transfer`."""
     if entry.settings.pipeline == "retarget_only":
         return rollout_stage(entry, demo, proposal, scene), None
     from pkda_datagen.adapt.transfer import pkda_transfer
 
-    return pkda_transfer(entry.settings, demo, proposal, scene, _reorder_actuators(proposal, scene))
+    return pkda_transfer(entry.settings, demo, proposal, scene, primary_in_scene_order(proposal, scene),
+                         on_judged=on_judged)
 
 
-def _reorder_actuators(proposal: Proposal, scene: Scene) -> np.ndarray:
+def primary_in_scene_order(proposal: Proposal, scene: Scene) -> np.ndarray:
+    """A_primary with its columns in the scene model's actuator order."""
     index = {n: i for i, n in enumerate(proposal.actuator_names)}
     return proposal.a_primary[:, [index[n] for n in scene.actuator_names]]
 

@@ -39,11 +39,9 @@ os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
-import yaml  # noqa: E402
-from pydantic import ValidationError  # noqa: E402
+from entry_overrides import OverrideError, override_entry, parse_pairs  # noqa: E402
 
 from pkda_datagen import pipeline  # noqa: E402
-from pkda_datagen.adapt.settings import AdaptSettings  # noqa: E402
 from pkda_datagen.manifest import load_manifest  # noqa: E402
 from pkda_datagen.metrics import summarise  # noqa: E402
 
@@ -98,10 +96,9 @@ def main(argv: list[str] | None = None) -> int:
                         "extra_env_steps=0,extra_train_seconds=0")
     args = parser.parse_args(argv)
     try:
-        adapt_overrides = {k.strip(): yaml.safe_load(v) for k, v in
-                           (item.split("=", 1) for item in args.adapt.split(",") if item.strip())}
-    except ValueError:
-        print(f"bench_transfer: --adapt takes KEY=VALUE pairs separated by commas, got {args.adapt!r}", file=sys.stderr)
+        adapt_overrides = parse_pairs(args.adapt, "--adapt")
+    except OverrideError as exc:
+        print(f"bench_transfer: {exc}", file=sys.stderr)
         return 2
 
     manifest = load_manifest(args.manifest)
@@ -121,15 +118,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'entry':<24} {'pipeline':<14} {'Grasp':>5} {'Follow':>6} {'Ep m':>6} {'Er deg':>6} {'TSR':>4} "
           f"{'DTW':>5} {'min':>5} {'steps':>7}  notes", flush=True)
     for entry in entries:
-        if args.hand:
-            entry = replace(entry, settings=entry.settings.model_copy(update={"hand": args.hand}))
-        if adapt_overrides:
-            try:
-                adapt = AdaptSettings.model_validate({**entry.settings.adapt.model_dump(), **adapt_overrides})
-            except ValidationError as exc:
-                print(f"bench_transfer: --adapt: {exc}", file=sys.stderr)
-                return 2
-            entry = replace(entry, settings=entry.settings.model_copy(update={"adapt": adapt}))
+        try:
+            entry = override_entry(entry, hand=args.hand, adapt=adapt_overrides)
+        except OverrideError as exc:
+            print(f"bench_transfer: --adapt: {exc}", file=sys.stderr)
+            return 2
         todo = [name for name in pipelines if (entry.id, name) not in done]
         for name in pipelines:
             if name not in todo:

@@ -8,6 +8,9 @@
    steps ``[0, p)`` apply A_primary, ``[p, h)`` the deterministic policy
    (A_primary + residual), ``[h, S)`` the Wrist Trajectory Planner with the
    fingers holding the last grasp targets plus a squeeze (:mod:`pkda_datagen.plan`).
+   :class:`EpisodePlayer` plays (and judges) such whole episodes for any
+   policy and hand-over; the judge during training, the final rollout and
+   ``tools/candidates.py`` all use it.
 
 Hand-over step ``h`` (ours; the paper hands over at the end of the grasp phase
 ``g``): the one the returned policy's evaluation chose
@@ -58,6 +61,9 @@ Without a pre-grasp the Episode is the primary rollout (retarget-only).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import mujoco
 import numpy as np
 
@@ -67,7 +73,7 @@ from pkda_datagen.adapt.train import Evaluation, FinalOutcome, TrainResult, trai
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.metrics import judge
 from pkda_datagen.plan import WristTrajectoryPlanner, mount_pose, object_pose_matrix
-from pkda_datagen.records import Episode, Grasp, Proposal
+from pkda_datagen.records import Episode, Grasp, Proposal, Verdict
 from pkda_datagen.rollout import run_controlled, start_data
 from pkda_datagen.scene import Scene
 
@@ -197,51 +203,114 @@ def _planning_drop(episode: Episode, start: int, lifted_height_m: float) -> str 
     return None
 
 
-def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scene,
-                  a_primary: np.ndarray) -> tuple[Episode, Grasp]:
-    """Configure, train and roll out one entry (``settings``: its EntrySettings)."""
-    adapt = settings.adapt
-    rate = proposal.control_rate_hz
-    names = proposal.joint_names
-    q0, qd0 = proposal.q_control[0], proposal.qd_control[0]
-    cfg = configure(scene, demo, a_primary, q0, qd0, names, rate, adapt, settings.metrics, settings.sim)
-    notes = list(cfg.notes)
-    render = settings.export.camera
-    S = a_primary.shape[0]
-    if cfg.pregrasp_step is None or cfg.pregrasp_state is None:
-        notes = notes or ["no pre-grasp found"]
-        data = start_data(scene, demo, q0, qd0, a_primary[0], names)
-        episode, _ = run_controlled(scene, demo, data, S, lambda s, _d: a_primary[s], rate, settings.sim, render)
-        episode.failure_hints = list(notes)
-        return episode, _grasp_record(cfg, adapt.guiding_finger, None, notes)
+OnJudged = Callable[[object | None, Evaluation, FinalOutcome], None]
 
-    task = GraspTask.build(scene, cfg, a_primary, proposal.q_control, names, adapt, rate, settings.sim,
-                           object_start_z=float(demo.object_pos_world[0, 2]))
-    p, g = cfg.pregrasp_step, cfg.end_step
 
-    modes = rotation_offset_modes(settings.plan)
+@dataclass
+class EpisodePlayer:
+    """Plays one entry's whole episodes from the start: A_primary up to the pre-grasp, a grasp policy
+    (None: the zero residual) up to the hand-over, then the Wrist Trajectory Planner; and judges them.
 
-    def whole_episode(policy, handover: int, mode: str, with_camera: bool = False) -> Episode:
-        data = start_data(scene, demo, q0, qd0, a_primary[0], names)
-        plan = settings.plan.model_copy(update={"rotation_offset": mode})
-        controller = PhaseController(task, policy, plan, cfg.primary.ref_object_pos_world,
-                                     cfg.primary.ref_object_quat_wxyz, handover_step=handover)
-        return run_controlled(scene, demo, data, S, controller, rate, settings.sim, with_camera)[0]
+    Built once per entry by :meth:`build` (the RL-Configurator and the grasp task); ``task`` is None when
+    no pre-grasp was found, and only :meth:`play_primary` applies then.
+    """
 
-    def final_judge(policy, ev: Evaluation) -> FinalOutcome:
+    settings: object  # the entry's EntrySettings
+    demo: Demonstration
+    scene: Scene
+    cfg: RLConfig
+    task: GraspTask | None
+    a_primary: np.ndarray
+    joint_names: list[str]
+    q0: np.ndarray
+    qd0: np.ndarray
+    rate_hz: float
+
+    @classmethod
+    def build(cls, settings, demo: Demonstration, proposal: Proposal, scene: Scene,
+              a_primary: np.ndarray) -> EpisodePlayer:
+        rate, names = proposal.control_rate_hz, proposal.joint_names
+        q0, qd0 = proposal.q_control[0], proposal.qd_control[0]
+        cfg = configure(scene, demo, a_primary, q0, qd0, names, rate, settings.adapt, settings.metrics, settings.sim)
+        task = None
+        if cfg.pregrasp_step is not None and cfg.pregrasp_state is not None:
+            task = GraspTask.build(scene, cfg, a_primary, proposal.q_control, names, settings.adapt, rate,
+                                   settings.sim, object_start_z=float(demo.object_pos_world[0, 2]))
+        return cls(settings, demo, scene, cfg, task, a_primary, names, q0, qd0, rate)
+
+    @property
+    def num_steps(self) -> int:
+        return int(self.a_primary.shape[0])
+
+    def _start(self) -> mujoco.MjData:
+        return start_data(self.scene, self.demo, self.q0, self.qd0, self.a_primary[0], self.joint_names)
+
+    def play_primary(self, with_camera: bool = False) -> Episode:
+        """A_primary alone, open loop (the retarget-only rollout)."""
+        a = self.a_primary
+        return run_controlled(self.scene, self.demo, self._start(), self.num_steps, lambda s, _d: a[s],
+                              self.rate_hz, self.settings.sim, with_camera)[0]
+
+    def play(self, policy, handover: int, mode: str, with_camera: bool = False, plan=None) -> Episode:
+        """The whole episode with ``policy``, handing over at step ``handover``, the planner's rotation
+        offset in ``mode``; ``plan`` overrides the entry's PlannerSettings (e.g. a planner variant)."""
+        plan = (plan or self.settings.plan).model_copy(update={"rotation_offset": mode})
+        controller = PhaseController(self.task, policy, plan, self.cfg.primary.ref_object_pos_world,
+                                     self.cfg.primary.ref_object_quat_wxyz, handover_step=handover)
+        return run_controlled(self.scene, self.demo, self._start(), self.num_steps, controller, self.rate_hz,
+                              self.settings.sim, with_camera)[0]
+
+    def judged(self, policy, handover: int, plan=None) -> FinalOutcome:
+        """Play every rotation-offset mode of the plan and judge each with the paper's metrics; the better
+        wins (rank, then the smaller Er, then the first mode)."""
+        return self.judged_with_verdict(policy, handover, plan)[0]
+
+    def judged_with_verdict(self, policy, handover: int, plan=None) -> tuple[FinalOutcome, Verdict]:
+        """:meth:`judged` and the Verdict of the winning mode's episode."""
+        metrics = self.settings.metrics
         best, best_key = None, None
-        for mode in modes:  # the better judged planner mode wins; on a tie the smaller Er, then the first
-            episode = whole_episode(policy, g if ev.handover is None else int(ev.handover), mode)
-            v = judge(episode, settings.metrics, tsr_rate_hz=settings.metrics.tsr_rate_for(demo.fps))
+        for mode in rotation_offset_modes(plan or self.settings.plan):
+            episode = self.play(policy, handover, mode, plan=plan)
+            v = judge(episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(self.demo.fps))
             out = FinalOutcome(transfer_success=v.transfer_success, sr_grasp=v.sr_grasp, tsr=v.tsr_success,
                                sr_follow=v.sr_follow, rotation_offset=mode)
             er = float(v.er_deg) if np.isfinite(v.er_deg) else np.inf
             key = (out.rank(), -er)
             if best_key is None or key > best_key:
-                best, best_key = out, key
+                best, best_key = (out, v), key
         return best
 
-    result = train_residual(task, adapt, seed=settings.seed, primary_qpos=cfg.primary.sim_qpos[p:g + 1],
+
+def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scene,
+                  a_primary: np.ndarray, on_judged: OnJudged | None = None) -> tuple[Episode, Grasp]:
+    """Configure, train and roll out one entry (``settings``: its EntrySettings).
+
+    ``on_judged(policy, evaluation, outcome)`` is called after every candidate policy is judged as a
+    whole episode (``policy`` None: the zero residual); ``tools/candidates.py`` saves them with it.
+    """
+    adapt = settings.adapt
+    rate = proposal.control_rate_hz
+    player = EpisodePlayer.build(settings, demo, proposal, scene, a_primary)
+    cfg = player.cfg
+    notes = list(cfg.notes)
+    render = settings.export.camera
+    S = player.num_steps
+    if player.task is None:
+        notes = notes or ["no pre-grasp found"]
+        episode = player.play_primary(render)
+        episode.failure_hints = list(notes)
+        return episode, _grasp_record(cfg, adapt.guiding_finger, None, notes)
+
+    p, g = cfg.pregrasp_step, cfg.end_step
+    modes = rotation_offset_modes(settings.plan)
+
+    def final_judge(policy, ev: Evaluation) -> FinalOutcome:
+        outcome = player.judged(policy, g if ev.handover is None else int(ev.handover))
+        if on_judged is not None:
+            on_judged(policy, ev, outcome)
+        return outcome
+
+    result = train_residual(player.task, adapt, seed=settings.seed, primary_qpos=cfg.primary.sim_qpos[p:g + 1],
                             final_judge=final_judge if adapt.judge_whole_episode else None)
     best = result.best
     h = g if best is None or best.handover is None else int(best.handover)
@@ -250,7 +319,7 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
         notes.extend(_grasp_phase_notes(result, adapt, h, g, rate))
     policy = None if result.kept_primary else result.model
     mode = (best.final.rotation_offset if best is not None and best.final is not None else "") or modes[0]
-    episode = whole_episode(policy, h, mode, render)
+    episode = player.play(policy, h, mode, render)
     drop = _planning_drop(episode, h, settings.metrics.lifted_height_m) if h < S - 1 else None
     if drop:
         notes.append(drop)

@@ -37,7 +37,7 @@ entries: [{id: mug, source: {kind: grab-myodm, task: mug_drink3}}]
 def task(setup):
     entry, demo, proposal, scene = setup
     s = entry.settings
-    a = pipeline._reorder_actuators(proposal, scene)
+    a = pipeline.primary_in_scene_order(proposal, scene)
     cfg = configure(scene, demo, a, proposal.q_control[0], proposal.qd_control[0], proposal.joint_names,
                     proposal.control_rate_hz, s.adapt, s.metrics, s.sim)
     assert cfg.pregrasp_step is not None and cfg.pregrasp_step < cfg.target_step < cfg.end_step
@@ -145,7 +145,7 @@ def _task_for(tmp_path, yaml_text: str) -> tuple[GraspTask, AdaptSettings]:
     proposal = pipeline.propose_stage(entry, demo)
     scene = pipeline.scene_for(entry, demo)
     s = entry.settings
-    a = pipeline._reorder_actuators(proposal, scene)
+    a = pipeline.primary_in_scene_order(proposal, scene)
     cfg = configure(scene, demo, a, proposal.q_control[0], proposal.qd_control[0], proposal.joint_names,
                     proposal.control_rate_hz, s.adapt, s.metrics, s.sim)
     return GraspTask.build(scene, cfg, a, proposal.q_control, proposal.joint_names, s.adapt,
@@ -258,3 +258,22 @@ def test_judged_rotation_offset_plays_both_modes_and_keeps_the_better(judged_duc
     np.testing.assert_array_equal(played[0].sim_qpos[:h + 1], played[1].sim_qpos[:h + 1])
     assert not np.array_equal(played[0].sim_qpos, played[1].sim_qpos)
     np.testing.assert_array_equal(episode.sim_qpos, played[["keep", "blend"].index(chosen)].sim_qpos)
+
+
+def test_on_judged_sees_each_judged_candidate_and_the_player_replays_it(judged_duck):
+    from pkda_datagen.adapt.transfer import EpisodePlayer
+
+    entry, demo, proposal, scene = judged_duck
+    seen = []
+    episode, grasp = pipeline.transfer_stage_with_grasp(entry, demo, proposal, scene,
+                                                        on_judged=lambda *judged: seen.append(judged))
+    assert len(seen) == 1  # no PPO budget: only the zero residual is judged
+    policy, evaluation, outcome = seen[0]
+    assert policy is None and evaluation.handover == grasp.grasp_end_step
+    assert outcome.rotation_offset == grasp.rotation_offset
+    # the tools replay saved candidates with the same player: the same whole episode, step for step
+    player = EpisodePlayer.build(entry.settings, demo, proposal, scene,
+                                 pipeline.primary_in_scene_order(proposal, scene))
+    np.testing.assert_array_equal(player.play(None, grasp.grasp_end_step, grasp.rotation_offset).sim_qpos,
+                                  episode.sim_qpos)
+    assert player.judged(None, grasp.grasp_end_step) == outcome

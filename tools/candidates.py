@@ -1,0 +1,213 @@
+"""Save every judged candidate policy of one PKDA transfer, then replay them through planner variants.
+
+    .venv/bin/python tools/candidates.py capture manifests/tcdm40_pkda.yaml toothbrush_lift [--hand allegro]
+        [--adapt max_env_steps=20000] [--out out/candidates/toothbrush_lift_adroit.pt]
+    .venv/bin/python tools/candidates.py replay out/candidates/toothbrush_lift_adroit.pt
+        [--plan rotation_offset=blend] [--plan blend_s=0.6,squeeze_gain=2] [--each]
+
+``capture`` runs the entry's full transfer (ContactAdapt training with the
+whole-episode judge, camera off) and saves, for every candidate the judge
+played, the policy (None: the zero residual), its hand-over step, the env steps
+at which it was taken and its judged outcome, with the grasp-phase rank the
+trainer selects on.  A training run costs minutes; replaying its candidates
+costs about a second per candidate and planner mode.
+
+``replay`` rebuilds the same entry (hand and adapt overrides from the file),
+plays every saved candidate with the manifest's planner settings and with each
+``--plan KEY=VALUE,...`` variant (validated as the manifest's ``plan:``), and
+prints per variant how many candidates transfer (SR Grasp and TSR) and follow,
+and which one the trainer would have returned: the first that follows
+(training stops there), else the best by the trainer's rank.  Later candidates
+that training would have produced had it run on are not known, so a variant that
+turns a failing task into a success can show it; one that should stop training
+earlier shows its first success.  Replays use the code checked out now; the
+file records the commit it was captured on, and the unchanged baseline row
+checks that they agree.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from entry_overrides import OverrideError, override_entry, parse_pairs  # noqa: E402
+
+from pkda_datagen import pipeline  # noqa: E402
+from pkda_datagen.adapt.train import FinalOutcome  # noqa: E402
+from pkda_datagen.adapt.transfer import EpisodePlayer  # noqa: E402
+from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
+
+
+@dataclass
+class Candidate:
+    """One judged candidate of a training run."""
+
+    policy: object | None          # SB3 ActorCriticPolicy (a copy), None for the zero residual
+    handover: int | None           # None: no valid hand-over, the judge hands over at the end of the grasp phase
+    env_steps: int
+    outcome: FinalOutcome
+    grasp_rank: tuple              # Evaluation.rank() without the judged part: reached, touched, hand-over, return
+
+
+def _entry(manifest: str, entry_id: str, hand: str, adapt: dict) -> Entry:
+    entries = load_manifest(manifest).entries
+    found = [e for e in entries if e.id == entry_id]
+    if not found:
+        raise SystemExit(f"candidates: no entry {entry_id!r} in {manifest}; entries: {', '.join(e.id for e in entries)}")
+    entry = override_entry(found[0], hand=hand, adapt=adapt)
+    settings = entry.settings.model_copy(update={
+        "pipeline": "pkda", "export": entry.settings.export.model_copy(update={"camera": False})})
+    return replace(entry, settings=settings)
+
+
+def _policy_copy(model) -> object:
+    """The acting part of an SB3 model (its policy network), without the optimizer state."""
+    policy = copy.deepcopy(model.policy)
+    policy.optimizer = None
+    return policy
+
+
+def _commit() -> str:
+    root = Path(__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+        return out.stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def _verdict_fields(v) -> dict:
+    return {"sr_grasp": bool(v.sr_grasp), "tsr": bool(v.tsr_success), "sr_follow": bool(v.sr_follow),
+            "dtw": float(v.dtw_distance), "ep_m": float(v.ep_m), "er_deg": float(v.er_deg)}
+
+
+def capture(args) -> int:
+    entry = _entry(args.manifest, args.entry, args.hand, args.adapt)
+    out = Path(args.out or f"out/candidates/{entry.id}_{Path(entry.settings.hand).stem}.pt")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    demo = pipeline.source_stage(entry)
+    proposal = pipeline.propose_stage(entry, demo)
+    scene = pipeline.scene_for(entry, demo)
+    candidates: list[Candidate] = []
+
+    def on_judged(policy, ev, outcome: FinalOutcome) -> None:
+        grasp_rank = ev.rank()[len(outcome.rank()):]  # ev.final is not set yet: its judged part is NOT_JUDGED
+        candidates.append(Candidate(None if policy is None else _policy_copy(policy), ev.handover,
+                                    0 if policy is None else int(policy.num_timesteps), outcome, tuple(grasp_rank)))
+        print(f"  candidate {len(candidates) - 1:3d} at {candidates[-1].env_steps:7d} env steps: {_outcome_text(outcome)}",
+              flush=True)
+
+    start = time.perf_counter()
+    episode, grasp = pipeline.transfer_stage_with_grasp(entry, demo, proposal, scene, on_judged=on_judged)
+    seconds = time.perf_counter() - start
+    verdict = pipeline.judge_stage(entry, demo, episode)
+    torch.save({"manifest": args.manifest, "entry": entry.id, "hand": args.hand, "adapt": args.adapt,
+                "commit": _commit(), "candidates": candidates, "seconds": seconds, "env_steps": grasp.env_steps,
+                "stopped_by": grasp.stopped_by, "rotation_offset": grasp.rotation_offset,
+                "verdict": _verdict_fields(verdict)}, out)
+    print(f"{entry.id} ({entry.settings.hand}): {len(candidates)} judged candidates, {grasp.env_steps} env steps, "
+          f"{seconds:.0f} s, stopped by {grasp.stopped_by}; result {_fields_text(_verdict_fields(verdict))} "
+          f"({grasp.rotation_offset}) -> {out}")
+    return 0
+
+
+def _outcome_text(o: FinalOutcome) -> str:
+    yn = lambda v: "yes" if v else "no"  # noqa: E731
+    return f"transfer {yn(o.transfer_success)}, follow {yn(o.sr_follow)} ({o.rotation_offset})"
+
+
+def _fields_text(f: dict) -> str:
+    yn = lambda v: "yes" if v else "no"  # noqa: E731
+    return (f"grasp {yn(f['sr_grasp'])} tsr {yn(f['tsr'])} follow {yn(f['sr_follow'])} DTW {f['dtw']:.2f} "
+            f"Ep {f['ep_m']:.3f} m Er {f['er_deg']:.1f} deg")
+
+
+def _returned(results: list[tuple[Candidate, FinalOutcome, dict]]) -> int:
+    """Index the trainer would return: the first that follows, else the best rank (the earliest on a tie)."""
+    best, best_rank = 0, None
+    for i, (c, o, _) in enumerate(results):
+        rank = (*o.rank(), *c.grasp_rank)
+        if o.followed:
+            return i
+        if best_rank is None or rank > best_rank:
+            best, best_rank = i, rank
+    return best
+
+
+def replay(args) -> int:
+    saved = torch.load(args.file, weights_only=False)
+    entry = _entry(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"])
+    variants = [("manifest", None)]
+    for text in args.plan:
+        variants.append((text, override_entry(entry, plan=parse_pairs(text, "--plan")).settings.plan))
+    demo = pipeline.source_stage(entry)
+    proposal = pipeline.propose_stage(entry, demo)
+    scene = pipeline.scene_for(entry, demo)
+    player = EpisodePlayer.build(entry.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene))
+    if player.task is None:
+        raise SystemExit(f"candidates: {entry.id} has no pre-grasp on the current code; nothing to replay")
+    cands: list[Candidate] = saved["candidates"]
+    print(f"{entry.id} ({entry.settings.hand}), captured on {saved['commit']}, replayed on {_commit()}: "
+          f"{len(cands)} candidates; the captured run: {_fields_text(saved['verdict'])} ({saved['rotation_offset']})")
+    print(f"{'variant':<40} {'transfer':>8} {'follow':>6}  returned")
+    for name, plan in variants:
+        start = time.perf_counter()
+        results = []
+        for c in cands:
+            handover = player.cfg.end_step if c.handover is None else c.handover
+            outcome, v = player.judged_with_verdict(c.policy, int(handover), plan=plan)
+            results.append((c, outcome, _verdict_fields(v)))
+            if args.each:
+                print(f"  {len(results) - 1:3d} {c.env_steps:7d} steps, hand-over {c.handover}: {_outcome_text(outcome)}, "
+                      f"{_fields_text(results[-1][2])}")
+        if not results:
+            print(f"{name[:40]:<40} no judged candidates")
+            continue
+        i = _returned(results)
+        c, o, f = results[i]
+        n_ok = sum(o.transfer_success for _, o, _ in results)
+        n_follow = sum(o.followed for _, o, _ in results)
+        print(f"{name[:40]:<40} {n_ok:>4}/{len(results):<3} {n_follow:>6}  #{i} at {c.env_steps} steps: "
+              f"{_fields_text(f)} ({o.rotation_offset}); {time.perf_counter() - start:.0f} s")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    cap = sub.add_parser("capture", help="train one entry and save its judged candidates")
+    cap.add_argument("manifest")
+    cap.add_argument("entry")
+    cap.add_argument("--hand", default="", help="override the entry's hand (name or hands/*.yaml path)")
+    cap.add_argument("--adapt", default="", help="override adapt settings, e.g. max_env_steps=20000")
+    cap.add_argument("--out", default="", help="where to save (default out/candidates/ENTRY_HAND.pt)")
+    rep = sub.add_parser("replay", help="replay saved candidates through planner variants")
+    rep.add_argument("file")
+    rep.add_argument("--plan", action="append", default=[], help="a planner variant, KEY=VALUE,... (repeatable)")
+    rep.add_argument("--each", action="store_true", help="print every candidate's outcome")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "capture":
+            args.adapt = parse_pairs(args.adapt, "--adapt")
+            return capture(args)
+        return replay(args)
+    except OverrideError as exc:
+        print(f"candidates: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
