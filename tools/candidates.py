@@ -115,7 +115,7 @@ def capture(args) -> int:
     seconds = time.perf_counter() - start
     verdict = pipeline.judge_stage(entry, demo, episode)
     torch.save({"manifest": args.manifest, "entry": entry.id, "hand": args.hand, "adapt": args.adapt,
-                "commit": _commit(), "candidates": candidates, "seconds": seconds, "env_steps": grasp.env_steps,
+                "commit": _commit(), "candidates": [vars(c) for c in candidates], "seconds": seconds, "env_steps": grasp.env_steps,
                 "stopped_by": grasp.stopped_by, "rotation_offset": grasp.rotation_offset,
                 "verdict": _verdict_fields(verdict)}, out)
     print(f"{entry.id} ({entry.settings.hand}): {len(candidates)} judged candidates, {grasp.env_steps} env steps, "
@@ -159,7 +159,7 @@ def replay(args) -> int:
     player = EpisodePlayer.build(entry.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene))
     if player.task is None:
         raise SystemExit(f"candidates: {entry.id} has no pre-grasp on the current code; nothing to replay")
-    cands: list[Candidate] = saved["candidates"]
+    cands = [Candidate(**fields) for fields in saved["candidates"]]
     print(f"{entry.id} ({entry.settings.hand}), captured on {saved['commit']}, replayed on {_commit()}: "
           f"{len(cands)} candidates; the captured run: {_fields_text(saved['verdict'])} ({saved['rotation_offset']})")
     print(f"{'variant':<40} {'transfer':>8} {'follow':>6}  returned")
