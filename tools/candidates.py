@@ -41,7 +41,6 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from entry_overrides import OverrideError, override_entry, parse_pairs  # noqa: E402
 
@@ -115,8 +114,8 @@ def capture(args) -> int:
     seconds = time.perf_counter() - start
     verdict = pipeline.judge_stage(entry, demo, episode)
     torch.save({"manifest": args.manifest, "entry": entry.id, "hand": args.hand, "adapt": args.adapt,
-                "commit": _commit(), "candidates": [vars(c) for c in candidates], "seconds": seconds, "env_steps": grasp.env_steps,
-                "stopped_by": grasp.stopped_by, "rotation_offset": grasp.rotation_offset,
+                "commit": _commit(), "candidates": [vars(c) for c in candidates], "seconds": seconds,
+                "env_steps": grasp.env_steps, "stopped_by": grasp.stopped_by, "rotation_offset": grasp.rotation_offset,
                 "verdict": _verdict_fields(verdict)}, out)
     print(f"{entry.id} ({entry.settings.hand}): {len(candidates)} judged candidates, {grasp.env_steps} env steps, "
           f"{seconds:.0f} s, stopped by {grasp.stopped_by}; result {_fields_text(_verdict_fields(verdict))} "
@@ -167,8 +166,7 @@ def replay(args) -> int:
         start = time.perf_counter()
         results = []
         for c in cands:
-            handover = player.cfg.end_step if c.handover is None else c.handover
-            outcome, v = player.judged_with_verdict(c.policy, int(handover), plan=plan)
+            outcome, v = player.judged_with_verdict(c.policy, c.handover, plan=plan)
             results.append((c, outcome, _verdict_fields(v)))
             if args.each:
                 print(f"  {len(results) - 1:3d} {c.env_steps:7d} steps, hand-over {c.handover}: {_outcome_text(outcome)}, "

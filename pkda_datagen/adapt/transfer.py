@@ -251,21 +251,22 @@ class EpisodePlayer:
         return run_controlled(self.scene, self.demo, self._start(), self.num_steps, lambda s, _d: a[s],
                               self.rate_hz, self.settings.sim, with_camera)[0]
 
-    def play(self, policy, handover: int, mode: str, with_camera: bool = False, plan=None) -> Episode:
-        """The whole episode with ``policy``, handing over at step ``handover``, the planner's rotation
-        offset in ``mode``; ``plan`` overrides the entry's PlannerSettings (e.g. a planner variant)."""
+    def play(self, policy, handover: int | None, mode: str, with_camera: bool = False, plan=None) -> Episode:
+        """The whole episode with ``policy``, handing over at step ``handover`` (None: at the end of the
+        grasp phase), the planner's rotation offset in ``mode``; ``plan`` overrides the entry's
+        PlannerSettings (e.g. a planner variant)."""
         plan = (plan or self.settings.plan).model_copy(update={"rotation_offset": mode})
         controller = PhaseController(self.task, policy, plan, self.cfg.primary.ref_object_pos_world,
                                      self.cfg.primary.ref_object_quat_wxyz, handover_step=handover)
         return run_controlled(self.scene, self.demo, self._start(), self.num_steps, controller, self.rate_hz,
                               self.settings.sim, with_camera)[0]
 
-    def judged(self, policy, handover: int, plan=None) -> FinalOutcome:
+    def judged(self, policy, handover: int | None, plan=None) -> FinalOutcome:
         """Play every rotation-offset mode of the plan and judge each with the paper's metrics; the better
         wins (rank, then the smaller Er, then the first mode)."""
         return self.judged_with_verdict(policy, handover, plan)[0]
 
-    def judged_with_verdict(self, policy, handover: int, plan=None) -> tuple[FinalOutcome, Verdict]:
+    def judged_with_verdict(self, policy, handover: int | None, plan=None) -> tuple[FinalOutcome, Verdict]:
         """:meth:`judged` and the Verdict of the winning mode's episode."""
         metrics = self.settings.metrics
         best, best_key = None, None
@@ -305,7 +306,7 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
     modes = rotation_offset_modes(settings.plan)
 
     def final_judge(policy, ev: Evaluation) -> FinalOutcome:
-        outcome = player.judged(policy, g if ev.handover is None else int(ev.handover))
+        outcome = player.judged(policy, ev.handover)
         if on_judged is not None:
             on_judged(policy, ev, outcome)
         return outcome
