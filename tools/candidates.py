@@ -3,7 +3,7 @@
     .venv/bin/python tools/candidates.py capture manifests/tcdm40_pkda.yaml toothbrush_lift [--hand allegro]
         [--adapt max_env_steps=20000] [--out out/candidates/toothbrush_lift_adroit.pt]
     .venv/bin/python tools/candidates.py replay out/candidates/toothbrush_lift_adroit.pt
-        [--plan rotation_offset=blend] [--plan blend_s=0.6,squeeze_gain=2] [--each]
+        [--plan rotation_offset=blend] [--plan blend_s=0.6,squeeze_gain=2] [--handover end] [--handover -5] [--each]
 
 ``capture`` runs the entry's full transfer (ContactAdapt training with the
 whole-episode judge, camera off) and saves, for every candidate the judge
@@ -14,8 +14,10 @@ costs about a second per candidate and planner mode.
 
 ``replay`` rebuilds the same entry (hand and adapt overrides from the file),
 plays every saved candidate with the manifest's planner settings and with each
-``--plan KEY=VALUE,...`` variant (validated as the manifest's ``plan:``), and
-prints per variant how many candidates transfer (SR Grasp and TSR) and follow,
+``--plan KEY=VALUE,...`` variant (validated as the manifest's ``plan:``) and
+each ``--handover`` variant (``end``: hand over at the end of the grasp phase,
+the paper's choice; a signed step count: that many control steps after the
+saved hand-over, clipped to the grasp phase), and prints per variant how many candidates transfer (SR Grasp and TSR) and follow,
 and which one the trainer would have returned: the first that follows
 (training stops there), else the best by the trainer's rank.  Later candidates
 that training would have produced had it run on are not known, so a variant that
@@ -146,12 +148,25 @@ def _returned(results: list[tuple[Candidate, FinalOutcome, dict]]) -> int:
     return best
 
 
+def _handover_variant(text: str):
+    """``end`` or a signed step offset -> a function (saved hand-over, grasp end) -> the hand-over to play."""
+    if text == "end":
+        return lambda _saved, g: g
+    try:
+        shift = int(text)
+    except ValueError:
+        raise OverrideError(f"--handover {text!r}: expected 'end' or a signed number of control steps, e.g. -5") from None
+    return lambda saved, g: min(g, (g if saved is None else saved) + shift)
+
+
 def replay(args) -> int:
     saved = torch.load(args.file, weights_only=False)
     entry = _entry(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"])
-    variants = [("manifest", None)]
+    variants = [("manifest", None, None)]
     for text in args.plan:
-        variants.append((text, override_entry(entry, plan=parse_pairs(text, "--plan")).settings.plan))
+        variants.append((text, override_entry(entry, plan=parse_pairs(text, "--plan")).settings.plan, None))
+    for text in args.handover:
+        variants.append((f"hand-over {text}", None, _handover_variant(text)))
     demo = pipeline.source_stage(entry)
     proposal = pipeline.propose_stage(entry, demo)
     scene = pipeline.scene_for(entry, demo)
@@ -162,14 +177,16 @@ def replay(args) -> int:
     print(f"{entry.id} ({entry.settings.hand}), captured on {saved['commit']}, replayed on {_commit()}: "
           f"{len(cands)} candidates; the captured run: {_fields_text(saved['verdict'])} ({saved['rotation_offset']})")
     print(f"{'variant':<40} {'transfer':>8} {'follow':>6}  returned")
-    for name, plan in variants:
+    g = int(player.cfg.end_step)
+    for name, plan, move in variants:
         start = time.perf_counter()
         results = []
         for c in cands:
-            outcome, v = player.judged_with_verdict(c.policy, c.handover, plan=plan)
+            handover = c.handover if move is None else move(c.handover, g)
+            outcome, v = player.judged_with_verdict(c.policy, handover, plan=plan)
             results.append((c, outcome, _verdict_fields(v)))
             if args.each:
-                print(f"  {len(results) - 1:3d} {c.env_steps:7d} steps, hand-over {c.handover}: {_outcome_text(outcome)}, "
+                print(f"  {len(results) - 1:3d} {c.env_steps:7d} steps, hand-over {handover}: {_outcome_text(outcome)}, "
                       f"{_fields_text(results[-1][2])}")
         if not results:
             print(f"{name[:40]:<40} no judged candidates")
@@ -195,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
     rep = sub.add_parser("replay", help="replay saved candidates through planner variants")
     rep.add_argument("file")
     rep.add_argument("--plan", action="append", default=[], help="a planner variant, KEY=VALUE,... (repeatable)")
+    rep.add_argument("--handover", action="append", default=[],
+                     help="a hand-over variant: 'end' or a step offset from the saved one, e.g. -5 (repeatable)")
     rep.add_argument("--each", action="store_true", help="print every candidate's outcome")
     args = parser.parse_args(argv)
     try:

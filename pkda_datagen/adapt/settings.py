@@ -37,6 +37,9 @@ Ours (the paper is silent), each explained where it is used:
   success found on the extra time ends training at once.  Measured on the 40
   TCDM tasks (Adroit, 40k steps / 150 s plus 60k / 180 s): 8 of the 17 tasks
   that failed at 40k (and were not wineglasses) transferred, at 46-88k steps.
+  ``extra_budget``: ``continue`` trains the same PPO learner on; ``restart``
+  spends the extra budget on a fresh learner (zero residual, seed
+  ``seed + restart_seed_offset``), keeping the best evaluation of both.
 """
 
 from __future__ import annotations
@@ -70,6 +73,8 @@ class AdaptSettings(BaseModel):
     max_train_seconds: float = Field(default=480.0, gt=0)
     extra_env_steps: int = Field(default=0, ge=0)              # only while nothing transfers yet
     extra_train_seconds: float = Field(default=0.0, ge=0)
+    extra_budget: Literal["continue", "restart"] = "continue"
+    restart_seed_offset: int = Field(default=1000, ge=1)
     n_envs: int | None = Field(default=None, ge=1)
     n_steps: int = Field(default=256, ge=8)                     # per env and PPO rollout
     batch_size: int = Field(default=64, ge=2)

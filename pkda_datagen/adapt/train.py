@@ -302,26 +302,32 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
     n_envs = settings.n_envs or cores_for_this_entry()
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # a 2x256 MLP gains nothing from threads; spinning OpenMP threads starve the workers
-    torch.manual_seed(seed)
-    fns = [_make_env(task, seed + i) for i in range(n_envs)]
-    venv = SubprocVecEnv(fns, start_method="fork") if n_envs > 1 else DummyVecEnv(fns)
-    venv.seed(seed)
-    venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=settings.gamma)
-    model = PPO(
-        "MlpPolicy", venv, n_steps=settings.n_steps, batch_size=settings.batch_size, n_epochs=settings.n_epochs,
-        gamma=settings.gamma, gae_lambda=settings.gae_lambda, clip_range=settings.clip_range,
-        learning_rate=settings.learning_rate, seed=seed, verbose=0, device="cpu",
-        policy_kwargs={"net_arch": list(settings.net_arch), "log_std_init": settings.log_std_init},
-    )
-    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger leaves a folder per run in /tmp
-    zero_residual_policy(model)
+
+    def new_learner(learner_seed: int):
+        """A fresh PPO learner with its workers, its residual zeroed (the first rollouts replay the primary)."""
+        torch.manual_seed(learner_seed)
+        fns = [_make_env(task, learner_seed + i) for i in range(n_envs)]
+        workers = SubprocVecEnv(fns, start_method="fork") if n_envs > 1 else DummyVecEnv(fns)
+        workers.seed(learner_seed)
+        workers = VecNormalize(workers, norm_obs=False, norm_reward=True, gamma=settings.gamma)
+        learner = PPO(
+            "MlpPolicy", workers, n_steps=settings.n_steps, batch_size=settings.batch_size, n_epochs=settings.n_epochs,
+            gamma=settings.gamma, gae_lambda=settings.gae_lambda, clip_range=settings.clip_range,
+            learning_rate=settings.learning_rate, seed=learner_seed, verbose=0, device="cpu",
+            policy_kwargs={"net_arch": list(settings.net_arch), "log_std_init": settings.log_std_init},
+        )
+        learner.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger leaves a folder per run in /tmp
+        zero_residual_policy(learner)
+        return learner, workers
+
+    model, venv = new_learner(seed)
     first = run_eval(model, same_as=zero)
     if primary_qpos is not None:
         n = min(len(primary_qpos), len(first.sim_qpos))
         zero_err = max(zero_err, float(np.abs(first.sim_qpos[:n] - primary_qpos[:n]).max()))
     evaluations = [zero, first]
     state = {"best": first, "best_params": copy.deepcopy(model.policy.state_dict()), "rollouts": 0,
-             "stopped_by": "env step budget", "succeeded_at_s": 0.0}
+             "stopped_by": "env step budget", "succeeded_at_s": 0.0, "steps_before": 0}
 
     def better(a: Evaluation, b: Evaluation) -> bool:
         return a.rank() > b.rank()
@@ -342,7 +348,7 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
             if state["rollouts"] % settings.eval_every_rollouts:
                 return
             ev = run_eval(self.model)
-            ev.env_steps_at = self.num_timesteps
+            ev.env_steps_at = state["steps_before"] + self.num_timesteps
             evaluations.append(ev)
             if better(ev, state["best"]):
                 if ev.succeeded and not state["best"].succeeded:
@@ -357,8 +363,14 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
         if (settings.extra_env_steps and not state["best"].succeeded
                 and state["stopped_by"] == "env step budget"):  # still failing: the extra budget
             state["stopped_by"] = "extended env step budget"
-            model.learn(total_timesteps=settings.extra_env_steps, callback=_Callback(), reset_num_timesteps=False)
-        env_steps = int(model.num_timesteps)
+            if settings.extra_budget == "restart":
+                state["steps_before"] = int(model.num_timesteps)
+                venv.close()
+                model, venv = new_learner(seed + settings.restart_seed_offset)
+                model.learn(total_timesteps=settings.extra_env_steps, callback=_Callback())
+            else:
+                model.learn(total_timesteps=settings.extra_env_steps, callback=_Callback(), reset_num_timesteps=False)
+        env_steps = state["steps_before"] + int(model.num_timesteps)
     finally:
         venv.close()
         torch.set_num_threads(threads)

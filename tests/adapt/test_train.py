@@ -217,6 +217,21 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
 
 
 
+def test_a_restarted_extra_budget_trains_a_fresh_learner(task, setup):
+    adapt = setup[0].settings.adapt.model_copy(update={"max_env_steps": 256, "n_steps": 128, "extra_env_steps": 256,
+                                                       "extra_budget": "restart"})
+
+    def failing(policy, ev):
+        return FinalOutcome(transfer_success=False, sr_grasp=False, tsr=False, sr_follow=False)
+
+    result = train_residual(task, adapt, seed=1, final_judge=failing)
+    assert result.stopped_by == "extended env step budget"
+    first_stage = result.env_steps - result.model.num_timesteps
+    assert first_stage >= 256 and result.model.num_timesteps >= 256  # the returned learner saw the extra stage only
+    steps_at = [ev.env_steps_at for ev in result.evaluations[2:]]
+    assert steps_at == sorted(steps_at) and steps_at[-1] == result.env_steps
+
+
 @pytest.fixture(scope="module")
 def judged_duck(tmp_path_factory):
     path = tmp_path_factory.mktemp("judged") / "m.yaml"
