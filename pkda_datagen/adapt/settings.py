@@ -40,6 +40,10 @@ Ours (the paper is silent), each explained where it is used:
   ``extra_budget``: ``continue`` trains the same PPO learner on; ``restart``
   spends the extra budget on a fresh learner (zero residual, seed
   ``seed + restart_seed_offset``), keeping the best evaluation of both.
+  Measured on the 40 TCDM tasks (40k / 150 s plus 60k / 180 s, rerunning the
+  tasks that reached the extra budget): TSR Adroit 82.5 -> 80 %, Allegro 80 ->
+  85 %, LEAP 65 -> 77.5 %; each hand gains some tasks and loses others (LEAP
+  +4 / -1, Allegro +3 / -2, Adroit +1 / -2), so it is mostly a fresh draw.
 """
 
 from __future__ import annotations
