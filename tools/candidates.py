@@ -17,8 +17,8 @@ plays every saved candidate with the manifest's planner settings and with each
 ``--plan KEY=VALUE,...`` variant (validated as the manifest's ``plan:``) and
 each ``--handover`` variant (``end``: hand over at the end of the grasp phase,
 the paper's choice; a signed step count: that many control steps after the
-saved hand-over, clipped to the grasp phase), and prints per variant how many candidates transfer (SR Grasp and TSR) and follow,
-and which one the trainer would have returned: the first that follows
+saved hand-over, clipped to the grasp phase), and prints per variant how many
+candidates transfer (SR Grasp and TSR) and follow, and which one the trainer would have returned: the first that follows
 (training stops there), else the best by the trainer's rank.  Later candidates
 that training would have produced had it run on are not known, so a variant that
 turns a failing task into a success can show it; one that should stop training
