@@ -1,6 +1,8 @@
 # The 40 TCDM tasks of paper Table 6 (Appendix B.3) on Adroit with the PKDA pipeline, at the
-# quickstart's ContactAdapt budget (40k PPO env steps / 150 s per task; the package default is
-# 150k / 480 s), plus 60k steps / 180 s more for the tasks with no transfer success at that point
+# quickstart's ContactAdapt budget (40k PPO env steps per task; the package default is 150k), plus
+# 60k steps more for the tasks with no success (grasped, held and TSR) at that point. The step
+# budget decides; the seconds (600 + 900) are only a safety net against a hung task, so verdicts do
+# not depend on how loaded the machine is; the extra steps run
 # (adapt.extra_env_steps / extra_train_seconds), spent on a fresh PPO learner (adapt.extra_budget:
 # restart; Adroit / Allegro / LEAP TSR 80 / 85 / 77.5 % against 82.5 / 80 / 65 % training the same
 # learner on, see the README). Benchmark it beside retarget-only (resumable,
@@ -13,7 +15,7 @@ defaults:
   pipeline: pkda
   control: {control_rate_hz: 50}
   retarget: {variant: world_fingertips}
-  adapt: {max_env_steps: 40000, max_train_seconds: 150, extra_env_steps: 60000, extra_train_seconds: 180, extra_budget: restart}
+  adapt: {max_env_steps: 40000, max_train_seconds: 600, extra_env_steps: 60000, extra_train_seconds: 900, extra_budget: restart}
   export: {camera: false, rerun: false}
 entries:
   - {id: airplane_fly1, source: {kind: grab-myodm, task: airplane_fly1}}

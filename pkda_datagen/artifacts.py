@@ -13,6 +13,7 @@ machine (Ray) can return them to the driver, which is the only writer.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
@@ -34,9 +35,29 @@ KEYS_FILE = "keys.json"
 STATUS_FILE = "status.json"
 
 
+PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+@functools.lru_cache(maxsize=4)
+def code_digest(package_dir: Path = PACKAGE_DIR) -> str:
+    """sha256 of every ``.py`` file of the package (paths and contents, sorted).
+
+    Part of every stage key (:func:`stable_hash`), so pulling a changed algorithm recomputes the
+    stages instead of silently reusing results of the old code; the version string alone did not
+    change through many algorithm changes.  Computed once per process and folder.
+    """
+    h = hashlib.sha256()
+    for path in sorted(package_dir.rglob("*.py")):
+        h.update(path.relative_to(package_dir).as_posix().encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()[:20]
+
+
 def stable_hash(*parts) -> str:
-    """sha256 of a JSON rendering of ``parts`` (dicts sorted), plus the package version."""
-    text = json.dumps([__version__, *parts], sort_keys=True, default=str)
+    """sha256 of a JSON rendering of ``parts`` (dicts sorted), the package version and its code digest."""
+    text = json.dumps([__version__, code_digest(), *parts], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -162,7 +183,8 @@ def episode_from_bytes(data: bytes) -> Episode:
 
 def verdict_from_dict(d: dict) -> Verdict:
     names = {f.name for f in fields(Verdict)}
-    clean = {k: (float("nan") if v is None and k in ("ep_m", "er_deg", "dtw_distance", "fingertip_error_mm") else v)
+    floats = ("ep_m", "er_deg", "dtw_distance", "fingertip_error_mm", "drop_time_s")
+    clean = {k: (float("nan") if v is None and k in floats else v)
              for k, v in d.items() if k in names}
     return Verdict(**clean)
 

@@ -53,7 +53,9 @@ class _Strict(BaseModel):
 class ExportSettings(_Strict):
     """What is written (manifest ``export:``)."""
 
-    keep: Literal["successes", "followed", "all"] = "successes"
+    # successes: SR Grasp, SR Follow and TSR (Verdict.success); followed: the same, its earlier name;
+    # grasped_tsr: SR Grasp and TSR, dropped objects included; all: every episode that did not diverge
+    keep: Literal["successes", "grasped_tsr", "all", "followed"] = "successes"
     lerobot: bool = True
     camera: bool = True
     use_videos: bool = True

@@ -49,7 +49,9 @@ class MetricsConfig(BaseModel):
     Grasp needs the object held without interruption for this long, so an object
     flung through the target does not count), ``tsr_rate_hz`` (the rate both
     trajectories are resampled to before intention coding; None: the
-    demonstration's own fps, see :meth:`tsr_rate_for`).
+    demonstration's own fps, see :meth:`tsr_rate_for`), ``slip_tolerance_m``
+    0.05 (how far the held object may move in the wrist frame after the grasp
+    before SR Follow calls it a slip: the planner assumes no sliding).
 
     A frozen pydantic model: it is also the manifest's ``metrics:`` section.
     """
@@ -68,6 +70,7 @@ class MetricsConfig(BaseModel):
     follow_tolerance_m: float = 0.10
     noise_amplitude_factor: float = 1.5
     grasp_hold_s: float = 0.2
+    slip_tolerance_m: float = 0.05
     tsr_rate_hz: float | None = None
 
     def tsr_rate_for(self, demo_fps: float) -> float:
@@ -89,6 +92,7 @@ class MetricsConfig(BaseModel):
             "target_deviation_m",
             "follow_tolerance_m",
             "noise_amplitude_factor",
+            "slip_tolerance_m",
         )
         for name in positive:
             value = getattr(self, name)
@@ -510,30 +514,141 @@ def _sustained(mask: np.ndarray, time_s: np.ndarray, min_duration_s: float) -> n
     return out
 
 
+def held_mask(episode: Episode) -> np.ndarray:
+    """The judge's "held" per step, the one definition every stage uses.
+
+    ``held(t) = hand_object_contact[t] and not object_table_contact[t]`` and the
+    simulated object pose is finite: some hand geom touches the object and the
+    table does not carry it.
+    """
+    steps = episode.num_steps
+    pos = np.asarray(episode.object_pos_world, dtype=float)
+    quat = np.asarray(episode.object_quat_wxyz, dtype=float)
+    finite = np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1)
+    hand = np.asarray(episode.hand_object_contact, dtype=bool).reshape(steps)
+    table = np.asarray(episode.object_table_contact, dtype=bool).reshape(steps)
+    return hand & ~table & finite
+
+
+def slip_in_wrist_m(episode: Episode, since_step: int) -> np.ndarray | None:
+    """Distance (m) the object's position in the wrist frame moved since ``since_step``, per step.
+
+    The Wrist Trajectory Planner carries the object assuming it does not slide in
+    the hand, so this is what a slow slip looks like while contact is kept.
+    None for an episode recorded without the wrist pose.
+    """
+    wrist_pos = np.asarray(episode.wrist_pos_world, dtype=float)
+    if wrist_pos.shape != (episode.num_steps, 3):
+        return None
+    wrist_quat = _normalise_quat(np.asarray(episode.wrist_quat_wxyz, dtype=float))
+    offset_world = np.asarray(episode.object_pos_world, dtype=float) - wrist_pos
+    # rotate world offsets into the wrist frame: conj(q) * v * q, written with the rotation matrix
+    w, x, y, z = np.moveaxis(wrist_quat, -1, 0)
+    rot = np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+    in_wrist = np.einsum("sji,sj->si", rot, offset_world)
+    return np.linalg.norm(in_wrist - in_wrist[since_step], axis=1)
+
+
+class FollowFailure(NamedTuple):
+    """The first step at which SR Follow failed: ``step``, ``cause`` (one word) and ``message``."""
+
+    step: int
+    cause: str
+    message: str
+
+
+def follow_failure(episode: Episode, first_grasp: int, cfg: MetricsConfig) -> FollowFailure | None:
+    """Why the object was not held through the demonstration after ``first_grasp`` (None: it was).
+
+    Our reading of SR Follow ("held stably without dropping it throughout"),
+    checked at every step after the first successful grasp step:
+
+    - while the reference object is lifted (its z above its initial z by more
+      than ``cfg.lifted_height_m``) the simulated object must be held
+      (:func:`held_mask`; ``dropped`` otherwise: a drop or a throw), must not
+      have moved more than ``cfg.slip_tolerance_m`` in the wrist frame
+      (``slipped``: a slow slip with contact kept), and must stay within
+      ``cfg.follow_tolerance_m`` of the reference position (``lagged``);
+    - while the reference rests (e.g. after it is put down) releasing is
+      allowed, but the object must stay within ``cfg.follow_tolerance_m`` of the
+      reference (``left_reference``: thrown away at the end, pushed off);
+    - a rollout that ended because the object fell below the table
+      (``fell_off_table``) or the simulation diverged (``diverged``) fails at
+      the step it ended, if nothing failed earlier.
+    """
+    steps = episode.num_steps
+    t = np.asarray(episode.time_s, dtype=float)
+    pos = np.asarray(episode.object_pos_world, dtype=float)
+    ref_pos = np.asarray(episode.ref_object_pos_world, dtype=float)
+    held = held_mask(episode)
+    finite = np.all(np.isfinite(pos), axis=1)
+    dist_ref = np.where(finite, np.linalg.norm(np.where(finite[:, None], pos, 0.0) - ref_pos, axis=1), np.inf)
+    lifted = ref_pos[:, 2] - ref_pos[0, 2] > cfg.lifted_height_m
+    after = np.arange(steps) > first_grasp
+    slip = slip_in_wrist_m(episode, first_grasp)
+    slipped = np.zeros(steps, bool) if slip is None else (slip > cfg.slip_tolerance_m)
+    after &= finite  # a non-finite pose is a divergence, checked below
+    checks = (
+        ("dropped", after & lifted & ~held, lambda k: f"dropped at t={t[k]:.2f} s"),
+        ("slipped", after & lifted & held & slipped,
+         lambda k: f"slipped {slip[k]:.3f} m > {cfg.slip_tolerance_m:g} m in the hand at t={t[k]:.2f} s"),
+        ("lagged", after & lifted & held & (dist_ref > cfg.follow_tolerance_m),
+         lambda k: f"lost the reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m at t={t[k]:.2f} s"),
+        ("left_reference", after & ~lifted & (dist_ref > cfg.follow_tolerance_m),
+         lambda k: f"left the resting reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m "
+                   f"at t={t[k]:.2f} s"),
+    )
+    first: FollowFailure | None = None
+    for cause, mask, message in checks:
+        hits = np.flatnonzero(mask)
+        if hits.size and (first is None or hits[0] < first.step):
+            first = FollowFailure(int(hits[0]), cause, message(int(hits[0])))
+    ended = _ended_step(episode)
+    nonfinite = np.flatnonzero((np.arange(steps) > first_grasp) & ~finite)
+    if nonfinite.size and (ended is None or nonfinite[0] < ended):
+        ended = int(nonfinite[0])
+    if ended is not None and (first is None or ended < first.step):
+        cause = "fell_off_table" if episode.fell_off_table else "diverged"
+        first = FollowFailure(ended, cause, f"{episode.stop_reason or 'simulation diverged'} at t={t[ended]:.2f} s")
+    return first
+
+
+def _ended_step(episode: Episode) -> int | None:
+    """The step a rollout that ended early ended at (None: it ran to the end)."""
+    if not (episode.diverged or episode.fell_off_table):
+        return None
+    if math.isfinite(episode.stopped_at_s):
+        return int(np.clip(np.searchsorted(episode.time_s, episode.stopped_at_s - 1e-9), 0, episode.num_steps - 1))
+    return episode.num_steps - 1
+
+
 def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
     """The paper's metrics for one simulated rollout.
 
     - **Ep** (m): mean over steps of ``||pos_sim - pos_ref||``; **Er** (deg): mean
       over steps of the geodesic distance (:func:`quat_geodesic_rad`). Steps whose
-      simulated pose is non-finite are left out (NaN if none is finite).
-    - **held(t)**: ``hand_object_contact[t] and not object_table_contact[t]`` (and
-      a finite simulated pose).
+      simulated pose is non-finite are left out (NaN if none is finite). A
+      rollout that ended early (diverged, or the object fell below the table)
+      repeats its last state, so a falling object adds no metres.
+    - **held(t)**: :func:`held_mask`.
     - **SR Grasp**: at some step the object is held and within
       ``cfg.grasp_target_tolerance_m`` of the target position, the reference
       position at :func:`target_frame`, and that step belongs to an uninterrupted
       hold of at least ``cfg.grasp_hold_s``.
-    - **SR Follow** ("held stably without dropping it throughout"; our reading):
-      SR Grasp, the simulation did not diverge, and at every step after the first
-      successful grasp step at which the reference object is lifted (its z above
-      its initial z by more than ``cfg.lifted_height_m``) the simulated object is
-      held and within ``cfg.follow_tolerance_m`` of the reference position. Steps
-      where the reference object rests (e.g. after it is put down) do not require
-      holding, so releasing the object at the end is not a drop.
+    - **SR Follow**: SR Grasp, and no :func:`follow_failure` after the first
+      successful grasp step (no drop, throw, slip, lag, object leaving the
+      resting reference, fall off the table or divergence). Its time and cause
+      are the Verdict's ``drop_time_s`` and ``drop_cause``.
     - **TSR**: the reference and the simulated object trajectories are resampled
       to ``tsr_rate_hz`` (:func:`resample_pose`), coded
       (:func:`code_intentions`), compared (:func:`normalised_dtw`); success when
       the distance is below ``cfg.dtw_threshold`` and the simulation did not
       diverge. Only the finite prefix of the simulated trajectory is coded.
+      Exactly the paper's metric: a drop can pass it.
     - **fingertip_error_mm**: mean over steps and fingers of
       ``||fingertips_world - human_fingertips_world||`` in mm (NaN without fingers).
 
@@ -555,12 +670,11 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
             raise ValueError(f"Episode.{name} must have shape {shape}, got {arr.shape}")
     if steps == 0:
         raise ValueError("Episode has no steps")
-    hand_contact = np.asarray(episode.hand_object_contact, dtype=bool).reshape(steps)
-    table_contact = np.asarray(episode.object_table_contact, dtype=bool).reshape(steps)
 
     reasons: list[str] = list(getattr(episode, "failure_hints", []) or [])
-    if episode.diverged:
-        reasons.append("simulation diverged")
+    ended = _ended_step(episode)
+    if ended is not None:
+        reasons.append(f"{episode.stop_reason or 'simulation diverged'} at t={t[ended]:.2f} s")
 
     # Ep / Er
     finite = np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1)
@@ -570,9 +684,8 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
     else:
         ep_m = er_deg = float("nan")
 
-    held = hand_contact & ~table_contact & finite
+    held = held_mask(episode)
     pos_or_zero = np.where(finite[:, None], pos, 0.0)
-    dist_ref = np.where(finite, np.linalg.norm(pos_or_zero - ref_pos, axis=1), np.inf)
 
     # SR Grasp
     target_pos = ref_pos[target_frame(ref_pos, cfg.target_deviation_m)]
@@ -591,24 +704,15 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
 
     # SR Follow
     sr_follow = False
+    drop_time_s, drop_cause = float("nan"), ""
     if sr_grasp:
-        first_grasp = int(np.flatnonzero(grasped)[0])
-        lifted = ref_pos[:, 2] - ref_pos[0, 2] > cfg.lifted_height_m
-        after = np.arange(steps) > first_grasp
-        dropped = after & lifted & ~held
-        lagging = after & lifted & held & (dist_ref > cfg.follow_tolerance_m)
-        failures = np.flatnonzero(dropped | lagging)
-        if failures.size:
-            k = int(failures[0])
-            if dropped[k]:
-                reasons.append(f"dropped at t={t[k]:.2f} s")
-            else:
-                reasons.append(
-                    f"lost the reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m "
-                    f"at t={t[k]:.2f} s"
-                )
-        else:
+        failure = follow_failure(episode, int(np.flatnonzero(grasped)[0]), cfg)
+        if failure is None:
             sr_follow = not episode.diverged
+        else:
+            drop_time_s, drop_cause = float(t[failure.step]), failure.cause
+            if failure.cause not in ("fell_off_table", "diverged"):  # already in the reasons
+                reasons.append(failure.message)
 
     # TSR
     n_ok = _finite_prefix(pos, quat)
@@ -645,26 +749,40 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
         tsr_success=tsr_success,
         fingertip_error_mm=fingertip_error_mm,
         failure_reasons=reasons,
+        drop_time_s=drop_time_s,
+        drop_cause=drop_cause,
+        diverged=bool(episode.diverged),
     )
 
 
 # ------------------------------------------------------------------------- summarise
 
 
-def _nanmean(values: Sequence[float]) -> float:
+def _finite(values: Sequence[float]) -> np.ndarray:
     arr = np.asarray(list(values), dtype=float)
-    arr = arr[np.isfinite(arr)]
+    return arr[np.isfinite(arr)]
+
+
+def _nanmean(values: Sequence[float]) -> float:
+    arr = _finite(values)
     return float(arr.mean()) if arr.size else float("nan")
 
 
-def summarise(verdicts: Sequence[Verdict]) -> dict:
-    """Aggregate Verdicts as in the paper's tables.
+def _nanmedian(values: Sequence[float]) -> float:
+    arr = _finite(values)
+    return float(np.median(arr)) if arr.size else float("nan")
 
-    Keys: ``count``; ``sr_grasp``, ``sr_follow``, ``tsr`` in percent of
+
+def summarise(verdicts: Sequence[Verdict]) -> dict:
+    """Aggregate Verdicts as in the paper's tables, plus the product's success.
+
+    Keys: ``count``; ``sr_grasp``, ``sr_follow``, ``tsr`` and ``success``
+    (:attr:`Verdict.success`: SR Grasp, SR Follow and TSR) in percent of
     ``count``; ``ep_m``, ``er_deg``, ``fingertip_error_mm`` means over all
-    verdicts and ``ep_m_grasped``, ``er_deg_grasped`` means over those with SR
-    Grasp. Means skip NaN entries (e.g. diverged rollouts) and are NaN when
-    nothing is left; with no verdicts the rates are NaN too.
+    verdicts; ``ep_m_grasped``, ``er_deg_grasped`` means and
+    ``ep_m_grasped_median``, ``er_deg_grasped_median`` medians over those with
+    SR Grasp. Means and medians skip NaN entries (e.g. diverged rollouts) and
+    are NaN when nothing is left; with no verdicts the rates are NaN too.
     """
     count = len(verdicts)
 
@@ -677,9 +795,12 @@ def summarise(verdicts: Sequence[Verdict]) -> dict:
         "sr_grasp": rate([v.sr_grasp for v in verdicts]),
         "sr_follow": rate([v.sr_follow for v in verdicts]),
         "tsr": rate([v.tsr_success for v in verdicts]),
+        "success": rate([v.success for v in verdicts]),
         "ep_m": _nanmean([v.ep_m for v in verdicts]),
         "er_deg": _nanmean([v.er_deg for v in verdicts]),
         "ep_m_grasped": _nanmean([v.ep_m for v in grasped]),
         "er_deg_grasped": _nanmean([v.er_deg for v in grasped]),
+        "ep_m_grasped_median": _nanmedian([v.ep_m for v in grasped]),
+        "er_deg_grasped_median": _nanmedian([v.er_deg for v in grasped]),
         "fingertip_error_mm": _nanmean([v.fingertip_error_mm for v in verdicts]),
     }

@@ -15,6 +15,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+FELL_OFF_TABLE = "object fell below the table"
+
 
 @dataclass
 class Proposal:
@@ -60,10 +62,20 @@ class Episode:
       ``object_table_contact (S,)`` the object touches the table.
     - ``sim_qpos (S, nq)``: the full MuJoCo ``qpos`` (hand and object) so the scene
       can be replayed with ``mj_kinematics`` (e.g. for Rerun).
+    - ``wrist_pos_world (S, 3)``, ``wrist_quat_wxyz (S, 4)``: the wrist mount's pose
+      (what the Wrist Trajectory Planner commands); the judge reads the object's
+      slip in this frame. Empty (0 rows) in episodes recorded before they existed.
+    - ``fingertip_force_n (S, K)``: summed normal contact force between each
+      robot finger's distal link and the object, newtons (the Rerun recording
+      plots it); empty like the wrist pose in older episodes.
     - ``images``: camera name -> (S, H, W, 3) uint8 frames (may be empty).
     - ``failure_hints``: what an earlier stage already knows went wrong (e.g. "no
       pre-grasp found"); :func:`pkda_datagen.metrics.judge` puts them first in the
       Verdict's ``failure_reasons``.
+    - ``stopped_at_s`` / ``stop_reason``: when the rollout ended early (the
+      simulation diverged, or the object fell below the table), the time of the
+      last recorded state and why, in words; later steps repeat that state.
+      NaN and "" for a rollout that ran to the end.
     """
 
     control_rate_hz: float
@@ -88,6 +100,16 @@ class Episode:
     images: dict[str, np.ndarray] = field(default_factory=dict)
     diverged: bool = False
     failure_hints: list[str] = field(default_factory=list)
+    wrist_pos_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    wrist_quat_wxyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    fingertip_force_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    stopped_at_s: float = float("nan")
+    stop_reason: str = ""
+
+    @property
+    def fell_off_table(self) -> bool:
+        """The rollout ended because the object fell below the table."""
+        return self.stop_reason.startswith(FELL_OFF_TABLE)
 
     @property
     def num_steps(self) -> int:
@@ -103,6 +125,18 @@ class Verdict:
     sequences (0 motionless, 1 lift, 2 fall, 3 translation, 4 tilt, 5 rotation);
     ``dtw_distance`` the normalised DTW distance and ``tsr_success`` whether it is
     below the threshold. ``failure_reasons`` says in words what went wrong.
+
+    ``drop_time_s``: when the hold was lost after the grasp (the first step
+    that failed SR Follow: dropped, thrown, slipped in the hand, left the
+    reference or fell off the table; NaN when it was not lost) and
+    ``drop_cause`` that failure in one word (``dropped``, ``slipped``,
+    ``lagged``, ``left_reference``, ``fell_off_table``, ``diverged``; "" when
+    none); ``diverged`` whether the simulation diverged (never exported).
+
+    Two gates are derived from the flags, each defined only here:
+    :attr:`success` (the product's: SR Grasp, SR Follow and TSR) and
+    :attr:`grasped_tsr` (the looser SR Grasp and TSR, which forgives a drop
+    after the grasp because TSR's intentions read a drop as "put down").
     """
 
     sr_grasp: bool
@@ -117,11 +151,21 @@ class Verdict:
     stage_seconds: dict[str, float] = field(default_factory=dict)
     failure_reasons: list[str] = field(default_factory=list)
 
+    drop_time_s: float = float("nan")
+    drop_cause: str = ""
+    diverged: bool = False
+
     @property
-    def transfer_success(self) -> bool:
-        """What the exporter calls a success: the object was grasped (SR Grasp) and
-        the intention sequences match (TSR).  A pushed-along object can pass TSR
-        alone; it is not a transferred grasp."""
+    def success(self) -> bool:
+        """The product's success (``pkda_success``, the default export gate, every headline
+        figure): grasped (SR Grasp), held through the whole demonstration (SR Follow), and
+        the human's intentions (TSR)."""
+        return bool(self.sr_grasp and self.sr_follow and self.tsr_success)
+
+    @property
+    def grasped_tsr(self) -> bool:
+        """SR Grasp and TSR without SR Follow: the earlier, looser gate (``keep: grasped_tsr``).
+        A pushed-along object can pass TSR alone, and a dropped one too."""
         return bool(self.sr_grasp and self.tsr_success)
 
     def to_dict(self) -> dict:

@@ -30,6 +30,14 @@ def _mean(values) -> float:
     return sum(vals) / len(vals) if vals else float("nan")
 
 
+def _median(values) -> float:
+    vals = sorted(v for v in values if v is not None and isinstance(v, (int, float)) and math.isfinite(v))
+    if not vals:
+        return float("nan")
+    mid = len(vals) // 2
+    return vals[mid] if len(vals) % 2 else 0.5 * (vals[mid - 1] + vals[mid])
+
+
 def _rate(values) -> float:
     vals = [bool(v) for v in values]
     return 100.0 * sum(vals) / len(vals) if vals else float("nan")
@@ -37,7 +45,7 @@ def _rate(values) -> float:
 
 def entry_table(rows: list[dict]) -> str:
     head = (f"{'entry':<24} {'hand':<8} {'status':<7} {'tip mm':>6} {'Grasp':>5} {'Follow':>6} {'Ep m':>6} "
-            f"{'Er deg':>6} {'TSR':>4} {'DTW':>5} " + " ".join(f"{s[:6] + ' s':>8}" for s in TIMED_STAGES)
+            f"{'Er deg':>6} {'TSR':>4} {'DTW':>5} {'OK':>3} " + " ".join(f"{s[:6] + ' s':>8}" for s in TIMED_STAGES)
             + "  note")
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -45,24 +53,32 @@ def entry_table(rows: list[dict]) -> str:
             f"{r['entry'][:24]:<24} {r['hand'][:8]:<8} {r['status'][:7]:<7} {_num(r['retarget_tip_mm'], '6.1f'):>6} "
             f"{_yn(r['sr_grasp']):>5} {_yn(r['sr_follow']):>6} {_num(r['ep_m'], '6.3f'):>6} "
             f"{_num(r['er_deg'], '6.1f'):>6} {_yn(r['tsr']):>4} {_num(r['dtw'], '5.2f'):>5} "
+            f"{_yn(r['success'] if r['sr_grasp'] is not None else None):>3} "
             + " ".join(f"{_num(r.get('s_' + s), '8.1f'):>8}" for s in TIMED_STAGES)
             + f"  {r['reason'][:110]}")
     return "\n".join(lines)
 
 
 def group_rows(rows: list[dict]) -> list[dict]:
-    """Totals per (source kind, hand): rates in percent over the entries that ran."""
+    """Totals per (source kind, hand): rates in percent over the entries that ran.
+
+    ``success`` is the product's (SR Grasp, SR Follow and TSR, the default export gate);
+    ``tsr`` the paper's metric alone.  Ep and Er are given as mean and median over the
+    grasped entries (SR Grasp), as the paper reports them.
+    """
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
         groups.setdefault((r.get("source", ""), r["hand"]), []).append(r)
     out = []
     for (source, hand), members in sorted(groups.items()):
         judged = [m for m in members if m["sr_grasp"] is not None]
+        grasped = [m for m in judged if m["sr_grasp"]]
         out.append({
             "source": source, "hand": hand, "entries": len(members), "judged": len(judged),
             "failed": sum(m["status"] != "ok" for m in members),
             "sr_grasp": _rate(m["sr_grasp"] for m in judged), "sr_follow": _rate(m["sr_follow"] for m in judged),
-            "ep_m": _mean(m["ep_m"] for m in judged), "er_deg": _mean(m["er_deg"] for m in judged),
+            "ep_m": _mean(m["ep_m"] for m in grasped), "er_deg": _mean(m["er_deg"] for m in grasped),
+            "ep_m_median": _median(m["ep_m"] for m in grasped), "er_deg_median": _median(m["er_deg"] for m in grasped),
             "tsr": _rate(m["tsr"] for m in judged), "success": _rate(m["success"] for m in judged),
             "minutes_per_task": _mean(m["minutes"] for m in members),
             "exported": sum(bool(m["exported"]) for m in members),
@@ -71,15 +87,22 @@ def group_rows(rows: list[dict]) -> list[dict]:
 
 
 def group_table(groups: list[dict]) -> str:
-    head = (f"{'source':<12} {'hand':<8} {'n':>4} {'failed':>6} {'Grasp%':>6} {'Follow%':>7} {'Ep m':>6} "
-            f"{'Er deg':>6} {'TSR%':>5} {'min/task':>8} {'exported':>8}")
+    """Totals per group; Ep/Er as mean / median over the grasped entries; OK% the product's success."""
+    head = (f"{'source':<12} {'hand':<8} {'n':>4} {'failed':>6} {'Grasp%':>6} {'Follow%':>7} {'TSR%':>5} "
+            f"{'OK%':>5} {'Ep m mean/med':>13} {'Er deg mean/med':>15} {'min/task':>8} {'exported':>8}")
     lines = [head, "-" * len(head)]
     for g in groups:
+        ep = f"{_num(g['ep_m'], '.3f')}/{_num(g.get('ep_m_median'), '.3f')}"
+        er = f"{_num(g['er_deg'], '.1f')}/{_num(g.get('er_deg_median'), '.1f')}"
         lines.append(
             f"{g['source'][:12]:<12} {g['hand'][:8]:<8} {g['entries']:>4} {g['failed']:>6} "
-            f"{_num(g['sr_grasp'], '6.1f'):>6} {_num(g['sr_follow'], '7.1f'):>7} {_num(g['ep_m'], '6.3f'):>6} "
-            f"{_num(g['er_deg'], '6.1f'):>6} {_num(g['tsr'], '5.1f'):>5} {_num(g['minutes_per_task'], '8.2f'):>8} "
+            f"{_num(g['sr_grasp'], '6.1f'):>6} {_num(g['sr_follow'], '7.1f'):>7} {_num(g['tsr'], '5.1f'):>5} "
+            f"{_num(g.get('success'), '5.1f'):>5} {ep:>13} {er:>15} {_num(g['minutes_per_task'], '8.2f'):>8} "
             f"{g['exported']:>8}")
+    kept = sum(g["exported"] for g in groups)
+    judged = sum(g["judged"] for g in groups)
+    lines.append(f"kept {kept} of {judged} judged episodes in the datasets "
+                 "(export.keep; successes = SR Grasp, SR Follow and TSR)")
     return "\n".join(lines)
 
 

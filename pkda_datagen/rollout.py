@@ -4,8 +4,17 @@ The hand starts at the first sample of the fitted joint trajectory, the object
 at the demonstration's first pose.  At each control step the state is recorded,
 then the absolute actuator targets are applied for ``1 / (rate * timestep)``
 physics steps.  A NaN state, a MuJoCo instability warning or a joint velocity
-above ``sim.divergence_qvel`` stops the rollout and marks it ``diverged``; what
-was recorded up to then is kept (padded with the last valid state).
+above ``sim.divergence_qvel`` stops the rollout and marks it ``diverged``; an
+object whose position falls below ``sim.fallen_below_z_m`` (off the table's
+edge: the table top is z = 0) stops it too.  What was recorded up to then is
+kept (padded with the last valid state), and ``Episode.stopped_at_s`` /
+``stop_reason`` say when and why.
+
+MuJoCo's own warnings ("Nan, Inf or huge value in QACC ...") are taken from
+its C handler (:func:`mujoco.set_mju_user_warning`) when this module is
+imported: they no longer reach stdout or a ``MUJOCO_LOG.TXT`` in the working
+directory, they go to the ``pkda_datagen.mujoco`` logger, and the last one
+becomes the stop reason of the rollout that raised it.
 
 Reusable pieces (the PKDA pipeline composes them with its own controllers):
 
@@ -18,6 +27,7 @@ Reusable pieces (the PKDA pipeline composes them with its own controllers):
 
 from __future__ import annotations
 
+import logging
 from typing import Callable
 
 import mujoco
@@ -25,10 +35,23 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
-from pkda_datagen.records import Episode
+from pkda_datagen.records import FELL_OFF_TABLE, Episode
 from pkda_datagen.scene import Scene, SimSettings
 
 Controller = Callable[[int, mujoco.MjData], np.ndarray]
+
+_LOG = logging.getLogger("pkda_datagen.mujoco")
+_last_warning: list[str] = [""]
+_INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                         mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADCTRL)
+
+
+def _on_mujoco_warning(message: str) -> None:
+    _last_warning[0] = message
+    _LOG.warning("%s", message)
+
+
+mujoco.set_mju_user_warning(_on_mujoco_warning)
 
 
 def _renderer(scene: Scene, sim: SimSettings) -> mujoco.Renderer:
@@ -85,14 +108,33 @@ def start_data(scene: Scene, demo: Demonstration, q_start: np.ndarray, qd_start:
     return data
 
 
+def divergence(data: mujoco.MjData, sim: SimSettings) -> str | None:
+    """Why the simulation in ``data`` has diverged, in words (None: it has not)."""
+    if any(data.warning[w].number > 0 for w in _INSTABILITY_WARNINGS):
+        return f"simulation diverged (MuJoCo: {_last_warning[0] or 'instability warning'})"
+    if not np.all(np.isfinite(data.qpos)):
+        return "simulation diverged (non-finite qpos)"
+    qvel_max = float(np.abs(data.qvel).max()) if data.qvel.size else 0.0
+    if qvel_max > sim.divergence_qvel:
+        return f"simulation diverged (joint velocity {qvel_max:.3g} > sim.divergence_qvel {sim.divergence_qvel:g})"
+    return None
+
+
 def step_control(model: mujoco.MjModel, data: mujoco.MjData, ctrl: np.ndarray, substeps: int,
-                 sim: SimSettings) -> bool:
-    """Hold ``ctrl`` for one control period; True when the simulation diverged."""
+                 sim: SimSettings) -> str | None:
+    """Hold ``ctrl`` for one control period; the divergence reason when the simulation diverged, else None."""
     data.ctrl[:] = ctrl
     for _ in range(substeps):
         mujoco.mj_step(model, data)
-    return bool(not np.all(np.isfinite(data.qpos)) or np.abs(data.qvel).max() > sim.divergence_qvel
-                or data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0)
+    return divergence(data, sim)
+
+
+def fell_off_table(scene: Scene, data: mujoco.MjData, sim: SimSettings) -> str | None:
+    """The stop reason when the object's position is below ``sim.fallen_below_z_m`` (None: it is not)."""
+    z = float(data.xpos[scene.object_body, 2])
+    if z < sim.fallen_below_z_m:
+        return f"{FELL_OFF_TABLE} (z {z:.3f} m < sim.fallen_below_z_m {sim.fallen_below_z_m:g} m)"
+    return None
 
 
 class EpisodeRecorder:
@@ -113,7 +155,8 @@ class EpisodeRecorder:
             "qpos": np.zeros((S, D)), "qvel": np.zeros((S, D)), "ctrl": np.zeros((S, model.nu)),
             "obj_pos": np.zeros((S, 3)), "obj_quat": np.zeros((S, 4)), "tips": np.zeros((S, K, 3)),
             "tip_contact": np.zeros((S, K), bool), "hand_obj": np.zeros(S, bool), "obj_table": np.zeros(S, bool),
-            "sim_qpos": np.zeros((S, model.nq)),
+            "sim_qpos": np.zeros((S, model.nq)), "wrist_pos": np.zeros((S, 3)), "wrist_quat": np.zeros((S, 4)),
+            "tip_force": np.zeros((S, K)),
         }
         self.contact_points: list[np.ndarray] = []
         self.images: list[np.ndarray] = []
@@ -139,8 +182,8 @@ class EpisodeRecorder:
             self.renderer.close()
             self.renderer = None
 
-    def finish(self, diverged: bool, failure_hints: list[str] | None = None) -> Episode:
-        """The Episode; steps after a divergence repeat the last recorded state."""
+    def finish(self, diverged: bool, failure_hints: list[str] | None = None, stop_reason: str = "") -> Episode:
+        """The Episode; steps after an early stop (``stop_reason``) repeat the last recorded state."""
         self.close()
         S, last, rec = self.num_steps, self.last, self.rec
         if last < S - 1:
@@ -160,7 +203,9 @@ class EpisodeRecorder:
             hand_object_contact=rec["hand_obj"], object_table_contact=rec["obj_table"], sim_qpos=rec["sim_qpos"],
             contact_points_world=self.contact_points,
             images={self.sim.camera_name: np.stack(self.images)} if self.images else {}, diverged=diverged,
-            failure_hints=list(failure_hints or []),
+            failure_hints=list(failure_hints or []), wrist_pos_world=rec["wrist_pos"],
+            wrist_quat_wxyz=rec["wrist_quat"], fingertip_force_n=rec["tip_force"],
+            stopped_at_s=float(self.times[last]) if stop_reason else float("nan"), stop_reason=stop_reason,
         )
 
 
@@ -171,12 +216,13 @@ def run_controlled(scene: Scene, demo: Demonstration, data: mujoco.MjData, num_s
 
     ``on_step(s, data)`` is called after step s is recorded and before its control is
     applied (e.g. to snapshot the state).  Returns the Episode (without failure hints)
-    and whether it diverged.
+    and whether it diverged.  The rollout stops early when the simulation diverges or the
+    object falls below the table (:func:`fell_off_table`); the Episode says why.
     """
     model = scene.model
     substeps = substeps_for(scene, control_rate_hz)
     recorder = EpisodeRecorder(scene, demo, num_steps, control_rate_hz, sim, render)
-    diverged = False
+    diverged, stop_reason = False, ""
     try:
         for s in range(num_steps):
             recorder.record(data, s)
@@ -184,14 +230,20 @@ def run_controlled(scene: Scene, demo: Demonstration, data: mujoco.MjData, num_s
                 on_step(s, data)
             ctrl = np.asarray(controller(s, data), dtype=float)
             recorder.set_ctrl(s, ctrl)
-            if step_control(model, data, ctrl, substeps, sim):
-                diverged = True
+            reason = step_control(model, data, ctrl, substeps, sim)
+            diverged = reason is not None
+            reason = reason or fell_off_table(scene, data, sim)
+            if reason is not None:
+                stop_reason = reason
+                if s + 1 < num_steps and not diverged:  # record the state that fell: the last valid one
+                    recorder.record(data, s + 1)
+                    recorder.set_ctrl(s + 1, ctrl)
                 break
     finally:
         recorder.close()
-    if diverged:
+    if stop_reason:
         recorder.rec["ctrl"][recorder.last + 1:] = recorder.rec["ctrl"][recorder.last]
-    return recorder.finish(diverged), diverged
+    return recorder.finish(diverged, stop_reason=stop_reason), diverged
 
 
 def run_episode(scene: Scene, demo: Demonstration, ctrl: np.ndarray, q_start: np.ndarray,
@@ -213,14 +265,18 @@ def _record(scene: Scene, data: mujoco.MjData, rec: dict, s: int) -> None:
     rec["obj_quat"][s] = data.qpos[oq + 3:oq + 7]
     rec["tips"][s] = data.site_xpos[scene.tip_site_ids]
     rec["sim_qpos"][s] = data.qpos
+    rec["wrist_pos"][s] = data.xpos[scene.wrist_body]
+    rec["wrist_quat"][s] = data.xquat[scene.wrist_body]
 
 
 def _hand_object_contacts(scene: Scene, data: mujoco.MjData, rec: dict, s: int) -> np.ndarray:
+    """Contact flags of step ``s`` into ``rec``; the hand-object contact points (world) returned."""
     points = []
     n = data.ncon
     geom_pairs = data.contact.geom[:n]
     positions = data.contact.pos[:n]
-    for (g1, g2), pos in zip(geom_pairs, positions):
+    wrench = np.zeros(6)
+    for i, ((g1, g2), pos) in enumerate(zip(geom_pairs, positions)):
         obj1, obj2 = int(g1) in scene.object_geoms, int(g2) in scene.object_geoms
         if not (obj1 or obj2):
             continue
@@ -233,4 +289,6 @@ def _hand_object_contacts(scene: Scene, data: mujoco.MjData, rec: dict, s: int) 
             for k, geoms in enumerate(scene.tip_body_geoms):
                 if other in geoms:
                     rec["tip_contact"][s, k] = True
+                    mujoco.mj_contactForce(scene.model, data, i, wrench)
+                    rec["tip_force"][s, k] += abs(float(wrench[0]))  # normal component, contact frame
     return np.array(points).reshape(-1, 3)

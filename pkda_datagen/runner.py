@@ -138,7 +138,7 @@ def make_row(entry: Entry, outcome: EntryOutcome, verdict: dict | None, exported
     if export_seconds is not None:
         seconds["export"] = export_seconds
     reason = outcome.reason or "; ".join(v.get("failure_reasons", []) or [])
-    if outcome.demo_ok is False:
+    if outcome.demo_ok is False and "demo flagged bad" not in reason:
         reason = "; ".join(filter(None, [reason, "demo flagged bad"]))
     finite = [x for x in seconds.values() if isinstance(x, (int, float)) and math.isfinite(x)]
     return {
@@ -148,7 +148,7 @@ def make_row(entry: Entry, outcome: EntryOutcome, verdict: dict | None, exported
         "retarget_tip_mm": outcome.retarget_tip_error_mm, "sim_tip_mm": v.get("fingertip_error_mm"),
         "sr_grasp": v.get("sr_grasp"), "sr_follow": v.get("sr_follow"), "ep_m": v.get("ep_m"),
         "er_deg": v.get("er_deg"), "tsr": v.get("tsr_success"), "dtw": v.get("dtw_distance"),
-        "success": bool(v.get("sr_grasp") and v.get("tsr_success")), "exported": exported,
+        "success": art.verdict_from_dict(v).success if v else False, "exported": exported,
         "minutes": sum(finite) / 60.0 if finite else None,
         **{f"s_{k}": seconds.get(k) for k in ("source", "propose", "transfer", "judge", "export")},
         "demo_ok": outcome.demo_ok, "demo_quality": outcome.demo_quality, "reason": reason,
@@ -211,7 +211,7 @@ class Exporter:
                                                                                  episode.sim_qpos)}
             self._writer_for(entry, episode, demo.licence).add_episode(
                 episode, verdict, task=_task_text(entry, demo), entry_id=entry.id,
-                success=verdict.transfer_success)
+                success=verdict.success)
             self.signatures.setdefault(self.dataset_name(entry), []).append([entry.id, export_key(entry, keys["judge"])])
         if need_rrd:
             from pkda_datagen.export.rerun import write_recording

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from pkda_datagen.hands import HandSpec
+from pkda_datagen.hands import MOUNT_BODY, HandSpec
 from pkda_datagen.objects import ObjectGeometry, ObjectSettings
 
 OBJECT_BODY = "object"
@@ -40,6 +40,9 @@ class SimSettings(BaseModel):
     image_height: int = 240
     image_width: int = 320
     divergence_qvel: float = 1.0e3
+    # An object whose position is below this has left the table (top at z = 0, 0.05 m thick):
+    # the rollout ends there and the judge counts a drop, so a falling object adds no metres to Ep.
+    fallen_below_z_m: float = -0.05
 
 
 @dataclass
@@ -54,6 +57,7 @@ class Scene:
     hand_qpos_adr: np.ndarray
     hand_dof_adr: np.ndarray
     hand_actuator_ids: list[int]
+    wrist_body: int = -1
     object_geoms: set[int] = field(default_factory=set)
     hand_geoms: set[int] = field(default_factory=set)
     tip_site_ids: list[int] = field(default_factory=list)
@@ -144,6 +148,7 @@ def _index(model: mujoco.MjModel, hand: HandSpec) -> Scene:
         table_geom=table, hand_joint_ids=hand_joints,
         hand_qpos_adr=np.array([model.jnt_qposadr[j] for j in hand_joints]),
         hand_dof_adr=np.array([model.jnt_dofadr[j] for j in hand_joints]),
-        hand_actuator_ids=hand_acts, object_geoms=object_geoms, hand_geoms=hand_geoms,
+        hand_actuator_ids=hand_acts, wrist_body=int(model.body(MOUNT_BODY).id), object_geoms=object_geoms,
+        hand_geoms=hand_geoms,
         tip_site_ids=tip_sites, tip_body_geoms=tip_geoms,
     )

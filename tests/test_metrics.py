@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -435,7 +436,8 @@ def test_judge_diverged_is_no_success():
     assert verdict.sr_grasp
     assert not verdict.sr_follow
     assert not verdict.tsr_success
-    assert "simulation diverged" in verdict.failure_reasons
+    assert any(r.startswith("simulation diverged at t=") for r in verdict.failure_reasons)
+    assert verdict.diverged and verdict.drop_cause == "diverged"
     assert math.isfinite(verdict.ep_m)
 
 
@@ -502,3 +504,124 @@ def test_judge_object_flung_through_target_is_no_grasp():
     held_long = judge(make_episode(obj_pos, ref_quat.copy(), ref_pos, ref_quat, np.ones_like(passing), table),
                       CFG, 30.0)
     assert held_long.sr_grasp
+
+
+# ------------------------------------------------- SR Follow on hand-made object trajectories
+# Each is what a person scrubbing the Rerun recording would call a drop (or no grasp at all); the
+# product's success (Verdict.success) must be False for every one, whatever TSR says.
+
+
+def _carried(ref_pos: np.ndarray, ref_quat: np.ndarray, **changes) -> Episode:
+    """The success episode with its wrist 0.1 m above the reference, then ``changes`` applied."""
+    episode = success_episode()
+    episode.wrist_pos_world = ref_pos + [0.0, 0.0, 0.1]
+    episode.wrist_quat_wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (ref_pos.shape[0], 1))
+    for name, value in changes.items():
+        setattr(episode, name, value)
+    return episode
+
+
+def test_a_carried_object_is_held_and_a_success():
+    t, ref_pos, ref_quat = reference_episode_motion()
+    verdict = judge(_carried(ref_pos, ref_quat), CFG, 30.0)
+    assert verdict.success and verdict.drop_cause == "" and math.isnan(verdict.drop_time_s)
+
+
+def test_a_drop_that_tsr_forgives_is_no_success():
+    # dropped as the put-down starts: it falls faster than the reference, both code lift ... fall
+    t, ref_pos, ref_quat = reference_episode_motion()
+    obj_pos = ref_pos + [0.01, 0.0, 0.0]
+    drop = int(3.0 * RATE)
+    obj_pos[drop:drop + 10, 2] = np.linspace(obj_pos[drop, 2], BASE[2], 10)
+    obj_pos[drop + 10:, 2] = BASE[2]
+    hand = (t >= 0.4) & (t < 3.0)
+    table = np.abs(obj_pos[:, 2] - BASE[2]) < 1e-3
+    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos, hand_object_contact=hand,
+                             object_table_contact=table), CFG, 30.0)
+    assert verdict.sr_grasp and verdict.tsr_success and verdict.grasped_tsr  # the paper's metric passes
+    assert not verdict.sr_follow and not verdict.success
+    assert verdict.drop_cause == "dropped" and verdict.drop_time_s == pytest.approx(3.0)
+
+
+def test_a_slow_slip_in_the_hand_is_caught_while_contact_is_kept():
+    # the object slides 6 cm down through the fingers over the hold and tilt, never losing contact and
+    # staying within the 0.1 m follow tolerance of the reference
+    t, ref_pos, ref_quat = reference_episode_motion()
+    obj_pos = ref_pos + [0.01, 0.0, 0.0]
+    slide = (t >= 1.5) & (t < 3.0)
+    obj_pos[:, 2] -= np.clip((t - 1.5) / 1.5, 0.0, 1.0) * 0.06 * (t >= 1.5)
+    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos), CFG, 30.0)
+    assert slide.any() and not verdict.sr_follow and not verdict.success
+    assert verdict.drop_cause == "slipped"
+    assert 1.5 < verdict.drop_time_s < 3.0
+    assert any(r.startswith("slipped") for r in verdict.failure_reasons)
+
+
+def test_a_throw_is_a_drop():
+    # released at 1.6 s while the reference is held up, flies 0.4 m sideways and lands on the table
+    t, ref_pos, ref_quat = reference_episode_motion()
+    obj_pos = ref_pos + [0.01, 0.0, 0.0]
+    throw = t >= 1.6
+    u = np.clip((t - 1.6) / 0.4, 0.0, 1.0)
+    obj_pos[throw, 0] += 0.4 * u[throw]
+    obj_pos[throw, 2] = obj_pos[int(1.6 * RATE), 2] * (1 - u[throw]) + BASE[2] * u[throw]
+    hand = (t >= 0.4) & (t < 1.6)
+    table = t >= 2.0
+    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos, hand_object_contact=hand,
+                             object_table_contact=table), CFG, 30.0)
+    assert verdict.sr_grasp and not verdict.sr_follow and not verdict.success
+    assert verdict.drop_cause == "dropped" and verdict.drop_time_s == pytest.approx(1.6)
+
+
+def test_an_object_pushed_along_the_table_is_never_grasped():
+    # the reference slides 0.3 m across the table; the hand pushes the object along it, table contact kept
+    t, ref_pos, ref_quat = reference_episode_motion()
+    ref_pos = np.tile(BASE, (t.shape[0], 1)).astype(float)
+    ref_pos[:, 0] += np.clip((t - 0.5) / 2.0, 0.0, 1.0) * 0.3
+    ref_quat = np.tile(ref_quat[0], (t.shape[0], 1))
+    hand = t >= 0.4
+    verdict = judge(make_episode(ref_pos.copy(), ref_quat.copy(), ref_pos, ref_quat, hand,
+                                 np.ones(t.shape[0], bool)), CFG, 30.0)
+    assert verdict.tsr_success  # the intentions match
+    assert not verdict.sr_grasp and not verdict.sr_follow and not verdict.success
+
+
+def test_an_object_thrown_away_after_the_put_down_leaves_the_reference():
+    t, ref_pos, ref_quat = reference_episode_motion()
+    obj_pos = ref_pos + [0.01, 0.0, 0.0]
+    end = int(4.5 * RATE)  # the reference rests on the table again; the object is flung 0.3 m
+    obj_pos[end:, 1] += np.linspace(0.0, 0.3, t.shape[0] - end)
+    hand = (t >= 0.4) & (t < 4.5)
+    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos, hand_object_contact=hand), CFG, 30.0)
+    assert verdict.sr_grasp and not verdict.sr_follow and not verdict.success
+    assert verdict.drop_cause == "left_reference" and verdict.drop_time_s > 4.5
+
+
+def test_an_object_that_fell_off_the_table_ends_the_episode_as_a_drop():
+    # flung off the table's edge at 2.0 s; the rollout stopped at 2.3 s with the object below the table,
+    # and the steps after it repeat that state (rollout.run_controlled), so Ep stays bounded
+    t, ref_pos, ref_quat = reference_episode_motion()
+    obj_pos = ref_pos + [0.01, 0.0, 0.0]
+    fly = (t >= 2.0) & (t <= 2.3)
+    obj_pos[fly, 0] += np.linspace(0.0, 0.9, fly.sum())
+    obj_pos[fly, 2] = np.linspace(obj_pos[int(2.0 * RATE), 2], -0.06, fly.sum())
+    stop = round(2.3 * RATE)
+    obj_pos[stop + 1:] = obj_pos[stop]
+    hand = (t >= 0.4) & (t < 2.0)
+    episode = _carried(ref_pos, ref_quat, object_pos_world=obj_pos, hand_object_contact=hand,
+                       stopped_at_s=float(t[stop]), stop_reason="object fell below the table (z -0.060 m)")
+    verdict = judge(episode, CFG, 30.0)
+    assert episode.fell_off_table and not verdict.diverged
+    assert not verdict.sr_follow and not verdict.success and verdict.drop_cause == "dropped"
+    assert any(r.startswith("object fell below the table") and "t=2.30 s" in r for r in verdict.failure_reasons)
+    assert verdict.ep_m < 1.0
+
+
+def test_summary_reports_success_and_medians_over_the_grasped():
+    held = judge(_carried(*reference_episode_motion()[1:]), CFG, 30.0)
+    dropped = replace(held, sr_follow=False, ep_m=0.5, er_deg=40.0)
+    s = summarise([held, dropped, replace(held, sr_grasp=False, ep_m=9.0)])
+    assert s["success"] == pytest.approx(100 / 3) and s["tsr"] == pytest.approx(100.0)
+    assert s["ep_m_grasped"] == pytest.approx((held.ep_m + 0.5) / 2)
+    assert s["ep_m_grasped_median"] == pytest.approx((held.ep_m + 0.5) / 2)
+    assert s["er_deg_grasped_median"] == pytest.approx((held.er_deg + 40.0) / 2)

@@ -59,3 +59,59 @@ def load_manifest_for(tmp_path):
     path = tmp_path / "m.yaml"
     path.write_text("entries: [{id: mug, source: {kind: grab-myodm, task: mug_drink3}}]\n")
     return load_manifest(path).entries[0]
+
+
+def _primary_rollout(tmp_path, demo, proposal, sim):
+    from pkda_datagen.rollout import run_controlled, start_data
+
+    scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
+    ctrl = proposal.a_primary[:, [proposal.actuator_names.index(n) for n in scene.actuator_names]]
+    data = start_data(scene, demo, proposal.q_control[0], np.zeros(30), ctrl[0], proposal.joint_names)
+    return run_controlled(scene, demo, data, ctrl.shape[0], lambda s, _d: ctrl[s], 25, sim)
+
+
+def test_episode_records_the_wrist_pose_and_fingertip_forces(episode):
+    ep, _, _ = episode
+    S = ep.num_steps
+    assert ep.wrist_pos_world.shape == (S, 3) and ep.wrist_quat_wxyz.shape == (S, 4)
+    np.testing.assert_allclose(np.linalg.norm(ep.wrist_quat_wxyz, axis=1), 1.0, atol=1e-9)
+    wrist = [ep.joint_names.index(n) for n in ("ARTx", "ARTy", "ARTz")]
+    # the mount's slides; body poses come from the last physics step's kinematics, one 2 ms substep
+    # behind qpos (as the fingertip sites are)
+    np.testing.assert_allclose(ep.wrist_pos_world, ep.qpos[:, wrist], atol=2e-3)
+    np.testing.assert_allclose(ep.wrist_pos_world[0], ep.qpos[0, wrist], atol=1e-9)
+    assert ep.fingertip_force_n.shape == (S, 5) and np.all(ep.fingertip_force_n >= 0)
+    assert np.all(ep.fingertip_force_n[~ep.fingertip_contact] == 0)
+    assert ep.stop_reason == "" and np.isnan(ep.stopped_at_s)
+
+
+def test_an_object_below_the_table_ends_the_rollout(episode, tmp_path):
+    from pkda_datagen.scene import SimSettings
+
+    _, proposal, demo = episode
+    # a "table" 10 m up: the object is below it after the first control period
+    ep, diverged = _primary_rollout(tmp_path, demo, proposal, SimSettings(fallen_below_z_m=10.0))
+    assert not diverged and ep.fell_off_table
+    assert ep.stop_reason.startswith("object fell below the table") and ep.stopped_at_s == pytest.approx(0.04)
+    np.testing.assert_array_equal(ep.sim_qpos[2:], np.repeat(ep.sim_qpos[1:2], ep.num_steps - 2, axis=0))
+
+
+def test_a_mujoco_instability_is_the_stop_reason_and_stays_off_stdout(episode, tmp_path, capfd, monkeypatch):
+    from pkda_datagen.rollout import run_controlled, start_data
+
+    _, proposal, demo = episode
+    monkeypatch.chdir(tmp_path)
+    scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
+    ctrl = proposal.a_primary[:, [proposal.actuator_names.index(n) for n in scene.actuator_names]]
+    data = start_data(scene, demo, proposal.q_control[0], np.zeros(30), ctrl[0], proposal.joint_names)
+    data.qvel[:] = 1e30  # MuJoCo warns "Nan, Inf or huge value in QACC/QVEL" and resets
+
+    from pkda_datagen.scene import SimSettings
+
+    ep, diverged = run_controlled(scene, demo, data, ctrl.shape[0], lambda s, _d: ctrl[s], 25, SimSettings())
+    out = capfd.readouterr()
+    assert diverged and ep.diverged
+    assert ep.stop_reason.startswith("simulation diverged (MuJoCo: Nan, Inf or huge value")
+    assert ep.stopped_at_s == pytest.approx(0.0)
+    assert "WARNING" not in out.out and "Nan, Inf" not in out.out
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

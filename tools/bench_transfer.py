@@ -7,9 +7,13 @@
 Every entry is loaded and retargeted once; each pipeline then transfers it from
 the same Proposal and scene (the manifest's own ``pipeline`` is overridden), and
 is judged with the paper's metrics.  Printed per entry and in total: SR Grasp,
-SR Follow, Ep, Er (means over the grasped entries, as the paper reports them),
-TSR, minutes per task (transfer stage, i.e. configure + train + rollout for
-PKDA) and the PPO env steps used.  Nothing is exported.
+SR Follow, Ep, Er (mean and median over the grasped entries; the paper reports
+means), TSR, the product's success (SR Grasp, SR Follow and TSR: what
+``keep: successes`` exports), minutes per task (transfer stage, i.e. configure +
+train + rollout for PKDA) and the PPO env steps used; then how the grasped
+entries lost their hold (``Verdict.drop_cause``), and the totals again over the
+entries whose demonstration passes the source's quality check (the flagged ones
+named).  Nothing is exported.
 
 ``--rows FILE`` appends each finished (entry, pipeline) row to FILE as one JSON
 line and skips the rows already there, so a long run (the 40 TCDM tasks take
@@ -31,7 +35,6 @@ import time
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
-from types import SimpleNamespace
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -44,6 +47,8 @@ from entry_overrides import OverrideError, override_entry, parse_pairs  # noqa: 
 from pkda_datagen import pipeline  # noqa: E402
 from pkda_datagen.manifest import load_manifest  # noqa: E402
 from pkda_datagen.metrics import summarise  # noqa: E402
+from pkda_datagen.records import Verdict  # noqa: E402
+from pkda_datagen.sources import demonstration_quality  # noqa: E402
 
 
 def _pct(x: float) -> str:
@@ -68,11 +73,39 @@ def _load_rows(path: Path) -> dict[tuple[str, str], dict]:
     return done
 
 
-def _row_verdict(row: dict) -> SimpleNamespace:
-    """The fields :func:`summarise` reads, from a row."""
-    return SimpleNamespace(sr_grasp=row["sr_grasp"], sr_follow=row["sr_follow"], tsr_success=row["tsr"],
-                           ep_m=row["ep_m"], er_deg=row["er_deg"],
-                           fingertip_error_mm=row.get("fingertip_error_mm", float("nan")))
+def _nan(x) -> float:
+    return float("nan") if x is None else float(x)
+
+
+def _row_verdict(row: dict) -> Verdict:
+    """The Verdict fields :func:`summarise` reads, from a row (rows of older runs lack the drop fields)."""
+    return Verdict(sr_grasp=bool(row["sr_grasp"]), sr_follow=bool(row["sr_follow"]), ep_m=_nan(row["ep_m"]),
+                   er_deg=_nan(row["er_deg"]), intentions_human=[], intentions_robot=[],
+                   dtw_distance=_nan(row["dtw"]), tsr_success=bool(row["tsr"]),
+                   fingertip_error_mm=_nan(row.get("fingertip_error_mm")),
+                   drop_time_s=_nan(row.get("drop_time_s")), drop_cause=row.get("drop_cause") or "",
+                   diverged=bool(row.get("diverged", False)))
+
+
+def _totals_table(rows: list[dict], pipelines: list[str], title: str) -> dict:
+    """Print one totals table over ``rows``; the totals per pipeline."""
+    print(f"\n{title}")
+    print(f"{'pipeline':<14} {'n':>3} {'SR Grasp':>8} {'SR Follow':>9} {'TSR':>6} {'Success':>7} "
+          f"{'Ep m mean/med':>13} {'Er deg mean/med':>15} {'min/task med':>12} {'mean':>5} {'steps med':>9}")
+    totals = {}
+    for name in pipelines:
+        mine = [r for r in rows if r["pipeline"] == name]
+        s = summarise([_row_verdict(r) for r in mine])
+        minutes = np.array([r["minutes"] for r in mine]) if mine else np.array([np.nan])
+        steps = np.array([r["env_steps"] for r in mine]) if mine else np.array([0])
+        totals[name] = {**s, "minutes_median": float(np.median(minutes)), "minutes_mean": float(np.mean(minutes)),
+                        "env_steps_median": float(np.median(steps))}
+        ep = f"{_num(s['ep_m_grasped'], '.3f')}/{_num(s['ep_m_grasped_median'], '.3f')}"
+        er = f"{_num(s['er_deg_grasped'], '.1f')}/{_num(s['er_deg_grasped_median'], '.1f')}"
+        print(f"{name:<14} {s['count']:>3} {_pct(s['sr_grasp']):>8} {_pct(s['sr_follow']):>9} {_pct(s['tsr']):>6} "
+              f"{_pct(s['success']):>7} {ep:>13} {er:>15} {np.median(minutes):12.2f} {np.mean(minutes):5.2f} "
+              f"{np.median(steps):9.0f}")
+    return totals
 
 
 def _print_row(row: dict, resumed: bool = False) -> None:
@@ -131,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         if not todo:
             continue
         demo = pipeline.source_stage(entry)
+        quality = demonstration_quality(entry.source, demo)
         proposal = pipeline.propose_stage(entry, demo)
         for name in todo:
             settings = entry.settings.model_copy(update={
@@ -150,34 +184,39 @@ def main(argv: list[str] | None = None) -> int:
                    "stopped_by": None if grasp is None else grasp.stopped_by,
                    "rotation_offset": None if grasp is None else grasp.rotation_offset,
                    "fingertip_error_mm": verdict.fingertip_error_mm, "hand": settings.hand,
+                   "drop_time_s": verdict.drop_time_s, "drop_cause": verdict.drop_cause,
+                   "diverged": verdict.diverged, "success": verdict.success,
+                   "demo_ok": None if quality is None else bool(quality.ok),
+                   "demo_quality": "" if quality is None else quality.line(),
                    "reasons": verdict.failure_reasons}
             rows.append(row)
             if args.rows:
                 with open(args.rows, "a") as f:
                     f.write(json.dumps(row, default=float) + "\n")
             _print_row(row)
-    print()
-    print(f"{'pipeline':<14} {'n':>3} {'SR Grasp':>8} {'SR Follow':>9} {'Ep m':>6} {'Er deg':>6} {'TSR':>6} "
-          f"{'min/task med':>12} {'mean':>5} {'steps med':>9}")
-    totals = {}
-    by_pipeline = {name: [r for r in rows if r["pipeline"] == name] for name in pipelines}
-    for name, mine in by_pipeline.items():
-        s = summarise([_row_verdict(r) for r in mine])
-        minutes = np.array([r["minutes"] for r in mine]) if mine else np.array([np.nan])
-        steps = np.array([r["env_steps"] for r in mine]) if mine else np.array([0])
-        totals[name] = {**s, "minutes_median": float(np.median(minutes)), "minutes_mean": float(np.mean(minutes)),
-                        "env_steps_median": float(np.median(steps))}
-        print(f"{name:<14} {s['count']:>3} {_pct(s['sr_grasp']):>8} {_pct(s['sr_follow']):>9} "
-              f"{_num(s['ep_m_grasped'], '6.3f'):>6} {_num(s['er_deg_grasped'], '6.1f'):>6} {_pct(s['tsr']):>6} "
-              f"{np.median(minutes):12.2f} {np.mean(minutes):5.2f} {np.median(steps):9.0f}")
-    print("(Ep, Er: means over the grasped entries; minutes: the transfer stage per task)")
-    for name, mine in by_pipeline.items():
-        exported = sum(bool(r["sr_grasp"] and r["tsr"]) for r in mine)
+    totals = _totals_table(rows, pipelines, "All entries (Ep, Er over the grasped entries; minutes: the "
+                                            "transfer stage per task)")
+    for name in pipelines:
+        mine = [r for r in rows if r["pipeline"] == name]
+        verdicts = [_row_verdict(r) for r in mine]
+        exported = sum(v.success and not v.diverged for v in verdicts)
+        loose = sum(v.grasped_tsr and not v.diverged for v in verdicts)
         stops = Counter(r["stopped_by"] for r in mine if r.get("stopped_by"))
-        line = f"{name}: SR Grasp and TSR (exported) {exported}/{len(mine)}"
+        line = (f"{name}: exported under keep: successes {exported}/{len(mine)} "
+                f"(keep: grasped_tsr would export {loose})")
         if stops:
             line += "; training ended by " + ", ".join(f"{why} {n}" for why, n in stops.most_common())
         print(line)
+        causes = Counter((v.drop_cause or "held") if v.sr_grasp else "not grasped" for v in verdicts)
+        print(f"{name}: hold after the grasp: " + ", ".join(f"{c} {n}" for c, n in causes.most_common()))
+    flagged = sorted({r["entry"] for r in rows if r.get("demo_ok") is False})
+    unknown = sorted({r["entry"] for r in rows if r.get("demo_ok") is None})
+    if flagged or unknown:
+        print(f"\ndemonstration quality check flags {len(flagged)}: {', '.join(flagged) or '-'}"
+              + (f"; not checked (older rows or no check for the source): {len(unknown)}" if unknown else ""))
+        passing = [r for r in rows if r.get("demo_ok") is True]
+        totals_ok = _totals_table(passing, pipelines, "Entries whose demonstration passes the quality check")
+        totals = {"all": totals, "quality_ok": totals_ok, "flagged": flagged}
     if args.json:
         Path(args.json).write_text(json.dumps({"manifest": str(manifest.path), "rows": rows, "totals": totals},
                                               indent=2, default=float))

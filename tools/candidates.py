@@ -3,7 +3,8 @@
     .venv/bin/python tools/candidates.py capture manifests/tcdm40_pkda.yaml toothbrush_lift [--hand allegro]
         [--adapt max_env_steps=20000] [--out out/candidates/toothbrush_lift_adroit.pt]
     .venv/bin/python tools/candidates.py replay out/candidates/toothbrush_lift_adroit.pt
-        [--plan rotation_offset=blend] [--plan blend_s=0.6,squeeze_gain=2] [--handover end] [--handover -5] [--each]
+        [--plan rotation_offset=blend] [--plan blend_s=0.6,squeeze_gain=2] [--handover end] [--handover -5]
+        [--sim impratio=20] [--object friction=[1.5,0.5,0.01]] [--each]
 
 ``capture`` runs the entry's full transfer (ContactAdapt training with the
 whole-episode judge, camera off) and saves, for every candidate the judge
@@ -17,12 +18,15 @@ plays every saved candidate with the manifest's planner settings and with each
 ``--plan KEY=VALUE,...`` variant (validated as the manifest's ``plan:``) and
 each ``--handover`` variant (``end``: hand over at the end of the grasp phase,
 the paper's choice; a signed step count: that many control steps after the
-saved hand-over, clipped to the grasp phase), and prints per variant how many
+saved hand-over, clipped to the grasp phase) and each ``--sim`` / ``--object``
+physics variant (the manifest's ``sim:`` / ``object:``; the scene is rebuilt and
+the saved policies act closed loop in it), and prints per variant how many
 candidates transfer (SR Grasp and TSR) and follow, and which one the trainer would have returned: the first that follows
 (training stops there), else the best by the trainer's rank.  Later candidates
 that training would have produced had it run on are not known, so a variant that
 turns a failing task into a success can show it; one that should stop training
-earlier shows its first success.  Replays use the code checked out now; the
+earlier shows its first success.  Each variant also counts how the grasped
+candidates lost their hold (``Verdict.drop_cause``).  Replays use the code checked out now; the
 file records the commit it was captured on, and the unchanged baseline row
 checks that they agree.
 """
@@ -35,6 +39,7 @@ import os
 import subprocess
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -92,7 +97,8 @@ def _commit() -> str:
 
 def _verdict_fields(v) -> dict:
     return {"sr_grasp": bool(v.sr_grasp), "tsr": bool(v.tsr_success), "sr_follow": bool(v.sr_follow),
-            "dtw": float(v.dtw_distance), "ep_m": float(v.ep_m), "er_deg": float(v.er_deg)}
+            "dtw": float(v.dtw_distance), "ep_m": float(v.ep_m), "er_deg": float(v.er_deg),
+            "drop_cause": v.drop_cause, "drop_time_s": float(v.drop_time_s)}
 
 
 def capture(args) -> int:
@@ -127,7 +133,7 @@ def capture(args) -> int:
 
 def _outcome_text(o: FinalOutcome) -> str:
     yn = lambda v: "yes" if v else "no"  # noqa: E731
-    return f"transfer {yn(o.transfer_success)}, follow {yn(o.sr_follow)} ({o.rotation_offset})"
+    return f"grasp+tsr {yn(o.grasped_tsr)}, follow {yn(o.sr_follow)} ({o.rotation_offset})"
 
 
 def _fields_text(f: dict) -> str:
@@ -141,7 +147,7 @@ def _returned(results: list[tuple[Candidate, FinalOutcome, dict]]) -> int:
     best, best_rank = 0, None
     for i, (c, o, _) in enumerate(results):
         rank = (*o.rank(), *c.grasp_rank)
-        if o.followed:
+        if o.success:
             return i
         if best_rank is None or rank > best_rank:
             best, best_rank = i, rank
@@ -162,24 +168,33 @@ def _handover_variant(text: str):
 def replay(args) -> int:
     saved = torch.load(args.file, weights_only=False)
     entry = _entry(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"])
-    variants = [("manifest", None, None)]
+    variants = [("manifest", None, None, None)]
     for text in args.plan:
-        variants.append((text, override_entry(entry, plan=parse_pairs(text, "--plan")).settings.plan, None))
+        variants.append((text, override_entry(entry, plan=parse_pairs(text, "--plan")).settings.plan, None, None))
     for text in args.handover:
-        variants.append((f"hand-over {text}", None, _handover_variant(text)))
+        variants.append((f"hand-over {text}", None, _handover_variant(text), None))
+    for flag, texts in (("sim", args.sim), ("obj", args.object)):
+        for text in texts:
+            variants.append((f"{flag} {text}", None, None, override_entry(entry, **{flag: parse_pairs(text, f"--{flag}")})))
     demo = pipeline.source_stage(entry)
     proposal = pipeline.propose_stage(entry, demo)
-    scene = pipeline.scene_for(entry, demo)
-    player = EpisodePlayer.build(entry.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene))
-    if player.task is None:
-        raise SystemExit(f"candidates: {entry.id} has no pre-grasp on the current code; nothing to replay")
+
+    def player_for(e):
+        scene = pipeline.scene_for(e, demo)
+        built = EpisodePlayer.build(e.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene))
+        if built.task is None:
+            raise SystemExit(f"candidates: {e.id} has no pre-grasp on the current code; nothing to replay")
+        return built
+
+    base_player = player_for(entry)
     cands = [Candidate(**fields) for fields in saved["candidates"]]
     print(f"{entry.id} ({entry.settings.hand}), captured on {saved['commit']}, replayed on {_commit()}: "
           f"{len(cands)} candidates; the captured run: {_fields_text(saved['verdict'])} ({saved['rotation_offset']})")
     print(f"{'variant':<40} {'transfer':>8} {'follow':>6}  returned")
-    g = int(player.cfg.end_step)
-    for name, plan, move in variants:
+    g = int(base_player.cfg.end_step)
+    for name, plan, move, variant_entry in variants:
         start = time.perf_counter()
+        player = base_player if variant_entry is None else player_for(variant_entry)
         results = []
         for c in cands:
             handover = c.handover if move is None else move(c.handover, g)
@@ -193,10 +208,12 @@ def replay(args) -> int:
             continue
         i = _returned(results)
         c, o, f = results[i]
-        n_ok = sum(o.transfer_success for _, o, _ in results)
-        n_follow = sum(o.followed for _, o, _ in results)
+        n_ok = sum(o.grasped_tsr for _, o, _ in results)
+        n_follow = sum(o.success for _, o, _ in results)
+        causes = Counter(r[2]["drop_cause"] or "held" for r in results if r[2]["sr_grasp"])
         print(f"{name[:40]:<40} {n_ok:>4}/{len(results):<3} {n_follow:>6}  #{i} at {c.env_steps} steps: "
-              f"{_fields_text(f)} ({o.rotation_offset}); {time.perf_counter() - start:.0f} s")
+              f"{_fields_text(f)} ({o.rotation_offset}); {time.perf_counter() - start:.0f} s; grasped: "
+              + (", ".join(f"{k} {n}" for k, n in causes.most_common()) or "none"))
     return 0
 
 
@@ -214,6 +231,9 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--plan", action="append", default=[], help="a planner variant, KEY=VALUE,... (repeatable)")
     rep.add_argument("--handover", action="append", default=[],
                      help="a hand-over variant: 'end' or a step offset from the saved one, e.g. -5 (repeatable)")
+    rep.add_argument("--sim", action="append", default=[], help="a physics variant of sim:, KEY=VALUE,... (repeatable)")
+    rep.add_argument("--object", action="append", default=[],
+                     help="a physics variant of object:, KEY=VALUE,... (repeatable)")
     rep.add_argument("--each", action="store_true", help="print every candidate's outcome")
     args = parser.parse_args(argv)
     try:

@@ -232,7 +232,7 @@ class ResidualGraspEnv(gym.Env):
     def step(self, action):
         task = self.task
         ctrl = task.compose_ctrl(self.s, action)
-        diverged = step_control(self.model, self.data, ctrl, self.substeps, task.sim)
+        diverged = step_control(self.model, self.data, ctrl, self.substeps, task.sim) is not None
         self.s += 1
         truncated = self.s >= task.config.end_step
         if diverged:

@@ -14,7 +14,7 @@
   reports the deviation (``zero_residual_error_m``).
 - Budget: ``max_env_steps`` and ``max_train_seconds``, extended by
   ``extra_env_steps`` / ``extra_train_seconds`` while the best evaluation is not
-  yet a (judged) transfer success (:attr:`Evaluation.succeeded`).  After every
+  yet a (judged) success: grasped, held and TSR (:attr:`Evaluation.succeeded`).  After every
   ``eval_every_rollouts`` PPO rollouts (and once before learning) the policy is
   evaluated deterministically in the main process; training stops as soon as
   an evaluation *reaches the target*: at some step the object is held with HT
@@ -78,22 +78,32 @@ from pkda_datagen.adapt.settings import AdaptSettings
 class FinalOutcome:
     """The judged outcome of a whole episode played with one evaluation's policy (see ``final_judge``)."""
 
-    transfer_success: bool
     sr_grasp: bool
     tsr: bool
     sr_follow: bool
     rotation_offset: str = ""  # the planner's rotation-offset mode it was played with (plan.rotation_offset)
 
+    @classmethod
+    def of(cls, verdict, rotation_offset: str = "") -> FinalOutcome:
+        """The outcome of a judged :class:`~pkda_datagen.records.Verdict`."""
+        return cls(sr_grasp=bool(verdict.sr_grasp), tsr=bool(verdict.tsr_success), sr_follow=bool(verdict.sr_follow),
+                   rotation_offset=rotation_offset)
+
     @property
-    def followed(self) -> bool:
-        """A transfer success that also follows the reference (SR Follow): nothing left to train for."""
-        return self.transfer_success and self.sr_follow
+    def success(self) -> bool:
+        """The product's success (:attr:`Verdict.success`): nothing left to train for."""
+        return self.sr_grasp and self.sr_follow and self.tsr
+
+    @property
+    def grasped_tsr(self) -> bool:
+        """SR Grasp and TSR (:attr:`Verdict.grasped_tsr`), held or not."""
+        return self.sr_grasp and self.tsr
 
     def rank(self) -> tuple:
-        return (self.followed, self.transfer_success, self.sr_grasp, self.tsr, self.sr_follow)
+        return (self.success, self.grasped_tsr, self.sr_grasp, self.tsr, self.sr_follow)
 
 
-NOT_JUDGED = (False, False, False, False, False)
+NOT_JUDGED = FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False).rank()
 
 
 @dataclass
@@ -118,14 +128,9 @@ class Evaluation:
 
     @property
     def succeeded(self) -> bool:
-        """Worth exporting as it is: a judged transfer success, or (not judged) the target reached."""
-        return self.final.transfer_success if self.final is not None else self.reached
-
-    @property
-    def done(self) -> bool:
-        """Training can stop: the judged episode is a transfer success that follows the reference (SR
-        Follow), or (not judged) the target is reached."""
-        return self.final.followed if self.final is not None else self.reached
+        """Training can stop, and the extra budget is not needed: the judged whole episode is a success
+        (SR Grasp, SR Follow and TSR), or (not judged) the target is reached."""
+        return self.final.success if self.final is not None else self.reached
 
 
 def _runs_at_least(mask: np.ndarray, n: int) -> np.ndarray:
@@ -293,9 +298,9 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
     if primary_qpos is not None:
         n = min(len(primary_qpos), len(zero.sim_qpos))
         zero_err = float(np.abs(zero.sim_qpos[:n] - primary_qpos[:n]).max())
-    if zero.done or settings.max_env_steps == 0:
+    if zero.succeeded or settings.max_env_steps == 0:
         why = "no budget"
-        if zero.done:
+        if zero.succeeded:
             why = "primary trajectory transfers" if zero.final is not None else "primary trajectory reaches the target"
         return TrainResult(None, 0, time.perf_counter() - start, zero, [zero], zero_err, why, kept_primary=True)
 
@@ -341,7 +346,7 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
                 # a success found on the extra time ends training at once: the base time is spent
                 state["stopped_by"] = "transfer success in the extra budget" if late else "wall-clock budget"
                 return False
-            return not state["best"].done
+            return not state["best"].succeeded
 
         def _on_rollout_end(self) -> None:
             state["rollouts"] += 1
@@ -355,7 +360,7 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
                     state["succeeded_at_s"] = time.perf_counter() - start
                 state["best"] = ev
                 state["best_params"] = copy.deepcopy(self.model.policy.state_dict())
-            if ev.done:
+            if ev.succeeded:
                 state["stopped_by"] = "transfer success, followed" if ev.final is not None else "reached the target"
 
     try:

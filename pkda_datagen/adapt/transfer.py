@@ -71,7 +71,7 @@ from pkda_datagen.adapt.configure import RLConfig, configure
 from pkda_datagen.adapt.env import GraspTask
 from pkda_datagen.adapt.train import Evaluation, FinalOutcome, TrainResult, train_residual
 from pkda_datagen.demo import Demonstration
-from pkda_datagen.metrics import judge
+from pkda_datagen.metrics import held_mask, judge
 from pkda_datagen.plan import WristTrajectoryPlanner, mount_pose, object_pose_matrix
 from pkda_datagen.records import Episode, Grasp, Proposal, Verdict
 from pkda_datagen.rollout import run_controlled, start_data
@@ -193,7 +193,7 @@ def _grasp_phase_notes(result: TrainResult, adapt, h: int, g: int, rate: float) 
 def _planning_drop(episode: Episode, start: int, lifted_height_m: float) -> str | None:
     ref = episode.ref_object_pos_world
     lifted = ref[:, 2] - ref[0, 2] > lifted_height_m
-    held = episode.hand_object_contact & ~episode.object_table_contact
+    held = held_mask(episode)
     was_held = held[start] if start < episode.num_steps else False
     bad = np.flatnonzero((np.arange(episode.num_steps) >= start) & lifted & ~held)
     if was_held and bad.size:
@@ -273,8 +273,7 @@ class EpisodePlayer:
         for mode in rotation_offset_modes(plan or self.settings.plan):
             episode = self.play(policy, handover, mode, plan=plan)
             v = judge(episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(self.demo.fps))
-            out = FinalOutcome(transfer_success=v.transfer_success, sr_grasp=v.sr_grasp, tsr=v.tsr_success,
-                               sr_follow=v.sr_follow, rotation_offset=mode)
+            out = FinalOutcome.of(v, rotation_offset=mode)
             er = float(v.er_deg) if np.isfinite(v.er_deg) else np.inf
             key = (out.rank(), -er)
             if best_key is None or key > best_key:
@@ -315,7 +314,7 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
                             final_judge=final_judge if adapt.judge_whole_episode else None)
     best = result.best
     h = g if best is None or best.handover is None else int(best.handover)
-    transferred = best is not None and best.final is not None and best.final.transfer_success
+    transferred = best is not None and best.final is not None and best.final.success
     if not transferred:  # what went wrong, stage by stage (a judged success needs no excuses)
         notes.extend(_grasp_phase_notes(result, adapt, h, g, rate))
     policy = None if result.kept_primary else result.model

@@ -65,7 +65,7 @@ from pkda_datagen.records import Episode, Verdict
 
 ENV_STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "qw", "qx", "qy", "qz")
 EPISODES_SIDECAR = "meta/pkda_episodes.jsonl"
-KEEP_CHOICES: tuple[str, ...] = ("successes", "followed", "all")
+KEEP_CHOICES: tuple[str, ...] = ("successes", "grasped_tsr", "all", "followed")
 STATE_KEY = "observation.state"
 ACTION_KEY = "action"
 ENV_KEY = "observation.environment_state"
@@ -92,19 +92,23 @@ def _quiet_libraries() -> None:
 def should_export(verdict: Verdict, keep: str) -> bool:
     """Whether an episode with this verdict goes into the dataset.
 
-    ``keep="successes"`` exports only transferred episodes
-    (``verdict.transfer_success``: SR Grasp and TSR, the paper's gate);
-    ``keep="followed"`` only those that also follow the reference (SR Follow:
-    TSR alone forgives an object thrown away after the grasp); ``keep="all"`` exports
-    every episode (the ``tsr_success`` / ``pkda_success`` columns then tell them
-    apart).
+    ``keep="successes"`` (the default) exports only successes
+    (:attr:`Verdict.success`: grasped, held through the demonstration and TSR);
+    ``"followed"`` is the same gate under its earlier name; ``"grasped_tsr"`` the
+    looser SR Grasp and TSR, which keeps episodes that dropped the object after the
+    grasp (TSR reads a drop as "put down"); ``"all"`` every episode (the
+    ``pkda_success`` / ``tsr_success`` columns then tell them apart).  A diverged
+    simulation is never exported, whatever ``keep`` says: its states are not physics.
     """
-    if keep == "successes":
-        return verdict.transfer_success
-    if keep == "followed":
-        return verdict.transfer_success and verdict.sr_follow
-    if keep == "all":
-        return True
+    if keep not in KEEP_CHOICES:
+        raise ExportError(f"export 'keep' must be one of {list(KEEP_CHOICES)}, got {keep!r}")
+    if verdict.diverged:
+        return False
+    if keep in ("successes", "followed"):
+        return verdict.success
+    if keep == "grasped_tsr":
+        return verdict.grasped_tsr
+    return True
     raise ExportError(f"export 'keep' must be one of {list(KEEP_CHOICES)}, got {keep!r}")
 
 

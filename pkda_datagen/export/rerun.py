@@ -49,6 +49,7 @@ import mujoco
 import numpy as np
 
 from pkda_datagen.errors import ExportError
+from pkda_datagen.metrics import held_mask
 from pkda_datagen.records import Episode, Verdict
 
 TIMELINE = "time"
@@ -277,9 +278,13 @@ def _verdict_markdown(entry_id: str, verdict: Verdict) -> str:
     def seq(labels: Sequence[int]) -> str:
         return " ".join(f"{int(a)}:{INTENTION_LABELS.get(int(a), '?')}" for a in labels) or "(empty)"
 
+    hold = ("held through the demonstration" if verdict.sr_follow else
+            f"lost at t={verdict.drop_time_s:.2f} s ({verdict.drop_cause})" if verdict.drop_cause else "not grasped")
     lines = [
         f"# {entry_id}",
         "",
+        f"- **Success** (SR Grasp, SR Follow and TSR): {verdict.success}",
+        f"- **Hold**: {hold}",
         f"- **TSR success**: {verdict.tsr_success} (normalised DTW {verdict.dtw_distance:.3f})",
         f"- **SR Grasp**: {verdict.sr_grasp}",
         f"- **SR Follow**: {verdict.sr_follow}",
@@ -299,6 +304,34 @@ def _verdict_markdown(entry_id: str, verdict: Verdict) -> str:
 
 
 # ---------------------------------------------------------------- main entry
+def _log_hold(rec, times, episode: Episode, verdict: Verdict, obj_pos: np.ndarray) -> None:
+    """Where and why the hold was lost: ``hold/held`` (the judge's held, 0/1), the number of
+    hand-object contact points, each finger's normal contact force (N) under ``contacts/force_n``,
+    and at ``Verdict.drop_time_s`` a red marker on the object (``world/drop``) with a warning."""
+    import rerun as rr
+
+    rec.log("hold/held", rr.SeriesLines(names=["held (judge: hand contact, no table contact)"]), static=True)
+    rec.send_columns("hold/held", indexes=[times], columns=rr.Scalars.columns(
+        scalars=held_mask(episode).astype(np.float64)))
+    counts = np.array([len(c) for c in episode.contact_points_world], dtype=np.float64)
+    if counts.shape[0] == episode.num_steps:
+        rec.log("hold/contact_points", rr.SeriesLines(names=["hand-object contact points"]), static=True)
+        rec.send_columns("hold/contact_points", indexes=[times], columns=rr.Scalars.columns(scalars=counts))
+    forces = np.asarray(episode.fingertip_force_n, dtype=np.float64)
+    if forces.shape == (episode.num_steps, len(episode.finger_names)):
+        for k, finger in enumerate(episode.finger_names):
+            ent = f"contacts/force_n/{finger}"
+            rec.log(ent, rr.SeriesLines(names=[f"{finger} normal force on the object (N)"]), static=True)
+            rec.send_columns(ent, indexes=[times], columns=rr.Scalars.columns(scalars=forces[:, k]))
+    if np.isfinite(verdict.drop_time_s):
+        step = int(np.clip(np.searchsorted(episode.time_s, verdict.drop_time_s - 1e-9), 0, episode.num_steps - 1))
+        rec.set_time(TIMELINE, duration=float(episode.time_s[step]))
+        rec.log("world/drop", rr.Points3D([obj_pos[step]], colors=[(255, 40, 40, 255)], radii=0.02,
+                                          labels=[f"hold lost: {verdict.drop_cause}"]))
+        rec.log("log", rr.TextLog(f"hold lost at t={verdict.drop_time_s:.2f} s: {verdict.drop_cause}",
+                                  level=rr.TextLogLevel.WARN))
+
+
 def write_recording(
     path: str | Path,
     model: mujoco.MjModel,
@@ -515,6 +548,8 @@ def write_recording(
                 indexes=[rr.TimeColumn(TIMELINE, duration=_intention_times(labels.size, time_s))],
                 columns=rr.Scalars.columns(scalars=labels),
             )
+
+        _log_hold(rec, times, episode, verdict, obj_pos)
 
         # -- verdict
         rec.log("verdict", rr.TextDocument(_verdict_markdown(entry_id, verdict), media_type=rr.MediaType.MARKDOWN), static=True)

@@ -40,18 +40,18 @@ def test_touching_the_target_ranks_above_return():
     assert _ev(2.0).rank() > _ev(1.0).rank()
 
 
-def _final(success=False, grasp=False, tsr=False, follow=False):
-    return FinalOutcome(transfer_success=success, sr_grasp=grasp, tsr=tsr, sr_follow=follow)
+def _final(grasp=False, tsr=False, follow=False):
+    return FinalOutcome(sr_grasp=grasp, tsr=tsr, sr_follow=follow)
 
 
 def test_the_judged_whole_episode_ranks_first():
     reached_but_dropped = _ev(9e9, reached=True, touched=True, handover=5)
     reached_but_dropped.final = _final(grasp=True)
     transfers = _ev(1.0, handover=3)
-    transfers.final = _final(success=True, grasp=True, tsr=True)
+    transfers.final = _final(grasp=True, tsr=True)
     assert transfers.rank() > reached_but_dropped.rank()
     follows = _ev(0.5, handover=3)
-    follows.final = _final(success=True, grasp=True, tsr=True, follow=True)
+    follows.final = _final(grasp=True, tsr=True, follow=True)
     assert follows.rank() > transfers.rank()
     # a judged failure still ranks by the grasp phase, and an unjudged evaluation below any judged success
     unjudged = _ev(9e9, reached=True, touched=True, handover=5)
@@ -61,8 +61,8 @@ def test_the_judged_whole_episode_ranks_first():
 
 def test_training_stops_on_a_followed_transfer_or_unjudged_reach():
     ev = _ev(1.0, reached=True, handover=3)
-    assert ev.done                        # not judged: the grasp phase's "reached"
-    ev.final = _final(success=True, grasp=True, tsr=True)
-    assert not ev.done                    # judged: a success that does not follow trains on
-    ev.final = _final(success=True, grasp=True, tsr=True, follow=True)
-    assert ev.done
+    assert ev.succeeded                   # not judged: the grasp phase's "reached"
+    ev.final = _final(grasp=True, tsr=True)
+    assert not ev.succeeded               # judged: grasped and TSR but dropped is no success: trains on
+    ev.final = _final(grasp=True, tsr=True, follow=True)
+    assert ev.succeeded

@@ -162,7 +162,7 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
 
     def judge(policy, ev):
         judged.append((policy, ev.handover))
-        return FinalOutcome(transfer_success=True, sr_grasp=True, tsr=True, sr_follow=True)
+        return FinalOutcome(sr_grasp=True, tsr=True, sr_follow=True)
 
     result = train_residual(task, adapt, seed=1, final_judge=judge)
     zero = result.evaluations[0]
@@ -177,7 +177,7 @@ def test_a_judged_failure_trains_on(task, setup):
 
     def judge(policy, ev):
         calls.append(policy)
-        return FinalOutcome(transfer_success=False, sr_grasp=False, tsr=False, sr_follow=False)
+        return FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False)
 
     result = train_residual(task, adapt, seed=1, final_judge=judge)
     assert result.env_steps >= 256 and result.stopped_by != "primary trajectory transfers"
@@ -196,24 +196,24 @@ def test_the_extra_budget_goes_to_a_failing_task_only(task, setup, tmp_path):
                                                        "extra_env_steps": 256})
 
     def failing(policy, ev):
-        return FinalOutcome(transfer_success=False, sr_grasp=False, tsr=False, sr_follow=False)
+        return FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False)
 
     failed = train_residual(task, adapt, seed=1, final_judge=failing)
     assert failed.env_steps >= 512 and failed.stopped_by == "extended env step budget"
 
-    # duck_lift's primary hands over; judged a transfer success that does not follow, it trains on
-    # (not done) but stops at the normal budget
+    # duck_lift's primary hands over; judged grasped and TSR but not held (no SR Follow), it is no
+    # success: it trains on into the extra budget
     duck, duck_adapt = _task_for(tmp_path, """
 defaults: {max_seconds: 2.5, adapt: {n_envs: 1, max_env_steps: 128, n_steps: 128, extra_env_steps: 256}}
 entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
 """)
 
     def unfollowed(policy, ev):
-        return FinalOutcome(transfer_success=True, sr_grasp=True, tsr=True, sr_follow=False)
+        return FinalOutcome(sr_grasp=True, tsr=True, sr_follow=False)
 
     kept = train_residual(duck, duck_adapt, seed=1, final_judge=unfollowed)
-    assert kept.best.succeeded and not kept.best.done
-    assert 128 <= kept.env_steps < 384 and kept.stopped_by == "env step budget"
+    assert kept.best.final.grasped_tsr and not kept.best.succeeded
+    assert kept.env_steps >= 384 and kept.stopped_by == "extended env step budget"
 
 
 
@@ -222,7 +222,7 @@ def test_a_restarted_extra_budget_trains_a_fresh_learner(task, setup):
                                                        "extra_budget": "restart"})
 
     def failing(policy, ev):
-        return FinalOutcome(transfer_success=False, sr_grasp=False, tsr=False, sr_follow=False)
+        return FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False)
 
     result = train_residual(task, adapt, seed=1, final_judge=failing)
     assert result.stopped_by == "extended env step budget"
@@ -262,7 +262,7 @@ def test_judged_rotation_offset_plays_both_modes_and_keeps_the_better(judged_duc
     def fake_judge(episode, cfg, tsr_rate_hz):  # keep is played first, then blend
         ok, er = outcomes[len(played) % 2]
         played.append(episode)
-        return SimpleNamespace(transfer_success=ok, sr_grasp=ok, tsr_success=ok, sr_follow=ok, er_deg=er)
+        return SimpleNamespace(sr_grasp=ok, tsr_success=ok, sr_follow=ok, er_deg=er)
 
     monkeypatch.setattr(transfer, "judge", fake_judge)
     episode, grasp = pipeline.transfer_stage_with_grasp(entry, demo, proposal, scene)

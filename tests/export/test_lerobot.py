@@ -217,10 +217,15 @@ def test_should_export():
     pushed.sr_grasp = False  # intentions match but the object was only pushed along
     assert not should_export(pushed, "successes") and should_export(pushed, "all")
     thrown = make_verdict(tsr_success=True)
-    thrown.sr_follow = False  # grasped and TSR passes, but the object left the reference trajectory
-    assert should_export(thrown, "successes") and not should_export(thrown, "followed")
-    ok.sr_follow = True
+    thrown.sr_follow = False  # grasped and TSR passes, but the object was dropped after the grasp
+    assert not thrown.success and thrown.grasped_tsr
+    assert not should_export(thrown, "successes") and not should_export(thrown, "followed")
+    assert should_export(thrown, "grasped_tsr") and should_export(thrown, "all")
     assert should_export(ok, "followed") and not should_export(bad, "followed")
+    assert not should_export(pushed, "grasped_tsr")
+    diverged = make_verdict(tsr_success=True)
+    diverged.diverged = True  # never exported, whatever keep says
+    assert not any(should_export(diverged, keep) for keep in ("successes", "grasped_tsr", "all", "followed"))
     with pytest.raises(ExportError, match="keep"):
         should_export(ok, "some")
 

@@ -140,3 +140,28 @@ def test_many_bodies_is_fast(tmp_path):
     assert elapsed < 5.0, f"took {elapsed:.2f} s"
     rec = rdf.load_recording(tmp_path / "big.rrd")
     assert _rows(rec, "/world/bodies/b59") == 300
+
+
+def test_a_lost_hold_is_marked_on_the_timeline(tmp_path):
+    model = make_model()
+    episode = make_episode(num_steps=40, fps=20.0)
+    episode.fingertip_force_n = np.linspace(0.0, 3.0, 40)[:, None] * np.ones((1, len(FINGERS)))
+    verdict = make_verdict(tsr_success=True)
+    verdict.sr_follow, verdict.drop_time_s, verdict.drop_cause = False, 1.0, "dropped"
+    path = write_recording(tmp_path / "drop.rrd", model, episode, verdict, "drop")
+    rec = rdf.load_recording(path)
+    ents = _entities(rec)
+    assert {"/world/drop", "/hold/held", "/hold/contact_points"} <= ents
+    assert {f"/contacts/force_n/{f}" for f in FINGERS} <= ents
+    assert _rows(rec, "/hold/held") == episode.num_steps
+    table = rec.view(index="time", contents="/world/drop").select().read_all()
+    assert table.num_rows == 1
+    times = table.column("time").to_pylist()
+    assert [t.total_seconds() if hasattr(t, "total_seconds") else t / 1e9 for t in times] == [pytest.approx(1.0)]
+    forces = rec.view(index="time", contents=f"/contacts/force_n/{FINGERS[0]}").select().read_all()
+    assert forces.num_rows == episode.num_steps
+
+
+def test_a_held_episode_has_no_drop_marker(recording):
+    path, _, _ = recording
+    assert "/world/drop" not in _entities(rdf.load_recording(path))

@@ -1,0 +1,52 @@
+"""Stage keys see code changes: an edited module of the package recomputes the stages."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from pkda_datagen import artifacts
+
+KEYS = """
+import json, sys
+from pkda_datagen.manifest import load_manifest
+from pkda_datagen.runner import stage_keys
+print(json.dumps(stage_keys(load_manifest(sys.argv[1]).entries[0])))
+"""
+
+
+def _keys(package_parent: Path, manifest: Path) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(package_parent), "HF_HUB_OFFLINE": "1"}
+    out = subprocess.run([sys.executable, "-c", KEYS, str(manifest)], env=env, capture_output=True, text=True,
+                         check=True, cwd=package_parent)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_an_edited_module_changes_the_transfer_key(tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(artifacts.PACKAGE_DIR, copy / "pkda_datagen", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(artifacts.PACKAGE_DIR.parent / "hands", copy / "hands")  # the hand YAMLs beside the package
+    manifest = tmp_path / "m.yaml"
+    manifest.write_text("entries: [{id: mug, source: {kind: grab-myodm, task: mug_drink3}}]\n")
+    before = _keys(copy, manifest)
+    again = _keys(copy, manifest)
+    assert before == again  # deterministic
+    plan = copy / "pkda_datagen" / "plan.py"
+    plan.write_text(plan.read_text() + "\n# an algorithm change\n")
+    after = _keys(copy, manifest)
+    assert after["transfer"] != before["transfer"] and after["judge"] != before["judge"]
+
+
+def test_code_digest_covers_every_module(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "sub" / "b.py").write_text("y = 2\n")
+    first = artifacts.code_digest(pkg)
+    (pkg / "sub" / "b.py").write_text("y = 3\n")
+    artifacts.code_digest.cache_clear()
+    assert artifacts.code_digest(pkg) != first
