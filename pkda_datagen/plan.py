@@ -47,6 +47,13 @@ frame and is wrong for a world-frame ``o_t``).
   position servos (PD, critically damped) track it; each control step aims at
   the pose at the *end* of its period (``lead_periods`` = 1), which offsets the
   servo's velocity lag.
+- Wrist acceleration limit (ours, ``max_wrist_accel_m_s2``; None: off): the
+  commanded wrist translation follows the planned one through
+  :func:`accel_limited_step`, which starts from the wrist's commanded velocity
+  at the hand-over and changes it by at most that acceleration, so the
+  planner neither jerks the hand to the reference's speed at the hand-over nor
+  throws a held object where the demonstration accelerates faster than a grip
+  can carry; the lag it leaves is caught up without overshoot.
 - Fingers hold the learned grasp: their targets stay at the last ones the policy
   applied, plus a squeeze (ours): each target is pushed further along its servo
   error by ``squeeze_gain`` (capped at ``squeeze_max_rad``, ramped in over
@@ -74,6 +81,7 @@ class PlannerSettings(BaseModel):
     squeeze_gain: float = Field(default=1.0, ge=0)
     squeeze_max_rad: float = Field(default=0.25, ge=0)
     squeeze_ramp_s: float = Field(default=0.1, ge=0)
+    max_wrist_accel_m_s2: float | None = Field(default=None, gt=0)
 
 
 def pose_matrix(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
@@ -117,6 +125,31 @@ def mount_joints(T: np.ndarray, previous: np.ndarray | None = None) -> np.ndarra
     options = [_nearest_branch(e, prev), _nearest_branch(alt, prev)]
     best = min(options, key=lambda a: float(np.sum((a - prev) ** 2)))
     return np.concatenate([T[:3, 3], best])
+
+
+def accel_limited_step(cmd: np.ndarray, vel: np.ndarray, target: np.ndarray, target_vel: np.ndarray,
+                       max_accel: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One control period of a position command chasing ``target`` with a bounded acceleration.
+
+    ``cmd``/``vel``: the command and its velocity (units/s) of the last period; ``target`` and its
+    velocity ``target_vel`` now.  The wanted velocity is the target's plus a catch-up term along
+    the remaining error that never asks for more than can be braked within ``max_accel`` in whole
+    control periods, so the command converges without overshoot (beyond a fraction of a
+    millimetre of discretisation); the velocity then changes
+    by at most ``max_accel * dt``.  Returns the new command and velocity.
+    """
+    error = target - cmd - target_vel * dt
+    dist = float(np.linalg.norm(error))
+    step = max_accel * dt * dt  # braking from speed n * a dt covers n (n + 1) / 2 such steps
+    brake = max_accel * dt * (np.sqrt(0.25 + 2.0 * dist / step) - 0.5)
+    catch_up = np.zeros_like(error) if dist < 1e-12 else error / dist * min(dist / dt, brake)
+    change = target_vel + catch_up - vel
+    limit = max_accel * dt
+    norm = float(np.linalg.norm(change))
+    if norm > limit:
+        change *= limit / norm
+    new_vel = vel + change
+    return cmd + new_vel * dt, new_vel
 
 
 @dataclass

@@ -110,3 +110,23 @@ def test_rotation_offset_kept_or_blended_out():
         np.testing.assert_allclose(_held_object(kept, T_grasp, o_sim, t)[:3, :3], turned @ o_sim[:3, :3], atol=1e-12)
     with pytest.raises(Exception):
         PlannerSettings(rotation_offset="snap")
+
+
+def test_accel_limited_step_bounds_the_acceleration_and_catches_up_without_overshoot():
+    from pkda_datagen.plan import accel_limited_step
+
+    dt, a_max = 0.02, 4.0
+    cmd, vel = np.zeros(3), np.array([0.4, 0.0, 0.0])
+    speed = np.array([0.7, 0.0, 0.0])  # the target runs faster than the command and starts 3 cm ahead
+    cmds, vels = [], [vel]
+    for k in range(200):
+        target = np.array([0.03, 0.0, 0.0]) + speed * dt * (k + 1)
+        cmd, vel = accel_limited_step(cmd, vel, target, speed, a_max, dt)
+        cmds.append(cmd - target)
+        vels.append(vel)
+    accel = np.linalg.norm(np.diff(np.array(vels), axis=0), axis=1) / dt
+    assert accel.max() <= a_max + 1e-9
+    lag = np.array(cmds)[:, 0]
+    assert abs(lag[-1]) < 1e-6              # caught up
+    assert lag.max() < 0.5e-3               # never more than discretisation ahead of the target
+    np.testing.assert_allclose(vels[-1], speed, atol=1e-6)

@@ -2,6 +2,7 @@
 
     .venv/bin/python tools/candidates.py capture manifests/tcdm40_pkda.yaml toothbrush_lift [--hand allegro]
         [--adapt max_env_steps=20000] [--out out/candidates/toothbrush_lift_adroit.pt]
+    .venv/bin/python tools/candidates.py causes out/candidates/*_adroit.pt
     .venv/bin/python tools/candidates.py replay out/candidates/toothbrush_lift_adroit.pt
         [--plan rotation_offset=blend] [--plan blend_s=0.6,squeeze_gain=2] [--handover end] [--handover -5]
         [--sim impratio=20] [--object friction=[1.5,0.5,0.01]] [--each]
@@ -55,6 +56,7 @@ from pkda_datagen import pipeline  # noqa: E402
 from pkda_datagen.adapt.train import FinalOutcome  # noqa: E402
 from pkda_datagen.adapt.transfer import EpisodePlayer  # noqa: E402
 from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
+from pkda_datagen.metrics import judge  # noqa: E402
 
 
 @dataclass
@@ -217,6 +219,67 @@ def replay(args) -> int:
     return 0
 
 
+HANDOVER_WINDOW_S = 0.1  # a hold lost this soon after the hand-over is counted as lost *at* the hand-over
+
+
+def hold_cause(episode, verdict, handover: int) -> str:
+    """One category for how a played candidate ended, for the failure-cause table.
+
+    ``held`` (SR Follow), ``not grasped`` (no SR Grasp), ``diverged``, ``fell off the table``, or
+    where the hold was lost relative to the hand-over to the Wrist Trajectory Planner: ``lost
+    before the hand-over`` (in the grasp phase), ``lost at the hand-over`` (within
+    HANDOVER_WINDOW_S), ``slipped in the hand`` or ``lost during planning`` (later), the last three
+    split by whether the thumb and another finger touched the object at the hand-over.
+    """
+    if verdict.sr_follow:
+        return "held"
+    if not verdict.sr_grasp:
+        return "not grasped"
+    if verdict.drop_cause in ("diverged", "fell_off_table"):
+        return verdict.drop_cause.replace("_", " ")
+    t_handover = float(episode.time_s[min(handover, episode.num_steps - 1)])
+    if verdict.drop_time_s < t_handover:
+        return "lost before the hand-over"
+    tips = episode.fingertip_contact[min(handover, episode.num_steps - 1)]
+    grip = "thumb + finger" if tips[0] and tips[1:].any() else "weak grip"
+    if verdict.drop_time_s <= t_handover + HANDOVER_WINDOW_S:
+        return f"lost at the hand-over ({grip})"
+    if verdict.drop_cause == "slipped":
+        return f"slipped in the hand ({grip})"
+    return f"lost during planning ({grip})"
+
+
+def causes(args) -> int:
+    """Replay every saved candidate of each file (the manifest's planner) and count :func:`hold_cause`."""
+    total: Counter = Counter()
+    for path in args.files:
+        saved = torch.load(path, weights_only=False)
+        entry = _entry(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"])
+        demo = pipeline.source_stage(entry)
+        proposal = pipeline.propose_stage(entry, demo)
+        scene = pipeline.scene_for(entry, demo)
+        player = EpisodePlayer.build(entry.settings, demo, proposal, scene,
+                                     pipeline.primary_in_scene_order(proposal, scene))
+        if player.task is None:
+            print(f"{entry.id}: no pre-grasp on the current code")
+            continue
+        mine: Counter = Counter()
+        for fields in saved["candidates"]:
+            c = Candidate(**fields)
+            outcome, _ = player.judged_with_verdict(c.policy, c.handover)
+            episode = player.play(c.policy, c.handover, outcome.rotation_offset)
+            verdict = judge(episode, entry.settings.metrics, entry.settings.metrics.tsr_rate_for(demo.fps))
+            mine[hold_cause(episode, verdict, c.handover if c.handover is not None else player.cfg.end_step)] += 1
+        total.update(mine)
+        print(f"{entry.id} ({len(saved['candidates'])} candidates): "
+              + ", ".join(f"{k} {n}" for k, n in mine.most_common()), flush=True)
+    n = sum(total.values())
+    print(f"\n{'how the candidate ended':<40} {'count':>5} {'share':>6}")
+    for cause, count in total.most_common():
+        print(f"{cause:<40} {count:>5} {100.0 * count / max(n, 1):5.1f}%")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -234,12 +297,16 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--sim", action="append", default=[], help="a physics variant of sim:, KEY=VALUE,... (repeatable)")
     rep.add_argument("--object", action="append", default=[],
                      help="a physics variant of object:, KEY=VALUE,... (repeatable)")
+    cau = sub.add_parser("causes", help="count how every saved candidate lost (or kept) its hold")
+    cau.add_argument("files", nargs="+")
     rep.add_argument("--each", action="store_true", help="print every candidate's outcome")
     args = parser.parse_args(argv)
     try:
         if args.command == "capture":
             args.adapt = parse_pairs(args.adapt, "--adapt")
             return capture(args)
+        if args.command == "causes":
+            return causes(args)
         return replay(args)
     except OverrideError as exc:
         print(f"candidates: {exc}", file=sys.stderr)

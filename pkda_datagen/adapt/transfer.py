@@ -72,7 +72,7 @@ from pkda_datagen.adapt.env import GraspTask
 from pkda_datagen.adapt.train import Evaluation, FinalOutcome, TrainResult, train_residual
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.metrics import held_mask, judge
-from pkda_datagen.plan import WristTrajectoryPlanner, mount_pose, object_pose_matrix
+from pkda_datagen.plan import WristTrajectoryPlanner, accel_limited_step, mount_pose, object_pose_matrix
 from pkda_datagen.records import Episode, Grasp, Proposal, Verdict
 from pkda_datagen.rollout import run_controlled, start_data
 from pkda_datagen.scene import Scene
@@ -98,7 +98,9 @@ class PhaseController:
         self.squeeze = np.zeros(len(self.finger_act))
         self.planner: WristTrajectoryPlanner | None = None
         self.last_ctrl: np.ndarray | None = None
+        self.ctrl_before_last: np.ndarray | None = None
         self.mount_prev: np.ndarray | None = None
+        self.slide_vel = np.zeros(3)  # commanded wrist translation velocity (m/s), for max_wrist_accel_m_s2
 
     @property
     def pregrasp_step(self) -> int:
@@ -139,14 +141,23 @@ class PhaseController:
                     object_grasp=object_pose_matrix(pos, quat), settings=self.planner_settings)
                 self.held_ctrl = commanded.copy()
                 self.squeeze = self._squeeze(commanded, data)
+                if self.ctrl_before_last is not None and self.last_ctrl is not None:
+                    self.slide_vel = (self.last_ctrl - self.ctrl_before_last)[self.mount_act[:3]] * task.control_rate_hz
             ctrl = self.held_ctrl.copy()
             ramp = self.planner_settings.squeeze_ramp_s * task.control_rate_hz
             u = 1.0 if ramp <= 0 else min(1.0, (s - self.handover + 1) / ramp)
             ctrl[self.finger_act] += u * self.squeeze
-            self.mount_prev = self.planner.mount_targets(s, self.mount_prev)
+            target = self.planner.mount_targets(s, self.mount_prev)
+            a_max = self.planner_settings.max_wrist_accel_m_s2
+            if a_max is not None:
+                dt = 1.0 / task.control_rate_hz
+                target_vel = (target[:3] - self.planner.mount_targets(s - 1, self.mount_prev)[:3]) / dt
+                target[:3], self.slide_vel = accel_limited_step(self.mount_prev[:3], self.slide_vel, target[:3],
+                                                                target_vel, a_max, dt)
+            self.mount_prev = target
             ctrl[self.mount_act] = self.mount_prev
             ctrl = np.clip(ctrl, task.ctrl_low, task.ctrl_high)
-        self.last_ctrl = ctrl
+        self.ctrl_before_last, self.last_ctrl = self.last_ctrl, ctrl
         return ctrl
 
 
