@@ -25,6 +25,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from pkda_datagen.poses import object_to_world, world_to_object
 from pkda_datagen.records import Episode, Verdict
 
 
@@ -531,25 +532,31 @@ def held_mask(episode: Episode) -> np.ndarray:
 
 
 def slip_in_wrist_m(episode: Episode, since_step: int) -> np.ndarray | None:
-    """Distance (m) the object's position in the wrist frame moved since ``since_step``, per step.
+    """How far (m) the grip point moved in the wrist frame since ``since_step``, per step.
 
-    The Wrist Trajectory Planner carries the object assuming it does not slide in
-    the hand, so this is what a slow slip looks like while contact is kept.
-    None for an episode recorded without the wrist pose.
+    The grip point is the object point under the robot fingertips at ``since_step``
+    (the mean of the fingertips touching the object then, all fingertips when none
+    does), fixed in the object frame.  The Wrist Trajectory Planner carries the
+    object assuming it does not slide in the hand, so this is what a slow slip looks
+    like while contact is kept; a long object turning about the grip (a flute
+    swinging in the fingers) does not move it.  None for an episode recorded
+    without the wrist pose.
     """
+    steps = episode.num_steps
     wrist_pos = np.asarray(episode.wrist_pos_world, dtype=float)
-    if wrist_pos.shape != (episode.num_steps, 3):
+    if wrist_pos.shape != (steps, 3):
         return None
-    wrist_quat = _normalise_quat(np.asarray(episode.wrist_quat_wxyz, dtype=float))
-    offset_world = np.asarray(episode.object_pos_world, dtype=float) - wrist_pos
-    # rotate world offsets into the wrist frame: conj(q) * v * q, written with the rotation matrix
-    w, x, y, z = np.moveaxis(wrist_quat, -1, 0)
-    rot = np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-    in_wrist = np.einsum("sji,sj->si", rot, offset_world)
+    obj_pos = np.asarray(episode.object_pos_world, dtype=float)
+    obj_quat = np.asarray(episode.object_quat_wxyz, dtype=float)
+    tips = np.asarray(episode.fingertips_world, dtype=float)
+    if tips.ndim == 3 and tips.shape[0] == steps and tips.shape[1] > 0:
+        touching = np.asarray(episode.fingertip_contact, dtype=bool)[since_step]
+        grip_world = tips[since_step][touching].mean(axis=0) if touching.any() else tips[since_step].mean(axis=0)
+    else:
+        grip_world = obj_pos[since_step]
+    grip_obj = world_to_object(grip_world[None], obj_pos[since_step], obj_quat[since_step])[0]
+    grip_now = object_to_world(grip_obj[None], obj_pos, obj_quat)          # (S, 1, 3)
+    in_wrist = world_to_object(grip_now, wrist_pos, np.asarray(episode.wrist_quat_wxyz, dtype=float))[:, 0]
     return np.linalg.norm(in_wrist - in_wrist[since_step], axis=1)
 
 

@@ -13,7 +13,7 @@ kept (padded with the last valid state), and ``Episode.stopped_at_s`` /
 MuJoCo's own warnings ("Nan, Inf or huge value in QACC ...") are taken from
 its C handler (:func:`mujoco.set_mju_user_warning`) when this module is
 imported: they no longer reach stdout or a ``MUJOCO_LOG.TXT`` in the working
-directory, they go to the ``pkda_datagen.mujoco`` logger, and the last one
+directory, they go to the ``pkda_datagen.mujoco`` logger (debug level), and the last one
 becomes the stop reason of the rollout that raised it.
 
 Reusable pieces (the PKDA pipeline composes them with its own controllers):
@@ -48,7 +48,7 @@ _INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjW
 
 def _on_mujoco_warning(message: str) -> None:
     _last_warning[0] = message
-    _LOG.warning("%s", message)
+    _LOG.debug("%s", message)  # debug: without logging set up, Python prints warnings to stderr
 
 
 mujoco.set_mju_user_warning(_on_mujoco_warning)

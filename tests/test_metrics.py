@@ -512,10 +512,13 @@ def test_judge_object_flung_through_target_is_no_grasp():
 
 
 def _carried(ref_pos: np.ndarray, ref_quat: np.ndarray, **changes) -> Episode:
-    """The success episode with its wrist 0.1 m above the reference, then ``changes`` applied."""
+    """The success episode with its wrist carrying the reference rigidly (0.1 m above it in the
+    object frame), then ``changes`` applied."""
+    from pkda_datagen.poses import object_to_world
+
     episode = success_episode()
-    episode.wrist_pos_world = ref_pos + [0.0, 0.0, 0.1]
-    episode.wrist_quat_wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (ref_pos.shape[0], 1))
+    episode.wrist_pos_world = object_to_world(np.array([[0.0, 0.0, 0.1]]), ref_pos, ref_quat)[:, 0]
+    episode.wrist_quat_wxyz = ref_quat.copy()
     for name, value in changes.items():
         setattr(episode, name, value)
     return episode
@@ -625,3 +628,28 @@ def test_summary_reports_success_and_medians_over_the_grasped():
     assert s["ep_m_grasped"] == pytest.approx((held.ep_m + 0.5) / 2)
     assert s["ep_m_grasped_median"] == pytest.approx((held.ep_m + 0.5) / 2)
     assert s["er_deg_grasped_median"] == pytest.approx((held.er_deg + 40.0) / 2)
+
+
+def test_a_long_object_turning_about_the_grip_is_no_slip():
+    from pkda_datagen.metrics import slip_in_wrist_m
+
+    t, ref_pos, ref_quat = reference_episode_motion()
+    steps = t.shape[0]
+    grip = np.array([0.3, 0.0, 0.2])                       # fingertips pinch here, the wrist 0.1 m above
+    angle = np.clip((t - 1.0) / 2.0, 0.0, 1.0) * math.radians(40)
+    quat = np.array([quat_x(a) for a in angle])
+    from pkda_datagen.poses import object_to_world
+
+    # the object's origin sits 0.2 m from the grip along its own y axis; the object turns about the grip
+    origin = grip - object_to_world(np.array([[0.0, 0.2, 0.0]]), np.zeros((steps, 3)), quat)[:, 0]
+    episode = make_episode(origin, quat, ref_pos, ref_quat, np.ones(steps, bool), np.zeros(steps, bool))
+    episode.fingertips_world = np.tile(grip, (steps, 2, 1))
+    episode.fingertip_contact = np.ones((steps, 2), bool)
+    episode.wrist_pos_world = np.tile(grip + [0.0, 0.0, 0.1], (steps, 1))
+    episode.wrist_quat_wxyz = np.tile([1.0, 0.0, 0.0, 0.0], (steps, 1))
+    slip = slip_in_wrist_m(episode, 0)
+    assert slip.max() < 1e-9  # the object origin moved 0.14 m, the grip point not at all
+    # the same object sliding 6 cm through the fingers along its y axis is a slip
+    episode.object_pos_world = origin + object_to_world(np.array([[0.0, 0.06, 0.0]]), np.zeros((steps, 3)),
+                                                        quat)[:, 0] * (t >= 2.0)[:, None]
+    assert slip_in_wrist_m(episode, 0).max() == pytest.approx(0.06)

@@ -113,5 +113,5 @@ def test_a_mujoco_instability_is_the_stop_reason_and_stays_off_stdout(episode, t
     assert diverged and ep.diverged
     assert ep.stop_reason.startswith("simulation diverged (MuJoCo: Nan, Inf or huge value")
     assert ep.stopped_at_s == pytest.approx(0.0)
-    assert "WARNING" not in out.out and "Nan, Inf" not in out.out
+    assert "WARNING" not in out.out + out.err and "Nan, Inf" not in out.out + out.err
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

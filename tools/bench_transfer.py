@@ -21,7 +21,8 @@ about an hour per hand here) can be stopped and resumed in parts; the totals
 cover every row in the file that the current selection asks for.  ``--hand``
 overrides every entry's hand (the same parameters otherwise, as Table 3);
 ``--adapt KEY=VALUE,...`` overrides ContactAdapt settings of every entry
-(validated as the manifest's ``adapt:``).
+(validated as the manifest's ``adapt:``), and ``--plan``, ``--sim``, ``--object``
+likewise the planner, physics and object settings.
 """
 
 from __future__ import annotations
@@ -127,9 +128,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hand", default="", help="override every entry's hand (name or hands/*.yaml path)")
     parser.add_argument("--adapt", default="", help="override adapt settings of every entry, e.g. "
                         "extra_env_steps=0,extra_train_seconds=0")
+    parser.add_argument("--plan", default="", help="override planner settings of every entry, e.g. blend_s=0.6")
+    parser.add_argument("--sim", default="", help="override sim settings of every entry, e.g. noslip_iterations=10")
+    parser.add_argument("--object", default="", help="override object settings of every entry, e.g. condim=6")
     args = parser.parse_args(argv)
     try:
-        adapt_overrides = parse_pairs(args.adapt, "--adapt")
+        overrides = {"adapt": parse_pairs(args.adapt, "--adapt"), "plan": parse_pairs(args.plan, "--plan"),
+                     "sim": parse_pairs(args.sim, "--sim"), "obj": parse_pairs(args.object, "--object")}
     except OverrideError as exc:
         print(f"bench_transfer: {exc}", file=sys.stderr)
         return 2
@@ -152,9 +157,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{'DTW':>5} {'min':>5} {'steps':>7}  notes", flush=True)
     for entry in entries:
         try:
-            entry = override_entry(entry, hand=args.hand, adapt=adapt_overrides)
+            entry = override_entry(entry, hand=args.hand, **overrides)
         except OverrideError as exc:
-            print(f"bench_transfer: --adapt: {exc}", file=sys.stderr)
+            print(f"bench_transfer: {exc}", file=sys.stderr)
             return 2
         todo = [name for name in pipelines if (entry.id, name) not in done]
         for name in pipelines:
