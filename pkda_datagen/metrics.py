@@ -581,8 +581,10 @@ def follow_failure(episode: Episode, first_grasp: int, cfg: MetricsConfig) -> Fo
       (``slipped``: a slow slip with contact kept), and must stay within
       ``cfg.follow_tolerance_m`` of the reference position (``lagged``);
     - while the reference rests (e.g. after it is put down) releasing is
-      allowed, but the object must stay within ``cfg.follow_tolerance_m`` of the
-      reference (``left_reference``: thrown away at the end, pushed off);
+      allowed, but a released object must stay within ``cfg.follow_tolerance_m``
+      of the reference (``left_reference``: thrown away at the end, pushed off);
+      an object still held there may be anywhere (e.g. carried above a reference
+      the human slides along the table);
     - a rollout that ended because the object fell below the table
       (``fell_off_table``) or the simulation diverged (``diverged``) fails at
       the step it ended, if nothing failed earlier.
@@ -605,7 +607,7 @@ def follow_failure(episode: Episode, first_grasp: int, cfg: MetricsConfig) -> Fo
          lambda k: f"slipped {slip[k]:.3f} m > {cfg.slip_tolerance_m:g} m in the hand at t={t[k]:.2f} s"),
         ("lagged", after & lifted & held & (dist_ref > cfg.follow_tolerance_m),
          lambda k: f"lost the reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m at t={t[k]:.2f} s"),
-        ("left_reference", after & ~lifted & (dist_ref > cfg.follow_tolerance_m),
+        ("left_reference", after & ~lifted & ~held & (dist_ref > cfg.follow_tolerance_m),
          lambda k: f"left the resting reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m "
                    f"at t={t[k]:.2f} s"),
     )

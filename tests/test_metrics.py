@@ -653,3 +653,19 @@ def test_a_long_object_turning_about_the_grip_is_no_slip():
     episode.object_pos_world = origin + object_to_world(np.array([[0.0, 0.06, 0.0]]), np.zeros((steps, 3)),
                                                         quat)[:, 0] * (t >= 2.0)[:, None]
     assert slip_in_wrist_m(episode, 0).max() == pytest.approx(0.06)
+
+
+def test_an_object_held_above_a_resting_reference_has_not_left_it():
+    # after the human puts the object down, the robot still holds it 0.15 m above the resting reference
+    t, ref_pos, ref_quat = reference_episode_motion()
+    obj_pos = ref_pos + [0.01, 0.0, 0.0]
+    late = t >= 4.6
+    obj_pos[late, 2] += 0.15
+    table = (ref_pos[:, 2] - ref_pos[0, 2] < 1e-3) & ~late
+    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos, object_table_contact=table), CFG, 30.0)
+    assert verdict.drop_cause != "left_reference" and verdict.sr_follow
+    # let go of up there, 0.15 m from the resting reference, it has left it
+    hand = t < 4.6
+    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos, object_table_contact=table,
+                             hand_object_contact=hand), CFG, 30.0)
+    assert verdict.drop_cause == "left_reference"
