@@ -91,6 +91,7 @@ class GraspTask:
     target_tolerance_m: float
     control_rate_hz: float
     sim: SimSettings
+    lift_target: str = "fixed"
 
     @classmethod
     def build(cls, scene: Scene, config: RLConfig, a_primary: np.ndarray, q_control: np.ndarray,
@@ -128,7 +129,7 @@ class GraspTask:
                                   beta_sim=settings.beta_sim, contact_tolerance_m=settings.contact_tolerance_m,
                                   lift_switch_height_m=settings.lift_switch_height_m),
             phi_m=settings.contact_distance_m, target_tolerance_m=settings.target_tolerance_m,
-            control_rate_hz=control_rate_hz, sim=sim,
+            control_rate_hz=control_rate_hz, sim=sim, lift_target=settings.lift_target,
         )
 
     # ---------------------------------------------------------------- pieces
@@ -153,16 +154,33 @@ class GraspTask:
         tips = data.site_xpos[self.scene.tip_site_ids].copy()
         return tips, object_to_world(self.config.grasp_points_obj, pos, quat)
 
+    def lift_target_at(self, s: int) -> tuple[np.ndarray, np.ndarray]:
+        """The object pose r_lift and the observation aim at in control step ``s``.
+
+        ``adapt.lift_target`` ``fixed`` (the paper): o_target throughout.  ``reference``
+        (ours): o_target up to the target step, then the demonstration's object pose at
+        ``s``, so the part of the episode after the target (``horizon_margin_s``) rewards
+        carrying the object along the demonstration, which the Wrist Trajectory Planner
+        asks of the grasp next, instead of holding it still at o_target.
+        """
+        cfg = self.config
+        if self.lift_target == "reference" and s > cfg.target_step:
+            ref = cfg.primary
+            k = min(s, ref.ref_object_pos_world.shape[0] - 1)
+            return ref.ref_object_pos_world[k], ref.ref_object_quat_wxyz[k]
+        return cfg.target_pos_world, cfg.target_quat_wxyz
+
     def observe(self, data: mujoco.MjData, s: int) -> np.ndarray:
         scene, cfg = self.scene, self.config
         tips, points = self.tips_and_points(data)
         pos, quat = self.object_pose(data)
+        target_pos, target_quat = self.lift_target_at(s)
         t_norm = (s - cfg.pregrasp_step) / max(1, cfg.horizon)
         return np.concatenate([
             data.qpos[scene.hand_qpos_adr], 0.1 * data.qvel[scene.hand_dof_adr],
-            points.ravel(), tips.ravel(), pos, quat, cfg.target_pos_world, cfg.target_quat_wxyz,
+            points.ravel(), tips.ravel(), pos, quat, target_pos, target_quat,
             np.linalg.norm(tips - points, axis=1),
-            [float(quat_geodesic_rad(quat, cfg.target_quat_wxyz))], [np.clip(t_norm, 0.0, 1.0)],
+            [float(quat_geodesic_rad(quat, target_quat))], [np.clip(t_norm, 0.0, 1.0)],
         ]).astype(np.float32)
 
     def reward_state(self, data: mujoco.MjData, s: int) -> RewardState:
@@ -170,6 +188,7 @@ class GraspTask:
         tips, points = self.tips_and_points(data)
         pos, quat = self.object_pose(data)
         sel = cfg.grasp_finger_index
+        target_pos, target_quat = self.lift_target_at(s)
         return RewardState(
             tip_to_grasp_m=np.linalg.norm(tips[sel] - points[sel], axis=1),
             distal_contact=distal_contacts(self.scene.model, data, self.tip_geoms, self.object_geoms, self.phi_m),
@@ -177,7 +196,7 @@ class GraspTask:
             q_fingers=data.qpos[self.finger_qpos_adr].copy(),
             q_fingers_target=self.q_fingers_target[min(s, self.q_fingers_target.shape[0] - 1)],
             height_m=float(pos[2] - self.object_start_z), object_pos_world=pos, object_quat_wxyz=quat,
-            target_pos_world=cfg.target_pos_world, target_quat_wxyz=cfg.target_quat_wxyz,
+            target_pos_world=target_pos, target_quat_wxyz=target_quat,
         )
 
     def held(self, data: mujoco.MjData) -> bool:

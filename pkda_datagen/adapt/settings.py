@@ -18,6 +18,9 @@ Ours (the paper is silent), each explained where it is used:
 - ``horizon_margin_s`` 0.5: the RL episode runs from the pre-grasp to the
   target frame plus this margin, so the policy has to *hold* the object at the
   target for a moment (SR Grasp asks for a 0.2 s hold).
+- ``lift_target`` ``fixed`` (the paper's o_target) or ``reference``: after the
+  target step r_lift aims at the demonstration's object pose of the current
+  step, so the margin trains carrying (:meth:`GraspTask.lift_target_at`).
 - ``log_std_init`` -1.6 (std 0.2 of the normalised action) and a zeroed last
   layer of the action net: the first rollouts reproduce the primary trajectory.
 - ``touch_hold_s`` 0.2 (SR Grasp's ``metrics.grasp_hold_s``) and
@@ -70,6 +73,7 @@ class AdaptSettings(BaseModel):
     beta_sim: float = 1.0
     target_tolerance_m: float = Field(default=0.05, gt=0)
     horizon_margin_s: float = Field(default=0.5, ge=0)
+    lift_target: Literal["fixed", "reference"] = "fixed"       # see GraspTask.lift_target_at
     touch_hold_s: float = Field(default=0.2, ge=0)
     handover_stable_s: float = Field(default=0.1, ge=0)
     # trainer (A.4)

@@ -292,3 +292,17 @@ def test_on_judged_sees_each_judged_candidate_and_the_player_replays_it(judged_d
     np.testing.assert_array_equal(player.play(None, grasp.grasp_end_step, grasp.rotation_offset).sim_qpos,
                                   episode.sim_qpos)
     assert player.judged(None, grasp.grasp_end_step) == outcome
+
+
+def test_the_reference_lift_target_follows_the_demonstration_after_the_target_step(task):
+    from dataclasses import replace
+
+    cfg = task.config
+    fixed = task.lift_target_at(cfg.end_step)
+    np.testing.assert_array_equal(fixed[0], cfg.target_pos_world)  # the paper's o_target throughout
+    carried = replace(task, lift_target="reference")
+    for s in (cfg.pregrasp_step, cfg.target_step):
+        np.testing.assert_array_equal(carried.lift_target_at(s)[0], cfg.target_pos_world)
+    after = cfg.end_step
+    np.testing.assert_array_equal(carried.lift_target_at(after)[0], cfg.primary.ref_object_pos_world[after])
+    np.testing.assert_array_equal(carried.lift_target_at(after)[1], cfg.primary.ref_object_quat_wxyz[after])
