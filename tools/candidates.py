@@ -5,7 +5,7 @@
     .venv/bin/python tools/candidates.py causes out/candidates/*_adroit.pt
     .venv/bin/python tools/candidates.py replay out/candidates/toothbrush_lift_adroit.pt
         [--plan rotation_offset=blend] [--plan blend_s=0.6,squeeze_gain=2] [--handover end] [--handover -5]
-        [--sim impratio=20] [--object friction=[1.5,0.5,0.01]] [--each]
+        [--sim impratio=20] [--object friction=[1.5,0.5,0.01]] [--hand-variant my_hand.yaml] [--each]
 
 ``capture`` runs the entry's full transfer (ContactAdapt training with the
 whole-episode judge, camera off) and saves, for every candidate the judge
@@ -178,6 +178,8 @@ def replay(args) -> int:
     for flag, texts in (("sim", args.sim), ("obj", args.object)):
         for text in texts:
             variants.append((f"{flag} {text}", None, None, override_entry(entry, **{flag: parse_pairs(text, f"--{flag}")})))
+    for hand in args.hand_variant:
+        variants.append((f"hand {Path(hand).name}", None, None, override_entry(entry, hand=hand)))
     demo = pipeline.source_stage(entry)
     proposal = pipeline.propose_stage(entry, demo)
 
@@ -299,6 +301,8 @@ def main(argv: list[str] | None = None) -> int:
                      help="a physics variant of object:, KEY=VALUE,... (repeatable)")
     cau = sub.add_parser("causes", help="count how every saved candidate lost (or kept) its hold")
     cau.add_argument("files", nargs="+")
+    rep.add_argument("--hand-variant", action="append", default=[],
+                     help="another hand YAML to replay in (e.g. other finger gains; repeatable)")
     rep.add_argument("--each", action="store_true", help="print every candidate's outcome")
     args = parser.parse_args(argv)
     try:
