@@ -56,7 +56,6 @@ from pkda_datagen import pipeline  # noqa: E402
 from pkda_datagen.adapt.train import FinalOutcome  # noqa: E402
 from pkda_datagen.adapt.transfer import EpisodePlayer  # noqa: E402
 from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
-from pkda_datagen.metrics import judge  # noqa: E402
 
 
 @dataclass
@@ -268,9 +267,7 @@ def causes(args) -> int:
         mine: Counter = Counter()
         for fields in saved["candidates"]:
             c = Candidate(**fields)
-            outcome, _ = player.judged_with_verdict(c.policy, c.handover)
-            episode = player.play(c.policy, c.handover, outcome.rotation_offset)
-            verdict = judge(episode, entry.settings.metrics, entry.settings.metrics.tsr_rate_for(demo.fps))
+            _, verdict, episode = player.judged_episode(c.policy, c.handover)
             mine[hold_cause(episode, verdict, c.handover if c.handover is not None else player.cfg.end_step)] += 1
         total.update(mine)
         print(f"{entry.id} ({len(saved['candidates'])} candidates): "

@@ -279,6 +279,11 @@ class EpisodePlayer:
 
     def judged_with_verdict(self, policy, handover: int | None, plan=None) -> tuple[FinalOutcome, Verdict]:
         """:meth:`judged` and the Verdict of the winning mode's episode."""
+        outcome, verdict, _ = self.judged_episode(policy, handover, plan)
+        return outcome, verdict
+
+    def judged_episode(self, policy, handover: int | None, plan=None) -> tuple[FinalOutcome, Verdict, Episode]:
+        """:meth:`judged`, the Verdict and the Episode of the winning mode."""
         metrics = self.settings.metrics
         best, best_key = None, None
         for mode in rotation_offset_modes(plan or self.settings.plan):
@@ -288,7 +293,7 @@ class EpisodePlayer:
             er = float(v.er_deg) if np.isfinite(v.er_deg) else np.inf
             key = (out.rank(), -er)
             if best_key is None or key > best_key:
-                best, best_key = (out, v), key
+                best, best_key = (out, v, episode), key
         return best
 
 
