@@ -631,7 +631,7 @@ def _ended_step(episode: Episode) -> int | None:
     if not (episode.diverged or episode.fell_off_table):
         return None
     if math.isfinite(episode.stopped_at_s):
-        return int(np.clip(np.searchsorted(episode.time_s, episode.stopped_at_s - 1e-9), 0, episode.num_steps - 1))
+        return episode.step_at(episode.stopped_at_s)
     return episode.num_steps - 1
 
 

@@ -106,6 +106,10 @@ class Episode:
     stopped_at_s: float = float("nan")
     stop_reason: str = ""
 
+    def step_at(self, time_s: float) -> int:
+        """The first recorded step at or after ``time_s`` (clamped to the episode)."""
+        return int(np.clip(np.searchsorted(self.time_s, time_s - 1e-9), 0, self.num_steps - 1))
+
     @property
     def fell_off_table(self) -> bool:
         """The rollout ended because the object fell below the table."""

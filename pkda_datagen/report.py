@@ -10,6 +10,7 @@ import csv
 import io
 import json
 import math
+import statistics
 from pathlib import Path
 
 from pkda_datagen.artifacts import atomic_write, to_json_bytes
@@ -25,17 +26,19 @@ def _yn(v) -> str:
     return "-" if v is None else ("yes" if v else "no")
 
 
+def _finite(values) -> list[float]:
+    """The finite numbers among ``values`` (rows hold None for what was not measured)."""
+    return [v for v in values if v is not None and isinstance(v, (int, float)) and math.isfinite(v)]
+
+
 def _mean(values) -> float:
-    vals = [v for v in values if v is not None and isinstance(v, (int, float)) and math.isfinite(v)]
-    return sum(vals) / len(vals) if vals else float("nan")
+    vals = _finite(values)
+    return statistics.fmean(vals) if vals else float("nan")
 
 
 def _median(values) -> float:
-    vals = sorted(v for v in values if v is not None and isinstance(v, (int, float)) and math.isfinite(v))
-    if not vals:
-        return float("nan")
-    mid = len(vals) // 2
-    return vals[mid] if len(vals) % 2 else 0.5 * (vals[mid - 1] + vals[mid])
+    vals = _finite(values)
+    return statistics.median(vals) if vals else float("nan")
 
 
 def _rate(values) -> float:

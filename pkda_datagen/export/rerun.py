@@ -324,7 +324,7 @@ def _log_hold(rec, times, episode: Episode, verdict: Verdict, obj_pos: np.ndarra
             rec.log(ent, rr.SeriesLines(names=[f"{finger} normal force on the object (N)"]), static=True)
             rec.send_columns(ent, indexes=[times], columns=rr.Scalars.columns(scalars=forces[:, k]))
     if np.isfinite(verdict.drop_time_s):
-        step = int(np.clip(np.searchsorted(episode.time_s, verdict.drop_time_s - 1e-9), 0, episode.num_steps - 1))
+        step = episode.step_at(verdict.drop_time_s)
         rec.set_time(TIMELINE, duration=float(episode.time_s[step]))
         rec.log("world/drop", rr.Points3D([obj_pos[step]], colors=[(255, 40, 40, 255)], radii=0.02,
                                           labels=[f"hold lost: {verdict.drop_cause}"]))
