@@ -18,6 +18,17 @@ import numpy as np
 FELL_OFF_TABLE = "object fell below the table"
 
 
+def success_of(sr_grasp: bool, sr_follow: bool, tsr_success: bool) -> bool:
+    """The product's success, defined once: grasped (SR Grasp), held through the whole
+    demonstration (SR Follow), and moved with the human's intentions (TSR)."""
+    return bool(sr_grasp and sr_follow and tsr_success)
+
+
+def grasped_tsr_of(sr_grasp: bool, tsr_success: bool) -> bool:
+    """The earlier, looser gate: SR Grasp and TSR, held or not (``keep: grasped_tsr``)."""
+    return bool(sr_grasp and tsr_success)
+
+
 @dataclass
 class Proposal:
     """Retargeted joint trajectory and primary control.
@@ -164,13 +175,13 @@ class Verdict:
         """The product's success (``pkda_success``, the default export gate, every headline
         figure): grasped (SR Grasp), held through the whole demonstration (SR Follow), and
         the human's intentions (TSR)."""
-        return bool(self.sr_grasp and self.sr_follow and self.tsr_success)
+        return success_of(self.sr_grasp, self.sr_follow, self.tsr_success)
 
     @property
     def grasped_tsr(self) -> bool:
         """SR Grasp and TSR without SR Follow: the earlier, looser gate (``keep: grasped_tsr``).
         A pushed-along object can pass TSR alone, and a dropped one too."""
-        return bool(self.sr_grasp and self.tsr_success)
+        return grasped_tsr_of(self.sr_grasp, self.tsr_success)
 
     def to_dict(self) -> dict:
         return asdict(self)

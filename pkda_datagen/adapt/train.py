@@ -72,6 +72,7 @@ import numpy as np
 
 from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv
 from pkda_datagen.adapt.settings import AdaptSettings
+from pkda_datagen.records import grasped_tsr_of, success_of
 
 
 @dataclass(frozen=True)
@@ -91,13 +92,13 @@ class FinalOutcome:
 
     @property
     def success(self) -> bool:
-        """The product's success (:attr:`Verdict.success`): nothing left to train for."""
-        return self.sr_grasp and self.sr_follow and self.tsr
+        """The product's success (:func:`~pkda_datagen.records.success_of`): nothing left to train for."""
+        return success_of(self.sr_grasp, self.sr_follow, self.tsr)
 
     @property
     def grasped_tsr(self) -> bool:
-        """SR Grasp and TSR (:attr:`Verdict.grasped_tsr`), held or not."""
-        return self.sr_grasp and self.tsr
+        """SR Grasp and TSR (:func:`~pkda_datagen.records.grasped_tsr_of`), held or not."""
+        return grasped_tsr_of(self.sr_grasp, self.tsr)
 
     def rank(self) -> tuple:
         return (self.success, self.grasped_tsr, self.sr_grasp, self.tsr, self.sr_follow)
