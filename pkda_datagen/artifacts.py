@@ -27,12 +27,18 @@ import numpy as np
 from pkda_datagen import __version__
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.digest import sha256_file
+from pkda_datagen.errors import PkdaError
 from pkda_datagen.records import Episode, Proposal, Verdict
 
 PIPELINE_STAGES = ("source", "propose", "transfer", "judge")
 FILES = {"source": "demo.npz", "propose": "proposal.npz", "transfer": "episode.npz", "judge": "verdict.json"}
 KEYS_FILE = "keys.json"
+DIGESTS_FILE = "digests.json"
 STATUS_FILE = "status.json"
+
+
+class ArtifactCorrupt(PkdaError):
+    """A stage artifact's bytes differ from the digest recorded when it was written."""
 
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -63,6 +69,11 @@ def stable_hash(*parts) -> str:
 
 def file_digest(path: str | Path) -> str:
     return sha256_file(path)[:20]
+
+
+def content_digest(data: bytes) -> str:
+    """The digest recorded beside every stage artifact (:class:`EntryStore`)."""
+    return hashlib.sha256(data).hexdigest()[:20]
 
 
 def atomic_write(path: Path, data: bytes) -> None:
@@ -199,37 +210,87 @@ class ArtifactBundle:
 
 
 class EntryStore:
-    """The work folder of one entry: stage artifacts, their keys, the entry's status."""
+    """The work folder of one entry: stage artifacts, their keys and digests, the entry's status.
+
+    **Self-checking.**  ``digests.json`` records the sha256 of every artifact as it
+    was written.  A stage counts as present (:meth:`has`) only when its key matches
+    *and* its file still has that digest, so a truncated or edited ``episode.npz``
+    or ``verdict.json`` is recomputed (and said so in ``log.txt``) instead of being
+    read or exported; :meth:`read` checks the bytes it returns too.
+    """
+
+    _checked: dict[tuple[str, int, int], bool] = {}   # (path, mtime_ns, size) -> intact, per process
+    _reported: set[tuple[str, int, int]] = set()
 
     def __init__(self, out: Path, entry_id: str) -> None:
         self.dir = out / "work" / entry_id
 
-    def keys(self) -> dict[str, str]:
-        path = self.dir / KEYS_FILE
+    def _json(self, name: str) -> dict:
+        path = self.dir / name
         if not path.is_file():
             return {}
         try:
-            return json.loads(path.read_text())
-        except json.JSONDecodeError:
+            value = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
             return {}
+        return value if isinstance(value, dict) else {}
+
+    def keys(self) -> dict[str, str]:
+        return self._json(KEYS_FILE)
+
+    def digests(self) -> dict[str, str]:
+        return self._json(DIGESTS_FILE)
+
+    def intact(self, stage: str) -> bool:
+        """Whether the stage's file exists and has the digest recorded when it was written."""
+        path = self.dir / FILES[stage]
+        try:
+            st = path.stat()
+        except OSError:
+            return False
+        want = self.digests().get(stage)
+        sig = (str(path), st.st_mtime_ns, st.st_size)
+        if sig not in self._checked:
+            self._checked[sig] = file_digest(path)
+        ok = want is not None and self._checked[sig] == want
+        if not ok and sig not in self._reported:
+            self._reported.add(sig)
+            self.append_log(f"{path.name} does not match the digest recorded when it was written (truncated, "
+                            f"edited or written by an older version); the {stage} stage is recomputed")
+        return ok
 
     def has(self, stage: str, key: str) -> bool:
-        return self.keys().get(stage) == key and (self.dir / FILES[stage]).is_file()
+        return self.keys().get(stage) == key and (self.dir / FILES[stage]).is_file() and self.intact(stage)
 
     def read(self, stage: str) -> bytes:
-        return (self.dir / FILES[stage]).read_bytes()
+        """The stage's bytes; :class:`ArtifactCorrupt` when they differ from the recorded digest."""
+        path = self.dir / FILES[stage]
+        data = path.read_bytes()
+        if content_digest(data) != self.digests().get(stage):
+            raise ArtifactCorrupt(f"{path} does not match the digest recorded when it was written "
+                                  f"(truncated or edited); the next run recomputes it")
+        return data
 
     def write_bundle(self, bundle: ArtifactBundle) -> None:
-        keys = self.keys()
+        """Write the bundle's artifacts, then their digests, then their keys (a crash in between
+        leaves a stage whose key or digest does not match, which is recomputed)."""
+        keys, digests = self.keys(), self.digests()
         for stage in PIPELINE_STAGES:
             if stage in bundle.items:
                 key, data = bundle.items[stage]
                 atomic_write(self.dir / FILES[stage], data)
+                digests[stage] = content_digest(data)
                 keys[stage] = key
+        atomic_write(self.dir / DIGESTS_FILE, to_json_bytes(digests))
         atomic_write(self.dir / KEYS_FILE, to_json_bytes(keys))
         if bundle.log:
-            with open(self.dir / "log.txt", "a") as f:
-                f.write(bundle.log)
+            self.append_log(bundle.log)
+
+    def append_log(self, text: str) -> None:
+        """Append to the entry's ``log.txt`` (what went wrong, with tracebacks)."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        with open(self.dir / "log.txt", "a") as f:
+            f.write(text if text.endswith("\n") else text + "\n")
 
     def status(self) -> dict | None:
         path = self.dir / STATUS_FILE

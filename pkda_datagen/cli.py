@@ -7,6 +7,7 @@ Examples::
     pkda-datagen big.yaml --executor ray --address auto      # an existing Ray cluster
     pkda-datagen big.yaml --only mug_drink3 cup_pour1 --dry-run
     pkda-datagen big.yaml --retry-failed
+    pkda-datagen big.yaml --wait          # another run writes the same output: wait for it
     pkda-datagen report /data/run1
     pkda-datagen check-hand hands/leap.yaml
 """
@@ -17,6 +18,9 @@ import argparse
 import sys
 
 from pkda_datagen.errors import PkdaError
+from pkda_datagen.output_lock import OutputLocked
+
+EXIT_OUTPUT_LOCKED = 75  # sysexits' EX_TEMPFAIL: nothing is wrong with the manifest; try again later
 
 
 def build_run_parser() -> argparse.ArgumentParser:
@@ -35,6 +39,8 @@ def build_run_parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true", help="validate, resolve inputs and hands, print the plan")
     p.add_argument("--retry-failed", action="store_true", help="re-run only the entries that failed before")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--wait", action="store_true",
+                   help="when another run is writing the same output, wait for it instead of stopping")
     return p
 
 
@@ -74,8 +80,11 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"pkda-datagen: invalid entry: {problem}", file=sys.stderr)
         options = RunOptions(workers=args.workers, executor=args.executor, address=args.address, only=args.only,
                              limit=args.limit, dry_run=args.dry_run, retry_failed=args.retry_failed,
-                             progress=not args.no_progress)
+                             progress=not args.no_progress, wait_for_lock=args.wait)
         report = run_manifest(manifest, options)
+    except OutputLocked as exc:
+        print(f"pkda-datagen: {exc}", file=sys.stderr)
+        return EXIT_OUTPUT_LOCKED
     except PkdaError as exc:
         print(f"pkda-datagen: {exc}", file=sys.stderr)
         return 2
@@ -88,8 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     for path in report.datasets:
         print(f"dataset: {path}")
     print(f"summary: {report.summary_path}")
-    if report.failed:
-        print(f"pkda-datagen: {len(report.failed)} of {len(report.rows)} entries failed", file=sys.stderr)
+    for problem in report.problems:
+        print(f"pkda-datagen: export: {problem}", file=sys.stderr)
+    if report.failed or report.problems:
+        if report.failed:
+            print(f"pkda-datagen: {len(report.failed)} of {len(report.rows)} entries failed", file=sys.stderr)
         return 1
     return 0
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -68,6 +69,18 @@ class Demonstration:
         """Check shapes, finiteness and unit quaternions; raise naming the field."""
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise DemonstrationError(f"field 'fps' must be a positive number, got {self.fps!r}")
+        for name in ("object_mesh", "source_kind", "source_id", "licence", "object_name", "task"):
+            value = getattr(self, name)
+            if isinstance(value, Path):
+                setattr(self, name, str(value))
+            elif not isinstance(value, str):
+                raise DemonstrationError(f"field '{name}' must be text, got {type(value).__name__} {value!r:.60}")
+        meshes = self.object_collision_meshes
+        if not isinstance(meshes, (list, tuple)) or not all(isinstance(m, (str, Path)) for m in meshes):
+            raise DemonstrationError(f"field 'object_collision_meshes' must be a list of paths, got {meshes!r:.80}")
+        self.object_collision_meshes = [str(m) for m in meshes]
+        if not isinstance(self.extra, dict):
+            raise DemonstrationError(f"field 'extra' must be a mapping, got {type(self.extra).__name__}")
         arrays = {
             "fingertips_world": (None, 5, 3),
             "wrist_pos_world": (None, 3),
@@ -167,7 +180,8 @@ class Demonstration:
         try:
             with np.load(source, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in data.files}
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        except (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, NotImplementedError, KeyError) as exc:
+            # a damaged zip directory raises any of these (NotImplementedError: a garbled version field)
             raise DemonstrationError(f"demonstration file {path} is truncated or not an .npz: {exc}") from exc
         required = (
             "fps", "fingertips_world", "wrist_pos_world", "palm_rot_world",

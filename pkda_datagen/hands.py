@@ -29,6 +29,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from pkda_datagen.bounded import FrictionCoefficient, Offset
 from pkda_datagen.demo import FINGER_NAMES
 from pkda_datagen.errors import HandError
 
@@ -69,7 +70,7 @@ class PointOnBody(_Strict):
 
     body: str | None = None
     site: str | None = None
-    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pos: tuple[Offset, Offset, Offset] = (0.0, 0.0, 0.0)
 
     @model_validator(mode="after")
     def _one_of(self) -> "PointOnBody":
@@ -90,13 +91,13 @@ class MountConfig(_Strict):
     joint_names: tuple[str, str, str, str, str, str] = (
         "wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz",
     )
-    translation_range_m: float = 1.5
-    kp_translation: float = 1.0e4
-    kp_rotation: float = 300.0
-    damping_ratio: float = 1.0
+    translation_range_m: float = Field(default=1.5, gt=0, le=100)
+    kp_translation: float = Field(default=1.0e4, gt=0, le=1e9)
+    kp_rotation: float = Field(default=300.0, gt=0, le=1e9)
+    damping_ratio: float = Field(default=1.0, ge=0, le=100)
     # Rotor inertia (kg m^2) added to the three hinges: it keeps the joint-space inertia invertible
     # where the hinges' Euler chain is near its singularity (ry = +-90 deg).
-    armature_rotation: float = Field(default=0.0, ge=0)
+    armature_rotation: float = Field(default=0.0, ge=0, le=100)
     # Rotate the hand under the mount so that at mount zero (fingers at qpos0) its palm frame is
     # PALM_FRAME_AT_MOUNT_ZERO: see HandSpec.build_spec.
     align_palm: bool = False
@@ -105,9 +106,9 @@ class MountConfig(_Strict):
 class FingerActuation(_Strict):
     """Overrides of the hand's own finger position servos (None keeps the model's)."""
 
-    kp: float | None = None
-    damping_ratio: float | None = None
-    forcerange: float | None = None
+    kp: float | None = Field(default=None, gt=0, le=1e6)
+    damping_ratio: float | None = Field(default=None, ge=0, le=100)
+    forcerange: float | None = Field(default=None, gt=0, le=1e6)
 
 
 class HandConfig(_Strict):
@@ -119,12 +120,14 @@ class HandConfig(_Strict):
     fingers_left_out: list[str] = Field(default_factory=list)
     finger_actuation: FingerActuation = Field(default_factory=FingerActuation)
     gravity_compensation: bool = False
-    friction: tuple[float, float, float] | None = None
+    friction: tuple[FrictionCoefficient, FrictionCoefficient, FrictionCoefficient] | None = None
     # False: the hand's links do not collide with each other (the object and the table still do).
     self_collision: bool = True
 
     @model_validator(mode="after")
     def _fingers(self) -> "HandConfig":
+        if len(set(self.mount.joint_names)) != len(self.mount.joint_names):
+            raise ValueError(f"mount.joint_names must be six different names, got {list(self.mount.joint_names)}")
         for finger in list(self.fingertips) + self.fingers_left_out:
             if finger not in FINGER_NAMES:
                 raise ValueError(f"unknown finger {finger!r}; valid fingers: {', '.join(FINGER_NAMES)}")
@@ -417,7 +420,9 @@ def load_hand(name_or_path: str) -> HandSpec:
     """Load and validate ``hands/<name>.yaml`` (or a YAML path); resolve its model file."""
     path = resolve_hand_path(name_or_path)
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml.safe_load(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise HandError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
     except yaml.YAMLError as exc:
         raise HandError(f"{path}: not valid YAML: {exc}") from exc
     try:
@@ -427,5 +432,8 @@ def load_hand(name_or_path: str) -> HandSpec:
         raise HandError(f"{path}: {problems}") from exc
     model_file = _resolve_model_file(config.model, path)
     hand = HandSpec(config=config, yaml_path=path, model_file=model_file)
-    hand.compile()  # resolves every name now, not inside a rollout
+    try:
+        hand.compile()  # resolves every name now, not inside a rollout
+    except (ValueError, KeyError, IndexError, TypeError) as exc:  # MuJoCo's spec/compiler errors, bad lookups
+        raise HandError(f"{path}: MuJoCo could not build the hand from this description: {exc}") from exc
     return hand

@@ -69,8 +69,8 @@ class EntrySettings(_Strict):
 
     hand: str = "adroit"
     pipeline: Literal["pkda", "retarget_only"] = "pkda"  # retarget_only: primary control alone (Table 1 AnyTeleop row)
-    seed: int = 0
-    max_seconds: float | None = Field(default=None, gt=0)  # crop the demonstration (short test horizons)
+    seed: int = Field(default=0, ge=0, le=2**31 - 1)
+    max_seconds: float | None = Field(default=None, gt=0, le=86_400)  # crop the demonstration (short test horizons)
     retarget: RetargetSettings = Field(default_factory=RetargetSettings)
     control: ControlSettings = Field(default_factory=ControlSettings)
     adapt: AdaptSettings = Field(default_factory=AdaptSettings)
@@ -174,6 +174,26 @@ def _entry_id(raw: dict, index: int) -> str:
 _ID_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
+def cross_field_problems(settings: EntrySettings) -> list[str]:
+    """Rules between fields of different sections (each field's own range is in its model).
+
+    The control period must be a whole number of physics steps: the rollout runs
+    ``round(1 / (control_rate_hz * timestep))`` substeps per control step, so any
+    other ratio would silently run the controller at a different rate than asked.
+    """
+    problems = []
+    rate, dt = settings.control.control_rate_hz, settings.sim.timestep
+    substeps = 1.0 / (rate * dt)
+    if substeps < 1.0 - 1e-9:
+        problems.append(f"field 'control.control_rate_hz': {rate} Hz is faster than the physics "
+                        f"(sim.timestep {dt:g} s is {1.0 / dt:g} Hz); use at most {1.0 / dt:g} Hz")
+    elif abs(substeps - round(substeps)) > 1e-6:
+        problems.append(f"field 'control.control_rate_hz': {rate} Hz is not a whole number of physics steps "
+                        f"of sim.timestep {dt:g} s ({substeps:.3f} steps per control step); "
+                        f"pick a rate that divides {1.0 / dt:g} Hz")
+    return problems
+
+
 def _validate_entry(index: int, raw: Any, defaults: dict, base_dir: Path) -> Entry | InvalidEntry:
     if not isinstance(raw, dict):
         return InvalidEntry(index, f"entry{index}", [f"entries[{index}]: must be a mapping, got {type(raw).__name__}"])
@@ -208,6 +228,7 @@ def _validate_entry(index: int, raw: Any, defaults: dict, base_dir: Path) -> Ent
     except ValidationError as exc:
         problems += [f"{where}: {_describe(e, EntrySettings)}" for e in exc.errors()]
     if settings is not None:
+        problems += [f"{where}: {p}" for p in cross_field_problems(settings)]
         hands = available_hands()
         hand_path = Path(settings.hand)
         if hand_path.suffix in (".yaml", ".yml"):
@@ -231,7 +252,9 @@ def load_manifest(path: str | Path, output: str | Path | None = None) -> Manifes
     if not path.is_file():
         raise ManifestError(f"manifest {path} does not exist")
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml.safe_load(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ManifestError(f"manifest {path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
     except yaml.YAMLError as exc:
         raise ManifestError(f"manifest {path}: not valid YAML: {exc}") from exc
     if not isinstance(raw, dict):
@@ -239,6 +262,9 @@ def load_manifest(path: str | Path, output: str | Path | None = None) -> Manifes
     unknown = sorted(set(raw) - {"defaults", "entries", "output"})
     if unknown:
         raise ManifestError(f"manifest {path}: unknown top-level key(s) {unknown}; valid keys: defaults, entries, output")
+    if raw.get("output") is not None and (not isinstance(raw["output"], str) or not raw["output"].strip()
+                                          or "\0" in raw["output"]):
+        raise ManifestError(f"manifest {path}: 'output' must be a folder path (text), got {raw['output']!r:.60}")
     defaults = raw.get("defaults") or {}
     if not isinstance(defaults, dict):
         raise ManifestError(f"manifest {path}: 'defaults' must be a mapping")

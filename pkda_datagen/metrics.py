@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from pydantic import BaseModel, ConfigDict, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 from enum import IntEnum
 from typing import NamedTuple, Sequence
 
@@ -59,20 +59,20 @@ class MetricsConfig(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    tsr_window: int = 10
-    tsr_step: int = 5
-    translation_threshold_m: float = 0.03
-    tilt_threshold_deg: float = 15.0
-    rotation_threshold_deg: float = 5.0
-    dtw_threshold: float = 0.3
-    grasp_target_tolerance_m: float = 0.05
-    target_deviation_m: float = 0.1
-    lifted_height_m: float = 0.02
-    follow_tolerance_m: float = 0.10
-    noise_amplitude_factor: float = 1.5
-    grasp_hold_s: float = 0.2
-    slip_tolerance_m: float = 0.05
-    tsr_rate_hz: float | None = None
+    tsr_window: int = Field(default=10, ge=2, le=10_000)
+    tsr_step: int = Field(default=5, ge=1, le=10_000)
+    translation_threshold_m: float = Field(default=0.03, gt=0, le=10)
+    tilt_threshold_deg: float = Field(default=15.0, gt=0, le=180)
+    rotation_threshold_deg: float = Field(default=5.0, gt=0, le=180)
+    dtw_threshold: float = Field(default=0.3, gt=0, le=1)
+    grasp_target_tolerance_m: float = Field(default=0.05, gt=0, le=10)
+    target_deviation_m: float = Field(default=0.1, gt=0, le=10)
+    lifted_height_m: float = Field(default=0.02, ge=0, le=10)
+    follow_tolerance_m: float = Field(default=0.10, gt=0, le=10)
+    noise_amplitude_factor: float = Field(default=1.5, ge=1, le=100)
+    grasp_hold_s: float = Field(default=0.2, ge=0, le=60)
+    slip_tolerance_m: float = Field(default=0.05, gt=0, le=10)
+    tsr_rate_hz: float | None = Field(default=None, gt=0, le=1000)
 
     def tsr_rate_for(self, demo_fps: float) -> float:
         """The rate to pass :func:`judge` for a demonstration recorded at ``demo_fps``."""
@@ -80,31 +80,10 @@ class MetricsConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> "MetricsConfig":
-        if self.tsr_window < 2:
-            raise ValueError(f"MetricsConfig.tsr_window must be >= 2, got {self.tsr_window}")
-        if self.tsr_step < 1:
-            raise ValueError(f"MetricsConfig.tsr_step must be >= 1, got {self.tsr_step}")
-        positive = (
-            "translation_threshold_m",
-            "tilt_threshold_deg",
-            "rotation_threshold_deg",
-            "dtw_threshold",
-            "grasp_target_tolerance_m",
-            "target_deviation_m",
-            "follow_tolerance_m",
-            "noise_amplitude_factor",
-            "slip_tolerance_m",
-        )
-        for name in positive:
-            value = getattr(self, name)
-            if not (value > 0 and math.isfinite(value)):
-                raise ValueError(f"MetricsConfig.{name} must be a positive number, got {value}")
-        if not (self.lifted_height_m >= 0 and math.isfinite(self.lifted_height_m)):
-            raise ValueError(
-                f"MetricsConfig.lifted_height_m must be >= 0, got {self.lifted_height_m}"
-            )
-        if not (self.grasp_hold_s >= 0 and math.isfinite(self.grasp_hold_s)):
-            raise ValueError(f"MetricsConfig.grasp_hold_s must be >= 0, got {self.grasp_hold_s}")
+        """Cross-field rules (each field's own range is in its ``Field``)."""
+        if self.tsr_step > self.tsr_window:
+            raise ValueError(f"tsr_step ({self.tsr_step}) must not exceed tsr_window ({self.tsr_window}): "
+                             "windows would skip frames")
         return self
 
 

@@ -13,10 +13,12 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
+from pkda_datagen.bounded import FrictionCoefficient
 from pkda_datagen.digest import sha256_file
 from pkda_datagen.errors import SourceError
 
@@ -26,12 +28,12 @@ class ObjectSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    density: float = 1250.0
-    friction: tuple[float, float, float] = (1.0, 0.5, 0.01)
-    condim: int = 4
-    hulls: str = "auto"  # auto: shipped hulls when present, else coacd; coacd: always decompose
-    coacd_threshold: float = 0.05
-    lower_com_m: float = 0.0
+    density: float = Field(default=1250.0, gt=0, le=25_000)
+    friction: tuple[FrictionCoefficient, FrictionCoefficient, FrictionCoefficient] = (1.0, 0.5, 0.01)
+    condim: Literal[1, 3, 4, 6] = 4
+    hulls: Literal["auto", "coacd"] = "auto"  # auto: shipped hulls when present, else coacd; coacd: always decompose
+    coacd_threshold: float = Field(default=0.05, ge=0.01, le=1)
+    lower_com_m: float = Field(default=0.0, ge=-1, le=1)
 
 
 @dataclass(frozen=True)

@@ -75,13 +75,13 @@ class PlannerSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    blend_s: float = Field(default=0.3, ge=0)
+    blend_s: float = Field(default=0.3, ge=0, le=60)
     rotation_offset: Literal["keep", "blend", "judged"] = "judged"
-    lead_periods: float = Field(default=1.0, ge=0)
-    squeeze_gain: float = Field(default=1.0, ge=0)
-    squeeze_max_rad: float = Field(default=0.25, ge=0)
-    squeeze_ramp_s: float = Field(default=0.1, ge=0)
-    max_wrist_accel_m_s2: float | None = Field(default=None, gt=0)
+    lead_periods: float = Field(default=1.0, ge=0, le=100)
+    squeeze_gain: float = Field(default=1.0, ge=0, le=100)
+    squeeze_max_rad: float = Field(default=0.25, ge=0, le=6.3)
+    squeeze_ramp_s: float = Field(default=0.1, ge=0, le=60)
+    max_wrist_accel_m_s2: float | None = Field(default=None, gt=0, le=1e4)
 
 
 def pose_matrix(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:

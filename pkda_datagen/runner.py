@@ -11,13 +11,18 @@ Output folder::
 - **Resume**: every stage is keyed (:mod:`pkda_datagen.artifacts`); a stage whose
   key matches is not run again, so a second run of the same manifest does no
   pipeline work, and changing only export settings re-runs only the export.  A
-  failure is remembered with its keys and not retried unless ``retry_failed``.
+  failure is remembered with its keys and not retried unless ``retry_failed``;
+  an export failure (disk, I/O, encoder: the machine's, not the entry's) is
+  retried by the next plain run.
 - **Writing**: only the driver writes.  Datasets are built in
   ``<name>.partial``, episodes appended in manifest order as entries finish, and
   finalised on normal exit, Ctrl-C and exceptions, then swapped in.  A dataset
   left unfinalised by a kill is rebuilt from the episode artifacts on the next
   run, so no finished episode is lost and none is written twice.  When nothing
   changed, the existing datasets are kept as they are.
+- **One writer**: a run holds ``<out>/.pkda-datagen.lock`` while it writes
+  (:mod:`pkda_datagen.output_lock`); a second run on the same output stops with
+  :class:`~pkda_datagen.output_lock.OutputLocked`, or waits with ``wait_for_lock``.
 - **Isolation**: an entry that raises or diverges is recorded with its stage and
   reason; the others go on.
 """
@@ -30,15 +35,17 @@ import os
 import shutil
 import sys
 import time
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
 
 from pkda_datagen import artifacts as art
-from pkda_datagen.errors import ManifestError, PkdaError
+from pkda_datagen.errors import ExportError, ManifestError, PkdaError
 from pkda_datagen.executors import Task, make_executor
 from pkda_datagen.manifest import Entry, Manifest
+from pkda_datagen.output_lock import OutputLock
 from pkda_datagen.report import entry_table, group_rows, group_table, write_summary
 from pkda_datagen.worker import EntryOutcome
 
@@ -55,6 +62,7 @@ class RunOptions:
     dry_run: bool = False
     retry_failed: bool = False
     progress: bool = True
+    wait_for_lock: bool = False      # another run holds the output: wait for it instead of stopping
 
 
 # --- keys ------------------------------------------------------------------------------------------
@@ -110,8 +118,11 @@ def plan_entry(entry: Entry, out: Path, retry_failed: bool) -> EntryPlan:
     if len(cached) == len(art.PIPELINE_STAGES) and status and status.get("keys") == keys \
             and status.get("row", {}).get("status") == "ok":
         return EntryPlan(entry, keys, cached, "cached")
-    if status and status.get("keys") == keys and status.get("row", {}).get("status") == "failed" \
-            and not retry_failed:
+    row = (status or {}).get("row", {})
+    if len(cached) == len(art.PIPELINE_STAGES) and status and status.get("keys") == keys \
+            and row.get("status") == "failed" and row.get("stage") == "export":
+        return EntryPlan(entry, keys, cached, "cached")  # an export failure is the machine's: export again
+    if status and status.get("keys") == keys and row.get("status") == "failed" and not retry_failed:
         return EntryPlan(entry, keys, cached, "cached-failure")
     return EntryPlan(entry, keys, cached, "run")
 
@@ -164,14 +175,30 @@ def invalid_row(index: int, entry_id: str, problems: list[str]) -> dict:
 
 
 # --- export ----------------------------------------------------------------------------------------
+EXPORT_RETRY_HINT = "a machine or disk problem, not the entry's: the next run retries it"
+
+
 class Exporter:
-    """Driver-side writer of datasets and recordings, fed entries in manifest order."""
+    """Driver-side writer of datasets and recordings, fed entries in manifest order.
+
+    **Failures heal.**  When writing an episode fails (I/O error, full disk, a
+    missing temporary file, the encoder), the dataset being built is thrown away
+    and rebuilt from the episode artifacts of the entries already added in this
+    run, so it never holds a half-written episode; the failing entry is reported
+    as an export failure, which the next plain run retries (it is not remembered
+    as a failed entry).  When the rebuild fails too, that dataset is not written
+    in this run: the published one stays as it was and the next run rebuilds it.
+    A dataset is published only after ``finalize()`` succeeded, by renaming.
+    """
 
     def __init__(self, out: Path, manifest_name: str) -> None:
         self.out = out
         self.manifest_name = manifest_name
         self.writers: dict[str, object] = {}
         self.signatures: dict[str, list] = {}
+        self.added: dict[str, list[tuple[Entry, dict, dict]]] = {}
+        self.broken: dict[str, str] = {}     # dataset name -> why it is not written in this run
+        self.problems: list[str] = []        # dataset-level failures, for the run's report
 
     @staticmethod
     def dataset_name(entry: Entry) -> str:
@@ -185,13 +212,15 @@ class Exporter:
             return None
 
     def add(self, entry: Entry, keys: dict, verdict_dict: dict, write_dataset: bool) -> tuple[bool, float]:
-        """Export one finished entry: its dataset episode (when exportable) and its recording."""
-        from pkda_datagen import pipeline
-        from pkda_datagen.export.lerobot import should_export
+        """Export one finished entry: its dataset episode (when exportable) and its recording.
 
+        Raises :class:`ExportError` when either could not be written (see the class docstring).
+        """
         start = time.perf_counter()
         export = entry.settings.export
         verdict = art.verdict_from_dict(verdict_dict)
+        from pkda_datagen.export.lerobot import should_export
+
         exportable = export.lerobot and should_export(verdict, export.keep)
         store = art.EntryStore(self.out, entry.id)
         rrd = self.out / "rerun" / f"{entry.id}.rrd"
@@ -200,27 +229,75 @@ class Exporter:
         need_rrd = export.rerun and not (rrd.is_file() and status.get("rerun_key") == rrd_key)
         if not (exportable and write_dataset) and not need_rrd:
             return exportable, time.perf_counter() - start
-        demo = art.demo_from_bytes(store.read("source"))
-        episode = art.episode_from_bytes(store.read("transfer"))
-        scene = pipeline.scene_for(entry, demo)
         if exportable and write_dataset:
-            if export.camera:
-                from pkda_datagen.export.render import render_episode
-
-                episode.images = {entry.settings.sim.camera_name: render_episode(scene.model, entry.settings.sim,
-                                                                                 episode.sim_qpos)}
-            self._writer_for(entry, episode, demo.licence).add_episode(
-                episode, verdict, task=_task_text(entry, demo), entry_id=entry.id,
-                success=verdict.success)
-            self.signatures.setdefault(self.dataset_name(entry), []).append([entry.id, export_key(entry, keys["judge"])])
+            name = self.dataset_name(entry)
+            if name in self.broken:
+                raise ExportError(f"dataset {name} is not written in this run ({self.broken[name]}); "
+                                  f"{EXPORT_RETRY_HINT}")
+            try:
+                self._write_episode(entry, keys, verdict)
+            except Exception as exc:
+                store.append_log(f"export of {entry.id} into {name} failed:\n{traceback.format_exc()}")
+                self._rebuild(name)
+                raise ExportError(f"writing the episode into dataset {name} failed "
+                                  f"({type(exc).__name__}: {exc}); {EXPORT_RETRY_HINT}") from exc
+            self.added.setdefault(name, []).append((entry, keys, verdict_dict))
+            self.signatures.setdefault(name, []).append([entry.id, export_key(entry, keys["judge"])])
         if need_rrd:
+            from pkda_datagen import pipeline
             from pkda_datagen.export.rerun import write_recording
 
-            rrd.parent.mkdir(parents=True, exist_ok=True)
-            write_recording(rrd, scene.model, episode, verdict, entry.id,
-                            human_contacts_world=_contacts_world(demo))
+            try:
+                demo = art.demo_from_bytes(store.read("source"))
+                episode = art.episode_from_bytes(store.read("transfer"))
+                rrd.parent.mkdir(parents=True, exist_ok=True)
+                write_recording(rrd, pipeline.scene_for(entry, demo).model, episode, verdict, entry.id,
+                                human_contacts_world=_contacts_world(demo))
+            except Exception as exc:
+                store.append_log(f"recording {rrd} failed:\n{traceback.format_exc()}")
+                rrd.unlink(missing_ok=True)
+                raise ExportError(f"writing the recording {rrd.name} failed ({type(exc).__name__}: {exc}); "
+                                  f"{EXPORT_RETRY_HINT}") from exc
             store.write_status({**status, "rerun_key": rrd_key})
         return exportable, time.perf_counter() - start
+
+    def _write_episode(self, entry: Entry, keys: dict, verdict) -> None:
+        """Render (when the entry has a camera) and append one entry's episode to its dataset."""
+        from pkda_datagen import pipeline
+
+        store = art.EntryStore(self.out, entry.id)
+        demo = art.demo_from_bytes(store.read("source"))
+        episode = art.episode_from_bytes(store.read("transfer"))
+        if entry.settings.export.camera:
+            from pkda_datagen.export.render import render_episode
+
+            scene = pipeline.scene_for(entry, demo)
+            episode.images = {entry.settings.sim.camera_name: render_episode(scene.model, entry.settings.sim,
+                                                                             episode.sim_qpos)}
+        self._writer_for(entry, episode, demo.licence).add_episode(
+            episode, verdict, task=_task_text(entry, demo), entry_id=entry.id, success=verdict.success)
+
+    def _abandon(self, name: str) -> None:
+        """Throw away the dataset being built under ``name`` (never published)."""
+        writer = self.writers.pop(name, None)
+        if writer is not None:
+            writer.abandon()
+        shutil.rmtree(self.out / "datasets" / f"{name}.partial", ignore_errors=True)
+
+    def _rebuild(self, name: str) -> None:
+        """After a failed write: a fresh build of ``name`` holding the episodes added before it."""
+        self._abandon(name)
+        try:
+            for entry, keys, verdict_dict in self.added.get(name, []):
+                self._write_episode(entry, keys, art.verdict_from_dict(verdict_dict))
+        except Exception as exc:
+            self._abandon(name)
+            why = f"rebuilding it after a failed write failed too: {type(exc).__name__}: {exc}"
+            self.broken[name] = why
+            self.problems.append(f"dataset {name}: {why}; the published dataset is unchanged and the next "
+                                 f"run rebuilds it")
+            self.signatures.pop(name, None)
+            self.added.pop(name, None)
 
     def _writer_for(self, entry: Entry, episode, licence: str):
         from pkda_datagen.export.lerobot import LeRobotEpisodeWriter
@@ -239,16 +316,39 @@ class Exporter:
             )
         return self.writers[name]
 
+    def entries_not_published(self) -> set[str]:
+        """Ids of entries whose episode was written in this run into a dataset that was not published."""
+        return {e.id for name in self.broken for e, _, _ in self.added.get(name, [])}
+
     def finalize(self) -> list[Path]:
+        """Finalise every dataset built in this run and publish it (rename over the old one).
+
+        A dataset whose finalising fails is not published: the old one stays, the
+        failure is in :attr:`problems`, and the next run rebuilds it.
+        """
         done = []
-        for name, writer in self.writers.items():
-            writer.finalize()
+        for name in list(self.writers):
+            writer = self.writers[name]
             partial = self.out / "datasets" / f"{name}.partial"
-            art.atomic_write(partial / RUN_SIGNATURE, art.to_json_bytes({"episodes": self.signatures.get(name, [])}))
             final = self.out / "datasets" / name
+            try:
+                writer.finalize()
+                art.atomic_write(partial / RUN_SIGNATURE,
+                                 art.to_json_bytes({"episodes": self.signatures.get(name, [])}))
+            except Exception as exc:
+                self.writers.pop(name)
+                shutil.rmtree(partial, ignore_errors=True)
+                self.broken[name] = f"finalising failed: {type(exc).__name__}: {exc}"
+                self.problems.append(f"dataset {name}: {self.broken[name]}; the published dataset is unchanged "
+                                     f"and the next run rebuilds it")
+                continue
+            old = final.with_name(f"{name}.old")
+            if old.exists():
+                shutil.rmtree(old)
             if final.exists():
-                shutil.rmtree(final)
+                os.replace(final, old)   # a kill between the renames leaves .partial, which the next run rebuilds
             os.replace(partial, final)
+            shutil.rmtree(old, ignore_errors=True)
             done.append(final)
         self.writers.clear()
         return done
@@ -277,6 +377,7 @@ class RunReport:
     summary_path: Path
     dry_run: bool = False
     plans: list[EntryPlan] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)  # dataset-level export failures (retried next run)
 
     @property
     def failed(self) -> list[dict]:
@@ -286,9 +387,12 @@ class RunReport:
 def _cached_outcome(entry: Entry, out: Path) -> tuple[EntryOutcome, dict | None]:
     status = art.EntryStore(out, entry.id).status() or {}
     row = status.get("row", {})
+    export_failed = row.get("status") == "failed" and row.get("stage") == "export"  # retried: the pipeline was fine
+    ok = row.get("status") == "ok" or export_failed
     outcome = EntryOutcome(
-        entry_id=entry.id, status=row.get("status", "failed"), stage=row.get("stage", ""),
-        reason=row.get("reason", "") if row.get("status") != "ok" else "",
+        entry_id=entry.id, status="ok" if export_failed else row.get("status", "failed"),
+        stage="" if export_failed else row.get("stage", ""),
+        reason="" if ok else row.get("reason", ""),
         seconds={k[2:]: v for k, v in row.items() if k.startswith("s_") and v is not None and k != "s_export"},
         retarget_tip_error_mm=row.get("retarget_tip_mm") or float("nan"), demo_ok=row.get("demo_ok"),
         demo_quality=row.get("demo_quality", ""), source_kind=row.get("source", ""),
@@ -329,7 +433,16 @@ def run_manifest(manifest: Manifest, options: RunOptions | None = None) -> RunRe
     selected = {e.id for e in select_entries(manifest, options.only, options.limit)}
     if options.dry_run:
         return dry_run(manifest, [e for e in manifest.entries if e.id in selected], out, options.retry_failed)
-    out.mkdir(parents=True, exist_ok=True)
+    with OutputLock(out, wait=options.wait_for_lock) as lock:
+        if lock.took_over is not None:
+            print(f"pkda-datagen: took over the lock of {out} left by a run that did not finish "
+                  f"({lock.took_over.describe()}); unfinished datasets are rebuilt from its artifacts",
+                  file=sys.stderr)
+        return _run_locked(manifest, options, out, selected)
+
+
+def _run_locked(manifest: Manifest, options: RunOptions, out: Path, selected: set[str]) -> RunReport:
+    """:func:`run_manifest` once this process holds the output's lock."""
     plans = [plan_entry(e, out, options.retry_failed) for e in manifest.entries]
     for p in plans:
         previously_failed = (art.EntryStore(out, p.entry.id).status() or {}).get("row", {}).get("status") == "failed"
@@ -400,8 +513,7 @@ def run_manifest(manifest: Manifest, options: RunOptions | None = None) -> RunRe
         while pending or (executor is not None and executor.running()):
             while pending and len(executor.running()) < executor.capacity:
                 plan = pending.pop(0)
-                store = art.EntryStore(out, plan.entry.id)
-                executor.submit(Task(plan.entry, plan.keys, {s: store.read(s) for s in plan.cached_stages}))
+                executor.submit(Task(plan.entry, plan.keys, _cached_bytes(out, plan)))
             for outcome in executor.wait(timeout=0.5):
                 collect(outcome)
             for item in executor.drain_progress():
@@ -413,11 +525,28 @@ def run_manifest(manifest: Manifest, options: RunOptions | None = None) -> RunRe
         if executor is not None:
             executor.close()
         datasets = exporter.finalize()
+        for entry_id in exporter.entries_not_published():
+            if entry_id in rows:
+                rows[entry_id] = {**rows[entry_id], "exported": False}
         ordered = sorted(rows.values(), key=lambda r: r["index"])
         summary_path, _ = write_summary(out, ordered, {"manifest": str(manifest.path)})
     if not datasets:
         datasets = sorted(p for p in (out / "datasets").glob("*") if p.is_dir() and not p.name.endswith(".partial"))
-    return RunReport(rows=ordered, datasets=datasets, summary_path=summary_path, plans=plans)
+    return RunReport(rows=ordered, datasets=datasets, summary_path=summary_path, plans=plans,
+                     problems=list(exporter.problems))
+
+
+def _cached_bytes(out: Path, plan: EntryPlan) -> dict[str, bytes]:
+    """The bytes of the plan's cached stages, up to the first that no longer matches its digest."""
+    store = art.EntryStore(out, plan.entry.id)
+    cached: dict[str, bytes] = {}
+    for stage in plan.cached_stages:
+        try:
+            cached[stage] = store.read(stage)
+        except (art.ArtifactCorrupt, OSError) as exc:
+            store.append_log(f"{exc}; recomputing from the {stage} stage on")
+            break
+    return cached
 
 
 def _datasets_need_writing(plans: list[EntryPlan], out: Path, exporter: Exporter) -> bool:

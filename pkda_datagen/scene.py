@@ -10,11 +10,13 @@ looks at the object's start pose.  Geom groups: 0 table, 1 object visual,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import mujoco
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
+from pkda_datagen.bounded import Offset, PositiveLength
 from pkda_datagen.hands import MOUNT_BODY, HandSpec
 from pkda_datagen.objects import ObjectGeometry, ObjectSettings
 
@@ -28,21 +30,21 @@ class SimSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    timestep: float = 0.002
-    cone: str = "elliptic"
-    impratio: float = 10.0
-    iterations: int = 50
-    noslip_iterations: int = 0
-    table_half_size_m: tuple[float, float] = (0.8, 0.8)
+    timestep: float = Field(default=0.002, gt=0, le=0.05)
+    cone: Literal["elliptic", "pyramidal"] = "elliptic"
+    impratio: float = Field(default=10.0, ge=1, le=1e4)
+    iterations: int = Field(default=50, ge=1, le=10_000)
+    noslip_iterations: int = Field(default=0, ge=0, le=10_000)
+    table_half_size_m: tuple[PositiveLength, PositiveLength] = (0.8, 0.8)
     camera_name: str = "front"
-    camera_offset_m: tuple[float, float, float] = (0.4, -0.45, 0.12)
-    camera_fovy_deg: float = 50.0
-    image_height: int = 240
-    image_width: int = 320
-    divergence_qvel: float = 1.0e3
+    camera_offset_m: tuple[Offset, Offset, Offset] = (0.4, -0.45, 0.12)
+    camera_fovy_deg: float = Field(default=50.0, gt=1, lt=179)
+    image_height: int = Field(default=240, ge=16, le=4096)
+    image_width: int = Field(default=320, ge=16, le=4096)
+    divergence_qvel: float = Field(default=1.0e3, gt=0, le=1e9)
     # An object whose position is below this has left the table (top at z = 0, 0.05 m thick):
     # the rollout ends there and the judge counts a drop, so a falling object adds no metres to Ep.
-    fallen_below_z_m: float = -0.05
+    fallen_below_z_m: float = Field(default=-0.05, ge=-10, le=0)
 
 
 @dataclass

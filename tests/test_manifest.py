@@ -16,7 +16,7 @@ def test_defaults_merge_and_overrides(tmp_path):
     m = load_manifest(write(tmp_path, """
 defaults:
   hand: adroit
-  control: {control_rate_hz: 40}
+  control: {control_rate_hz: 100}
   retarget: {w_palm: 0.01}
 entries:
   - id: a
@@ -27,7 +27,7 @@ entries:
 """))
     assert [e.id for e in m.entries] == ["a", "cup_pour1"]
     a, b = m.entries
-    assert a.settings.control.control_rate_hz == 40 and b.settings.control.control_rate_hz == 40
+    assert a.settings.control.control_rate_hz == 100 and b.settings.control.control_rate_hz == 100
     assert b.settings.retarget.w_palm == 0.01 and b.settings.retarget.w_smooth == 0.5
     assert a.settings.retarget.w_smooth != 0.5 and b.settings.seed == 3
     assert m.output == (tmp_path / "pkda_out" / "m").resolve()

@@ -89,8 +89,8 @@ def test_an_object_below_the_table_ends_the_rollout(episode, tmp_path):
     from pkda_datagen.scene import SimSettings
 
     _, proposal, demo = episode
-    # a "table" 10 m up: the object is below it after the first control period
-    ep, diverged = _primary_rollout(tmp_path, demo, proposal, SimSettings(fallen_below_z_m=10.0))
+    # a "table" 10 m up (the manifest would reject it; model_copy skips validation): below it at once
+    ep, diverged = _primary_rollout(tmp_path, demo, proposal, SimSettings().model_copy(update={"fallen_below_z_m": 10.0}))
     assert not diverged and ep.fell_off_table
     assert ep.stop_reason.startswith("object fell below the table") and ep.stopped_at_s == pytest.approx(0.04)
     np.testing.assert_array_equal(ep.sim_qpos[2:], np.repeat(ep.sim_qpos[1:2], ep.num_steps - 2, axis=0))

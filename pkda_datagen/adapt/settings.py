@@ -55,43 +55,45 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from pkda_datagen.bounded import LayerWidth, RewardWeight
+
 
 class AdaptSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     guiding_finger: Literal["thumb", "index", "middle"] = "thumb"
     trigger: Literal["nearest", "distance"] = "nearest"
-    trigger_distance_m: float = Field(default=0.05, gt=0)
+    trigger_distance_m: float = Field(default=0.05, gt=0, le=10)
     rescale: bool = True
-    rho_translation_m: float = Field(default=0.04, gt=0)
-    rho_rotation_rad: float = Field(default=0.2, gt=0)
-    contact_tolerance_m: float = Field(default=0.06, gt=0)     # epsilon (CE)
-    contact_distance_m: float = Field(default=0.002, ge=0)     # phi (distal phalanx contact)
-    lift_switch_height_m: float = Field(default=0.02, gt=0)
-    alpha: tuple[float, float, float] = (10.0, 10.0, 20.0)
-    beta_con: float = 1.0
-    beta_sim: float = 1.0
-    target_tolerance_m: float = Field(default=0.05, gt=0)
-    horizon_margin_s: float = Field(default=0.5, ge=0)
+    rho_translation_m: float = Field(default=0.04, gt=0, le=10)
+    rho_rotation_rad: float = Field(default=0.2, gt=0, le=6.3)
+    contact_tolerance_m: float = Field(default=0.06, gt=0, le=10)     # epsilon (CE)
+    contact_distance_m: float = Field(default=0.002, ge=0, le=1)     # phi (distal phalanx contact)
+    lift_switch_height_m: float = Field(default=0.02, gt=0, le=10)
+    alpha: tuple[RewardWeight, RewardWeight, RewardWeight] = (10.0, 10.0, 20.0)
+    beta_con: float = Field(default=1.0, ge=0, le=1e4)
+    beta_sim: float = Field(default=1.0, ge=0, le=1e4)
+    target_tolerance_m: float = Field(default=0.05, gt=0, le=10)
+    horizon_margin_s: float = Field(default=0.5, ge=0, le=60)
     lift_target: Literal["fixed", "reference"] = "fixed"       # see GraspTask.lift_target_at
-    touch_hold_s: float = Field(default=0.2, ge=0)
-    handover_stable_s: float = Field(default=0.1, ge=0)
+    touch_hold_s: float = Field(default=0.2, ge=0, le=60)
+    handover_stable_s: float = Field(default=0.1, ge=0, le=60)
     # trainer (A.4)
-    max_env_steps: int = Field(default=150_000, ge=0)
-    max_train_seconds: float = Field(default=480.0, gt=0)
-    extra_env_steps: int = Field(default=0, ge=0)              # only while nothing transfers yet
-    extra_train_seconds: float = Field(default=0.0, ge=0)
+    max_env_steps: int = Field(default=150_000, ge=0, le=10**9)
+    max_train_seconds: float = Field(default=480.0, gt=0, le=7 * 86_400)
+    extra_env_steps: int = Field(default=0, ge=0, le=10**9)              # only while nothing transfers yet
+    extra_train_seconds: float = Field(default=0.0, ge=0, le=7 * 86_400)
     extra_budget: Literal["continue", "restart"] = "continue"
-    restart_seed_offset: int = Field(default=1000, ge=1)
-    n_envs: int | None = Field(default=None, ge=1)
-    n_steps: int = Field(default=256, ge=8)                     # per env and PPO rollout
-    batch_size: int = Field(default=64, ge=2)
-    n_epochs: int = Field(default=5, ge=1)
+    restart_seed_offset: int = Field(default=1000, ge=1, le=2**31 - 1)
+    n_envs: int | None = Field(default=None, ge=1, le=1024)
+    n_steps: int = Field(default=256, ge=8, le=10**6)                     # per env and PPO rollout
+    batch_size: int = Field(default=64, ge=2, le=10**6)
+    n_epochs: int = Field(default=5, ge=1, le=1000)
     gamma: float = Field(default=0.995, gt=0, le=1)
     gae_lambda: float = Field(default=0.95, gt=0, le=1)
-    clip_range: float = Field(default=0.3, gt=0)
-    learning_rate: float = Field(default=3.0e-4, gt=0)
-    net_arch: tuple[int, ...] = (256, 256)
-    log_std_init: float = -1.6
-    eval_every_rollouts: int = Field(default=1, ge=1)
+    clip_range: float = Field(default=0.3, gt=0, le=10)
+    learning_rate: float = Field(default=3.0e-4, gt=0, le=1)
+    net_arch: tuple[LayerWidth, ...] = Field(default=(256, 256), min_length=1, max_length=16)
+    log_std_init: float = Field(default=-1.6, ge=-20, le=2)
+    eval_every_rollouts: int = Field(default=1, ge=1, le=10**6)
     judge_whole_episode: bool = True

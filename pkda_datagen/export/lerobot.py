@@ -51,6 +51,7 @@ Choices the paper leaves open:
 from __future__ import annotations
 
 import json
+import logging
 import math
 import shutil
 from collections.abc import Mapping, Sequence
@@ -62,6 +63,8 @@ import numpy as np
 from pkda_datagen.artifacts import json_safe
 from pkda_datagen.errors import ExportError
 from pkda_datagen.records import Episode, Verdict
+
+logger = logging.getLogger(__name__)
 
 ENV_STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "qw", "qx", "qy", "qz")
 EPISODES_SIDECAR = "meta/pkda_episodes.jsonl"
@@ -109,7 +112,6 @@ def should_export(verdict: Verdict, keep: str) -> bool:
     if keep == "grasped_tsr":
         return verdict.grasped_tsr
     return True
-    raise ExportError(f"export 'keep' must be one of {list(KEEP_CHOICES)}, got {keep!r}")
 
 
 def _index_by_name(have: Sequence[str], want: Sequence[str], what: str, entry_id: str) -> np.ndarray:
@@ -353,8 +355,9 @@ class LeRobotEpisodeWriter:
         ds = self.dataset
         try:
             ds._wait_image_writer()
-        except Exception:
-            pass
+        except Exception as exc:  # the frames are deleted below either way; say why the wait failed
+            logger.warning("dataset %s: waiting for the image writer failed while discarding episode %d: %s",
+                           self.repo_id, episode_index, exc)
         for cam in self.cameras:
             img_dir = self.root / "images" / (IMAGE_PREFIX + cam) / f"episode-{episode_index:06d}"
             shutil.rmtree(img_dir, ignore_errors=True)
@@ -378,6 +381,22 @@ class LeRobotEpisodeWriter:
                     sub.rmdir()
             if not any(images.iterdir()):
                 images.rmdir()
+
+    def abandon(self) -> None:
+        """Stop writing and delete the dataset root: it is never finalised or published.
+
+        Used after a failed write, when the caller rebuilds the dataset elsewhere;
+        LeRobot's image writer threads are stopped first so none writes into the
+        deleted folder.
+        """
+        if not self._finalized:
+            self._finalized = True
+            try:
+                self.dataset.stop_image_writer()
+            except Exception as exc:  # the root is deleted next; nothing of it is kept
+                logger.warning("dataset %s: stopping the image writer of an abandoned dataset failed: %s",
+                               self.repo_id, exc)
+        shutil.rmtree(self.root, ignore_errors=True)
 
     @property
     def finalized(self) -> bool:

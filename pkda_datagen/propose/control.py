@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 from scipy.interpolate import BSpline
 
 from pkda_datagen.errors import SimulationError
@@ -39,11 +39,11 @@ class ControlSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    control_rate_hz: int = 50
-    spline_degree: int = 5
-    jerk_penalty: float = 1.0e-2
+    control_rate_hz: int = Field(default=50, ge=1, le=1000)
+    spline_degree: int = Field(default=5, ge=1, le=5)
+    jerk_penalty: float = Field(default=1.0e-2, ge=0, le=1e6)
     feedforward: bool = True
-    zoh_lead: float = 0.5
+    zoh_lead: float = Field(default=0.5, ge=0, le=1)
 
 
 @dataclass

@@ -39,7 +39,7 @@ from typing import Literal
 
 import mujoco
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial.transform import Rotation
 
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
@@ -61,19 +61,19 @@ class RetargetSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     variant: Literal["world_fingertips", "finger_wrist_vectors"] = "world_fingertips"
-    w_fingertip: float = 1.0
-    w_palm: float = 1.0e-3
-    w_smooth: float = 1.0e-3
-    w_tendon: float = 10.0
-    damping: float = 1.0e-6
-    max_iterations: int = 8
-    first_frame_iterations: int = 100
-    first_frame_restarts: int = 8
-    first_frame_screen_iterations: int = 15
-    first_frame_refine: int = 2
-    seed: int = 0
-    tolerance: float = 1.0e-6
-    cost_tolerance: float = 1.0e-3
+    w_fingertip: float = Field(default=1.0, ge=0, le=1e6)
+    w_palm: float = Field(default=1.0e-3, ge=0, le=1e6)
+    w_smooth: float = Field(default=1.0e-3, ge=0, le=1e6)
+    w_tendon: float = Field(default=10.0, ge=0, le=1e6)
+    damping: float = Field(default=1.0e-6, ge=0, le=1e3)
+    max_iterations: int = Field(default=8, ge=1, le=10_000)
+    first_frame_iterations: int = Field(default=100, ge=1, le=100_000)
+    first_frame_restarts: int = Field(default=8, ge=1, le=1_000)
+    first_frame_screen_iterations: int = Field(default=15, ge=1, le=100_000)
+    first_frame_refine: int = Field(default=2, ge=1, le=1_000)
+    seed: int = Field(default=0, ge=0, le=2**32 - 1)
+    tolerance: float = Field(default=1.0e-6, gt=0, le=1.0)
+    cost_tolerance: float = Field(default=1.0e-3, gt=0, le=1.0)
 
 
 @dataclass

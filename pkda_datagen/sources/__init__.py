@@ -12,7 +12,7 @@ from typing import Any, Callable
 from pydantic import BaseModel
 
 from pkda_datagen.demo import Demonstration
-from pkda_datagen.errors import SourceError
+from pkda_datagen.errors import DemonstrationError, SourceError
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,12 @@ def load_demonstration(source_input: BaseModel, entry_id: str) -> Demonstration:
             f"entry {entry_id!r}: field 'kind' = {name!r} is not a known source kind; "
             f"valid kinds: {', '.join(sorted(SOURCE_KINDS))}"
         )
-    return SOURCE_KINDS[name].load(source_input, entry_id)
+    try:
+        return SOURCE_KINDS[name].load(source_input, entry_id)
+    except DemonstrationError as exc:  # the record a reader built is invalid: say which entry it was
+        if f"entry {entry_id!r}" in str(exc):
+            raise
+        raise SourceError(f"entry {entry_id!r}: the {name} source produced an invalid demonstration: {exc}") from exc
 
 
 def demonstration_quality(source_input: BaseModel, demo: Demonstration) -> Any | None:

@@ -91,6 +91,18 @@ def check_shape(arr: np.ndarray, shape: Sequence[int | None], entry_id: str, wha
     return arr
 
 
+def numeric_array(value, shape: Sequence[int | None], entry_id: str, what: str) -> np.ndarray:
+    """``value`` as a finite float64 array of ``shape``; a SourceError naming ``what`` otherwise."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise SourceError(f"entry {entry_id!r}: {what} must be a numeric array ({exc})") from exc
+    arr = check_shape(arr, shape, entry_id, what)
+    if not np.all(np.isfinite(arr)):
+        raise SourceError(f"entry {entry_id!r}: {what} holds NaN or infinite values")
+    return arr
+
+
 # ----------------------------------------------------------------------------- rotations
 
 

@@ -78,7 +78,7 @@ class DexYCBInput(BaseModel):
     path: Path = Field(description="sequence folder <root>/<subject>/<YYYYMMDD_HHMMSS>")
     camera: str | None = Field(None, description="camera serial whose labels to read (default: the master camera)")
     dexycb_root: Path | None = Field(None, description="folder holding calibration/ and models/ (default: two up)")
-    fps: float | None = Field(None, gt=0, description="resample to this rate; null keeps DexYCB's 25 fps")
+    fps: float | None = Field(None, gt=0, le=1000, description="resample to this rate; null keeps DexYCB's 25 fps")
 
 
 def _yaml(path: Path, entry_id: str, what: str) -> dict:

@@ -54,9 +54,9 @@ from pkda_datagen.sources import mano
 from pkda_datagen.sources.common import (
     axis_angle_to_matrix,
     build_demonstration,
-    check_shape,
     load_mesh_checked,
     matrix_to_quat_wxyz,
+    numeric_array,
     resolve_aux,
 )
 
@@ -77,7 +77,7 @@ class GrabInput(BaseModel):
     path: Path = Field(description="GRAB sequence, e.g. .../grab/s1/mug_pass_1.npz")
     assets_root: Path | None = Field(None, description="folder holding tools/ (default: the folder above grab/)")
     mano_model: Path | None = Field(None, description="MANO_RIGHT.pkl or its folder (default: $PKDA_MANO_DIR)")
-    fps: float | None = Field(30.0, gt=0, description="resample to this rate; null keeps GRAB's 120 fps")
+    fps: float | None = Field(30.0, gt=0, le=1000, description="resample to this rate; null keeps GRAB's 120 fps")
     use_subject_template: bool = Field(True, description="pose the subject's own hand template (vtemp)")
 
 
@@ -97,7 +97,7 @@ def _params(block: Any, name: str, path: Path, entry_id: str) -> dict:
 def _param(params: dict, key: str, shape: tuple, path: Path, entry_id: str, block: str) -> np.ndarray:
     if key not in params:
         raise SourceError(f"entry {entry_id!r}: GRAB file {path}: {block}.params lacks {key!r}")
-    return check_shape(np.asarray(params[key], dtype=np.float64), shape, entry_id, f"GRAB {path.name} {block}.params.{key}")
+    return numeric_array(params[key], shape, entry_id, f"GRAB {path.name} {block}.params.{key}")
 
 
 def _ply_vertices(path: Path, entry_id: str) -> np.ndarray:
@@ -106,6 +106,18 @@ def _ply_vertices(path: Path, entry_id: str) -> np.ndarray:
     except Exception as exc:  # trimesh raises many types on corrupt files
         raise SourceError(f"entry {entry_id!r}: mesh {path} could not be read: {exc}") from exc
     return np.asarray(mesh.vertices, dtype=np.float64)
+
+
+def _framerate(value, path: Path, entry_id: str) -> float:
+    """The sequence's ``framerate`` as a positive number of frames per second."""
+    try:
+        fps = float(value)
+    except (TypeError, ValueError):
+        fps = float("nan")
+    if not (np.isfinite(fps) and fps > 0):
+        raise SourceError(f"entry {entry_id!r}: GRAB file {path}: 'framerate' must be a positive number, "
+                          f"got {value!r:.40}")
+    return fps
 
 
 def grab_object_pose(global_orient: np.ndarray, transl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -129,7 +141,8 @@ def load(source: GrabInput, entry_id: str) -> Demonstration:
         rhand = _item(npz, "rhand", path, entry_id)
         obj = _item(npz, "object", path, entry_id)
         table = _item(npz, "table", path, entry_id) if "table" in npz.files else None
-        fps = float(_item(npz, "framerate", path, entry_id)) if "framerate" in npz.files else FPS_GRAB
+        fps = _framerate(_item(npz, "framerate", path, entry_id), path, entry_id) if "framerate" in npz.files \
+            else FPS_GRAB
         meta = {k: str(_item(npz, k, path, entry_id)) for k in ("sbj_id", "obj_name", "motion_intent", "gender")
                 if k in npz.files}
     parents = path.resolve().parents

@@ -143,7 +143,7 @@ class GrabMyoDMInput(BaseModel):
     #: Lift the whole scene (hand and object) out of the table when the object's lowest mesh point
     #: at the first frame is more than ``rest_tolerance_m`` below the table top (see the docstring).
     rest_on_table: bool = True
-    rest_tolerance_m: float = Field(default=0.005, ge=0)
+    rest_tolerance_m: float = Field(default=0.005, ge=0, le=1)
 
 
 # ----------------------------------------------------------------------------- data files

@@ -51,6 +51,7 @@ import numpy as np
 import trimesh
 from pydantic import BaseModel, ConfigDict, Field
 
+from pkda_datagen.bounded import PlaneCoefficient, UpComponent
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
 from pkda_datagen.sources import mano
@@ -85,11 +86,11 @@ class HoldInput(BaseModel):
     checkpoint: Path | None = Field(None, description="default: <path>/checkpoints/last.ckpt")
     build_data: Path | None = Field(None, description="default: <code>/data/<seq>/build/data.npy")
     mano_model: Path | None = Field(None, description="MANO_RIGHT.pkl or its folder (default: $PKDA_MANO_DIR)")
-    source_fps: float = Field(15.0, gt=0, description="frame rate of the images HOLD reconstructed")
-    fps: float | None = Field(None, gt=0, description="resample to this rate; null keeps source_fps")
-    table_plane: tuple[float, float, float, float] | None = Field(
+    source_fps: float = Field(15.0, gt=0, le=1000, description="frame rate of the images HOLD reconstructed")
+    fps: float | None = Field(None, gt=0, le=1000, description="resample to this rate; null keeps source_fps")
+    table_plane: tuple[PlaneCoefficient, PlaneCoefficient, PlaneCoefficient, PlaneCoefficient] | None = Field(
         None, description="table plane a x + b y + c z + d = 0 in the camera frame, normal up")
-    up_hint: tuple[float, float, float] = Field((0.0, -1.0, 0.0), description="rough up direction, camera frame")
+    up_hint: tuple[UpComponent, UpComponent, UpComponent] = Field((0.0, -1.0, 0.0), description="rough up direction, camera frame")
     trust_checkpoint: bool = Field(False, description="allow full unpickling of a checkpoint with Python objects")
 
 

@@ -44,6 +44,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from pkda_datagen.bounded import PlaneCoefficient, UpComponent
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
 from pkda_datagen.sources import mano
@@ -107,10 +108,10 @@ class TacoInput(BaseModel):
     object: Literal["tool", "target"] = Field("tool", description="which object of the triplet the hand manipulates")
     taco_root: Path | None = Field(None, description="folder holding Hand_Poses/, Object_Poses/, Object_Models/")
     mano_model: Path | None = Field(None, description="MANO_RIGHT.pkl or its folder (default: $PKDA_MANO_DIR)")
-    table_plane: tuple[float, float, float, float] | None = Field(
+    table_plane: tuple[PlaneCoefficient, PlaneCoefficient, PlaneCoefficient, PlaneCoefficient] | None = Field(
         None, description="table plane a x + b y + c z + d = 0 in TACO world, normal up; default: from the object's rest")
-    up_hint: tuple[float, float, float] = Field((0.0, 0.0, 1.0), description="rough up direction in TACO world")
-    fps: float | None = Field(None, gt=0, description="resample to this rate; null keeps TACO's 30 fps")
+    up_hint: tuple[UpComponent, UpComponent, UpComponent] = Field((0.0, 0.0, 1.0), description="rough up direction in TACO world")
+    fps: float | None = Field(None, gt=0, le=1000, description="resample to this rate; null keeps TACO's 30 fps")
 
 
 def read_hand(seq: Path, entry_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:

@@ -41,6 +41,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from pkda_datagen.bounded import PixelsOrFocal, PlaneCoefficient, UpComponent
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
 from pkda_datagen.poses import quat_wxyz_to_mat
@@ -67,23 +68,23 @@ class VideoInput(BaseModel):
 
     kind: Literal["video"]
     path: Path = Field(description="the RGB video file")
-    intrinsics: tuple[float, float, float, float] | None = Field(None, description="fx, fy, cx, cy in pixels")
+    intrinsics: tuple[PixelsOrFocal, PixelsOrFocal, PixelsOrFocal, PixelsOrFocal] | None = Field(None, description="fx, fy, cx, cy in pixels")
     horizontal_fov_deg: float = Field(60.0, gt=1, lt=179, description="used when intrinsics are not given")
     hand_size_m: float = Field(0.095, gt=0.03, lt=0.2, description="wrist to middle-finger MCP distance prior")
     selfie: bool = Field(False, description="the video is mirrored (front camera)")
-    smoothing_sigma_frames: float = Field(1.5, ge=0)
-    max_gap_frames: int = Field(5, ge=0, description="longest hand dropout that is interpolated")
+    smoothing_sigma_frames: float = Field(1.5, ge=0, le=1000)
+    max_gap_frames: int = Field(5, ge=0, le=100_000, description="longest hand dropout that is interpolated")
     model_complexity: Literal[0, 1] = 1
     min_detection_confidence: float = Field(0.5, ge=0, le=1)
     object_track: Path | None = Field(None, description="object 6-D track .npz (see the module docstring)")
     object_mesh: Path | None = Field(None, description="object mesh for object_track")
-    object_mesh_scale: float = Field(1.0, gt=0, description="mesh units -> metres (0.01 for cm)")
+    object_mesh_scale: float = Field(1.0, gt=0, le=1000, description="mesh units -> metres (0.01 for cm)")
     object_hold: Path | None = Field(None, description="HOLD result folder whose object to use instead")
-    hold_frame_stride: int = Field(2, ge=1, description="video frames per HOLD frame")
-    table_plane: tuple[float, float, float, float] | None = Field(
+    hold_frame_stride: int = Field(2, ge=1, le=1000, description="video frames per HOLD frame")
+    table_plane: tuple[PlaneCoefficient, PlaneCoefficient, PlaneCoefficient, PlaneCoefficient] | None = Field(
         None, description="table plane a x + b y + c z + d = 0 in the camera frame, normal up")
-    up_hint: tuple[float, float, float] = Field((0.0, -1.0, 0.0), description="rough up direction, camera frame")
-    fps: float | None = Field(None, gt=0, description="resample to this rate; null keeps the video's")
+    up_hint: tuple[UpComponent, UpComponent, UpComponent] = Field((0.0, -1.0, 0.0), description="rough up direction, camera frame")
+    fps: float | None = Field(None, gt=0, le=1000, description="resample to this rate; null keeps the video's")
 
     @model_validator(mode="after")
     def _one_object(self) -> "VideoInput":
