@@ -194,7 +194,7 @@ def episode_from_bytes(data: bytes) -> Episode:
 
 def verdict_from_dict(d: dict) -> Verdict:
     names = {f.name for f in fields(Verdict)}
-    floats = ("ep_m", "er_deg", "dtw_distance", "fingertip_error_mm", "drop_time_s")
+    floats = ("ep_m", "er_deg", "dtw_distance", "fingertip_error_mm", "drop_time_s", "tsr_rate_hz")
     clean = {k: (float("nan") if v is None and k in floats else v)
              for k, v in d.items() if k in names}
     return Verdict(**clean)
@@ -301,6 +301,10 @@ class EntryStore:
         except json.JSONDecodeError:
             return None
 
-    def write_status(self, payload: dict) -> None:
+    def update_status(self, replace: bool = False, **fields) -> dict:
+        """Merge ``fields`` into ``status.json`` (``replace``: start from nothing) and write it atomically;
+        the one writer of the file.  Returns what was written."""
+        payload = {**({} if replace else (self.status() or {})), **fields}
         atomic_write(self.dir / STATUS_FILE, to_json_bytes(payload))
+        return payload
 

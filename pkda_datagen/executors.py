@@ -7,7 +7,7 @@ outputs are the same whichever executor ran the entries.
 - ``InlineExecutor``: one entry at a time in the driver process (``--workers 1``).
 - ``PoolExecutor``: ``--workers N`` spawned processes; each entry may use
   ``cpus // N`` cores for its own parallel work (PPO vector environments),
-  published to it as ``PKDA_CPUS_PER_ENTRY``.
+  passed to :func:`~pkda_datagen.worker.execute_entry` as ``cpus``.
 - ``RayExecutor``: ``--executor ray [--address ADDR]``: ``ray.init(address=...)``
   on an existing cluster (or a local instance without an address); each entry
   is a Ray task reserving ``cpus_per_entry`` CPUs; results come back to the driver.
@@ -52,7 +52,8 @@ class InlineExecutor:
     def __init__(self) -> None:
         self._tasks: deque[Task] = deque()
         self.progress = _ListQueue()
-        init_worker(os.cpu_count() or 1)
+        init_worker()
+        self._cpus = os.cpu_count() or 1
 
     def submit(self, task: Task) -> None:
         self._tasks.append(task)
@@ -68,7 +69,7 @@ class InlineExecutor:
             return []
         task = self._tasks[0]
         try:
-            return [execute_entry(task.entry, task.keys, task.cached, self.progress)]
+            return [execute_entry(task.entry, task.keys, task.cached, self.progress, cpus=self._cpus)]
         finally:
             self._tasks.popleft()
 
@@ -86,12 +87,12 @@ class PoolExecutor:
         self.capacity = workers
         self._manager = ctx.Manager()
         self.progress = self._manager.Queue()
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
-                                         initargs=(cpus_per_entry,))
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker)
+        self._cpus = cpus_per_entry
         self._futures: dict = {}
 
     def submit(self, task: Task) -> None:
-        fut = self._pool.submit(execute_entry, task.entry, task.keys, task.cached, self.progress)
+        fut = self._pool.submit(execute_entry, task.entry, task.keys, task.cached, self.progress, self._cpus)
         self._futures[fut] = task.entry.id
 
     def running(self) -> list[str]:
@@ -171,15 +172,14 @@ class RayExecutor:
 
 
 def _ray_execute(entry, keys, cached, cpus_per_entry):
-    init_worker(cpus_per_entry)
-    return execute_entry(entry, keys, cached)
+    init_worker()
+    return execute_entry(entry, keys, cached, cpus=cpus_per_entry)
 
 
 def make_executor(kind: str, workers: int, address: str | None = None):
     cpus = os.cpu_count() or 1
     if kind == "ray":
-        per_entry = max(1, cpus // max(1, workers)) if not address else max(1, int(os.environ.get(
-            "PKDA_CPUS_PER_ENTRY", "1")))
+        per_entry = max(1, cpus // max(1, workers)) if not address else 1  # a cluster: one CPU per entry task
         return RayExecutor(address, per_entry, num_cpus=cpus)
     if workers <= 1:
         return InlineExecutor()

@@ -476,7 +476,29 @@ def _intentions_at_rate(
     return code_intentions(resampled.pos_world, resampled.quat_wxyz, cfg)
 
 
-def _sustained(mask: np.ndarray, time_s: np.ndarray, min_duration_s: float) -> np.ndarray:
+def intention_timeline(
+    time_s: np.ndarray, pos: np.ndarray, quat: np.ndarray, rate_hz: float, cfg: MetricsConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where the judge's intention windows lie in time, and each window's label.
+
+    The trajectory is resampled to ``rate_hz`` (the TSR rate the judge used) and
+    windowed exactly as :func:`code_intentions` does; returns the time (s) of each
+    window's middle, between its first and last frame, and the window's label
+    (:func:`classify_window`, before noise removal and collapsing).  Recordings plot
+    these, so a reviewer sees the intention at the moment the judge saw it.
+    """
+    t = np.asarray(time_s, dtype=float)
+    if t.shape[0] == 0:
+        return np.zeros(0), np.zeros(0, dtype=int)
+    resampled = resample_pose(t, pos, quat, rate_hz)
+    grid = t[0] + np.arange(resampled.pos_world.shape[0]) / rate_hz
+    features = window_features(resampled.pos_world, resampled.quat_wxyz, cfg)
+    times = np.array([0.5 * (grid[f.start] + grid[f.stop - 1]) for f in features])
+    labels = np.array([classify_window(f, cfg) for f in features], dtype=int)
+    return times, labels
+
+
+def sustained(mask: np.ndarray, time_s: np.ndarray, min_duration_s: float) -> np.ndarray:
     """Steps of ``mask`` that belong to an uninterrupted run lasting at least ``min_duration_s``."""
     out = np.zeros_like(mask, dtype=bool)
     n = len(mask)
@@ -494,6 +516,15 @@ def _sustained(mask: np.ndarray, time_s: np.ndarray, min_duration_s: float) -> n
     return out
 
 
+def held_from_contacts(hand_object_contact, object_table_contact):
+    """The judge's "held": some hand geom touches the object and the table does not carry it.
+
+    Works on bools or on arrays of flags; :func:`held_mask` (recorded Episodes) and the
+    ContactAdapt env (live states, :mod:`pkda_datagen.contacts`) both call it.
+    """
+    return np.logical_and(hand_object_contact, np.logical_not(object_table_contact))
+
+
 def held_mask(episode: Episode) -> np.ndarray:
     """The judge's "held" per step, the one definition every stage uses.
 
@@ -507,7 +538,7 @@ def held_mask(episode: Episode) -> np.ndarray:
     finite = np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1)
     hand = np.asarray(episode.hand_object_contact, dtype=bool).reshape(steps)
     table = np.asarray(episode.object_table_contact, dtype=bool).reshape(steps)
-    return hand & ~table & finite
+    return held_from_contacts(hand, table) & finite
 
 
 def slip_in_wrist_m(episode: Episode, since_step: int) -> np.ndarray | None:
@@ -678,7 +709,7 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
     # SR Grasp
     target_pos = ref_pos[target_frame(ref_pos, cfg.target_deviation_m)]
     dist_target = np.where(finite, np.linalg.norm(pos_or_zero - target_pos, axis=1), np.inf)
-    grasped = _sustained(held, t, cfg.grasp_hold_s) & (dist_target <= cfg.grasp_target_tolerance_m)
+    grasped = sustained(held, t, cfg.grasp_hold_s) & (dist_target <= cfg.grasp_target_tolerance_m)
     sr_grasp = bool(grasped.any())
     tol = cfg.grasp_target_tolerance_m
     if not sr_grasp:
@@ -735,6 +766,7 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
         intentions_robot=intentions_robot,
         dtw_distance=dtw,
         tsr_success=tsr_success,
+        tsr_rate_hz=float(tsr_rate_hz),
         fingertip_error_mm=fingertip_error_mm,
         failure_reasons=reasons,
         drop_time_s=drop_time_s,

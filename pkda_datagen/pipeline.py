@@ -37,14 +37,16 @@ def cached_hand(name_or_path: str) -> HandSpec:
     return load_hand(name_or_path)
 
 
-_RETARGETERS: dict[tuple[str, str], Retargeter] = {}
+@lru_cache(maxsize=8)
+def _retargeter(hand: str, retarget_json: str) -> Retargeter:
+    from pkda_datagen.propose.retarget import RetargetSettings
+
+    return Retargeter(cached_hand(hand), RetargetSettings.model_validate_json(retarget_json))
 
 
 def retargeter_for(settings: EntrySettings) -> Retargeter:
-    key = (settings.hand, settings.retarget.model_dump_json())
-    if key not in _RETARGETERS:
-        _RETARGETERS[key] = Retargeter(cached_hand(settings.hand), settings.retarget)
-    return _RETARGETERS[key]
+    """A Retargeter per (hand, retarget settings), the 8 most recently used kept (bounded)."""
+    return _retargeter(settings.hand, settings.retarget.model_dump_json())
 
 
 def source_stage(entry: Entry) -> Demonstration:
@@ -92,13 +94,15 @@ def rollout_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: 
                        render=entry.settings.export.camera, hand_joint_names=proposal.joint_names)
 
 
-def transfer_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene) -> Episode:
-    """The dynamic half of the transfer, by ``entry.settings.pipeline`` (see the module docstring)."""
-    return transfer_stage_with_grasp(entry, demo, proposal, scene)[0]
+def transfer_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene,
+                   cpus: int | None = None) -> Episode:
+    """The dynamic half of the transfer, by ``entry.settings.pipeline`` (see the module docstring), on
+    ``cpus`` cores (None: all of them)."""
+    return transfer_stage_with_grasp(entry, demo, proposal, scene, cpus=cpus)[0]
 
 
 def transfer_stage_with_grasp(entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene,
-                              on_judged=None) -> tuple[Episode, Grasp | None]:
+                              on_judged=None, cpus: int | None = None) -> tuple[Episode, Grasp | None]:
     """:func:`transfer_stage` plus the ContactAdapt record (None for ``retarget_only``); ``on_judged``
     is passed to :func:`pkda_datagen.adapt.transfer.pkda_transfer`."""
     if entry.settings.pipeline == "retarget_only":
@@ -106,7 +110,7 @@ def transfer_stage_with_grasp(entry: Entry, demo: Demonstration, proposal: Propo
     from pkda_datagen.adapt.transfer import pkda_transfer
 
     return pkda_transfer(entry.settings, demo, proposal, scene, primary_in_scene_order(proposal, scene),
-                         on_judged=on_judged)
+                         on_judged=on_judged, cpus=cpus)
 
 
 def primary_in_scene_order(proposal: Proposal, scene: Scene) -> np.ndarray:

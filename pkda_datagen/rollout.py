@@ -34,6 +34,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from pkda_datagen.contacts import object_contacts
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
 from pkda_datagen.records import FELL_OFF_TABLE, Episode
 from pkda_datagen.scene import Scene, SimSettings
@@ -272,20 +273,13 @@ def _record(scene: Scene, data: mujoco.MjData, rec: dict, s: int) -> None:
 def _hand_object_contacts(scene: Scene, data: mujoco.MjData, rec: dict, s: int) -> np.ndarray:
     """Contact flags of step ``s`` into ``rec``; the hand-object contact points (world) returned."""
     points = []
-    n = data.ncon
-    geom_pairs = data.contact.geom[:n]
-    positions = data.contact.pos[:n]
     wrench = np.zeros(6)
-    for i, ((g1, g2), pos) in enumerate(zip(geom_pairs, positions)):
-        obj1, obj2 = int(g1) in scene.object_geoms, int(g2) in scene.object_geoms
-        if not (obj1 or obj2):
-            continue
-        other = int(g2) if obj1 else int(g1)
+    for i, other in object_contacts(scene, data):
         if other == scene.table_geom:
             rec["obj_table"][s] = True
         elif other in scene.hand_geoms:
             rec["hand_obj"][s] = True
-            points.append(pos.copy())
+            points.append(data.contact.pos[i].copy())
             for k, geoms in enumerate(scene.tip_body_geoms):
                 if other in geoms:
                     rec["tip_contact"][s, k] = True

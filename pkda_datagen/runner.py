@@ -252,13 +252,13 @@ class Exporter:
                 episode = art.episode_from_bytes(store.read("transfer"))
                 rrd.parent.mkdir(parents=True, exist_ok=True)
                 write_recording(rrd, pipeline.scene_for(entry, demo).model, episode, verdict, entry.id,
-                                human_contacts_world=_contacts_world(demo))
+                                human_contacts_world=_contacts_world(demo), metrics=entry.settings.metrics)
             except Exception as exc:
                 store.append_log(f"recording {rrd} failed:\n{traceback.format_exc()}")
                 rrd.unlink(missing_ok=True)
                 raise ExportError(f"writing the recording {rrd.name} failed ({type(exc).__name__}: {exc}); "
                                   f"{EXPORT_RETRY_HINT}") from exc
-            store.write_status({**status, "rerun_key": rrd_key})
+            store.update_status(rerun_key=rrd_key)
         return exportable, time.perf_counter() - start
 
     def _write_episode(self, entry: Entry, keys: dict, verdict) -> None:
@@ -484,7 +484,7 @@ def _run_locked(manifest: Manifest, options: RunOptions, out: Path, selected: se
             row = make_row(plan.entry, outcome, verdict, exported, seconds)
             rows[plan.entry.id] = row
             store = art.EntryStore(out, plan.entry.id)
-            store.write_status({**(store.status() or {}), "keys": plan.keys, "row": row, "verdict": verdict})
+            store.update_status(keys=plan.keys, row=row, verdict=verdict)
             next_export += 1
 
     def collect(outcome: EntryOutcome) -> None:
@@ -494,8 +494,8 @@ def _run_locked(manifest: Manifest, options: RunOptions, out: Path, selected: se
         verdict = json.loads(store.read("judge")) if store.has("judge", plan.keys["judge"]) else None
         outcomes[outcome.entry_id] = (outcome, verdict)
         # remembered with the keys it ran under, so a crash before export loses nothing
-        store.write_status({"keys": plan.keys, "row": make_row(plan.entry, outcome, verdict, False, None),
-                            "verdict": verdict})
+        store.update_status(replace=True, keys=plan.keys, row=make_row(plan.entry, outcome, verdict, False, None),
+                            verdict=verdict)
         stages.pop(outcome.entry_id, None)
         bar.update(1)
 

@@ -46,8 +46,10 @@ def _for_transfer(entry: Entry) -> Entry:
     return dataclasses.replace(entry, settings=entry.settings.model_copy(update={"export": export}))
 
 
-def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], progress=None) -> EntryOutcome:
-    """Run the stages of ``entry`` whose artifacts are not in ``cached``; never raises for the entry."""
+def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], progress=None,
+                  cpus: int | None = None) -> EntryOutcome:
+    """Run the stages of ``entry`` whose artifacts are not in ``cached``, on ``cpus`` cores (None: all);
+    never raises for the entry."""
     from pkda_datagen import pipeline
 
     out = EntryOutcome(entry_id=entry.id, source_kind=getattr(entry.source, "kind", ""))
@@ -98,7 +100,7 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
             else:
                 def transfer():
                     scene = pipeline.scene_for(entry, demo)
-                    return pipeline.transfer_stage(_for_transfer(entry), demo, proposal, scene)
+                    return pipeline.transfer_stage(_for_transfer(entry), demo, proposal, scene, cpus=cpus)
 
                 episode = timed("transfer", transfer)
                 out.bundle.items["transfer"] = (keys["transfer"], art.episode_to_bytes(episode))
@@ -128,9 +130,9 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
     return out
 
 
-def init_worker(cpus_per_entry: int) -> None:
-    """Process-pool initializer: one torch thread, and how many cores this entry may use."""
-    os.environ["PKDA_CPUS_PER_ENTRY"] = str(cpus_per_entry)
+def init_worker() -> None:
+    """Process initializer of a simulation worker: one torch and OpenMP thread (the entry's
+    parallelism is its PPO env processes, whose number the executor passes to each entry)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
         import torch

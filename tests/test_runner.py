@@ -124,8 +124,8 @@ def test_divergence_is_a_failure_with_its_stage(tmp_path, monkeypatch):
     path = write_manifest(tmp_path, TASKS[:1])
     original = pipeline.transfer_stage
 
-    def diverging(*args):
-        episode = original(*args)
+    def diverging(*args, **kwargs):
+        episode = original(*args, **kwargs)
         episode.diverged = True
         return episode
 
@@ -198,3 +198,26 @@ def test_two_workers_and_ray_give_the_same_verdicts(tmp_path):
         ray.shutdown()
     assert verdicts["inline"] == verdicts["pool"] == verdicts["ray"]
     assert len(verdicts["inline"]) == 4
+
+
+def test_the_cpu_budget_is_an_argument_not_the_environment(tmp_path, monkeypatch):
+    from pkda_datagen.executors import make_executor
+
+    seen = []
+    original = pipeline.transfer_stage
+
+    def spy(*args, cpus=None, **kwargs):
+        seen.append(cpus)
+        return original(*args, cpus=cpus, **kwargs)
+
+    monkeypatch.setattr(pipeline, "transfer_stage", spy)
+    monkeypatch.delenv("PKDA_CPUS_PER_ENTRY", raising=False)
+    path = write_manifest(tmp_path, TASKS[:1])
+    run_manifest(load_manifest(path), RunOptions(progress=False))
+    assert seen == [os.cpu_count() or 1]            # the inline executor gives the entry every core
+    assert "PKDA_CPUS_PER_ENTRY" not in os.environ
+    pool = make_executor("local", 2)
+    try:
+        assert pool._cpus == max(1, (os.cpu_count() or 1) // 2)
+    finally:
+        pool.close()

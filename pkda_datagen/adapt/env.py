@@ -40,7 +40,8 @@ import numpy as np
 from pkda_datagen.adapt.configure import STATE_SPEC, RLConfig
 from pkda_datagen.adapt.reward import RewardState, RewardTerms, RewardWeights, unified_reward
 from pkda_datagen.adapt.settings import AdaptSettings
-from pkda_datagen.metrics import quat_geodesic_rad
+from pkda_datagen.contacts import hand_and_table_contact
+from pkda_datagen.metrics import held_from_contacts, quat_geodesic_rad
 from pkda_datagen.poses import object_to_world
 from pkda_datagen.rollout import step_control, substeps_for
 from pkda_datagen.scene import Scene, SimSettings
@@ -200,16 +201,8 @@ class GraspTask:
         )
 
     def held(self, data: mujoco.MjData) -> bool:
-        """Any hand geom touches the object and the object does not touch the table (judge's "held")."""
-        scene = self.scene
-        hand = table = False
-        for g1, g2 in data.contact.geom[:data.ncon]:
-            g1, g2 = int(g1), int(g2)
-            if g1 in scene.object_geoms or g2 in scene.object_geoms:
-                other = g2 if g1 in scene.object_geoms else g1
-                table |= other == scene.table_geom
-                hand |= other in scene.hand_geoms
-        return hand and not table
+        """The judge's "held" (:func:`~pkda_datagen.metrics.held_from_contacts`) in this state."""
+        return bool(held_from_contacts(*hand_and_table_contact(self.scene, data)))
 
     def target_distance(self, data: mujoco.MjData) -> float:
         pos, _ = self.object_pose(data)

@@ -72,6 +72,7 @@ import numpy as np
 
 from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv
 from pkda_datagen.adapt.settings import AdaptSettings
+from pkda_datagen.metrics import sustained
 from pkda_datagen.records import grasped_tsr_of, success_of
 
 
@@ -132,23 +133,6 @@ class Evaluation:
         """Training can stop, and the extra budget is not needed: the judged whole episode is a success
         (SR Grasp, SR Follow and TSR), or (not judged) the target is reached."""
         return self.final.success if self.final is not None else self.reached
-
-
-def _runs_at_least(mask: np.ndarray, n: int) -> np.ndarray:
-    """Entries of ``mask`` inside an uninterrupted True run of at least ``n`` entries."""
-    out = np.zeros(len(mask), dtype=bool)
-    i = 0
-    while i < len(mask):
-        if not mask[i]:
-            i += 1
-            continue
-        j = i
-        while j + 1 < len(mask) and mask[j + 1]:
-            j += 1
-        if j - i + 1 >= n:
-            out[i:j + 1] = True
-        i = j + 1
-    return out
 
 
 def handover_step(first_step: int, held_ht: np.ndarray, lifted: np.ndarray, touched: np.ndarray,
@@ -241,12 +225,12 @@ def evaluate(policy_model, env: ResidualGraspEnv, touch_hold_s: float = 0.2, sta
         done = terminated or truncated
     rate = task.control_rate_hz
     first_step = int(task.config.pregrasp_step) + 1
-    sustained = _runs_at_least(np.array(near, bool), int(round(touch_hold_s * rate)) + 1)
-    hand = handover_step(first_step, np.array(held_ht, bool), np.array(lifted, bool), sustained,
+    near_sustained = sustained(np.array(near, bool), np.arange(len(near)) / rate, touch_hold_s)  # SR Grasp's hold
+    hand = handover_step(first_step, np.array(held_ht, bool), np.array(lifted, bool), near_sustained,
                          int(round(stable_s * rate)))
     last = first_step + len(held_ht) - 1
-    reached = bool(touched and sustained.any() and hand == last and not info.get("diverged", False))
-    return Evaluation(total, reached, ce, ht, float(best), np.array(qpos), touched=bool(sustained.any()),
+    reached = bool(touched and near_sustained.any() and hand == last and not info.get("diverged", False))
+    return Evaluation(total, reached, ce, ht, float(best), np.array(qpos), touched=bool(near_sustained.any()),
                       handover=hand)
 
 
@@ -259,18 +243,21 @@ def zero_residual_policy(model) -> None:
         model.policy.action_net.bias.zero_()
 
 
-def cores_for_this_entry() -> int:
-    """The cores the runner gave this entry (``PKDA_CPUS_PER_ENTRY``), else all of them."""
-    given = os.environ.get("PKDA_CPUS_PER_ENTRY")
-    return max(1, int(given)) if given and given.isdigit() else max(1, os.cpu_count() or 1)
+def default_cores() -> int:
+    """All the machine's cores: the PPO workers of an entry that was given no CPU budget."""
+    return max(1, os.cpu_count() or 1)
 
 
 FinalJudge = Callable[[object | None, Evaluation], FinalOutcome]
 
 
 def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
-                   primary_qpos: np.ndarray | None = None, final_judge: FinalJudge | None = None) -> TrainResult:
+                   primary_qpos: np.ndarray | None = None, final_judge: FinalJudge | None = None,
+                   cpus: int | None = None) -> TrainResult:
     """Train the residual policy for ``task``; ``primary_qpos (H+1, nq)`` to check the zero start.
+
+    ``cpus``: the cores this entry may use (the runner divides the machine between the
+    entries it runs at once); PPO runs ``settings.n_envs`` or that many env workers.
 
     ``final_judge(policy_or_None, evaluation)`` plays the whole episode with that
     policy, handing over at ``evaluation.handover``, and judges it (see the
@@ -305,7 +292,7 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
             why = "primary trajectory transfers" if zero.final is not None else "primary trajectory reaches the target"
         return TrainResult(None, 0, time.perf_counter() - start, zero, [zero], zero_err, why, kept_primary=True)
 
-    n_envs = settings.n_envs or cores_for_this_entry()
+    n_envs = settings.n_envs or max(1, cpus or default_cores())
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # a 2x256 MLP gains nothing from threads; spinning OpenMP threads starve the workers
 

@@ -298,8 +298,10 @@ class EpisodePlayer:
 
 
 def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scene,
-                  a_primary: np.ndarray, on_judged: OnJudged | None = None) -> tuple[Episode, Grasp]:
-    """Configure, train and roll out one entry (``settings``: its EntrySettings).
+                  a_primary: np.ndarray, on_judged: OnJudged | None = None,
+                  cpus: int | None = None) -> tuple[Episode, Grasp]:
+    """Configure, train and roll out one entry (``settings``: its EntrySettings) on ``cpus`` cores
+    (None: all of them).
 
     ``on_judged(policy, evaluation, outcome)`` is called after every candidate policy is judged as a
     whole episode (``policy`` None: the zero residual); ``tools/candidates.py`` saves them with it.
@@ -327,7 +329,7 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
         return outcome
 
     result = train_residual(player.task, adapt, seed=settings.seed, primary_qpos=cfg.primary.sim_qpos[p:g + 1],
-                            final_judge=final_judge if adapt.judge_whole_episode else None)
+                            final_judge=final_judge if adapt.judge_whole_episode else None, cpus=cpus)
     best = result.best
     h = g if best is None or best.handover is None else int(best.handover)
     transferred = best is not None and best.final is not None and best.final.success

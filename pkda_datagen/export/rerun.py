@@ -26,11 +26,11 @@ its MuJoCo model and writes, on a timeline ``time`` (seconds, ``duration``):
   step, world metres).
 - ``errors/fingertip_mm/<finger>``, ``errors/object_pos_m``,
   ``errors/object_rot_deg``: per-step errors as ``Scalars``.
-- ``intentions/human`` and ``intentions/robot``: the intention labels as
-  ``Scalars``. The Verdict keeps only the label sequences, not their window
-  times, so label ``k`` is placed at the centre of sliding window ``k``
-  (length 10, step 5 steps, paper appendix B.1) when the sequence is not longer
-  than the number of windows, otherwise spread evenly over the episode.
+- ``intentions/human`` and ``intentions/robot``: the label of every TSR window
+  as ``Scalars`` at the window's middle, windowed as the judge did it (the
+  verdict's TSR rate and ``metrics.tsr_window``/``tsr_step``; see
+  :func:`intention_series`); the collapsed sequences the DTW compares are in
+  the ``verdict`` document.
 - ``verdict``: the Verdict as a Markdown ``TextDocument``; ``log``: a
   ``TextLog`` line with the outcome and any failure reasons at the last step.
 
@@ -41,6 +41,7 @@ call per entity), so a 300-step episode of ~60 bodies takes well under a second.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -49,12 +50,10 @@ import mujoco
 import numpy as np
 
 from pkda_datagen.errors import ExportError
-from pkda_datagen.metrics import held_mask
+from pkda_datagen.metrics import MetricsConfig, held_mask, intention_timeline
 from pkda_datagen.records import Episode, Verdict
 
 TIMELINE = "time"
-INTENTION_WINDOW = 10
-INTENTION_STEP = 5
 INTENTION_LABELS = {0: "motionless", 1: "lift", 2: "fall", 3: "translation", 4: "tilt", 5: "rotation"}
 HUMAN_COLOR = (255, 140, 0, 255)
 ROBOT_COLOR = (30, 144, 255, 255)
@@ -264,14 +263,25 @@ def _find_object_body(model: mujoco.MjModel, episode: Episode, object_body: str 
     return best
 
 
-def _intention_times(n_labels: int, time_s: np.ndarray) -> np.ndarray:
-    S = len(time_s)
-    n_windows = max(1, (S - INTENTION_WINDOW) // INTENTION_STEP + 1)
-    if n_labels <= n_windows:
-        idx = np.minimum(np.arange(n_labels) * INTENTION_STEP + INTENTION_WINDOW // 2, S - 1)
-        return time_s[idx]
-    t0, t1 = float(time_s[0]), float(time_s[-1])
-    return t0 + (np.arange(n_labels) + 0.5) * (t1 - t0) / n_labels
+def intention_series(episode: Episode, verdict: Verdict, metrics: MetricsConfig) -> dict[str, tuple]:
+    """Per-window intention labels and their times, as the judge windowed them.
+
+    ``{"human": (times_s, labels), "robot": (times_s, labels)}``, from
+    :func:`pkda_datagen.metrics.intention_timeline` at the verdict's TSR rate (the
+    robot's over the finite part of its trajectory, as the judge codes it).
+    """
+    rate = verdict.tsr_rate_hz
+    if not (isinstance(rate, float) and math.isfinite(rate) and rate > 0):
+        rate = float(episode.control_rate_hz)  # a verdict written before the rate was recorded
+    t = np.asarray(episode.time_s, dtype=float)
+    pos = np.asarray(episode.object_pos_world, dtype=float)
+    quat = np.asarray(episode.object_quat_wxyz, dtype=float)
+    finite = np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1)
+    n_ok = int(np.argmin(finite)) if not finite.all() else len(t)
+    return {
+        "human": intention_timeline(t, episode.ref_object_pos_world, episode.ref_object_quat_wxyz, rate, metrics),
+        "robot": intention_timeline(t[:n_ok], pos[:n_ok], quat[:n_ok], rate, metrics),
+    }
 
 
 def _verdict_markdown(entry_id: str, verdict: Verdict) -> str:
@@ -342,10 +352,12 @@ def write_recording(
     *,
     object_body: str | None = None,
     geom_groups: Sequence[int] = (0, 1, 2),
+    metrics: MetricsConfig | None = None,
 ) -> Path:
     """Write ``episode`` replayed in ``model`` with ``verdict`` to the ``.rrd`` at ``path``."""
     import rerun as rr
 
+    metrics = metrics or MetricsConfig()
     path = Path(path)
     S = episode.num_steps
     if S < 1:
@@ -529,12 +541,11 @@ def write_recording(
             columns=rr.Scalars.columns(scalars=rotation_error_deg(obj_q, ref_q)),
         )
 
-        # -- intentions
-        for name, labels, color in (
-            ("human", verdict.intentions_human, HUMAN_COLOR),
-            ("robot", verdict.intentions_robot, ROBOT_COLOR),
-        ):
-            labels = np.asarray(list(labels), dtype=np.float64)
+        # -- intentions, one point per judge window at the window's middle
+        series = intention_series(episode, verdict, metrics)
+        for name, color in (("human", HUMAN_COLOR), ("robot", ROBOT_COLOR)):
+            window_times, labels = series[name]
+            labels = np.asarray(labels, dtype=np.float64)
             if labels.size == 0:
                 continue
             ent = f"intentions/{name}"
@@ -545,7 +556,7 @@ def write_recording(
             )
             rec.send_columns(
                 ent,
-                indexes=[rr.TimeColumn(TIMELINE, duration=_intention_times(labels.size, time_s))],
+                indexes=[rr.TimeColumn(TIMELINE, duration=window_times)],
                 columns=rr.Scalars.columns(scalars=labels),
             )
 

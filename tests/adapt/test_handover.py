@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from pkda_datagen.adapt.train import Evaluation, FinalOutcome, _runs_at_least, handover_step
+from pkda_datagen.adapt.train import Evaluation, FinalOutcome, handover_step
+from pkda_datagen.metrics import sustained
 
 
 def _ev(ret, reached=False, touched=False, handover=None):
@@ -25,9 +26,9 @@ def test_handover_is_the_latest_stable_lifted_hold():
     assert handover_step(10, held, lifted, touched, 1) is None
 
 
-def test_runs_at_least():
+def test_sustained_runs_count_steps_at_the_control_rate():
     m = np.array([1, 1, 0, 1, 1, 1, 0, 1], bool)
-    np.testing.assert_array_equal(_runs_at_least(m, 3), [0, 0, 0, 1, 1, 1, 0, 0])
+    np.testing.assert_array_equal(sustained(m, np.arange(len(m)) / 10.0, 0.2), [0, 0, 0, 1, 1, 1, 0, 0])  # 3 steps
 
 
 def test_touching_the_target_ranks_above_return():

@@ -10,6 +10,7 @@ import pytest
 
 from pkda_datagen.errors import ExportError
 from pkda_datagen.export.rerun import geom_mesh, rotation_error_deg, write_recording, wxyz_to_xyzw
+from pkda_datagen.metrics import MetricsConfig, intention_timeline, judge
 
 from . import FINGERS, make_episode, make_model, make_verdict
 
@@ -83,7 +84,32 @@ def test_row_counts_follow_the_episode(recording):
     S = episode.num_steps
     for ent in ("/world/bodies/palm", "/world/bodies/object", "/world/fingertips/human", "/errors/object_rot_deg"):
         assert _rows(rec, ent) == S, ent
-    assert _rows(rec, "/intentions/robot") == len(make_verdict().intentions_robot)
+    windows, _ = intention_timeline(episode.time_s, episode.object_pos_world, episode.object_quat_wxyz,
+                                    episode.control_rate_hz, MetricsConfig())
+    assert _rows(rec, "/intentions/robot") == len(windows)  # one point per judge window
+
+
+def _seconds(values) -> list[float]:
+    return [v.total_seconds() if hasattr(v, "total_seconds") else v / 1e9 for v in values]
+
+
+def test_intention_times_are_the_judges_window_times(tmp_path):
+    # the judge windows at the TSR rate (the demonstration's fps), not at the control rate
+    model = make_model()
+    episode = make_episode(num_steps=60, fps=50.0)
+    cfg = MetricsConfig()
+    verdict = judge(episode, cfg, tsr_rate_hz=25.0)
+    path = write_recording(tmp_path / "i.rrd", model, episode, verdict, "i", metrics=cfg)
+    rec = rdf.load_recording(path)
+    for name, pos, quat in (("human", episode.ref_object_pos_world, episode.ref_object_quat_wxyz),
+                            ("robot", episode.object_pos_world, episode.object_quat_wxyz)):
+        want_t, want_labels = intention_timeline(episode.time_s, pos, quat, 25.0, cfg)
+        table = rec.view(index="time", contents=f"/intentions/{name}").select().read_all()
+        assert _seconds(table.column("time").to_pylist()) == pytest.approx(list(want_t))
+        got = np.array(table.column(f"/intentions/{name}:Scalars:scalars").to_pylist()).ravel()
+        np.testing.assert_array_equal(got, want_labels)
+    # 60 steps at 50 Hz = 1.18 s -> 30 frames at 25 Hz -> windows of 10 frames every 5: starts 0, 5, .., 20
+    np.testing.assert_allclose(want_t, [0.18, 0.38, 0.58, 0.78, 0.98])
 
 
 def test_body_transform_matches_kinematics(recording):
