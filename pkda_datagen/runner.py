@@ -44,6 +44,7 @@ from tqdm import tqdm
 from pkda_datagen import artifacts as art
 from pkda_datagen.errors import ExportError, ManifestError, PkdaError
 from pkda_datagen.executors import Task, make_executor
+from pkda_datagen.export.card import CardEpisode, CardFacts, dataset_card
 from pkda_datagen.manifest import Entry, Manifest
 from pkda_datagen.output_lock import OutputLock
 from pkda_datagen.report import entry_table, group_rows, group_table, write_summary
@@ -198,6 +199,7 @@ class Exporter:
         self.signatures: dict[str, list] = {}
         self.added: dict[str, list[tuple[Entry, dict, dict]]] = {}
         self.broken: dict[str, str] = {}     # dataset name -> why it is not written in this run
+        self.cards: dict[str, list[CardEpisode]] = {}
         self.problems: list[str] = []        # dataset-level failures, for the run's report
 
     @staticmethod
@@ -235,13 +237,14 @@ class Exporter:
                 raise ExportError(f"dataset {name} is not written in this run ({self.broken[name]}); "
                                   f"{EXPORT_RETRY_HINT}")
             try:
-                self._write_episode(entry, keys, verdict)
+                card = self._write_episode(entry, keys, verdict)
             except Exception as exc:
                 store.append_log(f"export of {entry.id} into {name} failed:\n{traceback.format_exc()}")
                 self._rebuild(name)
                 raise ExportError(f"writing the episode into dataset {name} failed "
                                   f"({type(exc).__name__}: {exc}); {EXPORT_RETRY_HINT}") from exc
             self.added.setdefault(name, []).append((entry, keys, verdict_dict))
+            self.cards.setdefault(name, []).append(card)
             self.signatures.setdefault(name, []).append([entry.id, export_key(entry, keys["judge"])])
         if need_rrd:
             from pkda_datagen import pipeline
@@ -261,8 +264,9 @@ class Exporter:
             store.update_status(rerun_key=rrd_key)
         return exportable, time.perf_counter() - start
 
-    def _write_episode(self, entry: Entry, keys: dict, verdict) -> None:
-        """Render (when the entry has a camera) and append one entry's episode to its dataset."""
+    def _write_episode(self, entry: Entry, keys: dict, verdict) -> CardEpisode:
+        """Render (when the entry has a camera) and append one entry's episode to its dataset;
+        what the dataset card says about it is returned."""
         from pkda_datagen import pipeline
 
         store = art.EntryStore(self.out, entry.id)
@@ -276,6 +280,8 @@ class Exporter:
                                                                              episode.sim_qpos)}
         self._writer_for(entry, episode, demo.licence).add_episode(
             episode, verdict, task=_task_text(entry, demo), entry_id=entry.id, success=verdict.success)
+        return CardEpisode(entry_id=entry.id, source_kind=demo.source_kind, source_id=demo.source_id,
+                           licence=demo.licence, verdict=verdict.to_dict())
 
     def _abandon(self, name: str) -> None:
         """Throw away the dataset being built under ``name`` (never published)."""
@@ -288,8 +294,8 @@ class Exporter:
         """After a failed write: a fresh build of ``name`` holding the episodes added before it."""
         self._abandon(name)
         try:
-            for entry, keys, verdict_dict in self.added.get(name, []):
-                self._write_episode(entry, keys, art.verdict_from_dict(verdict_dict))
+            self.cards[name] = [self._write_episode(entry, keys, art.verdict_from_dict(verdict_dict))
+                                for entry, keys, verdict_dict in self.added.get(name, [])]
         except Exception as exc:
             self._abandon(name)
             why = f"rebuilding it after a failed write failed too: {type(exc).__name__}: {exc}"
@@ -312,9 +318,22 @@ class Exporter:
                 root=partial, repo_id=f"{entry.settings.export.repo_prefix}/{self.manifest_name}_{name}",
                 fps=int(round(episode.control_rate_hz)), robot_type=Path(entry.settings.hand).stem,
                 joint_names=episode.joint_names, actuator_names=episode.actuator_names, camera_names=cameras,
-                licence=licence, use_videos=entry.settings.export.use_videos,
+                licence=licence, use_videos=entry.settings.export.use_videos, finger_names=episode.finger_names,
             )
         return self.writers[name]
+
+    def _card(self, name: str) -> str:
+        """The dataset card (README.md) of dataset ``name``, from the entries added to it in this run."""
+        added = self.added.get(name, [])
+        first = added[0][0] if added else None
+        dump = (lambda e: e.settings.model_dump(mode="json", exclude={"export"}))
+        settings = dump(first) if first is not None else {}
+        writer = self.writers[name]
+        return dataset_card(CardFacts(
+            repo_id=writer.repo_id, hand=writer.robot_type, fps=writer.fps,
+            keep=first.settings.export.keep if first is not None else "", settings=settings,
+            episodes=self.cards.get(name, []), settings_differ=[e.id for e, _, _ in added if dump(e) != settings],
+            command=" ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), code_digest=art.code_digest()))
 
     def entries_not_published(self) -> set[str]:
         """Ids of entries whose episode was written in this run into a dataset that was not published."""
@@ -333,6 +352,7 @@ class Exporter:
             final = self.out / "datasets" / name
             try:
                 writer.finalize()
+                art.atomic_write(partial / "README.md", self._card(name).encode("utf-8"))
                 art.atomic_write(partial / RUN_SIGNATURE,
                                  art.to_json_bytes({"episodes": self.signatures.get(name, [])}))
             except Exception as exc:

@@ -71,6 +71,8 @@ def test_second_run_does_no_work_and_export_change_reruns_only_export(tmp_path, 
     assert [r["status"] for r in first.rows] == ["ok", "ok"]
     info = tmp_path / "out" / "datasets" / "adroit_25hz" / "meta" / "info.json"
     mtime = info.stat().st_mtime_ns
+    card = (info.parent.parent / "README.md").read_text()
+    assert "**episodes:** 2" in card and "`mug_drink3`" in card and "pipeline `retarget_only`" in card
     spy = StageSpy(monkeypatch)
     second = run_manifest(load_manifest(path), RunOptions(progress=False))
     assert spy.calls == []

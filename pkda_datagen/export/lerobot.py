@@ -17,6 +17,19 @@ Features (per frame, at the control rate ``fps``):
   this project).
 - ``observation.images.<camera>``: one video per camera, ``(H, W, 3)`` uint8
   frames (absent when no camera is configured).
+- With ``finger_names`` (the runner passes the hand's mapped fingers), the
+  contact-rich state, each its own feature with ``names`` so a training config
+  can pick it:
+  ``observation.ee_pose (7,)`` the wrist mount's pose ``[x, y, z, qw, qx, qy, qz]``
+  (world); ``observation.fingertips_pos (3K,)`` the robot fingertips in the world
+  (``<finger>.x`` ...); ``observation.fingertip_contact (K,)`` 1.0 where the
+  finger's distal link touches the object (the tactile proxy);
+  ``observation.fingertip_force_n (K,)`` its summed normal contact force (N);
+  ``observation.object_velocity (6,)`` the object's linear (m/s) and angular
+  (rad/s) velocity in the world (:func:`pkda_datagen.poses.pose_velocity_world`);
+  ``reference.human_fingertips_pos (3K,)`` the human fingertips the hand was
+  retargeted to at the same step (a label, not an observation: no
+  ``observation.`` prefix, so policies do not take it as input).
 - ``tsr_success`` ``(1,) bool``, ``dtw_distance`` ``(1,) float32``,
   ``pkda_success`` ``(1,) bool``: episode-level verdict flags repeated on every
   frame so a training script can filter with plain dataset columns. They carry
@@ -62,6 +75,7 @@ import numpy as np
 
 from pkda_datagen.artifacts import json_safe
 from pkda_datagen.errors import ExportError
+from pkda_datagen.poses import pose_velocity_world
 from pkda_datagen.records import Episode, Verdict
 
 logger = logging.getLogger(__name__)
@@ -74,6 +88,13 @@ ACTION_KEY = "action"
 ENV_KEY = "observation.environment_state"
 IMAGE_PREFIX = "observation.images."
 FLAG_KEYS: tuple[str, ...] = ("tsr_success", "dtw_distance", "pkda_success")
+EE_KEY = "observation.ee_pose"
+TIPS_KEY = "observation.fingertips_pos"
+TIP_CONTACT_KEY = "observation.fingertip_contact"
+TIP_FORCE_KEY = "observation.fingertip_force_n"
+OBJECT_VEL_KEY = "observation.object_velocity"
+HUMAN_TIPS_KEY = "reference.human_fingertips_pos"
+VELOCITY_NAMES: tuple[str, ...] = ("vx", "vy", "vz", "wx", "wy", "wz")
 
 
 def _quiet_libraries() -> None:
@@ -150,6 +171,7 @@ class LeRobotEpisodeWriter:
         camera_names: Sequence[str] | Mapping[str, Sequence[int]] = (),
         licence: str = "",
         use_videos: bool = True,
+        finger_names: Sequence[str] = (),
         *,
         image_shape: Sequence[int] | None = None,
         vcodec: str = "libsvtav1",
@@ -163,6 +185,7 @@ class LeRobotEpisodeWriter:
         self.actuator_names = [str(n) for n in actuator_names]
         self.licence = licence
         self.use_videos = use_videos
+        self.finger_names = [str(n) for n in finger_names]
         self.cameras = self._camera_shapes(camera_names, image_shape)
         self._finalized = False
         self._num_saved = 0
@@ -241,6 +264,15 @@ class LeRobotEpisodeWriter:
             "dtw_distance": {"dtype": "float32", "shape": (1,), "names": None},
             "pkda_success": {"dtype": "bool", "shape": (1,), "names": None},
         }
+        if self.finger_names:
+            fingers = self.finger_names
+            tip_names = [f"{f}.{a}" for f in fingers for a in "xyz"]
+            feats[EE_KEY] = {"dtype": "float32", "shape": (7,), "names": list(ENV_STATE_NAMES)}
+            feats[TIPS_KEY] = {"dtype": "float32", "shape": (3 * len(fingers),), "names": tip_names}
+            feats[TIP_CONTACT_KEY] = {"dtype": "float32", "shape": (len(fingers),), "names": list(fingers)}
+            feats[TIP_FORCE_KEY] = {"dtype": "float32", "shape": (len(fingers),), "names": list(fingers)}
+            feats[OBJECT_VEL_KEY] = {"dtype": "float32", "shape": (6,), "names": list(VELOCITY_NAMES)}
+            feats[HUMAN_TIPS_KEY] = {"dtype": "float32", "shape": (3 * len(fingers),), "names": tip_names}
         for cam, shape in self.cameras.items():
             feats[IMAGE_PREFIX + cam] = {
                 "dtype": "video" if self.use_videos else "image",
@@ -284,6 +316,35 @@ class LeRobotEpisodeWriter:
                     f"expected uint8{(S, *shape)}"
                 )
 
+    def _contact_state(self, episode: Episode, entry_id: str) -> dict[str, np.ndarray]:
+        """The per-step contact-rich features (see the module docstring), float32, by name."""
+        S = episode.num_steps
+        order = _index_by_name(episode.finger_names, self.finger_names, "fingers", entry_id)
+        arrays = {
+            "wrist_pos_world": (episode.wrist_pos_world, (S, 3)),
+            "wrist_quat_wxyz": (episode.wrist_quat_wxyz, (S, 4)),
+            "fingertips_world": (episode.fingertips_world, (S, len(episode.finger_names), 3)),
+            "human_fingertips_world": (episode.human_fingertips_world, (S, len(episode.finger_names), 3)),
+            "fingertip_contact": (episode.fingertip_contact, (S, len(episode.finger_names))),
+            "fingertip_force_n": (episode.fingertip_force_n, (S, len(episode.finger_names))),
+        }
+        for name, (arr, want) in arrays.items():
+            if np.shape(arr) != want:
+                raise ExportError(f"entry '{entry_id}': episode field '{name}' has shape {np.shape(arr)}, "
+                                  f"expected {want}")
+        out = {
+            EE_KEY: np.concatenate([episode.wrist_pos_world, episode.wrist_quat_wxyz], axis=1),
+            TIPS_KEY: np.asarray(episode.fingertips_world)[:, order].reshape(S, -1),
+            TIP_CONTACT_KEY: np.asarray(episode.fingertip_contact, dtype=float)[:, order],
+            TIP_FORCE_KEY: np.asarray(episode.fingertip_force_n, dtype=float)[:, order],
+            OBJECT_VEL_KEY: pose_velocity_world(episode.time_s, episode.object_pos_world, episode.object_quat_wxyz),
+            HUMAN_TIPS_KEY: np.asarray(episode.human_fingertips_world)[:, order].reshape(S, -1),
+        }
+        for key, arr in out.items():
+            if not np.all(np.isfinite(arr)):
+                raise ExportError(f"entry '{entry_id}': episode feature {key} holds non-finite values")
+        return {key: arr.astype(np.float32) for key, arr in out.items()}
+
     def add_episode(self, episode: Episode, verdict: Verdict, task: str, entry_id: str, success: bool) -> int:
         """Write every step of ``episode`` as one LeRobot episode; return its index.
 
@@ -307,6 +368,7 @@ class LeRobotEpisodeWriter:
         for name, arr in (("qpos", state), ("ctrl", action), ("object pose", env)):
             if not np.all(np.isfinite(arr)):
                 raise ExportError(f"entry '{entry_id}': episode {name} holds non-finite values")
+        extra = self._contact_state(episode, entry_id) if self.finger_names else {}
         tsr = np.array([bool(verdict.tsr_success)], dtype=bool)
         dtw = np.array([verdict.dtw_distance], dtype=np.float32)
         ok = np.array([bool(success)], dtype=bool)
@@ -324,6 +386,8 @@ class LeRobotEpisodeWriter:
                     "pkda_success": ok.copy(),
                     "task": task,
                 }
+                for key, values in extra.items():
+                    frame[key] = values[t]
                 for cam in self.cameras:
                     frame[IMAGE_PREFIX + cam] = episode.images[cam][t]
                 ds.add_frame(frame)

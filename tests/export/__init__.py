@@ -155,6 +155,9 @@ def make_episode(
         sim_qpos=sim_qpos,
         contact_points_world=contacts,
         images=images,
+        wrist_pos_world=tips_robot[:, 0].copy(),
+        wrist_quat_wxyz=_quat_z(0.1 * t),
+        fingertip_force_n=np.abs(rng.standard_normal((S, len(FINGERS)))),
     )
 
 

@@ -253,3 +253,46 @@ def test_failure_while_adding_frames_discards_only_that_episode(tmp_path, monkey
     assert ds.num_episodes == 2 and ds.num_frames == 17
     np.testing.assert_array_equal(_column(ds, "frame_index").reshape(-1), list(range(10)) + list(range(7)))
     assert tuple(ds[16][f"observation.images.{CAM}"].shape) == (3, 32, 32)
+
+
+def test_contact_rich_features_round_trip_by_name(tmp_path):
+    from pkda_datagen.export.lerobot import (
+        EE_KEY, HUMAN_TIPS_KEY, OBJECT_VEL_KEY, TIP_CONTACT_KEY, TIP_FORCE_KEY, TIPS_KEY,
+    )
+    from pkda_datagen.poses import pose_velocity_world
+
+    from . import FINGERS
+
+    root = tmp_path / "rich"
+    ep = make_episode(num_steps=12, fps=FPS, image_shape=None)
+    ep.fingertip_contact[4:8, 1] = True
+    declared = list(reversed(FINGERS))        # the dataset's order differs from the episode's
+    with _writer(root, cameras=(), finger_names=declared) as w:
+        w.add_episode(ep, make_verdict(), "t", "e0", True)
+    ds = LeRobotDataset(REPO, root=root)
+    feats = ds.meta.features
+    assert feats[TIP_CONTACT_KEY]["names"] == declared and feats[TIPS_KEY]["names"][:3] == [f"{declared[0]}.x",
+                                                                                              f"{declared[0]}.y",
+                                                                                              f"{declared[0]}.z"]
+    order = [FINGERS.index(f) for f in declared]
+    np.testing.assert_allclose(_column(ds, EE_KEY), np.c_[ep.wrist_pos_world, ep.wrist_quat_wxyz], atol=1e-6)
+    np.testing.assert_allclose(_column(ds, TIPS_KEY), ep.fingertips_world[:, order].reshape(12, -1), atol=1e-6)
+    np.testing.assert_allclose(_column(ds, HUMAN_TIPS_KEY), ep.human_fingertips_world[:, order].reshape(12, -1),
+                               atol=1e-6)
+    np.testing.assert_array_equal(_column(ds, TIP_CONTACT_KEY), ep.fingertip_contact[:, order].astype(np.float32))
+    np.testing.assert_allclose(_column(ds, TIP_FORCE_KEY), ep.fingertip_force_n[:, order], rtol=1e-6)
+    np.testing.assert_allclose(_column(ds, OBJECT_VEL_KEY),
+                               pose_velocity_world(ep.time_s, ep.object_pos_world, ep.object_quat_wxyz), atol=1e-5)
+
+
+def test_pose_velocity_of_a_known_motion():
+    from scipy.spatial.transform import Rotation
+
+    from pkda_datagen.poses import pose_velocity_world
+
+    t = np.arange(20) * 0.02
+    w = np.array([0.3, -1.0, 2.0])
+    quat = Rotation.from_rotvec(t[:, None] * w).as_quat()[:, [3, 0, 1, 2]]
+    pos = np.c_[0.5 * t, -t, np.zeros_like(t)]
+    v = pose_velocity_world(t, pos, quat)
+    np.testing.assert_allclose(v, np.tile([0.5, -1.0, 0.0, *w], (20, 1)), atol=1e-9)
