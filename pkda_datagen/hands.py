@@ -111,6 +111,13 @@ class FingerActuation(_Strict):
     forcerange: float | None = Field(default=None, gt=0, le=1e6)
 
 
+class WristCamera(_Strict):
+    """Where the dataset's wrist camera sits and what it looks at, in the mount body's frame (m)."""
+
+    pos: tuple[Offset, Offset, Offset]
+    lookat: tuple[Offset, Offset, Offset]
+
+
 class HandConfig(_Strict):
     name: str
     model: ModelSource
@@ -123,6 +130,9 @@ class HandConfig(_Strict):
     friction: tuple[FrictionCoefficient, FrictionCoefficient, FrictionCoefficient] | None = None
     # False: the hand's links do not collide with each other (the object and the table still do).
     self_collision: bool = True
+    # The wrist camera's pose in the mount frame; None derives it from the palm points
+    # (HandSpec.wrist_camera_in_mount).
+    wrist_camera: WristCamera | None = None
 
     @model_validator(mode="after")
     def _fingers(self) -> "HandConfig":
@@ -408,6 +418,41 @@ class HandSpec:
         model = self.build_spec().compile()
         self.finalize_model(model)
         return model
+
+    @cached_property
+    def wrist_camera_in_mount(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position and ``xyaxes`` (camera x and y axes) of the wrist camera in the mount body's frame.
+
+        ``wrist_camera`` in the YAML (``pos`` and ``lookat``, mount frame) when given; otherwise
+        derived from the palm points at mount zero, so every hand gets one without tuning: on the
+        palmar side of the wrist (0.6 palm lengths off the palm, 0.2 behind the wrist), looking at
+        a point 1.2 palm lengths along the palm and 0.4 off it (where a grasped object sits), with
+        the image's up pointing away from the palm.
+        """
+        from pkda_datagen.palm import palm_frame
+
+        model = self.compile()
+        data = mujoco.MjData(model)
+        mujoco.mj_kinematics(model, data)
+        mount = model.body(MOUNT_BODY).id
+        to_mount = data.xmat[mount].reshape(3, 3).T
+        wrist, index_mcp, ring_mcp = (to_mount @ (data.site(self.palm_site(w)).xpos - data.xpos[mount])
+                                      for w in ("wrist", "index_mcp", "ring_mcp"))
+        frame = palm_frame(wrist, index_mcp, ring_mcp)
+        distal, normal = frame[:, 1], frame[:, 2]
+        length = float(np.linalg.norm(0.5 * (index_mcp + ring_mcp) - wrist))
+        cfg = self.config.wrist_camera
+        if cfg is not None:
+            pos, lookat = np.asarray(cfg.pos, float), np.asarray(cfg.lookat, float)
+        else:
+            pos = wrist + length * (0.6 * normal - 0.2 * distal)
+            lookat = wrist + length * (1.2 * distal + 0.4 * normal)
+        forward = lookat - pos
+        forward /= np.linalg.norm(forward)
+        up = normal - (normal @ forward) * forward
+        up /= np.linalg.norm(up)
+        right = np.cross(forward, up)  # MuJoCo cameras look along -z: x = right, y = up
+        return pos, np.concatenate([right, up])
 
     @cached_property
     def hand_joint_names(self) -> list[str]:

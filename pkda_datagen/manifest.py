@@ -32,10 +32,11 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.errors import ManifestError
+from pkda_datagen.export.cameras import DEFAULT_CAMERAS, CameraSettings
 from pkda_datagen.hands import available_hands
 from pkda_datagen.metrics import MetricsConfig
 from pkda_datagen.objects import ObjectSettings
@@ -57,11 +58,29 @@ class ExportSettings(_Strict):
     # grasped_tsr: SR Grasp and TSR, dropped objects included; all: every episode that did not diverge
     keep: Literal["successes", "grasped_tsr", "all", "followed"] = "successes"
     lerobot: bool = True
-    camera: bool = True
+    camera: bool = True               # render the cameras into the dataset
+    # None: export.cameras.DEFAULT_CAMERAS (two fixed views aimed at each episode's workspace, one wrist view)
+    cameras: list[CameraSettings] | None = Field(default=None, min_length=1, max_length=8)
     use_videos: bool = True
     rerun: bool = True
     repo_prefix: str = "pkda"
     task_text: str | None = None  # None: derived from the source (e.g. "mug drink3")
+
+    @model_validator(mode="after")
+    def _unique_cameras(self) -> "ExportSettings":
+        names = [c.name for c in self.cameras or []]
+        if len(set(names)) != len(names):
+            raise ValueError(f"export.cameras: names must differ, got {names}")
+        return self
+
+    def camera_list(self, sim: SimSettings | None = None) -> tuple[CameraSettings, ...]:
+        """The cameras to render: ``cameras``, or the defaults at ``sim.image_width`` x ``image_height``."""
+        if self.cameras:
+            return tuple(self.cameras)
+        if sim is None:
+            return DEFAULT_CAMERAS
+        return tuple(c.model_copy(update={"width": sim.image_width, "height": sim.image_height})
+                     for c in DEFAULT_CAMERAS)
 
 
 class EntrySettings(_Strict):

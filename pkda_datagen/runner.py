@@ -272,14 +272,17 @@ class Exporter:
         store = art.EntryStore(self.out, entry.id)
         demo = art.demo_from_bytes(store.read("source"))
         episode = art.episode_from_bytes(store.read("transfer"))
+        calibration: dict = {}
         if entry.settings.export.camera:
-            from pkda_datagen.export.render import render_episode
+            from pkda_datagen.export.cameras import render_cameras
 
             scene = pipeline.scene_for(entry, demo)
-            episode.images = {entry.settings.sim.camera_name: render_episode(scene.model, entry.settings.sim,
-                                                                             episode.sim_qpos)}
+            episode.images, calib = render_cameras(scene.model, scene.object_body, episode,
+                                                   entry.settings.export.camera_list(entry.settings.sim))
+            calibration = {name: c.to_dict() for name, c in calib.items()}
         self._writer_for(entry, episode, demo.licence).add_episode(
-            episode, verdict, task=_task_text(entry, demo), entry_id=entry.id, success=verdict.success)
+            episode, verdict, task=_task_text(entry, demo), entry_id=entry.id, success=verdict.success,
+            cameras=calibration)
         return CardEpisode(entry_id=entry.id, source_kind=demo.source_kind, source_id=demo.source_id,
                            licence=demo.licence, verdict=verdict.to_dict())
 

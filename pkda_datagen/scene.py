@@ -23,6 +23,7 @@ from pkda_datagen.objects import ObjectGeometry, ObjectSettings
 OBJECT_BODY = "object"
 OBJECT_JOINT = "object_free"
 TABLE_GEOM = "table"
+WRIST_CAMERA = "pkda_wrist"  # on the wrist mount (HandSpec.wrist_camera_in_mount); export.cameras kind wrist
 
 
 class SimSettings(BaseModel):
@@ -39,7 +40,7 @@ class SimSettings(BaseModel):
     camera_name: str = "front"
     camera_offset_m: tuple[Offset, Offset, Offset] = (0.4, -0.45, 0.12)
     camera_fovy_deg: float = Field(default=50.0, gt=1, lt=179)
-    image_height: int = Field(default=240, ge=16, le=4096)
+    image_height: int = Field(default=240, ge=16, le=4096)   # also the size of the default export cameras
     image_width: int = Field(default=320, ge=16, le=4096)
     divergence_qvel: float = Field(default=1.0e3, gt=0, le=1e9)
     # An object whose position is below this has left the table (top at z = 0, 0.05 m thick):
@@ -110,6 +111,11 @@ def build_scene(hand: HandSpec, geometry: ObjectGeometry, object_settings: Objec
     eye = target + np.asarray(sim.camera_offset_m)
     world.add_camera(name=sim.camera_name, pos=eye.tolist(), quat=_look_at_quat(eye, target).tolist(),
                      fovy=sim.camera_fovy_deg)
+    cam_pos, cam_xyaxes = hand.wrist_camera_in_mount
+    x_axis, y_axis = cam_xyaxes[:3], cam_xyaxes[3:]
+    cam_quat = np.zeros(4)
+    mujoco.mju_mat2Quat(cam_quat, np.stack([x_axis, y_axis, np.cross(x_axis, y_axis)], axis=1).flatten())
+    spec.body(MOUNT_BODY).add_camera(name=WRIST_CAMERA, pos=cam_pos.tolist(), quat=cam_quat.tolist(), fovy=80.0)
     body = world.add_body(name=OBJECT_BODY, pos=list(object_start_pos), quat=list(object_start_quat))
     body.add_freejoint(name=OBJECT_JOINT)
     spec.add_mesh(name="object_visual", file=str(geometry.visual_mesh))

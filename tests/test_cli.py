@@ -70,7 +70,8 @@ def test_dataset_loads_with_lerobot(run):
     assert frame["observation.state"].shape == (30,)
     assert frame["action"].shape == (30,)
     assert frame["observation.environment_state"].shape == (7,)
-    assert frame["observation.images.front"].shape == (3, 48, 64)
+    for camera in ("front", "side", "wrist"):  # the default cameras, sized by sim.image_*
+        assert frame[f"observation.images.{camera}"].shape == (3, 48, 64)
     assert "tsr_success" in frame and "dtw_distance" in frame
     assert "non-commercial" in ds.meta.info["license"]
     assert ds.meta.features["observation.state"]["names"][0] == "ARTx"

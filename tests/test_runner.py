@@ -19,7 +19,12 @@ from pkda_datagen.runner import RunOptions, run_manifest
 TASKS = ("mug_drink3", "cup_pour1", "duck_lift", "waterbottle_lift")
 
 
+SMALL_CAMERA = "cameras: [{name: front, width: 40, height: 32}]"  # one small view keeps the export fast
+
+
 def write_manifest(folder: Path, tasks=TASKS, export="{keep: all}", extra_entries: str = "") -> Path:
+    if "cameras" not in export:
+        export = export.rstrip("}").rstrip() + ", " + SMALL_CAMERA + "}"
     entries = "\n".join(f"  - {{id: {t.split('_')[0]}, source: {{kind: grab-myodm, task: {t}}}}}" for t in tasks)
     path = folder / "m.yaml"
     path.write_text(f"""

@@ -32,6 +32,8 @@ def _unbounded_numbers(ann, metadata, where: str) -> list[str]:
         return []
     if origin in (typing.Union, types.UnionType):
         return [w for a in typing.get_args(ann) for w in _unbounded_numbers(a, metadata, where)]
+    if origin is list:
+        return [w for a in typing.get_args(ann) for w in _unbounded_numbers(a, [], where + "[]")]
     if origin is tuple:
         return [w for a in typing.get_args(ann) if a is not Ellipsis for w in _unbounded_numbers(a, [], where)]
     if isinstance(ann, type) and issubclass(ann, BaseModel):

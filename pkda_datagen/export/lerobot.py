@@ -345,8 +345,14 @@ class LeRobotEpisodeWriter:
                 raise ExportError(f"entry '{entry_id}': episode feature {key} holds non-finite values")
         return {key: arr.astype(np.float32) for key, arr in out.items()}
 
-    def add_episode(self, episode: Episode, verdict: Verdict, task: str, entry_id: str, success: bool) -> int:
+    def add_episode(self, episode: Episode, verdict: Verdict, task: str, entry_id: str, success: bool,
+                    cameras: dict | None = None) -> int:
         """Write every step of ``episode`` as one LeRobot episode; return its index.
+
+        ``cameras``: each camera's calibration for this episode
+        (:class:`~pkda_datagen.export.cameras.CameraCalibration` as a dict), recorded in the
+        episode's sidecar line (``cameras``); the first episode's intrinsics also go into
+        ``meta/info.json`` (``pkda.cameras``).
 
         ``success`` is the caller's overall PKDA success flag (``pkda_success``
         column); ``verdict.tsr_success`` and ``verdict.dtw_distance`` fill their
@@ -408,7 +414,13 @@ class LeRobotEpisodeWriter:
             "verdict": verdict.to_dict(),
             "success": bool(success),
             "licence": self.licence,
+            "cameras": cameras or {},
         }
+        if cameras and "cameras" not in self.dataset.meta.info["pkda"]:
+            info = self.dataset.meta.info
+            info["pkda"]["cameras"] = {name: {k: c[k] for k in ("kind", "width", "height", "fx", "fy", "cx", "cy",
+                                                                "pose_frame")} for name, c in cameras.items()}
+            self._write_info(info, self.root)
         with open(self.sidecar_path, "a", encoding="utf-8") as f:
             f.write(json.dumps(json_safe(record), allow_nan=False) + "\n")
         self._num_saved += 1
