@@ -10,6 +10,8 @@ Examples::
     pkda-datagen big.yaml --wait          # another run writes the same output: wait for it
     pkda-datagen report /data/run1
     pkda-datagen check-hand hands/leap.yaml
+    pkda-datagen make-demo --keypoints hand.npy --object-pose pose.npy --quat-order xyzw \
+        --mesh bottle.obj --fps 30 --licence CC-BY-4.0 --out bottle.npz
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ def build_run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pkda-datagen",
         description="Transfer human hand-object demonstrations to robot hands (PKDA) and write LeRobot datasets. "
-                    "Other commands: 'pkda-datagen report OUT', 'pkda-datagen check-hand HAND.yaml'.",
+                    "Other commands: 'pkda-datagen report OUT', 'pkda-datagen check-hand HAND.yaml', "
+                    "'pkda-datagen make-demo --help'.",
     )
     p.add_argument("manifest", help="manifest YAML (see manifests/quickstart.yaml)")
     p.add_argument("--out", default=None, help="output folder (default: the manifest's 'output')")
@@ -60,6 +63,10 @@ def main(argv: list[str] | None = None) -> int:
             print("usage: pkda-datagen check-hand hands/NAME.yaml [...]", file=sys.stderr)
             return 2
         return check_hand_main(paths)
+    if argv and argv[0] == "make-demo":
+        from pkda_datagen.make_demo import main as make_demo_main
+
+        return make_demo_main(argv[1:])
     if argv and argv[0] == "report":
         from pathlib import Path
 

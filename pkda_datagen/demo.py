@@ -162,6 +162,14 @@ class Demonstration:
         return path
 
     @classmethod
+    def from_arrays(cls, **arrays) -> "Demonstration":
+        """A Demonstration from your own hand keypoints and object poses: see
+        :func:`pkda_datagen.capture.demonstration_from_arrays` for every field, frame and unit."""
+        from pkda_datagen.capture import demonstration_from_arrays
+
+        return demonstration_from_arrays(**arrays)
+
+    @classmethod
     def load_bytes(cls, data: bytes, name: str = "<bytes>") -> "Demonstration":
         """Load from the bytes of a ``.npz`` (artifacts sent between processes)."""
         import io
@@ -170,10 +178,19 @@ class Demonstration:
 
     @classmethod
     def load(cls, path: str | Path) -> "Demonstration":
+        """Load a ``.npz``; relative mesh paths inside it resolve against the file's own folder."""
         path = Path(path)
         if not path.is_file():
             raise DemonstrationError(f"demonstration file {path} does not exist")
-        return cls._from_npz(path, str(path))
+        demo = cls._from_npz(path, str(path))
+        folder = path.resolve().parent
+
+        def resolved(mesh: str) -> str:
+            return mesh if not mesh or Path(mesh).is_absolute() else str(folder / mesh)
+
+        demo.object_mesh = resolved(demo.object_mesh)
+        demo.object_collision_meshes = [resolved(m) for m in demo.object_collision_meshes]
+        return demo
 
     @classmethod
     def _from_npz(cls, source, path: str) -> "Demonstration":

@@ -151,7 +151,8 @@ def make_row(entry: Entry, outcome: EntryOutcome, verdict: dict | None, exported
         seconds["export"] = export_seconds
     reason = outcome.reason or "; ".join(v.get("failure_reasons", []) or [])
     if outcome.demo_ok is False and "demo flagged bad" not in reason:
-        reason = "; ".join(filter(None, [reason, "demo flagged bad"]))
+        flag = f"demo flagged bad: {outcome.demo_reason}" if outcome.demo_reason else "demo flagged bad"
+        reason = "; ".join(filter(None, [reason, flag]))
     finite = [x for x in seconds.values() if isinstance(x, (int, float)) and math.isfinite(x)]
     return {
         "index": entry.index, "entry": entry.id, "source": outcome.source_kind,

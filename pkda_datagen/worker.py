@@ -35,6 +35,7 @@ class EntryOutcome:
     retarget_fps: float = float("nan")
     demo_ok: bool | None = None
     demo_quality: str = ""
+    demo_reason: str = ""          # why the quality check flagged the demonstration ("" when ok)
     licence: str = ""
     source_kind: str = ""
     task: str = ""
@@ -88,6 +89,8 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
             quality = demonstration_quality(entry.source, demo)
             if quality is not None:
                 out.demo_ok, out.demo_quality = bool(quality.ok), quality.line()
+                out.demo_reason = getattr(quality, "reason", "")
+            out.source_kind = demo.source_kind or out.source_kind  # a demo file says which source made it
             if "propose" in cached:
                 proposal = art.proposal_from_bytes(cached["propose"])
             else:

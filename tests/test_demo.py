@@ -65,3 +65,18 @@ def test_missing_field(tmp_path):
 def test_cropped():
     demo = make_demo(10).cropped(4)
     assert demo.num_frames == 4 and demo.contacts_obj.shape == (2, 3)
+
+
+def test_relative_mesh_paths_resolve_against_the_npz_folder(tmp_path, monkeypatch):
+    from tests.fuzz.targets import base_demo
+
+    demo = base_demo()
+    demo.object_mesh = "mug.obj"
+    demo.object_collision_meshes = ["hulls/h0.stl"]
+    folder = tmp_path / "capture"
+    folder.mkdir()
+    demo.save(folder / "d.npz")
+    monkeypatch.chdir(tmp_path)            # the working directory is not the npz's folder
+    loaded = Demonstration.load("capture/d.npz")
+    assert loaded.object_mesh == str(folder.resolve() / "mug.obj")
+    assert loaded.object_collision_meshes == [str(folder.resolve() / "hulls" / "h0.stl")]

@@ -228,3 +228,18 @@ def test_the_cpu_budget_is_an_argument_not_the_environment(tmp_path, monkeypatch
         assert pool._cpus == max(1, (os.cpu_count() or 1) // 2)
     finally:
         pool.close()
+
+
+def test_a_demo_entry_gets_a_quality_line_and_its_files_source_kind(tmp_path):
+    from pkda_datagen.manifest import load_manifest as load
+
+    seed = write_manifest(tmp_path, TASKS[:1])
+    demo = pipeline.source_stage(load(seed).entries[0])
+    demo.object_mesh = str(Path(demo.object_mesh).resolve())
+    demo.save(tmp_path / "capture.npz")
+    path = write_manifest(tmp_path, (), extra_entries="  - {id: mine, source: {kind: demo, path: capture.npz}}")
+    (row,) = run_manifest(load_manifest(path), RunOptions(progress=False)).rows
+    assert row["source"] == "grab-myodm"            # the file's own source_kind, not "demo"
+    assert row["demo_ok"] is not None and "thumb+1" in row["demo_quality"]   # the check runs for demo files too
+    if not row["demo_ok"]:  # 1 s of the mug demonstration: the mug hardly moves yet
+        assert "demo flagged bad: the object moves in only" in row["reason"]

@@ -60,15 +60,17 @@ def demonstration_quality(source_input: BaseModel, demo: Demonstration) -> Any |
 
 def _register_builtin() -> None:
     from pkda_datagen.sources import demo_npz, grab_myodm
+    from pkda_datagen.sources.quality import quality
 
     register(SourceKind(name=grab_myodm.SOURCE_KIND, input_model=grab_myodm.GrabMyoDMInput, load=grab_myodm.load,
-                        quality=grab_myodm.quality))
-    register(SourceKind(name=demo_npz.SOURCE_KIND, input_model=demo_npz.DemoNpzInput, load=demo_npz.load))
+                        quality=quality))
+    register(SourceKind(name=demo_npz.SOURCE_KIND, input_model=demo_npz.DemoNpzInput, load=demo_npz.load,
+                        quality=quality))
     from pkda_datagen.sources import dexycb, grab, hold, taco, video
 
     for module, model in ((grab, grab.GrabInput), (dexycb, dexycb.DexYCBInput), (taco, taco.TacoInput),
                           (hold, hold.HoldInput), (video, video.VideoInput)):
-        register(SourceKind(name=module.SOURCE_KIND, input_model=model, load=module.load, quality=grab_myodm.quality))
+        register(SourceKind(name=module.SOURCE_KIND, input_model=model, load=module.load, quality=quality))
 
 
 _register_builtin()

@@ -42,11 +42,8 @@ from pkda_datagen.errors import DemonstrationError, SourceError
 from pkda_datagen.objects import cache_dir
 from pkda_datagen.palm import palm_frame
 from pkda_datagen.poses import quat_wxyz_to_mat
-from pkda_datagen.sources.grab_myodm import grasp_contacts as grab_myodm_grasp_contacts
-from pkda_datagen.sources.grab_myodm import (
-    CONTACT_THRESHOLD_M,
-    moving_mask,
-)
+from pkda_datagen.sources.quality import CONTACT_THRESHOLD_M, moving_mask
+from pkda_datagen.sources.quality import grasp_contacts as grasp_contacts_when_moving
 
 TIPS_21 = (4, 8, 12, 16, 20)
 MCPS_21 = (5, 9, 13, 17)
@@ -295,8 +292,8 @@ def grasp_contacts(mesh: trimesh.Trimesh, tips_world: np.ndarray, obj_pos_world:
                    obj_quat_wxyz: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
     """Grasp frame, signed tip distances (5,) and nearest surface points (5, 3), object frame
     (the grab-myodm rule: the first frame the object moves)."""
-    return grab_myodm_grasp_contacts(mesh, tips_world, obj_pos_world, obj_quat_wxyz,
-                                     moving_mask(obj_pos_world, obj_quat_wxyz))
+    return grasp_contacts_when_moving(mesh, tips_world, obj_pos_world, obj_quat_wxyz,
+                                      moving_mask(obj_pos_world, obj_quat_wxyz))
 
 
 def build_demonstration(

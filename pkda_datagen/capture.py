@@ -1,0 +1,124 @@
+"""Bring your own capture: a Demonstration from hand keypoints and object poses you already have.
+
+Most labs have a hand-pose estimator (MediaPipe, HaMeR, a mocap glove: 21 hand
+keypoints) and an object tracker (FoundationPose, markers: 6-D poses).
+:func:`demonstration_from_arrays` (also ``Demonstration.from_arrays`` and the
+``pkda-datagen make-demo`` command) turns those arrays into the Demonstration
+every source produces, deriving what can be derived: fingertips, the palm frame,
+the grasp frame and the contact points on the object mesh.  The format, frames,
+units and checks are in ``docs/demonstration-format.md``.
+
+Example::
+
+    from pkda_datagen.demo import Demonstration
+
+    demo = Demonstration.from_arrays(
+        fps=30.0, hand_keypoints_world=kp,            # (T, 21, 3) metres, world, z up, table top at z = 0
+        keypoint_order="mediapipe",                   # or "mano": 16 MANO joints then 5 tips (thumb..little)
+        object_pos_world=pos, object_quat=quat,       # (T, 3) metres; (T, 4)
+        quat_order="xyzw",                            # say which: "wxyz" (MuJoCo) or "xyzw" (scipy, ROS)
+        object_mesh="bottle.obj", licence="CC-BY-4.0", source_id="bottle_take3")
+    demo.save("bottle_take3.npz")                     # then: source: {kind: demo, path: bottle_take3.npz}
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from pkda_datagen.demo import Demonstration
+from pkda_datagen.errors import DemonstrationError, SourceError
+
+#: Which row of the caller's 21 keypoints is each point of MediaPipe's order (wrist; thumb CMC, MCP,
+#: IP, tip; index MCP, PIP, DIP, tip; middle ...; ring ...; little ...), the order the sources use.
+KEYPOINT_ORDERS: dict[str, tuple[int, ...]] = {
+    "mediapipe": tuple(range(21)),
+    # MANO's 16 native joints (wrist; index 1-3; middle 4-6; little 7-9; ring 10-12; thumb 13-15), then the
+    # five fingertips thumb, index, middle, ring, little (16-20), as manopth/smplx return them.
+    "mano": (0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20),
+}
+
+
+def _array(value, shape: tuple, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DemonstrationError(f"field '{name}' must be a numeric array: {exc}") from exc
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+        want = "(" + ", ".join("T" if s is None else str(s) for s in shape) + ")"
+        raise DemonstrationError(f"field '{name}' must have shape {want}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise DemonstrationError(f"field '{name}' holds NaN or infinite values")
+    return arr
+
+
+def demonstration_from_arrays(
+    *,
+    fps: float,
+    hand_keypoints_world: np.ndarray,
+    object_pos_world: np.ndarray,
+    object_quat: np.ndarray,
+    quat_order: Literal["wxyz", "xyzw"],
+    object_mesh: str | Path,
+    licence: str,
+    keypoint_order: Literal["mediapipe", "mano"] = "mediapipe",
+    source_id: str = "",
+    object_name: str = "",
+    task: str = "",
+    collision_meshes: Sequence[str | Path] = (),
+    source_kind: str = "capture",
+    fps_out: float | None = None,
+) -> Demonstration:
+    """A validated Demonstration from per-frame hand keypoints and object poses.
+
+    - ``fps``: frames per second of the arrays; ``fps_out`` resamples (None keeps ``fps``).
+    - ``hand_keypoints_world (T, 21, 3)``: a right hand's 21 keypoints, metres, in the world frame
+      (z up, the table top at z = 0), in ``keypoint_order`` (:data:`KEYPOINT_ORDERS`).
+    - ``object_pos_world (T, 3)``: the object mesh frame's origin, metres, world.
+    - ``object_quat (T, 4)``: its orientation, unit quaternions in ``quat_order`` (required: unit
+      length cannot tell the two orders apart).
+    - ``object_mesh``: the mesh file in the object's frame, metres; ``collision_meshes``: convex
+      hulls if you have them (otherwise they are computed).
+    - ``licence``: the terms of your data, carried into the dataset card.
+
+    Derived: fingertips (the five tip keypoints), the palm frame (wrist, index MCP, ring MCP),
+    the grasp frame (the first frame the object has moved) and one contact point per finger near
+    the surface there.  Raises :class:`DemonstrationError` naming the field at fault.
+    """
+    from pkda_datagen.sources.common import build_demonstration
+    from pkda_datagen.sources.quality import load_mesh
+
+    if keypoint_order not in KEYPOINT_ORDERS:
+        raise DemonstrationError(f"keypoint_order {keypoint_order!r} is not known; valid: {sorted(KEYPOINT_ORDERS)}")
+    if quat_order not in ("wxyz", "xyzw"):
+        raise DemonstrationError(f"quat_order {quat_order!r} is not known; valid: wxyz, xyzw")
+    if not (isinstance(fps, (int, float)) and np.isfinite(fps) and fps > 0):
+        raise DemonstrationError(f"field 'fps' must be a positive number, got {fps!r}")
+    kp = _array(hand_keypoints_world, (None, 21, 3), "hand_keypoints_world")
+    T = kp.shape[0]
+    pos = _array(object_pos_world, (T, 3), "object_pos_world")
+    quat = _array(object_quat, (T, 4), "object_quat")
+    if quat_order == "xyzw":
+        quat = quat[:, [3, 0, 1, 2]]
+    norms = np.linalg.norm(quat, axis=1)
+    if np.max(np.abs(norms - 1.0)) > 1e-3:
+        raise DemonstrationError(f"field 'object_quat' must hold unit quaternions; worst norm "
+                                 f"{norms[np.argmax(np.abs(norms - 1.0))]:.4f}")
+    mesh_path = Path(object_mesh)
+    if not mesh_path.is_file():
+        raise DemonstrationError(f"field 'object_mesh': file {mesh_path} does not exist")
+    try:
+        mesh = load_mesh(str(mesh_path.resolve()))
+        return build_demonstration(
+            entry_id=source_id or mesh_path.stem, fps=float(fps),
+            joints21_world=kp[:, list(KEYPOINT_ORDERS[keypoint_order])], obj_pos_world=pos,
+            obj_quat_wxyz=quat / norms[:, None], mesh_path=mesh_path, mesh=mesh, source_kind=source_kind,
+            source_id=source_id or mesh_path.stem, licence=licence, object_name=object_name or mesh_path.stem,
+            task=task, extra={"keypoint_order": keypoint_order, "quat_order_given": quat_order},
+            fps_out=fps_out, collision_meshes=[Path(p) for p in collision_meshes],
+        )
+    except SourceError as exc:
+        raise DemonstrationError(str(exc)) from exc
