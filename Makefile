@@ -8,7 +8,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 export MENAGERIE_ROOT
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test ffmpeg bench-retarget clean
+.PHONY: demo test lint ffmpeg bench-retarget clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -24,7 +24,10 @@ ffmpeg:
 demo: $(STAMP) ffmpeg
 	$(VENV)/bin/pkda-datagen manifests/quickstart.yaml
 
-test: $(STAMP) ffmpeg
+lint: $(STAMP)
+	$(PY) -m ruff check pkda_datagen tools tests
+
+test: $(STAMP) ffmpeg lint
 	HF_HUB_OFFLINE=1 $(PY) -m pytest -q
 
 bench-retarget: $(STAMP)

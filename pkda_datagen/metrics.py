@@ -18,16 +18,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 from enum import IntEnum
 from typing import NamedTuple, Sequence
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from pkda_datagen.poses import object_to_world, world_to_object
 from pkda_datagen.records import Episode, Verdict
-
 
 # --------------------------------------------------------------------------- config
 

@@ -129,7 +129,7 @@ def test_failed_rebuild_keeps_the_published_dataset(tmp_path, reference, monkeyp
 
 
 def test_kill9_during_export_then_plain_run(tmp_path, reference):
-    path = _seeded(tmp_path, reference)
+    _seeded(tmp_path, reference)
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     cmd = [sys.executable, "-m", "pkda_datagen.cli", "m.yaml", "--no-progress"]
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pkda_datagen.errors import DemonstrationError, HandError, ManifestError, SourceError
+from pkda_datagen.errors import (
+    DemonstrationError,
+    HandError,
+    ManifestError,
+    SourceError,
+)
 from pkda_datagen.hands import load_hand
 from pkda_datagen.manifest import load_manifest
 from tests.fuzz.targets import check_grab, demo_bytes, grab_sequence, hand_doc

@@ -13,7 +13,12 @@ import pytest
 import yaml
 
 from pkda_datagen.errors import HandError
-from pkda_datagen.hands import HANDS_DIR, PALM_FRAME_AT_MOUNT_ZERO, available_hands, load_hand
+from pkda_datagen.hands import (
+    HANDS_DIR,
+    PALM_FRAME_AT_MOUNT_ZERO,
+    available_hands,
+    load_hand,
+)
 from pkda_datagen.palm import palm_frame
 
 HANDS = ("adroit", "allegro", "leap")

@@ -3,7 +3,12 @@ import pytest
 import trimesh
 
 from pkda_datagen.errors import SourceError
-from pkda_datagen.objects import ObjectSettings, convex_decomposition, mesh_lowest_z, object_geometry
+from pkda_datagen.objects import (
+    ObjectSettings,
+    convex_decomposition,
+    mesh_lowest_z,
+    object_geometry,
+)
 
 
 @pytest.fixture()

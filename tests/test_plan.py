@@ -6,8 +6,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pkda_datagen.hands import load_hand
-from pkda_datagen.plan import (PlannerSettings, WristTrajectoryPlanner, mount_joints, mount_pose,
-                               object_pose_matrix, pose_inverse)
+from pkda_datagen.plan import (
+    PlannerSettings,
+    WristTrajectoryPlanner,
+    mount_joints,
+    mount_pose,
+    object_pose_matrix,
+    pose_inverse,
+)
 
 
 def quat(rot: Rotation) -> np.ndarray:

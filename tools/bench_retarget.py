@@ -28,9 +28,9 @@ import numpy as np
 
 os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
 
-from pkda_datagen.poses import object_to_world  # noqa: E402
 from pkda_datagen.errors import PkdaError  # noqa: E402
 from pkda_datagen.hands import load_hand  # noqa: E402
+from pkda_datagen.poses import object_to_world  # noqa: E402
 from pkda_datagen.propose.retarget import Retargeter  # noqa: E402
 from pkda_datagen.sources import load_demonstration  # noqa: E402
 from pkda_datagen.sources.grab_myodm import GrabMyoDMInput, available_tasks  # noqa: E402

@@ -38,7 +38,12 @@ import mujoco
 import numpy as np
 
 from pkda_datagen.adapt.configure import STATE_SPEC, RLConfig
-from pkda_datagen.adapt.reward import RewardState, RewardTerms, RewardWeights, unified_reward
+from pkda_datagen.adapt.reward import (
+    RewardState,
+    RewardTerms,
+    RewardWeights,
+    unified_reward,
+)
 from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.contacts import hand_and_table_contact
 from pkda_datagen.metrics import held_from_contacts, quat_geodesic_rad

@@ -267,7 +267,11 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import Logger
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import (
+        DummyVecEnv,
+        SubprocVecEnv,
+        VecNormalize,
+    )
 
     start = time.perf_counter()
     eval_env = ResidualGraspEnv(task)

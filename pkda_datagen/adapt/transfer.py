@@ -69,10 +69,20 @@ import numpy as np
 
 from pkda_datagen.adapt.configure import RLConfig, configure
 from pkda_datagen.adapt.env import GraspTask
-from pkda_datagen.adapt.train import Evaluation, FinalOutcome, TrainResult, train_residual
+from pkda_datagen.adapt.train import (
+    Evaluation,
+    FinalOutcome,
+    TrainResult,
+    train_residual,
+)
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.metrics import held_mask, judge
-from pkda_datagen.plan import WristTrajectoryPlanner, accel_limited_step, mount_pose, object_pose_matrix
+from pkda_datagen.plan import (
+    WristTrajectoryPlanner,
+    accel_limited_step,
+    mount_pose,
+    object_pose_matrix,
+)
 from pkda_datagen.records import Episode, Grasp, Proposal, Verdict
 from pkda_datagen.rollout import run_controlled, start_data
 from pkda_datagen.scene import Scene

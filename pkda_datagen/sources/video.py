@@ -55,7 +55,12 @@ from pkda_datagen.sources.common import (
     matrix_to_quat_wxyz,
     resolve_aux,
 )
-from pkda_datagen.sources.hold import HoldInput, com_lowering_hint, read_hold, to_table_frame
+from pkda_datagen.sources.hold import (
+    HoldInput,
+    com_lowering_hint,
+    read_hold,
+    to_table_frame,
+)
 
 SOURCE_KIND = "video"
 LICENCE = "the user's own video (hand tracked with MediaPipe Hands, Apache-2.0)"

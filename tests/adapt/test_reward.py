@@ -3,8 +3,18 @@
 import numpy as np
 import pytest
 
-from pkda_datagen.adapt.reward import (RewardState, RewardWeights, approach_reward, close_enough, contact_reward,
-                                       grasp_reward, have_touched, imitation_reward, lift_reward, unified_reward)
+from pkda_datagen.adapt.reward import (
+    RewardState,
+    RewardWeights,
+    approach_reward,
+    close_enough,
+    contact_reward,
+    grasp_reward,
+    have_touched,
+    imitation_reward,
+    lift_reward,
+    unified_reward,
+)
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 

@@ -7,7 +7,12 @@ import pytest
 
 from pkda_datagen import pipeline
 from pkda_datagen.export.cameras import (
-    DEFAULT_CAMERAS, CameraSettings, aim_fixed, camera_pose_world, project, render_cameras,
+    DEFAULT_CAMERAS,
+    CameraSettings,
+    aim_fixed,
+    camera_pose_world,
+    project,
+    render_cameras,
 )
 from pkda_datagen.manifest import load_manifest
 

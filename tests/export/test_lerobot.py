@@ -257,7 +257,12 @@ def test_failure_while_adding_frames_discards_only_that_episode(tmp_path, monkey
 
 def test_contact_rich_features_round_trip_by_name(tmp_path):
     from pkda_datagen.export.lerobot import (
-        EE_KEY, HUMAN_TIPS_KEY, OBJECT_VEL_KEY, TIP_CONTACT_KEY, TIP_FORCE_KEY, TIPS_KEY,
+        EE_KEY,
+        HUMAN_TIPS_KEY,
+        OBJECT_VEL_KEY,
+        TIP_CONTACT_KEY,
+        TIP_FORCE_KEY,
+        TIPS_KEY,
     )
     from pkda_datagen.poses import pose_velocity_world
 

@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 
 from pkda_datagen.errors import ExportError
-from pkda_datagen.export.rerun import geom_mesh, rotation_error_deg, write_recording, wxyz_to_xyzw
+from pkda_datagen.export.rerun import (
+    geom_mesh,
+    rotation_error_deg,
+    write_recording,
+    wxyz_to_xyzw,
+)
 from pkda_datagen.metrics import MetricsConfig, intention_timeline, judge
 
 from . import FINGERS, make_episode, make_model, make_verdict

@@ -13,7 +13,12 @@ import mujoco
 import numpy as np
 
 from pkda_datagen.hands import load_hand
-from pkda_datagen.propose.control import JointTrajectory, control_times, fit_min_jerk, primary_control
+from pkda_datagen.propose.control import (
+    JointTrajectory,
+    control_times,
+    fit_min_jerk,
+    primary_control,
+)
 
 FPS = 25.0
 

@@ -10,9 +10,13 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from pkda_datagen.errors import SourceError
-from pkda_datagen.sources import SOURCE_KINDS, load_demonstration
-from pkda_datagen.sources import grab
-from tests.sources.fixtures import box_mesh, rigid_hand_joints21, toy_mano_arrays, write_mano_pkl
+from pkda_datagen.sources import SOURCE_KINDS, grab, load_demonstration
+from tests.sources.fixtures import (
+    box_mesh,
+    rigid_hand_joints21,
+    toy_mano_arrays,
+    write_mano_pkl,
+)
 
 T = 24
 TABLE_TOP = 0.75

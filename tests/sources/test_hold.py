@@ -12,7 +12,14 @@ from scipy.spatial.transform import Rotation
 
 from pkda_datagen.errors import SourceError
 from pkda_datagen.sources import hold, load_demonstration
-from tests.sources.fixtures import box_mesh, rigid_hand_joints21, rot_x, rot_z, toy_mano_arrays, write_mano_pkl
+from tests.sources.fixtures import (
+    box_mesh,
+    rigid_hand_joints21,
+    rot_x,
+    rot_z,
+    toy_mano_arrays,
+    write_mano_pkl,
+)
 
 T = 10
 C = np.diag([1.0, -1.0, -1.0])

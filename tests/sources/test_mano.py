@@ -9,7 +9,14 @@ import pytest
 
 from pkda_datagen.errors import SourceError
 from pkda_datagen.sources import mano
-from tests.sources.fixtures import JOINTS, TIPS, rigid_hand_joints21, rot_x, rot_z, write_mano_pkl
+from tests.sources.fixtures import (
+    JOINTS,
+    TIPS,
+    rigid_hand_joints21,
+    rot_x,
+    rot_z,
+    write_mano_pkl,
+)
 
 
 @pytest.fixture

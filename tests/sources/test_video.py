@@ -11,7 +11,13 @@ import pytest
 from pkda_datagen.errors import SourceError
 from pkda_datagen.sources import load_demonstration, video, video_tracking
 from pkda_datagen.sources.video_tracking import HandTrack, Intrinsics
-from tests.sources.fixtures import box_mesh, rigid_hand_joints21, rot_x, rot_z, toy_mano_arrays
+from tests.sources.fixtures import (
+    box_mesh,
+    rigid_hand_joints21,
+    rot_x,
+    rot_z,
+    toy_mano_arrays,
+)
 
 N = 40
 K = Intrinsics(900.0, 900.0, 640.0, 360.0)
