@@ -32,6 +32,8 @@ def _unbounded_numbers(ann, metadata, where: str) -> list[str]:
         return []
     if origin in (typing.Union, types.UnionType):
         return [w for a in typing.get_args(ann) for w in _unbounded_numbers(a, metadata, where)]
+    if origin is dict:
+        return [w for a in typing.get_args(ann)[1:] for w in _unbounded_numbers(a, [], where + "{}")]
     if origin is list:
         return [w for a in typing.get_args(ann) for w in _unbounded_numbers(a, [], where + "[]")]
     if origin is tuple:
@@ -51,7 +53,10 @@ def _walk(model: type[BaseModel], prefix: str = "") -> list[str]:
 
 
 def test_every_numeric_setting_has_a_range():
-    missing = _walk(EntrySettings)
+    from pkda_datagen.export.cameras import CameraSettings
+    from pkda_datagen.hands import HandConfig
+
+    missing = _walk(EntrySettings) + _walk(HandConfig, "hand.") + _walk(CameraSettings, "camera.")
     for kind, source in SOURCE_KINDS.items():
         missing += _walk(source.input_model, f"source[{kind}].")
     assert not missing, "numeric settings without a lower and an upper bound: " + ", ".join(missing)
