@@ -66,10 +66,10 @@ def _register_builtin() -> None:
                         quality=quality))
     register(SourceKind(name=demo_npz.SOURCE_KIND, input_model=demo_npz.DemoNpzInput, load=demo_npz.load,
                         quality=quality))
-    from pkda_datagen.sources import dexycb, grab, hold, taco, video
+    from pkda_datagen.sources import dexycb, grab, hold, keypoints, taco, video
 
     for module, model in ((grab, grab.GrabInput), (dexycb, dexycb.DexYCBInput), (taco, taco.TacoInput),
-                          (hold, hold.HoldInput), (video, video.VideoInput)):
+                          (hold, hold.HoldInput), (video, video.VideoInput), (keypoints, keypoints.KeypointsInput)):
         register(SourceKind(name=module.SOURCE_KIND, input_model=model, load=module.load, quality=quality))
 
 

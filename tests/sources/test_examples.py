@@ -9,7 +9,7 @@ import pytest
 from pkda_datagen.manifest import load_manifest
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "manifests" / "examples"
-KINDS = ("grab", "dexycb", "taco", "hold", "video")
+KINDS = ("grab", "dexycb", "taco", "hold", "video", "keypoints", "demo")
 
 
 @pytest.mark.parametrize("kind", KINDS)

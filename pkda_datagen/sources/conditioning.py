@@ -1,0 +1,182 @@
+"""Track conditioning: what a raw hand tracker and object tracker need before they make a Demonstration.
+
+Raw perception tracks jump: an object pose estimator flips the rotation of a
+resting object by tens of degrees for a frame, positions jitter by centimetres,
+a hand detector loses the hand for a few frames.  :func:`condition_tracks` fixes
+what it can, in this order, and reports every change:
+
+1. **Hand gaps**: frames whose keypoints are missing (NaN) are filled by linear
+   interpolation between the nearest detected frames (ends: held).
+2. **Object outliers**: a frame whose position is more than
+   ``outlier_position_m`` from the median of its ``outlier_window`` neighbours, or
+   whose rotation is more than ``outlier_rotation_deg`` from their mean rotation,
+   is replaced by interpolation (positions linear, rotations slerp) between the
+   nearest frames that are not outliers.
+3. **Object at rest while no hand is near**: in every run of frames in which no
+   fingertip is within ``hand_near_m`` of the object's surface, the object cannot
+   have moved, so its pose is set to the run's median position and mean rotation.
+4. **Smoothing**: a zero-phase 2nd-order Butterworth low-pass at ``cutoff_hz`` on
+   the keypoints, the object position and the object rotation (quaternion
+   components, sign-continuous, renormalised); off with ``cutoff_hz: null``.
+
+The :class:`ConditioningReport` says how many frames each step changed and the
+largest correction of the object (mm, degrees) and of the keypoints (mm).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import trimesh
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.signal import butter, filtfilt
+from scipy.spatial.transform import Rotation, Slerp
+
+from pkda_datagen.sources.quality import surface_distance
+
+
+class ConditioningSettings(BaseModel):
+    """Manifest ``source.conditioning`` of the ``keypoints`` source (on by default)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = True
+    cutoff_hz: float | None = Field(default=5.0, gt=0, le=100)
+    outlier_window: int = Field(default=7, ge=3, le=101)
+    outlier_position_m: float = Field(default=0.03, gt=0, le=10)
+    outlier_rotation_deg: float = Field(default=15.0, gt=0, le=180)
+    hand_near_m: float = Field(default=0.05, gt=0, le=1)
+
+
+@dataclass
+class ConditioningReport:
+    hand_frames_filled: int = 0
+    object_outlier_frames: int = 0
+    object_still_frames: int = 0
+    smoothed: bool = False
+    max_object_correction_mm: float = 0.0
+    max_object_correction_deg: float = 0.0
+    max_keypoint_correction_mm: float = 0.0
+
+    def line(self) -> str:
+        return (f"conditioning: hand gaps filled {self.hand_frames_filled} frames, object outliers "
+                f"{self.object_outlier_frames}, object held still {self.object_still_frames}, smoothed "
+                f"{'yes' if self.smoothed else 'no'}; largest object correction {self.max_object_correction_mm:.1f} mm "
+                f"/ {self.max_object_correction_deg:.1f} deg, keypoints {self.max_keypoint_correction_mm:.1f} mm")
+
+    def to_dict(self) -> dict:
+        return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+
+
+def _interpolate_rows(values: np.ndarray, good: np.ndarray) -> np.ndarray:
+    """Rows where ``good`` is False replaced by linear interpolation over the good rows (ends held)."""
+    out = values.copy()
+    idx = np.flatnonzero(good)
+    bad = np.flatnonzero(~good)
+    if idx.size == 0 or bad.size == 0:
+        return out
+    flat = values.reshape(len(values), -1)
+    filled = np.stack([np.interp(bad, idx, flat[idx, j]) for j in range(flat.shape[1])], axis=1)
+    out.reshape(len(values), -1)[bad] = filled
+    return out
+
+
+def _interpolate_rotations(rot: Rotation, good: np.ndarray) -> Rotation:
+    idx = np.flatnonzero(good)
+    if idx.size == 0 or idx.size == len(good):
+        return rot
+    if idx.size == 1:
+        return Rotation.from_quat(np.repeat(rot[idx].as_quat(), len(good), axis=0))
+    times = np.clip(np.arange(len(good)), idx[0], idx[-1]).astype(float)
+    return Slerp(idx.astype(float), rot[idx])(times)
+
+
+def _object_outliers(pos: np.ndarray, rot: Rotation, s: ConditioningSettings) -> np.ndarray:
+    T = len(pos)
+    half = s.outlier_window // 2
+    bad = np.zeros(T, bool)
+    for t in range(T):
+        lo, hi = max(0, t - half), min(T, t + half + 1)
+        others = [k for k in range(lo, hi) if k != t]
+        if len(others) < 2:
+            continue
+        if np.linalg.norm(pos[t] - np.median(pos[others], axis=0)) > s.outlier_position_m:
+            bad[t] = True
+            continue
+        mean = rot[others].mean()
+        if np.degrees((mean.inv() * rot[t]).magnitude()) > s.outlier_rotation_deg:
+            bad[t] = True
+    return bad
+
+
+def _lowpass(values: np.ndarray, fps: float, cutoff_hz: float) -> np.ndarray:
+    b, a = butter(2, min(0.99, cutoff_hz / (0.5 * fps)))
+    if len(values) <= 3 * max(len(a), len(b)):
+        return values
+    return filtfilt(b, a, values, axis=0)
+
+
+def condition_tracks(keypoints: np.ndarray, obj_pos: np.ndarray, obj_rot: np.ndarray, fps: float,
+                     mesh: trimesh.Trimesh, settings: ConditioningSettings
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, ConditioningReport]:
+    """Conditioned ``keypoints (T, 21, 3)``, object ``pos (T, 3)`` and ``rot (T, 3, 3)`` and the report.
+
+    Works in any frame (camera or table) as long as all three share it; fingertips are
+    keypoints 4, 8, 12, 16, 20 (MediaPipe order).
+    """
+    report = ConditioningReport()
+    kp = np.asarray(keypoints, float).copy()
+    pos = np.asarray(obj_pos, float).copy()
+    rot = Rotation.from_matrix(np.asarray(obj_rot, float))
+    if not settings.enabled:
+        return kp, pos, rot.as_matrix(), report
+    raw_kp, raw_pos, raw_rot = kp.copy(), pos.copy(), rot
+    detected = np.all(np.isfinite(kp.reshape(len(kp), -1)), axis=1)
+    if not detected.any():
+        raise ValueError("the hand is missing in every frame")
+    report.hand_frames_filled = int((~detected).sum())
+    kp = _interpolate_rows(np.where(np.isfinite(kp), kp, 0.0), detected)
+
+    bad = _object_outliers(pos, rot, settings)
+    report.object_outlier_frames = int(bad.sum())
+    pos = _interpolate_rows(pos, ~bad)
+    rot = _interpolate_rotations(rot, ~bad)
+
+    tips = kp[:, [4, 8, 12, 16, 20]]
+    tips_obj = np.einsum("tji,tpj->tpi", rot.as_matrix(), tips - pos[:, None])
+    dist, _ = surface_distance(mesh, tips_obj.reshape(-1, 3))
+    near = (dist.reshape(len(kp), 5) < settings.hand_near_m).any(axis=1)
+    t = 0
+    while t < len(near):
+        if near[t]:
+            t += 1
+            continue
+        end = t
+        while end + 1 < len(near) and not near[end + 1]:
+            end += 1
+        run = slice(t, end + 1)
+        pos[run] = np.median(pos[run], axis=0)
+        mean = rot[t:end + 1].mean().as_quat()
+        quats = rot.as_quat()
+        quats[run] = mean
+        rot = Rotation.from_quat(quats)
+        report.object_still_frames += end - t + 1
+        t = end + 1
+
+    if settings.cutoff_hz is not None:
+        kp = _lowpass(kp.reshape(len(kp), -1), fps, settings.cutoff_hz).reshape(kp.shape)
+        pos = _lowpass(pos, fps, settings.cutoff_hz)
+        q = rot.as_quat()
+        for i in range(1, len(q)):  # sign continuity before filtering components
+            if q[i] @ q[i - 1] < 0:
+                q[i] = -q[i]
+        q = _lowpass(q, fps, settings.cutoff_hz)
+        rot = Rotation.from_quat(q / np.linalg.norm(q, axis=1, keepdims=True))
+        report.smoothed = True
+
+    report.max_object_correction_mm = float(1000 * np.max(np.linalg.norm(pos - raw_pos, axis=1)))
+    report.max_object_correction_deg = float(np.degrees(np.max((rot * raw_rot.inv()).magnitude())))
+    diff = np.linalg.norm(kp - raw_kp, axis=2)[detected]
+    report.max_keypoint_correction_mm = float(1000 * diff.max()) if diff.size else 0.0
+    return kp, pos, rot.as_matrix(), report

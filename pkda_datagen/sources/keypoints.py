@@ -1,0 +1,152 @@
+"""``keypoints`` source: 21 hand keypoints and 6-D object poses from your own perception stack.
+
+What a "raw video" entry becomes once a hand-pose estimator (MediaPipe, HaMeR, a
+glove) and an object tracker (FoundationPose, markers) have run.  Manifest entry
+(every field: ``manifests/examples/keypoints.yaml``)::
+
+    source:
+      kind: keypoints
+      hand: take3/hand_keypoints.npy      # (T, 21, 3) metres, camera frame (or .csv, 63 per row)
+      keypoint_order: mediapipe           # or mano (16 MANO joints, then tips thumb..little)
+      object_poses: take3/bottle_pose.npy # (T, 7) x y z + quaternion, or (T, 4, 4) object-to-camera
+      quat_order: xyzw                    # the quaternion order of (T, 7) rows: wxyz or xyzw
+      object_mesh: meshes/bottle.obj      # metres, the object's own frame
+      fps: 30
+      licence: "CC-BY-4.0"
+      camera_to_table: null               # 4x4; else table_plane; else estimated from the object's rest
+      table_plane: null                   # [a, b, c, d] in the camera frame, normal pointing up
+      up_hint: [0, -1, 0]                 # rough up in the camera frame (OpenCV camera held upright)
+      conditioning: {cutoff_hz: 5}        # see pkda_datagen.sources.conditioning
+
+Relative paths resolve against the manifest's folder.  The tracks are
+conditioned (:mod:`pkda_datagen.sources.conditioning`, on by default; what
+changed goes to the entry's log and ``extra["conditioning"]``), carried into the
+table frame (z up, table top at z = 0) and made into a Demonstration like every
+other source (:func:`pkda_datagen.sources.common.build_demonstration`).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy.spatial.transform import Rotation
+
+from pkda_datagen.bounded import Offset, PlaneCoefficient, UpComponent
+from pkda_datagen.capture import KEYPOINT_ORDERS
+from pkda_datagen.demo import Demonstration
+from pkda_datagen.errors import SourceError
+from pkda_datagen.sources.common import (
+    RigidTransform,
+    build_demonstration,
+    load_mesh_checked,
+    matrix_to_quat_wxyz,
+    require_file,
+    table_frame_from_object_rest,
+    table_frame_from_plane,
+)
+from pkda_datagen.sources.conditioning import ConditioningSettings, condition_tracks
+
+SOURCE_KIND = "keypoints"
+logger = logging.getLogger(__name__)
+
+
+class KeypointsInput(BaseModel):
+    """Manifest input of kind ``keypoints`` (see the module docstring)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kind: Literal["keypoints"]
+    hand: Path = Field(description="(T, 21, 3) .npy or (T, 63) .csv, metres, camera frame")
+    keypoint_order: Literal["mediapipe", "mano"] = "mediapipe"
+    object_poses: Path = Field(description="(T, 7) position + quaternion or (T, 4, 4) object-to-camera")
+    quat_order: Literal["wxyz", "xyzw"] | None = None
+    object_mesh: Path
+    fps: float = Field(gt=0, le=1000)
+    fps_out: float | None = Field(default=None, gt=0, le=1000)
+    licence: str
+    camera_to_table: tuple[tuple[Offset, Offset, Offset, Offset], ...] | None = None
+    table_plane: tuple[PlaneCoefficient, PlaneCoefficient, PlaneCoefficient, PlaneCoefficient] | None = None
+    up_hint: tuple[UpComponent, UpComponent, UpComponent] = (0.0, -1.0, 0.0)
+    task: str = ""
+    conditioning: ConditioningSettings = Field(default_factory=ConditioningSettings)
+
+
+def _read(path: Path, entry_id: str, what: str) -> np.ndarray:
+    require_file(path, entry_id, what)
+    try:
+        if path.suffix == ".npy":
+            return np.load(path, allow_pickle=False)
+        if path.suffix == ".csv":
+            return np.loadtxt(path, delimiter=",", ndmin=2)
+    except (ValueError, OSError) as exc:
+        raise SourceError(f"entry {entry_id!r}: {what} {path} could not be read: {exc}") from exc
+    raise SourceError(f"entry {entry_id!r}: {what} {path}: use .npy or .csv")
+
+
+def read_tracks(source: KeypointsInput, entry_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Keypoints (T, 21, 3) in MediaPipe order, object positions (T, 3) and rotations (T, 3, 3), camera frame."""
+    kp = np.asarray(_read(source.hand, entry_id, "field 'source.hand'"), dtype=float)
+    if kp.ndim == 2 and kp.shape[1] == 63:
+        kp = kp.reshape(-1, 21, 3)
+    if kp.ndim != 3 or kp.shape[1:] != (21, 3):
+        raise SourceError(f"entry {entry_id!r}: field 'source.hand' must hold (T, 21, 3) keypoints, got {kp.shape}")
+    kp = kp[:, list(KEYPOINT_ORDERS[source.keypoint_order])]
+    poses = np.asarray(_read(source.object_poses, entry_id, "field 'source.object_poses'"), dtype=float)
+    if poses.ndim == 3 and poses.shape[1:] == (4, 4):
+        pos, rot_m = poses[:, :3, 3], poses[:, :3, :3]
+        if not np.allclose(np.einsum("tij,tkj->tik", rot_m, rot_m), np.eye(3), atol=1e-3):
+            raise SourceError(f"entry {entry_id!r}: field 'source.object_poses': the 3x3 blocks are not rotations")
+    elif poses.ndim == 2 and poses.shape[1] == 7:
+        if source.quat_order is None:
+            raise SourceError(f"entry {entry_id!r}: field 'source.quat_order' is required for (T, 7) poses: "
+                              "wxyz or xyzw (a unit quaternion looks valid in both orders)")
+        q = poses[:, 3:] if source.quat_order == "xyzw" else poses[:, [4, 5, 6, 3]]
+        norms = np.linalg.norm(q, axis=1)
+        if not np.all(np.isfinite(q)) or np.max(np.abs(norms - 1.0)) > 1e-3:
+            raise SourceError(f"entry {entry_id!r}: field 'source.object_poses' must hold unit quaternions")
+        pos, rot_m = poses[:, :3], Rotation.from_quat(q).as_matrix()
+    else:
+        raise SourceError(f"entry {entry_id!r}: field 'source.object_poses' must be (T, 7) or (T, 4, 4), "
+                          f"got {poses.shape}")
+    if len(pos) != len(kp):
+        raise SourceError(f"entry {entry_id!r}: {len(kp)} keypoint frames but {len(pos)} object poses")
+    if not np.all(np.isfinite(pos)):
+        raise SourceError(f"entry {entry_id!r}: field 'source.object_poses' holds NaN or infinite positions")
+    return kp, pos, rot_m
+
+
+def load(source: KeypointsInput, entry_id: str) -> Demonstration:
+    kp_cam, pos_cam, rot_cam = read_tracks(source, entry_id)
+    mesh = load_mesh_checked(source.object_mesh, entry_id)
+    try:
+        kp_cam, pos_cam, rot_cam, report = condition_tracks(kp_cam, pos_cam, rot_cam, source.fps, mesh,
+                                                            source.conditioning)
+    except ValueError as exc:
+        raise SourceError(f"entry {entry_id!r}: {exc}") from exc
+    logger.info("entry %s: %s", entry_id, report.line())
+    if source.camera_to_table is not None:
+        m = np.asarray(source.camera_to_table, dtype=float)
+        if m.shape != (4, 4):
+            raise SourceError(f"entry {entry_id!r}: field 'source.camera_to_table' must be 4x4, got {m.shape}")
+        to_table, table_info = RigidTransform.from_matrix(m), {"table_from": "camera_to_table"}
+    elif source.table_plane is not None:
+        to_table = table_frame_from_plane(source.table_plane, pos_cam[0], (1.0, 0.0, 0.0), entry_id)
+        table_info = {"table_from": "table_plane"}
+    else:
+        to_table, table_info = table_frame_from_object_rest(mesh, rot_cam[0], pos_cam[0], source.up_hint,
+                                                            (1.0, 0.0, 0.0), entry_id)
+    return build_demonstration(
+        entry_id=entry_id, fps=source.fps, joints21_world=to_table.points(kp_cam),
+        obj_pos_world=to_table.points(pos_cam), obj_quat_wxyz=matrix_to_quat_wxyz(to_table.rotations(rot_cam)),
+        mesh_path=source.object_mesh, mesh=mesh, source_kind=SOURCE_KIND, source_id=f"{source.hand.stem}",
+        licence=source.licence, object_name=source.object_mesh.stem, task=source.task, fps_out=source.fps_out,
+        extra={"conditioning": report.to_dict(), "camera_to_table": to_table.as_list(),
+               "keypoint_order": source.keypoint_order, **table_info},
+    )
+
+
+__all__ = ["KeypointsInput", "load", "read_tracks", "SOURCE_KIND"]
