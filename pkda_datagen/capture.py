@@ -42,6 +42,21 @@ KEYPOINT_ORDERS: dict[str, tuple[int, ...]] = {
 }
 
 
+def read_array_file(path: Path, what: str) -> np.ndarray:
+    """The array in a ``.npy`` (no pickles) or ``.csv`` (comma-separated rows) file; a DemonstrationError
+    naming ``what`` and the file otherwise."""
+    if not path.is_file():
+        raise DemonstrationError(f"{what} file {path} does not exist")
+    try:
+        if path.suffix == ".npy":
+            return np.load(path, allow_pickle=False)
+        if path.suffix == ".csv":
+            return np.loadtxt(path, delimiter=",", ndmin=2)
+    except (ValueError, OSError) as exc:
+        raise DemonstrationError(f"{what} file {path} could not be read: {exc}") from exc
+    raise DemonstrationError(f"{what} file {path}: use .npy or .csv")
+
+
 def _array(value, shape: tuple, name: str) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)

@@ -27,21 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pkda_datagen.capture import KEYPOINT_ORDERS, demonstration_from_arrays
+from pkda_datagen.capture import KEYPOINT_ORDERS, demonstration_from_arrays, read_array_file
 from pkda_datagen.errors import PkdaError
-
-
-def _read(path: Path, what: str) -> np.ndarray:
-    if not path.is_file():
-        raise PkdaError(f"{what} file {path} does not exist")
-    try:
-        if path.suffix == ".npy":
-            return np.load(path, allow_pickle=False)
-        if path.suffix == ".csv":
-            return np.loadtxt(path, delimiter=",", ndmin=2)
-    except (ValueError, OSError) as exc:
-        raise PkdaError(f"{what} file {path} could not be read: {exc}") from exc
-    raise PkdaError(f"{what} file {path}: use .npy or .csv")
 
 
 def _pose(arr: np.ndarray, quat_order: str) -> tuple[np.ndarray, np.ndarray, str]:
@@ -76,10 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     try:
-        keypoints = _read(args.keypoints, "keypoints")
+        keypoints = read_array_file(args.keypoints, "keypoints")
         if keypoints.ndim == 2 and keypoints.shape[1] == 63:
             keypoints = keypoints.reshape(-1, 21, 3)
-        pos, quat, order = _pose(_read(args.object_pose, "object pose"), args.quat_order)
+        pos, quat, order = _pose(read_array_file(args.object_pose, "object pose"), args.quat_order)
         demo = demonstration_from_arrays(
             fps=args.fps, hand_keypoints_world=keypoints, keypoint_order=args.keypoint_order,
             object_pos_world=pos, object_quat=quat, quat_order=order, object_mesh=args.mesh.resolve(),

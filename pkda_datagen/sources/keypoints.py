@@ -36,15 +36,14 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial.transform import Rotation
 
 from pkda_datagen.bounded import Offset, PlaneCoefficient, UpComponent
-from pkda_datagen.capture import KEYPOINT_ORDERS
+from pkda_datagen.capture import KEYPOINT_ORDERS, read_array_file
 from pkda_datagen.demo import Demonstration
-from pkda_datagen.errors import SourceError
+from pkda_datagen.errors import DemonstrationError, SourceError
 from pkda_datagen.sources.common import (
     RigidTransform,
     build_demonstration,
     load_mesh_checked,
     matrix_to_quat_wxyz,
-    require_file,
     table_frame_from_object_rest,
     table_frame_from_plane,
 )
@@ -76,15 +75,10 @@ class KeypointsInput(BaseModel):
 
 
 def _read(path: Path, entry_id: str, what: str) -> np.ndarray:
-    require_file(path, entry_id, what)
     try:
-        if path.suffix == ".npy":
-            return np.load(path, allow_pickle=False)
-        if path.suffix == ".csv":
-            return np.loadtxt(path, delimiter=",", ndmin=2)
-    except (ValueError, OSError) as exc:
-        raise SourceError(f"entry {entry_id!r}: {what} {path} could not be read: {exc}") from exc
-    raise SourceError(f"entry {entry_id!r}: {what} {path}: use .npy or .csv")
+        return read_array_file(path, what)
+    except DemonstrationError as exc:
+        raise SourceError(f"entry {entry_id!r}: {exc}") from exc
 
 
 def read_tracks(source: KeypointsInput, entry_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
