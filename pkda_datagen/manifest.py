@@ -83,6 +83,12 @@ class ExportSettings(_Strict):
                      for c in DEFAULT_CAMERAS)
 
 
+class QualitySettings(_Strict):
+    """The demonstration-quality check (manifest ``quality:``; :mod:`pkda_datagen.sources.quality`)."""
+
+    gate: bool = False  # true: an entry whose demonstration is flagged bad is skipped before retargeting
+
+
 class EntrySettings(_Strict):
     """Everything an entry can set; defaults are the paper's values where it gives one."""
 
@@ -98,6 +104,7 @@ class EntrySettings(_Strict):
     object: ObjectSettings = Field(default_factory=ObjectSettings)
     metrics: MetricsConfig = Field(default_factory=MetricsConfig)
     export: ExportSettings = Field(default_factory=ExportSettings)
+    quality: QualitySettings = Field(default_factory=QualitySettings)
 
 
 @dataclass

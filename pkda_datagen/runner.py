@@ -405,7 +405,7 @@ class RunReport:
 
     @property
     def failed(self) -> list[dict]:
-        return [r for r in self.rows if r["status"] != "ok"]
+        return [r for r in self.rows if r["status"] not in ("ok", "skipped")]  # skipped: by quality.gate
 
 
 def _cached_outcome(entry: Entry, out: Path) -> tuple[EntryOutcome, dict | None]:

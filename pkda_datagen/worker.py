@@ -91,6 +91,11 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
                 out.demo_ok, out.demo_quality = bool(quality.ok), quality.line()
                 out.demo_reason = getattr(quality, "reason", "")
             out.source_kind = demo.source_kind or out.source_kind  # a demo file says which source made it
+            if entry.settings.quality.gate and out.demo_ok is False:
+                out.status, out.stage = "skipped", "source"
+                out.reason = f"skipped by quality.gate: demo flagged bad: {out.demo_reason}"
+                out.bundle.log = log_buf.getvalue()
+                return out  # no retargeting or PPO spent on an input that cannot succeed
             if "propose" in cached:
                 proposal = art.proposal_from_bytes(cached["propose"])
             else:

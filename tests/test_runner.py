@@ -243,3 +243,14 @@ def test_a_demo_entry_gets_a_quality_line_and_its_files_source_kind(tmp_path):
     assert row["demo_ok"] is not None and "thumb+1" in row["demo_quality"]   # the check runs for demo files too
     if not row["demo_ok"]:  # 1 s of the mug demonstration: the mug hardly moves yet
         assert "demo flagged bad: the object moves in only" in row["reason"]
+
+
+def test_quality_gate_skips_a_flagged_demonstration(tmp_path, monkeypatch):
+    path = write_manifest(tmp_path, TASKS[:1])
+    path.write_text(path.read_text().replace("  control:", "  quality: {gate: true}\n  control:"))
+    spy = StageSpy(monkeypatch)
+    (row,) = run_manifest(load_manifest(path), RunOptions(progress=False)).rows
+    # 1 s of mug_drink3: the mug hardly moves yet, so the check flags it and nothing else runs
+    assert row["status"] == "skipped" and "quality.gate" in row["reason"] and row["demo_ok"] is False
+    assert spy.calls == ["source_stage"]
+    assert code_of(path) == 0
