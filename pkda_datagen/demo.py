@@ -131,6 +131,15 @@ class Demonstration:
             object_name=self.object_name, task=self.task, extra=dict(self.extra),
         )
 
+    def time_scaled(self, factor: float) -> "Demonstration":
+        """The same frames played ``factor`` times slower (``fps / factor``); poses and contacts unchanged."""
+        if not (np.isfinite(factor) and factor > 0):
+            raise DemonstrationError(f"time scale must be a positive number, got {factor!r}")
+        scaled = self.cropped(self.num_frames)
+        scaled.fps = self.fps / float(factor)
+        scaled.extra = {**self.extra, "time_scale": float(factor)}
+        return scaled
+
     def save(self, path) -> Path:
         """Write the ``.npz`` to a path (or a binary file object)."""
         meta = {

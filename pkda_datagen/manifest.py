@@ -96,6 +96,9 @@ class EntrySettings(_Strict):
     pipeline: Literal["pkda", "retarget_only"] = "pkda"  # retarget_only: primary control alone (Table 1 AnyTeleop row)
     seed: int = Field(default=0, ge=0, le=2**31 - 1)
     max_seconds: float | None = Field(default=None, gt=0, le=86_400)  # crop the demonstration (short test horizons)
+    # Play the demonstration this many times slower (ours; 1 = as recorded, the paper). The robot then
+    # follows a slowed reference, and Ep/Er and TSR compare against it. See docs/hold.md.
+    time_scale: float = Field(default=1.0, ge=0.25, le=4.0)
     retarget: RetargetSettings = Field(default_factory=RetargetSettings)
     control: ControlSettings = Field(default_factory=ControlSettings)
     adapt: AdaptSettings = Field(default_factory=AdaptSettings)

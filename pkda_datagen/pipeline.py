@@ -51,6 +51,8 @@ def retargeter_for(settings: EntrySettings) -> Retargeter:
 
 def source_stage(entry: Entry) -> Demonstration:
     demo = load_demonstration(entry.source, entry.id)
+    if entry.settings.time_scale != 1.0:
+        demo = demo.time_scaled(entry.settings.time_scale)
     if entry.settings.max_seconds is not None:
         demo = demo.cropped(int(round(entry.settings.max_seconds * demo.fps)) + 1)
     return demo

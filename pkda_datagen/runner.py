@@ -85,7 +85,7 @@ def _hand_fingerprint(hand: str) -> str:
 
 def stage_keys(entry: Entry) -> dict[str, str]:
     s = entry.settings
-    source = art.stable_hash("source", _input_fingerprint(entry.source), s.max_seconds)
+    source = art.stable_hash("source", _input_fingerprint(entry.source), s.max_seconds, s.time_scale)
     propose = art.stable_hash("propose", source, _hand_fingerprint(s.hand), s.retarget.model_dump(mode="json"),
                               s.control.model_dump(mode="json"))
     transfer = art.stable_hash("transfer", propose, s.model_dump(mode="json", exclude={"export", "metrics"}))

@@ -80,3 +80,13 @@ def test_relative_mesh_paths_resolve_against_the_npz_folder(tmp_path, monkeypatc
     loaded = Demonstration.load("capture/d.npz")
     assert loaded.object_mesh == str(folder.resolve() / "mug.obj")
     assert loaded.object_collision_meshes == [str(folder.resolve() / "hulls" / "h0.stl")]
+
+
+def test_time_scaled_plays_the_same_frames_slower():
+    from tests.fuzz.targets import base_demo
+
+    demo = base_demo()
+    slow = demo.time_scaled(1.5)
+    assert slow.fps == pytest.approx(demo.fps / 1.5) and slow.duration_s == pytest.approx(1.5 * demo.duration_s)
+    np.testing.assert_array_equal(slow.object_pos_world, demo.object_pos_world)
+    assert slow.extra["time_scale"] == 1.5 and "time_scale" not in demo.extra
