@@ -37,16 +37,11 @@ Ours (the paper is silent), each explained where it is used:
   ``extra_env_steps`` / ``extra_train_seconds`` (0 = off): training goes on past
   that budget by up to these amounts while no candidate is a (judged) transfer
   success yet, so the extra time goes only to the tasks still failing; a
-  success found on the extra time ends training at once.  Measured on the 40
-  TCDM tasks (Adroit, 40k steps / 150 s plus 60k / 180 s): 8 of the 17 tasks
-  that failed at 40k (and were not wineglasses) transferred, at 46-88k steps.
+  success found on the extra time ends training at once.  Measurements:
+  ``docs/contactadapt.md``.
   ``extra_budget``: ``continue`` trains the same PPO learner on; ``restart``
   spends the extra budget on a fresh learner (zero residual, seed
   ``seed + restart_seed_offset``), keeping the best evaluation of both.
-  Measured on the 40 TCDM tasks (40k / 150 s plus 60k / 180 s, rerunning the
-  tasks that reached the extra budget): TSR Adroit 82.5 -> 80 %, Allegro 80 ->
-  85 %, LEAP 65 -> 77.5 %; each hand gains some tasks and loses others (LEAP
-  +4 / -1, Allegro +3 / -2, Adroit +1 / -2), so it is mostly a fresh draw.
 """
 
 from __future__ import annotations

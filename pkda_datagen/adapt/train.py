@@ -24,9 +24,9 @@
   (thumb plus another distal phalanx) for the last ``handover_stable_s``, and
   lifted) (ours: the planner takes over a *stable* grasp, Method D's T_grasp;
   a primary trajectory that touches the target and drops the object before the
-  hand-over is trained on; measured on cup_pour1: a policy that touched the
-  target for one step and ended the phase with a momentary thumb-only contact
-  stopped training at 4k steps and dropped the cup right after the hand-over).
+  hand-over is trained on, since a policy that touches the target for one step
+  and ends the phase with a momentary thumb-only contact drops the object right
+  after the hand-over; see ``docs/contactadapt.md``).
 - Which policy is returned (ours; the paper is silent on a budget that runs
   out).  Every evaluation, the zero residual (the primary, evaluated before
   learning) included, is ranked by :meth:`Evaluation.rank`.  When the caller
@@ -36,11 +36,9 @@
   demonstration) and judged with the paper's metrics; the judged outcome ranks
   first (transfer success with SR Follow, transfer success, SR Grasp, TSR,
   SR Follow), because a policy that reaches the target in the grasp phase and
-  loses the object to the planner gives nothing to export (measured on
-  duck_inspect1: the thumb + index pinch of the best grasp-phase policy dropped
-  the duck during planning).  SR Follow ranks on top since TSR's DTW on
-  intention labels forgives a late drop (duck_inspect1 passed TSR with the duck
-  thrown 1.9 m), and such a rollout is poor training data.  Training then stops
+  loses the object to the planner gives nothing to export.  SR Follow ranks on
+  top since TSR's DTW on intention labels forgives a late drop (a thrown object
+  can pass TSR), and such a rollout is poor training data.  Training then stops
   at the first transfer success that follows, rather than at the first
   *reached*, and a primary trajectory that already does is kept untrained.
   After the judged outcome: *reached* as above; *touched*: held (the judge's

@@ -23,11 +23,8 @@ trained evaluation ranked above it.
 Model selection (ours, ``adapt.judge_whole_episode``): during training every
 candidate policy with a valid hand-over is played as this same whole episode
 and judged with the paper's metrics; the best judged one is returned
-(:mod:`pkda_datagen.adapt.train`).  Measured on the first 12 TCDM tasks at a
-40k-step budget: alarmclock_see1 and cup_pour1, grasped and then dropped under
-grasp-phase ranking, now follow their demonstrations; alarmclock_lift and
-duck_lift keep their primary trajectory without training; TSR 50 -> 75 %,
-SR Follow 25 -> 41.7 %, median minutes per task 1.70 -> 1.22.
+(:mod:`pkda_datagen.adapt.train`).  Measurements:
+``docs/contactadapt.md``.
 
 Planner mode (``plan.rotation_offset``, see :mod:`pkda_datagen.plan`): with
 ``judged`` every candidate is played and judged with the rotation offset kept
@@ -43,11 +40,7 @@ to the control range, ramped in over ``squeeze_ramp_s``.  A finger pressing on
 the object (its target beyond the contact pose) closes harder; a free finger
 (target reached, ``c = q``) does not move.  The fingers' position servos have
 no force range here, so the cap bounds the extra grip force (``kp`` x cap).
-Measured on cup_pour1 (one trained policy, 40k env steps, hand-over at 1.16 s):
-targets merely frozen, the cup slipped out at 1.44 s; with the squeeze (gain
-1, cap 0.25 rad) at 1.96 s (Ep 0.098 -> 0.055 m); gain 3 or a 0.5 rad cap
-changed little.  Easing the wrist from its primary motion into the plan (a
-smoothstep over 0.2-0.4 s, tried) made it worse and is not used.
+Measurements: ``docs/contactadapt.md``.
 
 ``T_grasp`` for the planner is the wrist pose *commanded* at the last RL step
 (the servo target, not the sagging measured pose), so the commanded signal is
