@@ -51,12 +51,13 @@ def palm_frame(wrist: np.ndarray, index_mcp: np.ndarray, ring_mcp: np.ndarray) -
     if np.ndim(wrist) == 1:
         e1, e2, e3, *_ = _palm_axes(np.asarray(wrist), np.asarray(index_mcp), np.asarray(ring_mcp))
         return np.array([e1, e2, e3]).T
-    distal = 0.5 * (index_mcp + ring_mcp) - wrist
-    distal = distal / np.linalg.norm(distal, axis=-1, keepdims=True)
-    radial = index_mcp - ring_mcp
-    radial = radial - np.sum(radial * distal, axis=-1, keepdims=True) * distal
-    radial = radial / np.linalg.norm(radial, axis=-1, keepdims=True)
-    normal = _cross(radial, distal)
+    with np.errstate(invalid="ignore", divide="ignore"):  # degenerate hands give NaN; callers check for it
+        distal = 0.5 * (index_mcp + ring_mcp) - wrist
+        distal = distal / np.linalg.norm(distal, axis=-1, keepdims=True)
+        radial = index_mcp - ring_mcp
+        radial = radial - np.sum(radial * distal, axis=-1, keepdims=True) * distal
+        radial = radial / np.linalg.norm(radial, axis=-1, keepdims=True)
+        normal = _cross(radial, distal)
     return np.stack([radial, distal, normal], axis=-1)
 
 

@@ -94,3 +94,17 @@ def test_grab_nan_in_a_pose_is_named():
             load_demonstration(grab.GrabInput(kind="grab", path=path, mano_model=fx["mano"], fps=None), "e")
     finally:
         path.unlink()
+
+
+@pytest.mark.parametrize("mutation", [
+    ("meta", "num_frames", "replace", None),      # was TypeError from int(None)
+    ("meta", "num_frames", "replace", -3),        # was ValueError: negative dimensions
+    ("meta", "serials", "replace", None),         # was TypeError: 'NoneType' object is not iterable
+    ("meta", "mano_sides", "replace", None),      # was TypeError from list(None)
+    ("meta", "ycb_ids", "replace", ["", ":"]),    # was ValueError from int('')
+    ("meta", "extrinsics", "replace", "x" * 300),  # was OSError: File name too long
+])
+def test_dexycb_meta_of_the_wrong_type_is_a_source_error(mutation):
+    from tests.fuzz.targets import check_dexycb
+
+    assert check_dexycb([mutation]) == "error"  # a project error naming the entry

@@ -65,15 +65,22 @@ def resolve_aux(value: Path | str | None, base: Path) -> Path | None:
     return p if p.is_absolute() else base / p
 
 
+def _exists(check, path: Path) -> bool:
+    try:
+        return bool(check(path))
+    except (OSError, ValueError):  # a name too long for the filesystem, an embedded NUL
+        return False
+
+
 def require_file(path: Path, entry_id: str, what: str) -> Path:
-    if not path.is_file():
-        raise SourceError(f"entry {entry_id!r}: {what} {path} does not exist")
+    if not _exists(Path.is_file, path):
+        raise SourceError(f"entry {entry_id!r}: {what} {str(path)[:300]} does not exist")
     return path
 
 
 def require_dir(path: Path, entry_id: str, what: str) -> Path:
-    if not path.is_dir():
-        raise SourceError(f"entry {entry_id!r}: {what} {path} does not exist or is not a folder")
+    if not _exists(Path.is_dir, path):
+        raise SourceError(f"entry {entry_id!r}: {what} {str(path)[:300]} does not exist or is not a folder")
     return path
 
 

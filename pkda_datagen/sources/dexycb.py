@@ -52,6 +52,7 @@ from pkda_datagen.sources.common import (
     is_rotation,
     load_mesh_checked,
     matrix_to_quat_wxyz,
+    numeric_array,
     require_dir,
     require_file,
     resolve_aux,
@@ -98,8 +99,28 @@ def _key(data: dict, key: str, path: Path, entry_id: str) -> Any:
     return data[key]
 
 
+def _int(data: dict, key: str, path: Path, entry_id: str, low: int, high: int) -> int:
+    value = _key(data, key, path, entry_id)
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise SourceError(f"entry {entry_id!r}: {path} key {key!r} must be an integer in [{low}, {high}], "
+                          f"got {value!r:.40}")
+    return value
+
+
+def _list(data: dict, key: str, path: Path, entry_id: str, item: type | tuple[type, ...]) -> list:
+    value = _key(data, key, path, entry_id)
+    if not isinstance(value, list) or not all(isinstance(v, item) and not isinstance(v, bool) for v in value):
+        names = item.__name__ if isinstance(item, type) else " or ".join(t.__name__ for t in item)
+        raise SourceError(f"entry {entry_id!r}: {path} key {key!r} must be a list of {names}, got {value!r:.60}")
+    return value
+
+
 def _rigid_3x4(values: Any, path: Path, name: str, entry_id: str) -> RigidTransform:
-    m = check_shape(np.asarray(values, dtype=np.float64).reshape(-1), (12,), entry_id, f"{path} {name}")
+    try:
+        flat = np.asarray(values, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise SourceError(f"entry {entry_id!r}: {path} {name} must be 12 numbers ({exc})") from exc
+    m = numeric_array(flat, (12,), entry_id, f"{path} {name}")
     tf = RigidTransform.from_matrix(m.reshape(3, 4))
     if not is_rotation(tf.rot):
         raise SourceError(f"entry {entry_id!r}: {path} {name} is not a rigid transform")
@@ -115,7 +136,7 @@ def camera_to_table(root: Path, meta: dict, meta_path: Path, serial: str | None,
     if not isinstance(table, dict):
         raise SourceError(f"entry {entry_id!r}: {extr_path} key 'extrinsics' must be a mapping")
     serial = str(serial if serial is not None else _key(extr, "master", extr_path, entry_id))
-    serials = [str(s) for s in meta.get("serials", [])]
+    serials = [str(s) for s in _list(meta, "serials", meta_path, entry_id, (str, int))] if "serials" in meta else []
     if serials and serial not in serials:
         raise SourceError(f"entry {entry_id!r}: field 'source.camera' = {serial!r} is not a camera of this sequence; "
                           f"valid: {', '.join(serials)}")
@@ -129,18 +150,18 @@ def load(source: DexYCBInput, entry_id: str) -> Demonstration:
     meta_path = seq / "meta.yml"
     meta = _yaml(meta_path, entry_id, "DexYCB meta file")
     root = resolve_aux(source.dexycb_root, seq) if source.dexycb_root else seq.resolve().parents[1]
-    sides = list(_key(meta, "mano_sides", meta_path, entry_id))
+    sides = _list(meta, "mano_sides", meta_path, entry_id, str)
     if not sides or sides[0] != "right":
         raise SourceError(f"entry {entry_id!r}: DexYCB sequence {seq} is a {sides} hand sequence; "
                           "only right-hand sequences are supported (the robot hands are right hands)")
-    ycb_ids = [int(i) for i in _key(meta, "ycb_ids", meta_path, entry_id)]
-    grasp_ind = int(_key(meta, "ycb_grasp_ind", meta_path, entry_id))
+    ycb_ids = _list(meta, "ycb_ids", meta_path, entry_id, int)
+    grasp_ind = _int(meta, "ycb_grasp_ind", meta_path, entry_id, 0, 1000)
     if not 0 <= grasp_ind < len(ycb_ids):
         raise SourceError(f"entry {entry_id!r}: {meta_path}: ycb_grasp_ind {grasp_ind} is outside ycb_ids {ycb_ids}")
     ycb_id = ycb_ids[grasp_ind]
     if ycb_id not in YCB_CLASSES:
         raise SourceError(f"entry {entry_id!r}: {meta_path}: YCB id {ycb_id} is not one of DexYCB's 1..21")
-    num_frames = int(_key(meta, "num_frames", meta_path, entry_id))
+    num_frames = _int(meta, "num_frames", meta_path, entry_id, 1, 1_000_000)
     serial, cam_to_table = camera_to_table(root, meta, meta_path, source.camera, entry_id)
     cam_dir = require_dir(seq / serial, entry_id, "DexYCB camera folder")
 

@@ -15,6 +15,7 @@ import io
 import json
 import math
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -363,10 +364,94 @@ def check_grab(data: dict) -> str:
     return "ok"
 
 
+# ----------------------------------------------------------------------------- DexYCB sequences
+_DEX: dict = {}
+DEX_MUTATIONS = st.lists(st.one_of(
+    st.tuples(st.just("meta"), st.sampled_from(["serials", "num_frames", "ycb_ids", "ycb_grasp_ind", "mano_sides",
+                                                 "extrinsics"]), st.sampled_from(["delete", "replace"]), JSON_LIKE),
+    st.tuples(st.just("extrinsics"), st.sampled_from(["master", "extrinsics"]), st.sampled_from(["delete", "replace"]),
+              JSON_LIKE),
+    st.tuples(st.just("labels"), st.sampled_from(["pose_y", "joint_3d"]),
+              st.sampled_from(["nonfinite", "truncate", "transpose", "as_text", "drop"]), st.integers(0, 7)),
+    st.tuples(st.just("cut_label"), st.floats(0.0, 1.0), st.just(""), st.integers(0, 7)),
+), min_size=1, max_size=3)
+
+
+def _dex_fixture() -> dict:
+    """One synthetic DexYCB tree (tests/sources/test_dexycb.py's layout) and the bytes of its files."""
+    if not _DEX:
+        from tests.sources.test_dexycb import write_dexycb
+
+        root = Path(tempfile.mkdtemp(prefix="pkda_fuzz_dexycb_"))
+        fx = write_dexycb(root)
+        files = [p for p in root.rglob("*") if p.is_file() and p.suffix in (".yml", ".npz")]
+        _DEX.update(fx, root=root, originals={p: p.read_bytes() for p in files})
+    return _DEX
+
+
+def check_dexycb(mutations: list) -> str:
+    """The ``dexycb`` source on a mutated sequence folder: a valid Demonstration or a project error naming the entry."""
+    from pkda_datagen.sources import dexycb, load_demonstration
+
+    fx = _dex_fixture()
+    seq = fx["seq"]
+    ext_file = next(p for p in fx["originals"] if p.name == "extrinsics.yml")
+    labels = sorted(p for p in fx["originals"] if p.name.startswith("labels_"))
+    try:
+        for kind, key, op, value in mutations:
+            if kind in ("meta", "extrinsics"):
+                path = seq / "meta.yml" if kind == "meta" else ext_file
+                doc = yaml.safe_load(path.read_text())
+                if isinstance(doc, dict) and key in doc:
+                    if op == "delete":
+                        del doc[key]
+                    else:
+                        doc[key] = value
+                path.write_text(yaml.safe_dump(doc, allow_unicode=True))
+            elif kind == "labels":
+                path = labels[value % len(labels)]
+                try:
+                    with np.load(path) as z:
+                        arrays = {k: z[k] for k in z.files}
+                except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+                    continue  # cut by an earlier mutation: already broken
+                if key not in arrays:
+                    continue
+                a = arrays[key]
+                if op == "drop":
+                    del arrays[key]
+                elif op == "nonfinite":
+                    a = a.astype(float)
+                    a.flat[a.size // 2] = math.nan
+                    arrays[key] = a
+                elif op == "truncate":
+                    arrays[key] = a[..., :-1]
+                elif op == "transpose":
+                    arrays[key] = a.T
+                else:
+                    arrays[key] = a.astype(str)
+                np.savez(path, **arrays)
+            else:
+                path = labels[value % len(labels)]
+                data = path.read_bytes()
+                path.write_bytes(data[: int(key * len(data))])
+        try:
+            demo = load_demonstration(dexycb.DexYCBInput(kind="dexycb", path=seq), "fuzz_dex")
+        except PkdaError as exc:
+            assert "fuzz_dex" in str(exc), f"error does not name the entry: {exc}"
+            return "error"
+        demo.validate()
+        return "ok"
+    finally:
+        for path, data in fx["originals"].items():
+            path.write_bytes(data)
+
+
 TARGETS = {
     "manifest": (MANIFEST_FILES, check_manifest),
     "demo-npz": (DEMO_MUTATIONS.map(demo_bytes), check_demo_bytes),
     "hand-yaml": (HAND_MUTATIONS.map(hand_yaml), check_hand_yaml),
     "grab-npz": (GRAB_MUTATIONS.map(grab_sequence), check_grab),
+    "dexycb": (DEX_MUTATIONS, check_dexycb),
 }
 _ = PkdaError  # the base every accepted error derives from
