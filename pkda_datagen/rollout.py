@@ -61,7 +61,9 @@ def _renderer(scene: Scene, sim: SimSettings) -> mujoco.Renderer:
     return renderer
 
 
-def _render(renderer: mujoco.Renderer, data: mujoco.MjData, camera: str) -> np.ndarray:
+def render_frame(renderer: mujoco.Renderer, data: mujoco.MjData, camera: str | mujoco.MjvCamera) -> np.ndarray:
+    """One ``(H, W, 3)`` uint8 frame of ``camera`` in the state ``data``, with shadows, reflections and
+    the skybox off (the difference between ~20 and ~1400 frames per second on a CPU)."""
     renderer.update_scene(data, camera=camera)
     for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
                  mujoco.mjtRndFlag.mjRND_SKYBOX):
@@ -172,7 +174,7 @@ class EpisodeRecorder:
         _record(self.scene, data, self.rec, s)
         self.contact_points.append(_hand_object_contacts(self.scene, data, self.rec, s))
         if self.renderer is not None:
-            self.images.append(_render(self.renderer, data, self.sim.camera_name))
+            self.images.append(render_frame(self.renderer, data, self.sim.camera_name))
         self.last = s
 
     def set_ctrl(self, s: int, ctrl: np.ndarray) -> None:

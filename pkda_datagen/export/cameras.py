@@ -36,9 +36,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from pkda_datagen.poses import quat_wxyz_to_mat
+from pkda_datagen.rollout import render_frame
 from pkda_datagen.scene import WRIST_CAMERA
-
-_FAST_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
 
 
 class CameraSettings(BaseModel):
@@ -229,11 +228,8 @@ def render_cameras(model: mujoco.MjModel, object_body: int, episode, cameras: tu
                 data.qpos[:] = qpos
                 mujoco.mj_kinematics(model, data)
                 mujoco.mj_camlight(model, data)
-                renderer.update_scene(data, camera=mjv)
-                for flag in _FAST_OFF:
-                    renderer.scene.flags[flag] = 0
-                frames[i] = renderer.render()
-                if i == 0:
+                frames[i] = render_frame(renderer, data, mjv)
+                if i == 0:  # the camera MuJoCo rendered with, still in the renderer's scene
                     calibrations[cam.name] = _calibration(cam, renderer.scene.camera[0], data, model)
         finally:
             renderer.close()
