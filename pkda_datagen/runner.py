@@ -37,6 +37,7 @@ import sys
 import time
 import traceback
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 from tqdm import tqdm
@@ -180,6 +181,29 @@ def invalid_row(index: int, entry_id: str, problems: list[str]) -> dict:
 EXPORT_RETRY_HINT = "a machine or disk problem, not the entry's: the next run retries it"
 
 
+class _StoredEntry:
+    """One finished entry's demonstration, episode and scene, each read or built on first use, once,
+    so writing its dataset episode and its recording share them."""
+
+    def __init__(self, out: Path, entry: Entry) -> None:
+        self.entry = entry
+        self.store = art.EntryStore(out, entry.id)
+
+    @cached_property
+    def demo(self):
+        return art.demo_from_bytes(self.store.read("source"))
+
+    @cached_property
+    def episode(self):
+        return art.episode_from_bytes(self.store.read("transfer"))
+
+    @cached_property
+    def scene(self):
+        from pkda_datagen import pipeline
+
+        return pipeline.scene_for(self.entry, self.demo)
+
+
 class Exporter:
     """Driver-side writer of datasets and recordings, fed entries in manifest order.
 
@@ -198,7 +222,7 @@ class Exporter:
         self.manifest_name = manifest_name
         self.writers: dict[str, object] = {}
         self.signatures: dict[str, list] = {}
-        self.added: dict[str, list[tuple[Entry, dict, dict]]] = {}
+        self.added: dict[str, list[tuple[Entry, dict]]] = {}   # dataset -> (entry, verdict) written this run
         self.broken: dict[str, str] = {}     # dataset name -> why it is not written in this run
         self.cards: dict[str, list[CardEpisode]] = {}
         self.problems: list[str] = []        # dataset-level failures, for the run's report
@@ -232,31 +256,29 @@ class Exporter:
         need_rrd = export.rerun and not (rrd.is_file() and status.get("rerun_key") == rrd_key)
         if not (exportable and write_dataset) and not need_rrd:
             return exportable, time.perf_counter() - start
+        stored = _StoredEntry(self.out, entry)
         if exportable and write_dataset:
             name = self.dataset_name(entry)
             if name in self.broken:
                 raise ExportError(f"dataset {name} is not written in this run ({self.broken[name]}); "
                                   f"{EXPORT_RETRY_HINT}")
             try:
-                card = self._write_episode(entry, keys, verdict)
+                card = self._write_episode(stored, verdict)
             except Exception as exc:
                 store.append_log(f"export of {entry.id} into {name} failed:\n{traceback.format_exc()}")
                 self._rebuild(name)
                 raise ExportError(f"writing the episode into dataset {name} failed "
                                   f"({type(exc).__name__}: {exc}); {EXPORT_RETRY_HINT}") from exc
-            self.added.setdefault(name, []).append((entry, keys, verdict_dict))
+            self.added.setdefault(name, []).append((entry, verdict_dict))
             self.cards.setdefault(name, []).append(card)
             self.signatures.setdefault(name, []).append([entry.id, export_key(entry, keys["judge"])])
         if need_rrd:
-            from pkda_datagen import pipeline
             from pkda_datagen.export.rerun import write_recording
 
             try:
-                demo = art.demo_from_bytes(store.read("source"))
-                episode = art.episode_from_bytes(store.read("transfer"))
                 rrd.parent.mkdir(parents=True, exist_ok=True)
-                write_recording(rrd, pipeline.scene_for(entry, demo).model, episode, verdict, entry.id,
-                                human_contacts_world=_contacts_world(demo), metrics=entry.settings.metrics)
+                write_recording(rrd, stored.scene.model, stored.episode, verdict, entry.id,
+                                human_contacts_world=_contacts_world(stored.demo), metrics=entry.settings.metrics)
             except Exception as exc:
                 store.append_log(f"recording {rrd} failed:\n{traceback.format_exc()}")
                 rrd.unlink(missing_ok=True)
@@ -265,19 +287,15 @@ class Exporter:
             store.update_status(rerun_key=rrd_key)
         return exportable, time.perf_counter() - start
 
-    def _write_episode(self, entry: Entry, keys: dict, verdict) -> CardEpisode:
+    def _write_episode(self, stored: _StoredEntry, verdict) -> CardEpisode:
         """Render (when the entry has a camera) and append one entry's episode to its dataset;
         what the dataset card says about it is returned."""
-        from pkda_datagen import pipeline
-
-        store = art.EntryStore(self.out, entry.id)
-        demo = art.demo_from_bytes(store.read("source"))
-        episode = art.episode_from_bytes(store.read("transfer"))
+        entry, demo, episode = stored.entry, stored.demo, stored.episode
         calibration: dict = {}
         if entry.settings.export.camera:
             from pkda_datagen.export.cameras import render_cameras
 
-            scene = pipeline.scene_for(entry, demo)
+            scene = stored.scene
             episode.images, calib = render_cameras(scene.model, scene.object_body, episode,
                                                    entry.settings.export.camera_list(entry.settings.sim))
             calibration = {name: c.to_dict() for name, c in calib.items()}
@@ -298,8 +316,8 @@ class Exporter:
         """After a failed write: a fresh build of ``name`` holding the episodes added before it."""
         self._abandon(name)
         try:
-            self.cards[name] = [self._write_episode(entry, keys, art.verdict_from_dict(verdict_dict))
-                                for entry, keys, verdict_dict in self.added.get(name, [])]
+            self.cards[name] = [self._write_episode(_StoredEntry(self.out, entry), art.verdict_from_dict(verdict))
+                                for entry, verdict in self.added.get(name, [])]
         except Exception as exc:
             self._abandon(name)
             why = f"rebuilding it after a failed write failed too: {type(exc).__name__}: {exc}"
@@ -336,12 +354,12 @@ class Exporter:
         return dataset_card(CardFacts(
             repo_id=writer.repo_id, hand=writer.robot_type, fps=writer.fps,
             keep=first.settings.export.keep if first is not None else "", settings=settings,
-            episodes=self.cards.get(name, []), settings_differ=[e.id for e, _, _ in added if dump(e) != settings],
+            episodes=self.cards.get(name, []), settings_differ=[e.id for e, _ in added if dump(e) != settings],
             command=" ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), code_digest=art.code_digest()))
 
     def entries_not_published(self) -> set[str]:
         """Ids of entries whose episode was written in this run into a dataset that was not published."""
-        return {e.id for name in self.broken for e, _, _ in self.added.get(name, [])}
+        return {e.id for name in self.broken for e, _ in self.added.get(name, [])}
 
     def finalize(self) -> list[Path]:
         """Finalise every dataset built in this run and publish it (rename over the old one).
