@@ -32,15 +32,6 @@ import numpy as np
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import DemonstrationError, SourceError
 
-#: Which row of the caller's 21 keypoints is each point of MediaPipe's order (wrist; thumb CMC, MCP,
-#: IP, tip; index MCP, PIP, DIP, tip; middle ...; ring ...; little ...), the order the sources use.
-KEYPOINT_ORDERS: dict[str, tuple[int, ...]] = {
-    "mediapipe": tuple(range(21)),
-    # MANO's 16 native joints (wrist; index 1-3; middle 4-6; little 7-9; ring 10-12; thumb 13-15), then the
-    # five fingertips thumb, index, middle, ring, little (16-20), as manopth/smplx return them.
-    "mano": (0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20),
-}
-
 
 def read_array_file(path: Path, what: str) -> np.ndarray:
     """The array in a ``.npy`` (no pickles) or ``.csv`` (comma-separated rows) file; a DemonstrationError
@@ -55,6 +46,42 @@ def read_array_file(path: Path, what: str) -> np.ndarray:
     except (ValueError, OSError) as exc:
         raise DemonstrationError(f"{what} file {path} could not be read: {exc}") from exc
     raise DemonstrationError(f"{what} file {path}: use .npy or .csv")
+
+
+def keypoints_from_array(arr: np.ndarray) -> np.ndarray:
+    """``(T, 21, 3)`` keypoints from a ``(T, 21, 3)`` array or ``(T, 63)`` rows (x, y, z per keypoint)."""
+    kp = np.asarray(arr, dtype=float)
+    if kp.ndim == 2 and kp.shape[1] == 63:
+        kp = kp.reshape(-1, 21, 3)
+    if kp.ndim != 3 or kp.shape[1:] != (21, 3):
+        raise DemonstrationError(f"hand keypoints must be (T, 21, 3) or (T, 63), got {kp.shape}")
+    return kp
+
+
+def object_poses_from_array(arr: np.ndarray, quat_order: str | None) -> tuple[np.ndarray, np.ndarray]:
+    """Object positions ``(T, 3)`` and unit quaternions ``(T, 4)`` wxyz from ``(T, 7)`` rows (position,
+    then a quaternion in ``quat_order``) or ``(T, 4, 4)`` object-to-frame matrices."""
+    from scipy.spatial.transform import Rotation
+
+    poses = np.asarray(arr, dtype=float)
+    if poses.ndim == 3 and poses.shape[1:] == (4, 4):
+        pos, rot = poses[:, :3, 3], poses[:, :3, :3]
+        if not np.allclose(np.einsum("tij,tkj->tik", rot, rot), np.eye(3), atol=1e-3):
+            raise DemonstrationError("object poses: the 3x3 blocks are not rotations")
+        quat = Rotation.from_matrix(rot).as_quat()[:, [3, 0, 1, 2]]
+    elif poses.ndim == 2 and poses.shape[1] == 7:
+        if quat_order not in ("wxyz", "xyzw"):
+            raise DemonstrationError("'quat_order' is required for (T, 7) poses: wxyz or xyzw "
+                                     "(a unit quaternion looks valid in both orders)")
+        pos, quat = poses[:, :3], (poses[:, 3:] if quat_order == "wxyz" else poses[:, [6, 3, 4, 5]])
+        norms = np.linalg.norm(quat, axis=1)
+        if not np.all(np.isfinite(quat)) or np.max(np.abs(norms - 1.0)) > 1e-3:
+            raise DemonstrationError("object poses must hold unit quaternions")
+    else:
+        raise DemonstrationError(f"object poses must be (T, 7) or (T, 4, 4), got {poses.shape}")
+    if not np.all(np.isfinite(pos)):
+        raise DemonstrationError("object poses hold NaN or infinite positions")
+    return pos, quat
 
 
 def _array(value, shape: tuple, name: str) -> np.ndarray:
@@ -91,7 +118,8 @@ def demonstration_from_arrays(
 
     - ``fps``: frames per second of the arrays; ``fps_out`` resamples (None keeps ``fps``).
     - ``hand_keypoints_world (T, 21, 3)``: a right hand's 21 keypoints, metres, in the world frame
-      (z up, the table top at z = 0), in ``keypoint_order`` (:data:`KEYPOINT_ORDERS`).
+      (z up, the table top at z = 0), in ``keypoint_order``
+      (:data:`pkda_datagen.sources.mano.KEYPOINT_ORDERS`).
     - ``object_pos_world (T, 3)``: the object mesh frame's origin, metres, world.
     - ``object_quat (T, 4)``: its orientation, unit quaternions in ``quat_order`` (required: unit
       length cannot tell the two orders apart).
@@ -104,6 +132,7 @@ def demonstration_from_arrays(
     the surface there.  Raises :class:`DemonstrationError` naming the field at fault.
     """
     from pkda_datagen.sources.common import build_demonstration
+    from pkda_datagen.sources.mano import KEYPOINT_ORDERS
     from pkda_datagen.sources.quality import load_mesh
 
     if keypoint_order not in KEYPOINT_ORDERS:

@@ -25,21 +25,14 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from pkda_datagen.capture import KEYPOINT_ORDERS, demonstration_from_arrays, read_array_file
+from pkda_datagen.capture import (
+    demonstration_from_arrays,
+    keypoints_from_array,
+    object_poses_from_array,
+    read_array_file,
+)
 from pkda_datagen.errors import PkdaError
-
-
-def _pose(arr: np.ndarray, quat_order: str) -> tuple[np.ndarray, np.ndarray, str]:
-    """Positions (T, 3) and quaternions (T, 4) from (T, 7) rows or (T, 4, 4) matrices."""
-    if arr.ndim == 3 and arr.shape[1:] == (4, 4):
-        from scipy.spatial.transform import Rotation
-
-        return arr[:, :3, 3], Rotation.from_matrix(arr[:, :3, :3]).as_quat(), "xyzw"
-    if arr.ndim == 2 and arr.shape[1] == 7:
-        return arr[:, :3], arr[:, 3:], quat_order
-    raise PkdaError(f"object poses must have shape (T, 7) or (T, 4, 4), got {arr.shape}")
+from pkda_datagen.sources.mano import KEYPOINT_ORDERS
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -63,13 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     try:
-        keypoints = read_array_file(args.keypoints, "keypoints")
-        if keypoints.ndim == 2 and keypoints.shape[1] == 63:
-            keypoints = keypoints.reshape(-1, 21, 3)
-        pos, quat, order = _pose(read_array_file(args.object_pose, "object pose"), args.quat_order)
+        keypoints = keypoints_from_array(read_array_file(args.keypoints, "keypoints"))
+        pos, quat = object_poses_from_array(read_array_file(args.object_pose, "object pose"), args.quat_order)
         demo = demonstration_from_arrays(
             fps=args.fps, hand_keypoints_world=keypoints, keypoint_order=args.keypoint_order,
-            object_pos_world=pos, object_quat=quat, quat_order=order, object_mesh=args.mesh.resolve(),
+            object_pos_world=pos, object_quat=quat, quat_order="wxyz", object_mesh=args.mesh.resolve(),
             licence=args.licence, source_id=args.source_id or args.out.stem, task=args.task)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         demo.save(args.out)

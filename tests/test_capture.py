@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pkda_datagen.capture import KEYPOINT_ORDERS
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import DemonstrationError
+from pkda_datagen.sources.mano import KEYPOINT_ORDERS
 from tests.sources.fixtures import JOINTS, TIPS, box_mesh
 
 T = 20

@@ -36,7 +36,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial.transform import Rotation
 
 from pkda_datagen.bounded import Offset, PlaneCoefficient, UpComponent
-from pkda_datagen.capture import KEYPOINT_ORDERS, read_array_file
+from pkda_datagen.capture import keypoints_from_array, object_poses_from_array, read_array_file
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import DemonstrationError, SourceError
 from pkda_datagen.sources.common import (
@@ -48,6 +48,7 @@ from pkda_datagen.sources.common import (
     table_frame_from_plane,
 )
 from pkda_datagen.sources.conditioning import ConditioningSettings, condition_tracks
+from pkda_datagen.sources.mano import KEYPOINT_ORDERS
 
 SOURCE_KIND = "keypoints"
 logger = logging.getLogger(__name__)
@@ -83,34 +84,19 @@ def _read(path: Path, entry_id: str, what: str) -> np.ndarray:
 
 def read_tracks(source: KeypointsInput, entry_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Keypoints (T, 21, 3) in MediaPipe order, object positions (T, 3) and rotations (T, 3, 3), camera frame."""
-    kp = np.asarray(_read(source.hand, entry_id, "field 'source.hand'"), dtype=float)
-    if kp.ndim == 2 and kp.shape[1] == 63:
-        kp = kp.reshape(-1, 21, 3)
-    if kp.ndim != 3 or kp.shape[1:] != (21, 3):
-        raise SourceError(f"entry {entry_id!r}: field 'source.hand' must hold (T, 21, 3) keypoints, got {kp.shape}")
+    try:
+        kp = keypoints_from_array(_read(source.hand, entry_id, "field 'source.hand'"))
+    except DemonstrationError as exc:
+        raise SourceError(f"entry {entry_id!r}: field 'source.hand': {exc}") from exc
     kp = kp[:, list(KEYPOINT_ORDERS[source.keypoint_order])]
-    poses = np.asarray(_read(source.object_poses, entry_id, "field 'source.object_poses'"), dtype=float)
-    if poses.ndim == 3 and poses.shape[1:] == (4, 4):
-        pos, rot_m = poses[:, :3, 3], poses[:, :3, :3]
-        if not np.allclose(np.einsum("tij,tkj->tik", rot_m, rot_m), np.eye(3), atol=1e-3):
-            raise SourceError(f"entry {entry_id!r}: field 'source.object_poses': the 3x3 blocks are not rotations")
-    elif poses.ndim == 2 and poses.shape[1] == 7:
-        if source.quat_order is None:
-            raise SourceError(f"entry {entry_id!r}: field 'source.quat_order' is required for (T, 7) poses: "
-                              "wxyz or xyzw (a unit quaternion looks valid in both orders)")
-        q = poses[:, 3:] if source.quat_order == "xyzw" else poses[:, [4, 5, 6, 3]]
-        norms = np.linalg.norm(q, axis=1)
-        if not np.all(np.isfinite(q)) or np.max(np.abs(norms - 1.0)) > 1e-3:
-            raise SourceError(f"entry {entry_id!r}: field 'source.object_poses' must hold unit quaternions")
-        pos, rot_m = poses[:, :3], Rotation.from_quat(q).as_matrix()
-    else:
-        raise SourceError(f"entry {entry_id!r}: field 'source.object_poses' must be (T, 7) or (T, 4, 4), "
-                          f"got {poses.shape}")
+    try:
+        pos, quat = object_poses_from_array(_read(source.object_poses, entry_id, "field 'source.object_poses'"),
+                                            source.quat_order)
+    except DemonstrationError as exc:
+        raise SourceError(f"entry {entry_id!r}: field 'source.object_poses': {exc}") from exc
     if len(pos) != len(kp):
         raise SourceError(f"entry {entry_id!r}: {len(kp)} keypoint frames but {len(pos)} object poses")
-    if not np.all(np.isfinite(pos)):
-        raise SourceError(f"entry {entry_id!r}: field 'source.object_poses' holds NaN or infinite positions")
-    return kp, pos, rot_m
+    return kp, pos, Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_matrix()
 
 
 def load(source: KeypointsInput, entry_id: str) -> Demonstration:

@@ -62,6 +62,9 @@ TIP_VERTEX_IDS: tuple[int, ...] = (744, 320, 443, 554, 671)
 TIP_VERTEX_IDS_MANOPTH: tuple[int, ...] = (745, 317, 444, 556, 673)
 #: 16 native joints + 5 tips (indices 16..20 = thumb..little tips) -> OpenPose-like 21-point order.
 OPENPOSE_ORDER: tuple[int, ...] = (0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20)
+#: 21 hand keypoints as capture tools give them -> the sources' order (MediaPipe's: wrist; thumb CMC, MCP,
+#: IP, tip; index MCP, PIP, DIP, tip; middle; ring; little).  ``mano``: the 16 MANO joints then the tips.
+KEYPOINT_ORDERS: dict[str, tuple[int, ...]] = {"mediapipe": tuple(range(21)), "mano": OPENPOSE_ORDER}
 TIPS_21: tuple[int, ...] = (4, 8, 12, 16, 20)
 WRIST_21, INDEX_MCP_21, RING_MCP_21 = 0, 5, 13
 REQUIRED_KEYS: tuple[str, ...] = (
