@@ -209,6 +209,12 @@ class ArtifactBundle:
     log: str = ""
 
 
+@functools.lru_cache(maxsize=4096)
+def _digest_of_version(path: str, mtime_ns: int, size: int) -> str:
+    """:func:`file_digest` of one version of a file (a rewrite changes mtime or size), hashed once."""
+    return file_digest(path)
+
+
 class EntryStore:
     """The work folder of one entry: stage artifacts, their keys and digests, the entry's status.
 
@@ -219,8 +225,7 @@ class EntryStore:
     read or exported; :meth:`read` checks the bytes it returns too.
     """
 
-    _checked: dict[tuple[str, int, int], bool] = {}   # (path, mtime_ns, size) -> intact, per process
-    _reported: set[tuple[str, int, int]] = set()
+    _reported: set[tuple[str, int, int]] = set()   # damaged files already noted in log.txt (this process)
 
     def __init__(self, out: Path, entry_id: str) -> None:
         self.dir = out / "work" / entry_id
@@ -250,9 +255,7 @@ class EntryStore:
             return False
         want = self.digests().get(stage)
         sig = (str(path), st.st_mtime_ns, st.st_size)
-        if sig not in self._checked:
-            self._checked[sig] = file_digest(path)
-        ok = want is not None and self._checked[sig] == want
+        ok = want is not None and _digest_of_version(*sig) == want
         if not ok and sig not in self._reported:
             self._reported.add(sig)
             self.append_log(f"{path.name} does not match the digest recorded when it was written (truncated, "

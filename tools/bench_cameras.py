@@ -25,6 +25,7 @@ over all frames.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import statistics
@@ -50,8 +51,7 @@ def _calibrations(scene, episode, cameras):
     """Calibrations from one rendered frame per camera (rendering the first frame only is enough)."""
     from pkda_datagen.export.cameras import render_cameras
 
-    first = type(episode)(**{**episode.__dict__})
-    first.sim_qpos = np.asarray(episode.sim_qpos)[:1]
+    first = dataclasses.replace(episode, sim_qpos=np.asarray(episode.sim_qpos)[:1])
     views = plan_views(scene.model, scene.object_body, episode, cameras)  # aimed at the whole episode
     _, calib = render_cameras(scene.model, scene.object_body, first, cameras, views=views)
     return calib

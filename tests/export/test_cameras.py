@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -61,12 +63,10 @@ def test_projection_matches_the_rendered_pixels(rollout):
     # the object (blue) is where the calibration puts its centre, in a view that shows it large
     scene, episode = rollout
     cam = CameraSettings(name="close", width=160, height=120, fovy_deg=40.0, margin=1.0)
-    one = type(episode)(**{**episode.__dict__})
-    for name in ("object_pos_world", "ref_object_pos_world"):
-        setattr(one, name, np.asarray(getattr(episode, name))[:1])
-    one.fingertips_world = episode.object_pos_world[:1, None]
-    one.human_fingertips_world = one.fingertips_world
-    one.sim_qpos = np.asarray(episode.sim_qpos)[:1]
+    obj = np.asarray(episode.object_pos_world)[:1]
+    one = dataclasses.replace(episode, object_pos_world=obj, ref_object_pos_world=np.asarray(episode.ref_object_pos_world)[:1],
+                              fingertips_world=obj[:, None],
+                              human_fingertips_world=obj[:, None], sim_qpos=np.asarray(episode.sim_qpos)[:1])
     images, calib = render_cameras(scene.model, scene.object_body, one, [cam])
     c = calib["close"]
     pos, rot = camera_pose_world(c)
