@@ -135,6 +135,20 @@ def should_export(verdict: Verdict, keep: str) -> bool:
     return True
 
 
+def _require_shapes(arrays: Mapping[str, tuple[Any, tuple]], entry_id: str) -> None:
+    """ExportError naming the first episode field whose shape is not the expected one."""
+    for name, (arr, want) in arrays.items():
+        if np.shape(arr) != want:
+            raise ExportError(f"entry '{entry_id}': episode field '{name}' has shape {np.shape(arr)}, expected {want}")
+
+
+def _require_finite(arrays: Mapping[str, np.ndarray], entry_id: str) -> None:
+    """ExportError naming the first array that holds NaN or infinite values."""
+    for name, arr in arrays.items():
+        if not np.all(np.isfinite(arr)):
+            raise ExportError(f"entry '{entry_id}': episode {name} holds non-finite values")
+
+
 def _index_by_name(have: Sequence[str], want: Sequence[str], what: str, entry_id: str) -> np.ndarray:
     """Column indices of ``want`` inside ``have``; ExportError naming the missing ones."""
     position = {name: i for i, name in enumerate(have)}
@@ -301,9 +315,7 @@ class LeRobotEpisodeWriter:
             "object_pos_world": (episode.object_pos_world, (S, 3)),
             "object_quat_wxyz": (episode.object_quat_wxyz, (S, 4)),
         }
-        for name, (arr, want) in shapes.items():
-            if np.shape(arr) != want:
-                raise ExportError(f"entry '{entry_id}': episode field '{name}' has shape {np.shape(arr)}, expected {want}")
+        _require_shapes(shapes, entry_id)
         for cam, shape in self.cameras.items():
             frames = episode.images.get(cam)
             if frames is None:
@@ -328,10 +340,7 @@ class LeRobotEpisodeWriter:
             "fingertip_contact": (episode.fingertip_contact, (S, len(episode.finger_names))),
             "fingertip_force_n": (episode.fingertip_force_n, (S, len(episode.finger_names))),
         }
-        for name, (arr, want) in arrays.items():
-            if np.shape(arr) != want:
-                raise ExportError(f"entry '{entry_id}': episode field '{name}' has shape {np.shape(arr)}, "
-                                  f"expected {want}")
+        _require_shapes(arrays, entry_id)
         out = {
             EE_KEY: np.concatenate([episode.wrist_pos_world, episode.wrist_quat_wxyz], axis=1),
             TIPS_KEY: np.asarray(episode.fingertips_world)[:, order].reshape(S, -1),
@@ -340,9 +349,7 @@ class LeRobotEpisodeWriter:
             OBJECT_VEL_KEY: pose_velocity_world(episode.time_s, episode.object_pos_world, episode.object_quat_wxyz),
             HUMAN_TIPS_KEY: np.asarray(episode.human_fingertips_world)[:, order].reshape(S, -1),
         }
-        for key, arr in out.items():
-            if not np.all(np.isfinite(arr)):
-                raise ExportError(f"entry '{entry_id}': episode feature {key} holds non-finite values")
+        _require_finite({f"feature {key}": arr for key, arr in out.items()}, entry_id)
         return {key: arr.astype(np.float32) for key, arr in out.items()}
 
     def add_episode(self, episode: Episode, verdict: Verdict, task: str, entry_id: str, success: bool,
@@ -371,9 +378,7 @@ class LeRobotEpisodeWriter:
         env = np.concatenate(
             [np.asarray(episode.object_pos_world), np.asarray(episode.object_quat_wxyz)], axis=1
         ).astype(np.float32)
-        for name, arr in (("qpos", state), ("ctrl", action), ("object pose", env)):
-            if not np.all(np.isfinite(arr)):
-                raise ExportError(f"entry '{entry_id}': episode {name} holds non-finite values")
+        _require_finite({"qpos": state, "ctrl": action, "object pose": env}, entry_id)
         extra = self._contact_state(episode, entry_id) if self.finger_names else {}
         tsr = np.array([bool(verdict.tsr_success)], dtype=bool)
         dtw = np.array([verdict.dtw_distance], dtype=np.float32)
