@@ -89,7 +89,7 @@ def stage_keys(entry: Entry) -> dict[str, str]:
     source = art.stable_hash("source", _input_fingerprint(entry.source), s.max_seconds, s.time_scale)
     propose = art.stable_hash("propose", source, _hand_fingerprint(s.hand), s.retarget.model_dump(mode="json"),
                               s.control.model_dump(mode="json"))
-    transfer = art.stable_hash("transfer", propose, s.model_dump(mode="json", exclude={"export", "metrics"}))
+    transfer = art.stable_hash("transfer", propose, s.model_dump(mode="json", exclude={"export", "metrics", "quality"}))
     judge = art.stable_hash("judge", transfer, s.metrics.model_dump(mode="json"))
     return {"source": source, "propose": propose, "transfer": transfer, "judge": judge}
 
@@ -108,6 +108,11 @@ class EntryPlan:
     action: str  # "cached" | "cached-failure" | "run" | "skip" (not selected this run)
 
 
+def _failed_in_export(row: dict) -> bool:
+    """A stored row whose pipeline finished but whose export failed: the machine's fault, exported again."""
+    return row.get("status") == "failed" and row.get("stage") == "export"
+
+
 def plan_entry(entry: Entry, out: Path, retry_failed: bool) -> EntryPlan:
     store = art.EntryStore(out, entry.id)
     keys = stage_keys(entry)
@@ -116,15 +121,13 @@ def plan_entry(entry: Entry, out: Path, retry_failed: bool) -> EntryPlan:
         if not store.has(stage, keys[stage]):
             break
         cached.append(stage)
-    status = store.status()
-    if len(cached) == len(art.PIPELINE_STAGES) and status and status.get("keys") == keys \
-            and status.get("row", {}).get("status") == "ok":
+    status = store.status() or {}
+    row = status.get("row", {})
+    same_keys = status.get("keys") == keys
+    export_failed = _failed_in_export(row)
+    if len(cached) == len(art.PIPELINE_STAGES) and same_keys and (row.get("status") == "ok" or export_failed):
         return EntryPlan(entry, keys, cached, "cached")
-    row = (status or {}).get("row", {})
-    if len(cached) == len(art.PIPELINE_STAGES) and status and status.get("keys") == keys \
-            and row.get("status") == "failed" and row.get("stage") == "export":
-        return EntryPlan(entry, keys, cached, "cached")  # an export failure is the machine's: export again
-    if status and status.get("keys") == keys and row.get("status") == "failed" and not retry_failed:
+    if same_keys and row.get("status") == "failed" and not retry_failed:
         return EntryPlan(entry, keys, cached, "cached-failure")
     return EntryPlan(entry, keys, cached, "run")
 
@@ -429,7 +432,7 @@ class RunReport:
 def _cached_outcome(entry: Entry, out: Path) -> tuple[EntryOutcome, dict | None]:
     status = art.EntryStore(out, entry.id).status() or {}
     row = status.get("row", {})
-    export_failed = row.get("status") == "failed" and row.get("stage") == "export"  # retried: the pipeline was fine
+    export_failed = _failed_in_export(row)  # retried: the pipeline was fine
     ok = row.get("status") == "ok" or export_failed
     outcome = EntryOutcome(
         entry_id=entry.id, status="ok" if export_failed else row.get("status", "failed"),
