@@ -22,6 +22,7 @@ field that is wrong.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 import zlib
@@ -135,10 +136,7 @@ class Demonstration:
         """The same frames played ``factor`` times slower (``fps / factor``); poses and contacts unchanged."""
         if not (np.isfinite(factor) and factor > 0):
             raise DemonstrationError(f"time scale must be a positive number, got {factor!r}")
-        scaled = self.cropped(self.num_frames)
-        scaled.fps = self.fps / float(factor)
-        scaled.extra = {**self.extra, "time_scale": float(factor)}
-        return scaled
+        return dataclasses.replace(self, fps=self.fps / float(factor), extra={**self.extra, "time_scale": float(factor)})
 
     def save(self, path) -> Path:
         """Write the ``.npz`` to a path (or a binary file object)."""
