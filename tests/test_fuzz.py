@@ -7,7 +7,8 @@ from hypothesis import HealthCheck, given, settings
 
 from tests.fuzz.targets import TARGETS
 
-EXAMPLES = {"manifest": 150, "demo-npz": 150, "hand-yaml": 25, "grab-npz": 40, "dexycb": 40}
+EXAMPLES = {"manifest": 150, "demo-npz": 150, "hand-yaml": 25, "grab-npz": 40, "dexycb": 40,
+            "taco": 40, "hold": 40, "video": 40, "grab-myodm": 40}
 
 
 @pytest.mark.parametrize("name", sorted(TARGETS))

@@ -1,8 +1,11 @@
 """Fuzz the readers with many more cases than the test suite does, and print what came out.
 
-Each target (``tests/fuzz/targets.py``) feeds broken inputs to one reader: the
-manifest loader, the Demonstration ``.npz`` reader (``source: {kind: demo}``) and
-the hand YAML loader.  The property is the same as in ``tests/test_fuzz.py``: a
+Each target (``tests/fuzz/targets.py``, ``tests/fuzz/tree_targets.py``) feeds broken
+inputs to one reader: the manifest loader, the Demonstration ``.npz`` reader
+(``source: {kind: demo}``), the hand YAML loader, and the ``grab``, ``dexycb``,
+``taco``, ``hold``, ``video`` and ``grab-myodm`` sources on their real-layout
+fixtures with files cut, corrupted, removed or with one member broken
+(``tests/fuzz/mutate.py``).  The property is the same as in ``tests/test_fuzz.py``: a
 valid record, or one of the project's own errors naming the entry or file.
 
     .venv/bin/python tools/fuzz.py                          # 2000 cases per target, random seed

@@ -31,7 +31,7 @@ import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence, TypeVar
 
 import numpy as np
 import trimesh
@@ -45,6 +45,7 @@ from pkda_datagen.poses import quat_wxyz_to_mat
 from pkda_datagen.sources.quality import CONTACT_THRESHOLD_M, moving_mask
 from pkda_datagen.sources.quality import grasp_contacts as grasp_contacts_when_moving
 
+_Read = TypeVar("_Read")
 TIPS_21 = (4, 8, 12, 16, 20)
 MCPS_21 = (5, 9, 13, 17)
 
@@ -82,6 +83,23 @@ def require_dir(path: Path, entry_id: str, what: str) -> Path:
     if not _exists(Path.is_dir, path):
         raise SourceError(f"entry {entry_id!r}: {what} {str(path)[:300]} does not exist or is not a folder")
     return path
+
+
+def read_checked(path: Path, entry_id: str, what: str, read: Callable[[Path], _Read]) -> _Read:
+    """``read(path)`` for an existing file; any error of a broken file becomes a SourceError naming both.
+
+    ``read`` should only parse (``np.load``, ``pickle.load``, ``torch.load`` and picking
+    members): checks of what it returns belong after it, with their own messages.  Every
+    exception is caught because the parsers raise many unrelated types on a damaged file
+    (``EOFError``, ``SyntaxError`` from numpy's header parser, ``AssertionError`` from torch,
+    ``zipfile.BadZipFile``, ...); the message keeps the type and the cause stays chained.
+    """
+    require_file(path, entry_id, what)
+    try:
+        return read(path)
+    except Exception as exc:  # numpy, pickle, zipfile, torch raise a dozen types on cut or foreign files (tools/fuzz.py)
+        raise SourceError(f"entry {entry_id!r}: {what} {path} could not be read: "
+                          f"{type(exc).__name__}: {str(exc)[:300]}") from exc
 
 
 def check_shape(arr: np.ndarray, shape: Sequence[int | None], entry_id: str, what: str) -> np.ndarray:
@@ -362,6 +380,7 @@ def build_demonstration(
 __all__ = [
     "RigidTransform", "axis_angle_to_matrix", "matrix_to_quat_wxyz", "is_rotation",
     "table_frame_from_plane", "table_frame_from_object_rest", "load_mesh_checked", "cached_mesh", "resample",
+    "read_checked",
     "fill_gaps", "grasp_contacts", "build_demonstration", "resolve_aux", "base_folder", "require_file",
     "require_dir", "check_shape", "TIPS_21",
 ]

@@ -34,7 +34,6 @@ Conventions:
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import Any, Literal
 
@@ -53,6 +52,7 @@ from pkda_datagen.sources.common import (
     load_mesh_checked,
     matrix_to_quat_wxyz,
     numeric_array,
+    read_checked,
     require_dir,
     require_file,
     resolve_aux,
@@ -145,6 +145,11 @@ def camera_to_table(root: Path, meta: dict, meta_path: Path, serial: str | None,
     return serial, tag_in_master.inverse() @ cam_to_master
 
 
+def _label_arrays(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    with np.load(path, allow_pickle=False) as lab:
+        return np.asarray(lab["joint_3d"], dtype=np.float64), np.asarray(lab["pose_y"], dtype=np.float64)
+
+
 def load(source: DexYCBInput, entry_id: str) -> Demonstration:
     seq = require_dir(source.path, entry_id, "DexYCB sequence folder")
     meta_path = seq / "meta.yml"
@@ -171,13 +176,7 @@ def load(source: DexYCBInput, entry_id: str) -> Demonstration:
     has_hand = np.zeros(num_frames, dtype=bool)
     for f in range(num_frames):
         lp = cam_dir / f"labels_{f:06d}.npz"
-        require_file(lp, entry_id, "DexYCB label file")
-        try:
-            with np.load(lp, allow_pickle=False) as lab:
-                j3d = np.asarray(lab["joint_3d"], dtype=np.float64)
-                pose_y = np.asarray(lab["pose_y"], dtype=np.float64)
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
-            raise SourceError(f"entry {entry_id!r}: DexYCB label file {lp} is unreadable or lacks joint_3d/pose_y: {exc}") from exc
+        j3d, pose_y = read_checked(lp, entry_id, "DexYCB label file (joint_3d, pose_y)", _label_arrays)
         j3d = check_shape(j3d, (1, 21, 3), entry_id, f"{lp} joint_3d")[0]
         pose_y = check_shape(pose_y, (len(ycb_ids), 3, 4), entry_id, f"{lp} pose_y")[grasp_ind]
         if not is_rotation(pose_y[:, :3]):

@@ -196,8 +196,11 @@ def load(source: GrabInput, entry_id: str) -> Demonstration:
     table_from, top = "object_rest", float(np.min((mesh.vertices @ o_rot[0].T + o_pos[0])[:, 2]))
     if isinstance(table, dict) and isinstance(table.get("table_mesh"), str) and (root / table["table_mesh"]).is_file():
         tp = _params(table, "table", path, entry_id)
-        t_rot, t_pos = grab_object_pose(_param(tp, "global_orient", (None, 3), path, entry_id, "table")[:1],
-                                        _param(tp, "transl", (None, 3), path, entry_id, "table")[:1])
+        t_go, t_tr = (_param(tp, k, (None, 3), path, entry_id, "table") for k in ("global_orient", "transl"))
+        if len(t_go) == 0 or len(t_tr) == 0:
+            raise SourceError(f"entry {entry_id!r}: GRAB file {path}: table.params global_orient and transl "
+                              "need at least one row")
+        t_rot, t_pos = grab_object_pose(t_go[:1], t_tr[:1])
         tverts = _ply_vertices(root / table["table_mesh"], entry_id)
         top, table_from = float(np.max((tverts @ t_rot[0].T + t_pos[0])[:, 2])), "table_mesh"
     shift = np.array([0.0, 0.0, -top])

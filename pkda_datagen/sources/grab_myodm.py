@@ -59,7 +59,6 @@ import difflib
 import functools
 import os
 import re
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -71,6 +70,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
 from pkda_datagen.palm import palm_frame
+from pkda_datagen.sources.common import read_checked
 from pkda_datagen.sources.myodm_data import (
     MYOSUITE_VERSION,
     ensure_myodm_data,
@@ -199,14 +199,13 @@ class MyoDMRecord:
 def read_myodm_file(path: Path, entry_id: str = "") -> MyoDMRecord:
     """Read and fix one ``MyoHand_*.npz`` (see the module docstring)."""
     where = f"entry {entry_id!r}: " if entry_id else ""
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            robot = np.asarray(npz["robot"], dtype=np.float64)
-            obj = np.asarray(npz["object"], dtype=np.float64)
-            obj_init = np.asarray(npz["object_init"], dtype=np.float64)
-            stamps = np.asarray(npz["time"], dtype=np.float64) if "time" in npz.files else np.zeros(0)
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
-        raise SourceError(f"{where}MyoDM file {path} is unreadable or lacks robot/object/object_init: {exc}") from exc
+    def members(p: Path) -> tuple[np.ndarray, ...]:
+        with np.load(p, allow_pickle=False) as npz:
+            return (np.asarray(npz["robot"], dtype=np.float64), np.asarray(npz["object"], dtype=np.float64),
+                    np.asarray(npz["object_init"], dtype=np.float64),
+                    np.asarray(npz["time"], dtype=np.float64) if "time" in npz.files else np.zeros(0))
+
+    robot, obj, obj_init, stamps = read_checked(path, entry_id, "MyoDM file (robot, object, object_init)", members)
     if robot.ndim != 2 or robot.shape[1] != len(MYODM_JOINT_NAMES) or obj.shape != (robot.shape[0], 7):
         raise SourceError(
             f"{where}MyoDM file {path}: expected robot (T, 29) and object (T, 7), got {robot.shape} and {obj.shape}"

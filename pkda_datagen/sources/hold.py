@@ -63,6 +63,8 @@ from pkda_datagen.sources.common import (
     check_shape,
     load_mesh_checked,
     matrix_to_quat_wxyz,
+    numeric_array,
+    read_checked,
     require_dir,
     require_file,
     resolve_aux,
@@ -118,8 +120,9 @@ def _ckpt_state(path: Path, trust: bool, entry_id: str) -> dict:
     except pickle.UnpicklingError as exc:
         raise SourceError(f"entry {entry_id!r}: HOLD checkpoint {path} holds Python objects beyond tensors; if you "
                           f"trust the file set 'trust_checkpoint: true' ({str(exc).splitlines()[0]})") from exc
-    except (OSError, RuntimeError, EOFError, ValueError) as exc:
-        raise SourceError(f"entry {entry_id!r}: HOLD checkpoint {path} could not be read: {exc}") from exc
+    except Exception as exc:  # torch raises assorted types on a damaged file (see sources.common.read_checked)
+        raise SourceError(f"entry {entry_id!r}: HOLD checkpoint {path} could not be read: "
+                          f"{type(exc).__name__}: {str(exc)[:300]}") from exc
     state = data.get("state_dict") if isinstance(data, dict) else None
     if not isinstance(state, dict):
         raise SourceError(f"entry {entry_id!r}: HOLD checkpoint {path} has no 'state_dict'")
@@ -129,7 +132,7 @@ def _ckpt_state(path: Path, trust: bool, entry_id: str) -> dict:
 def _sd(state: dict, key: str, shape: tuple, path: Path, entry_id: str) -> np.ndarray:
     if key not in state:
         raise SourceError(f"entry {entry_id!r}: HOLD checkpoint {path} lacks {key!r}")
-    return check_shape(np.asarray(state[key], dtype=np.float64), shape, entry_id, f"HOLD checkpoint {path.name} {key}")
+    return numeric_array(state[key], shape, entry_id, f"HOLD checkpoint {path.name} {key}")
 
 
 def _last(folder: Path, pattern: str, entry_id: str, what: str) -> Path:
@@ -153,29 +156,28 @@ def read_hold(source: HoldInput, entry_id: str, with_hand: bool = True) -> HoldR
     require_file(ckpt, entry_id, "HOLD checkpoint")
     state = _ckpt_state(ckpt, source.trust_checkpoint, entry_id)
     misc_path = _last(require_dir(run / "misc", entry_id, "HOLD misc folder"), "*.npy", entry_id, "HOLD misc file")
-    try:
-        misc = np.load(misc_path, allow_pickle=True).item()
-    except (OSError, ValueError, AttributeError, ModuleNotFoundError) as exc:
-        raise SourceError(f"entry {entry_id!r}: HOLD misc file {misc_path} could not be read: {exc}") from exc
-    if not isinstance(misc, dict) or "img_paths" not in misc:
-        raise SourceError(f"entry {entry_id!r}: HOLD misc file {misc_path} lacks 'img_paths'")
-    parts = str(misc["img_paths"][0]).split("/")
+    misc = read_checked(misc_path, entry_id, "HOLD misc file", lambda p: np.load(p, allow_pickle=True).item())
+    img_paths = misc.get("img_paths") if isinstance(misc, dict) else None
+    if not isinstance(img_paths, (list, tuple, np.ndarray)) or len(img_paths) == 0 or not isinstance(img_paths[0], str):
+        raise SourceError(f"entry {entry_id!r}: HOLD misc file {misc_path} lacks 'img_paths', a list of image paths")
+    parts = img_paths[0].split("/")
     if len(parts) < 3:
-        raise SourceError(f"entry {entry_id!r}: HOLD misc file {misc_path}: img_paths[0] = {misc['img_paths'][0]!r} "
+        raise SourceError(f"entry {entry_id!r}: HOLD misc file {misc_path}: img_paths[0] = {img_paths[0]!r} "
                           "is not ./data/<seq>/...")
     seq = parts[2]
     build = resolve_aux(source.build_data, run) or run.resolve().parents[1] / "data" / seq / "build" / "data.npy"
-    require_file(build, entry_id, "HOLD build data (set 'build_data')")
-    try:
-        dataset = np.load(build, allow_pickle=True).item()
-        shift = check_shape(np.asarray(dataset["normalize_shift"], dtype=np.float64).reshape(-1), (3,), entry_id,
-                            f"{build} normalize_shift")
-    except (OSError, ValueError, KeyError, AttributeError, TypeError) as exc:
-        raise SourceError(f"entry {entry_id!r}: HOLD build data {build} is unreadable or lacks 'normalize_shift': {exc}") from exc
+    dataset = read_checked(build, entry_id, "HOLD build data (set 'build_data')",
+                           lambda p: np.load(p, allow_pickle=True).item())
+    if not isinstance(dataset, dict) or "normalize_shift" not in dataset:
+        raise SourceError(f"entry {entry_id!r}: HOLD build data {build} lacks 'normalize_shift'")
+    shift = numeric_array(np.asarray(dataset["normalize_shift"], dtype=object).reshape(-1), (3,), entry_id,
+                          f"{build} normalize_shift")
     shift = shift * np.array([-1.0, 1.0, 1.0])
 
     o_go = _sd(state, "model.nodes.object.params.global_orient.weight", (None, 3), ckpt, entry_id)
     T = o_go.shape[0]
+    if T < 2:
+        raise SourceError(f"entry {entry_id!r}: HOLD checkpoint {ckpt} holds {T} frame(s); at least 2 are needed")
     files = {"checkpoint": str(ckpt), "misc": str(misc_path), "build_data": str(build)}
     joints_cam = np.zeros((0, 21, 3))
     if with_hand:
@@ -200,6 +202,10 @@ def read_hold(source: HoldInput, entry_id: str, with_hand: bool = True) -> HoldR
         m = load_mesh_checked(mesh_path, entry_id)
         faces, mesh_file, cano_default = np.asarray(m.faces), str(mesh_path), np.asarray(m.vertices, dtype=np.float64)
     cano = (_sd(state, _OBJ + "v3d_cano", (None, 3), ckpt, entry_id) if _OBJ + "v3d_cano" in state else cano_default)
+    faces = check_shape(faces, (None, 3), entry_id, f"HOLD object mesh {mesh_file} faces")
+    if faces.size == 0 or faces.dtype.kind not in "iu" or faces.min() < 0:
+        raise SourceError(f"entry {entry_id!r}: HOLD object mesh {mesh_file} has no faces or faces that are not "
+                          "vertex indices")
     if faces.max() >= cano.shape[0]:
         raise SourceError(f"entry {entry_id!r}: HOLD object mesh {mesh_file} faces index {faces.max()} but "
                           f"v3d_cano has {cano.shape[0]} vertices")
@@ -209,11 +215,17 @@ def read_hold(source: HoldInput, entry_id: str, with_hand: bool = True) -> HoldR
         denorm = np.linalg.inv(_sd(state, _OBJ + "norm_mat", (4, 4), ckpt, entry_id))
     else:
         raise SourceError(f"entry {entry_id!r}: HOLD checkpoint {ckpt} lacks {_OBJ}denorm_mat / norm_mat")
-    obj_scale = float(np.asarray(_sd(state, _OBJ + "obj_scale", (None,), ckpt, entry_id)).reshape(-1)[0]) \
-        if _OBJ + "obj_scale" in state else 1.0
+    obj_scale = 1.0
+    if _OBJ + "obj_scale" in state:
+        scale = numeric_array(np.asarray(state[_OBJ + "obj_scale"], dtype=object).reshape(-1), (None,), entry_id,
+                              f"HOLD checkpoint {ckpt.name} {_OBJ}obj_scale")
+        if scale.shape != (1,) or not scale[0] > 0:
+            raise SourceError(f"entry {entry_id!r}: HOLD checkpoint {ckpt.name} {_OBJ}obj_scale must be one positive "
+                              f"number, got {scale.tolist()[:4]}")
+        obj_scale = float(scale[0])
     homog = np.concatenate([cano, np.ones((cano.shape[0], 1))], axis=1) @ denorm.T
     verts = obj_scale * homog[:, :3] / homog[:, 3:4]
-    K = np.asarray(misc.get("K", np.eye(4)), dtype=np.float64).reshape(4, 4)[:3, :3]
+    K = numeric_array(misc.get("K", np.eye(4)), (4, 4), entry_id, f"HOLD misc file {misc_path.name} K")[:3, :3]
     return HoldResult(
         joints21_cam=joints_cam, obj_rot_cam=np.einsum("ij,tjk->tik", C_FLIP, axis_angle_to_matrix(o_go)),
         obj_pos_cam=o_t @ C_FLIP.T + shift, mesh_vertices=verts, mesh_faces=faces, seq_name=seq, K=K,

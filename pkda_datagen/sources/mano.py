@@ -140,8 +140,8 @@ def read_mano_pkl(path: Path, side: Side = "right", entry_id: str = "") -> ManoM
     try:
         with open(path, "rb") as f:
             raw = _ManoUnpickler(f, encoding="latin1").load()
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, ValueError) as exc:
-        raise SourceError(f"{where}MANO model {path} could not be read: {exc}") from exc
+    except Exception as exc:  # pickle raises assorted types on a damaged file (see sources.common.read_checked)
+        raise SourceError(f"{where}MANO model {path} could not be read: {type(exc).__name__}: {str(exc)[:300]}") from exc
     if not isinstance(raw, dict):
         raise SourceError(f"{where}MANO model {path} holds a {type(raw).__name__}, expected a dict")
     missing = [k for k in REQUIRED_KEYS if k not in raw]

@@ -55,6 +55,8 @@ from pkda_datagen.sources.common import (
     is_rotation,
     load_mesh_checked,
     matrix_to_quat_wxyz,
+    numeric_array,
+    read_checked,
     require_dir,
     require_file,
     resolve_aux,
@@ -84,18 +86,22 @@ class _TacoUnpickler(pickle.Unpickler):
 
 
 def read_pickle(path: Path, entry_id: str) -> Any:
-    require_file(path, entry_id, "TACO hand file")
-    try:
-        with open(path, "rb") as f:
+    def unpickle(p: Path) -> Any:
+        with open(p, "rb") as f:
             return _TacoUnpickler(f).load()
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError, RuntimeError, ValueError) as exc:
-        raise SourceError(f"entry {entry_id!r}: TACO hand file {path} could not be read: {exc}") from exc
+
+    return read_checked(path, entry_id, "TACO hand file", unpickle)
+
+
+def _as_numpy(value: Any) -> np.ndarray:
+    """A tensor's values, or ``value`` as an (object) array; numeric checks come after."""
+    if hasattr(value, "detach"):
+        return value.detach().cpu().numpy()
+    return np.asarray(value, dtype=object)
 
 
 def _np(value: Any) -> np.ndarray:
-    if hasattr(value, "detach"):
-        value = value.detach().cpu().numpy()
-    return np.asarray(value, dtype=np.float64)
+    return np.asarray(_as_numpy(value), dtype=np.float64)
 
 
 class TacoInput(BaseModel):
@@ -131,7 +137,8 @@ def read_hand(seq: Path, entry_id: str) -> tuple[np.ndarray, np.ndarray, np.ndar
     shape = read_pickle(seq / "right_hand_shape.pkl", entry_id)
     if not isinstance(shape, dict) or "hand_shape" not in shape:
         raise SourceError(f"entry {entry_id!r}: TACO shape file {seq / 'right_hand_shape.pkl'} lacks 'hand_shape'")
-    betas = check_shape(_np(shape["hand_shape"]).reshape(-1), (10,), entry_id, f"{seq / 'right_hand_shape.pkl'} hand_shape")
+    betas = numeric_array(_as_numpy(shape["hand_shape"]).reshape(-1), (10,), entry_id,
+                          f"{seq / 'right_hand_shape.pkl'} hand_shape")
     return pose, trans, betas, [str(k) for k in keys]
 
 
@@ -148,14 +155,14 @@ def load(source: TacoInput, entry_id: str) -> Demonstration:
                           f"{source.object}_<id>.npy, found {[p.name for p in cands]}")
     obj_path = cands[0]
     obj_id = obj_path.stem[len(source.object) + 1:]
-    try:
-        poses = np.load(obj_path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise SourceError(f"entry {entry_id!r}: TACO object pose file {obj_path} is unreadable: {exc}") from exc
+    poses = read_checked(obj_path, entry_id, "TACO object pose file", lambda p: np.load(p, allow_pickle=False))
     poses = check_shape(np.asarray(poses, dtype=np.float64), (None, 4, 4), entry_id, f"TACO object pose file {obj_path}")
     if not is_rotation(poses[:, :3, :3]):
         raise SourceError(f"entry {entry_id!r}: TACO object pose file {obj_path} holds non-rigid 4x4 poses")
     T = min(len(keys), poses.shape[0])
+    if T < 2:
+        raise SourceError(f"entry {entry_id!r}: TACO sequence {seq} has {len(keys)} hand frame(s) and "
+                          f"{poses.shape[0]} object pose(s) in {obj_path.name}; at least 2 of each are needed")
 
     model = mano.load_mano(resolve_aux(source.mano_model, seq), "right", entry_id)
     transl = hand_trans[:T] - mano.rest_wrist(model, betas)

@@ -34,7 +34,6 @@ The object mesh is decomposed by the pipeline (no hulls shipped) and
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import Literal
 
@@ -49,10 +48,11 @@ from pkda_datagen.sources import video_tracking
 from pkda_datagen.sources.common import (
     build_demonstration,
     cached_mesh,
-    check_shape,
     is_rotation,
     load_mesh_checked,
     matrix_to_quat_wxyz,
+    numeric_array,
+    read_checked,
     resolve_aux,
 )
 from pkda_datagen.sources.hold import (
@@ -100,21 +100,20 @@ class VideoInput(BaseModel):
         return self
 
 
+def _npz_members(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as npz:
+        return {k: np.asarray(npz[k]) for k in npz.files}
+
+
 def read_object_track(path: Path, entry_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Video frame indices (N,), rotations (N, 3, 3) and positions (N, 3) in the camera frame."""
-    if not path.is_file():
-        raise SourceError(f"entry {entry_id!r}: object track file {path} does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {k: np.asarray(npz[k]) for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise SourceError(f"entry {entry_id!r}: object track file {path} is not a readable .npz: {exc}") from exc
+    data = read_checked(path, entry_id, "object track file", _npz_members)
     if "pose_cam" in data:
-        pose = check_shape(data["pose_cam"].astype(np.float64), (None, 4, 4), entry_id, f"{path} pose_cam")
+        pose = numeric_array(data["pose_cam"], (None, 4, 4), entry_id, f"{path} pose_cam")
         rot, pos = pose[:, :3, :3], pose[:, :3, 3]
     elif "pos_cam" in data and "quat_wxyz_cam" in data:
-        pos = check_shape(data["pos_cam"].astype(np.float64), (None, 3), entry_id, f"{path} pos_cam")
-        q = check_shape(data["quat_wxyz_cam"].astype(np.float64), (pos.shape[0], 4), entry_id, f"{path} quat_wxyz_cam")
+        pos = numeric_array(data["pos_cam"], (None, 3), entry_id, f"{path} pos_cam")
+        q = numeric_array(data["quat_wxyz_cam"], (pos.shape[0], 4), entry_id, f"{path} quat_wxyz_cam")
         norms = np.linalg.norm(q, axis=1)
         if np.any(np.abs(norms - 1.0) > 1e-3):
             raise SourceError(f"entry {entry_id!r}: object track file {path}: quat_wxyz_cam must be unit quaternions")
@@ -126,7 +125,11 @@ def read_object_track(path: Path, entry_id: str) -> tuple[np.ndarray, np.ndarray
         raise SourceError(f"entry {entry_id!r}: object track file {path} holds non-rigid rotations")
     n = rot.shape[0]
     frames = np.arange(n) if "frame_index" not in data else \
-        check_shape(data["frame_index"], (n,), entry_id, f"{path} frame_index").astype(np.int64)
+        numeric_array(data["frame_index"], (n,), entry_id, f"{path} frame_index")
+    if np.any(frames != np.round(frames)) or np.any(frames < 0) or np.any(frames > 2**31):
+        raise SourceError(f"entry {entry_id!r}: object track file {path}: frame_index must hold whole video frame "
+                          "numbers >= 0")
+    frames = frames.astype(np.int64)
     if n < 2:
         raise SourceError(f"entry {entry_id!r}: object track file {path} holds {n} row(s), at least 2 needed")
     steps = np.diff(frames)
@@ -160,6 +163,7 @@ def load(source: VideoInput, entry_id: str) -> Demonstration:
     track = video_tracking.track_video(source.path, hand="right", selfie=source.selfie,
                                        model_complexity=source.model_complexity,
                                        min_detection_confidence=source.min_detection_confidence, entry_id=entry_id)
+    track.check(entry_id)
     if not track.detected.any():
         raise SourceError(f"entry {entry_id!r}: video file {source.path}: no right hand was detected in any of its "
                           f"{track.num_frames} frames (other hand only in {track.other_hand_frames}; set 'selfie' if "

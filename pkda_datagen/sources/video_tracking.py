@@ -103,6 +103,28 @@ class HandTrack:
     def num_frames(self) -> int:
         return int(self.detected.shape[0])
 
+    def check(self, entry_id: str) -> "HandTrack":
+        """This track if its arrays agree in shape and are finite where a hand was detected, else a SourceError.
+
+        The tracker is replaceable (tests, other trackers), so the video source checks what it got
+        before lifting it.
+        """
+        where = f"entry {entry_id!r}: hand track of {self.video}"
+        det = np.asarray(self.detected)
+        if det.ndim != 1 or det.dtype != bool:
+            raise SourceError(f"{where}: 'detected' must be a (T,) bool array, got {det.dtype} {det.shape}")
+        T = det.shape[0]
+        for name, shape in (("landmarks_px", (T, 21, 2)), ("world_landmarks_m", (T, 21, 3)), ("score", (T,))):
+            a = np.asarray(getattr(self, name))
+            if a.shape != shape or a.dtype.kind != "f":
+                raise SourceError(f"{where}: {name!r} must be a float array of shape {shape}, got {a.dtype} {a.shape}")
+        for name in ("landmarks_px", "world_landmarks_m"):
+            if not np.isfinite(np.asarray(getattr(self, name))[det]).all():
+                raise SourceError(f"{where}: {name!r} holds NaN or infinite values in frames marked detected")
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise SourceError(f"{where}: frame rate {self.fps} is not a positive number")
+        return self
+
 
 def track_video(path: Path, *, hand: Literal["right", "left"] = "right", selfie: bool = False,
                 model_complexity: int = 1, min_detection_confidence: float = 0.5,

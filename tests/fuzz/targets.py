@@ -27,6 +27,8 @@ from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import DemonstrationError, HandError, ManifestError, PkdaError
 from pkda_datagen.manifest import EntrySettings, load_manifest
 from pkda_datagen.sources import SOURCE_KINDS
+from tests.fuzz.mutate import ARRAY_MUTATION, ARRAY_OPS, leaf_paths, mutate_array
+from tests.fuzz.tree_targets import TREE_TARGETS
 
 # ----------------------------------------------------------------------------- values
 SCALARS = st.one_of(
@@ -129,15 +131,9 @@ def _base_arrays() -> dict[str, np.ndarray]:
 
 NPZ_KEYS = sorted(_base_arrays())
 ARRAY_MUTATIONS = st.one_of(
-    st.tuples(st.just("drop"), st.sampled_from(NPZ_KEYS)),
-    st.tuples(st.just("truncate"), st.sampled_from(NPZ_KEYS), st.integers(0, 12)),
-    st.tuples(st.just("transpose"), st.sampled_from(NPZ_KEYS)),
-    st.tuples(st.just("nonfinite"), st.sampled_from(NPZ_KEYS), st.sampled_from([math.nan, math.inf, -math.inf])),
-    st.tuples(st.just("scale"), st.sampled_from(NPZ_KEYS), st.floats(-10, 10)),
-    st.tuples(st.just("as_text"), st.sampled_from(NPZ_KEYS)),
-    st.tuples(st.just("extra_dim"), st.sampled_from(NPZ_KEYS)),
-    st.tuples(st.just("scalar"), st.sampled_from(NPZ_KEYS), st.floats(allow_nan=True)),
-    st.tuples(st.just("swap_axes_xyz"), st.sampled_from(["object_quat_wxyz", "object_pos_world", "fingertips_world"])),
+    st.tuples(st.just("array"), st.sampled_from(NPZ_KEYS), ARRAY_MUTATION),
+    st.tuples(st.just("array"), st.sampled_from(["object_quat_wxyz", "object_pos_world", "fingertips_world"]),
+              st.tuples(st.just("swap_axes_xyz"), st.just(0), st.just(0.0))),
     st.tuples(st.just("meta"), JSON_LIKE),
     st.tuples(st.just("meta_field"), st.sampled_from(["object_mesh", "object_collision_meshes", "source_kind",
                                                        "source_id", "licence", "object_name", "task", "extra"]),
@@ -149,7 +145,7 @@ BYTE_MUTATIONS = st.one_of(st.tuples(st.just("cut"), st.floats(0.0, 1.0)),
 DEMO_MUTATIONS = st.tuples(st.lists(ARRAY_MUTATIONS, min_size=1, max_size=3), st.lists(BYTE_MUTATIONS, max_size=1))
 
 
-def _mutate_array(arrays: dict[str, np.ndarray], m: tuple) -> None:
+def _mutate_demo_arrays(arrays: dict[str, np.ndarray], m: tuple) -> None:
     op, key = m[0], m[1]
     if op.startswith("meta"):
         try:
@@ -165,29 +161,12 @@ def _mutate_array(arrays: dict[str, np.ndarray], m: tuple) -> None:
         else:
             arrays["meta"] = np.array(key)
         return
-    if key not in arrays:
-        return
-    a = arrays[key]
-    if op == "drop":
-        del arrays[key]
-    elif op == "truncate":
-        arrays[key] = a[: m[2]] if a.ndim else a
-    elif op == "transpose":
-        arrays[key] = a.T
-    elif op == "nonfinite" and a.dtype.kind == "f" and a.size:
-        b = a.copy()
-        b.flat[b.size // 2] = m[2]
-        arrays[key] = b
-    elif op == "scale" and a.dtype.kind in "fi":
-        arrays[key] = a * m[2]
-    elif op == "as_text":
-        arrays[key] = a.astype(str)
-    elif op == "extra_dim":
-        arrays[key] = a[None]
-    elif op == "scalar":
-        arrays[key] = np.array(m[2])
-    elif op == "swap_axes_xyz" and a.ndim >= 1 and a.shape[-1] >= 3:
-        arrays[key] = a[..., ::-1].copy()
+    if key in arrays:
+        out = mutate_array(arrays[key], *m[2])
+        if out is None:
+            del arrays[key]
+        else:
+            arrays[key] = out
 
 
 def demo_bytes(mutations: tuple) -> bytes:
@@ -195,7 +174,7 @@ def demo_bytes(mutations: tuple) -> bytes:
     array_ops, byte_ops = mutations
     arrays = _base_arrays()
     for m in array_ops:
-        _mutate_array(arrays, m)
+        _mutate_demo_arrays(arrays, m)
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     data = bytearray(buf.getvalue())
@@ -223,17 +202,6 @@ def check_demo_bytes(data: bytes) -> str:
 
 
 # ----------------------------------------------------------------------------- hand YAMLs
-def _leaf_paths(node: Any, prefix: tuple = ()) -> list[tuple]:
-    out = [prefix] if prefix else []
-    if isinstance(node, dict):
-        for k, v in node.items():
-            out += _leaf_paths(v, prefix + (k,))
-    elif isinstance(node, list):
-        for i, v in enumerate(node):
-            out += _leaf_paths(v, prefix + (i,))
-    return out
-
-
 def hand_doc(name: str) -> dict:
     from pkda_datagen.hands import resolve_hand_path
 
@@ -252,7 +220,7 @@ def hand_yaml(mutation: tuple) -> str:
     name, ops = mutation
     doc = copy.deepcopy(hand_doc(name))
     for op, pick, value in ops:
-        paths = _leaf_paths(doc)
+        paths = leaf_paths(doc)
         if not paths:
             break
         path = paths[pick % len(paths)]
@@ -289,7 +257,7 @@ GRAB_LEAVES = ("framerate", "n_frames", "obj_name", "sbj_id", "gender", "rhand",
                "object", "object.params.global_orient", "object.params.transl", "object.object_mesh",
                "table", "table.params.transl", "table.table_mesh")
 GRAB_MUTATIONS = st.lists(st.tuples(
-    st.sampled_from(["delete", "nonfinite", "truncate", "transpose", "as_text", "replace", "scale"]),
+    st.sampled_from(["replace", *ARRAY_OPS]),
     st.sampled_from(GRAB_LEAVES), st.integers(0, 30), JSON_LIKE), min_size=1, max_size=3)
 _GRAB: dict = {}
 
@@ -317,24 +285,16 @@ def grab_sequence(mutations: list) -> dict:
             node = node.get(part) if isinstance(node, dict) else None
         if not isinstance(node, dict) or key not in node:
             continue
-        a = node[key]
-        if op == "delete":
-            del node[key]
-        elif op == "replace":
+        if op == "replace":
             node[key] = value
-        elif isinstance(a, np.ndarray) and a.dtype.kind == "f" and a.ndim and a.size:
-            if op == "nonfinite":
-                a = a.copy()
-                a.flat[n % a.size] = math.nan
-            elif op == "truncate":
-                a = a[: n % (a.shape[0] + 1)]
-            elif op == "transpose":
-                a = a.T
-            elif op == "as_text":
-                a = a.astype(str)
-            elif op == "scale":
-                a = a * (n - 15)
-            node[key] = a
+        elif op == "drop":  # any member, arrays or not
+            del node[key]
+        elif isinstance(node[key], np.ndarray) and node[key].dtype.kind == "f":
+            out = mutate_array(node[key], op, n, math.nan if op == "nonfinite" else float(n - 15))
+            if out is None:
+                del node[key]
+            else:
+                node[key] = out
     return data
 
 
@@ -372,7 +332,7 @@ DEX_MUTATIONS = st.lists(st.one_of(
     st.tuples(st.just("extrinsics"), st.sampled_from(["master", "extrinsics"]), st.sampled_from(["delete", "replace"]),
               JSON_LIKE),
     st.tuples(st.just("labels"), st.sampled_from(["pose_y", "joint_3d"]),
-              st.sampled_from(["nonfinite", "truncate", "transpose", "as_text", "drop"]), st.integers(0, 7)),
+              st.sampled_from(ARRAY_OPS), st.integers(0, 7)),
     st.tuples(st.just("cut_label"), st.floats(0.0, 1.0), st.just(""), st.integers(0, 7)),
 ), min_size=1, max_size=3)
 
@@ -417,19 +377,11 @@ def check_dexycb(mutations: list) -> str:
                     continue  # cut by an earlier mutation: already broken
                 if key not in arrays:
                     continue
-                a = arrays[key]
-                if op == "drop":
+                out = mutate_array(arrays[key], op, value, math.nan)
+                if out is None:
                     del arrays[key]
-                elif op == "nonfinite":
-                    a = a.astype(float)
-                    a.flat[a.size // 2] = math.nan
-                    arrays[key] = a
-                elif op == "truncate":
-                    arrays[key] = a[..., :-1]
-                elif op == "transpose":
-                    arrays[key] = a.T
                 else:
-                    arrays[key] = a.astype(str)
+                    arrays[key] = out
                 np.savez(path, **arrays)
             else:
                 path = labels[value % len(labels)]
@@ -453,5 +405,6 @@ TARGETS = {
     "hand-yaml": (HAND_MUTATIONS.map(hand_yaml), check_hand_yaml),
     "grab-npz": (GRAB_MUTATIONS.map(grab_sequence), check_grab),
     "dexycb": (DEX_MUTATIONS, check_dexycb),
+    **TREE_TARGETS,
 }
 _ = PkdaError  # the base every accepted error derives from

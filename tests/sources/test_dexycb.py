@@ -111,5 +111,5 @@ def test_errors(tmp_path):
         dexycb.load(dexycb.DexYCBInput(kind="dexycb", path=fx["seq"], camera="123"), "e6")
     (tmp_path / "d" / "models" / "025_mug" / "textured_simple.obj").unlink()
     (fx["seq"] / MASTER / "labels_000003.npz").write_bytes(b"x")
-    with pytest.raises(SourceError, match=r"'e7'.*labels_000003.npz is unreadable"):
+    with pytest.raises(SourceError, match=r"'e7'.*labels_000003.npz could not be read"):
         dexycb.load(dexycb.DexYCBInput(kind="dexycb", path=fx["seq"]), "e7")
