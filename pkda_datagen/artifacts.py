@@ -28,10 +28,14 @@ from pkda_datagen import __version__
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.digest import sha256_file
 from pkda_datagen.errors import PkdaError
-from pkda_datagen.records import Episode, Proposal, Verdict
+from pkda_datagen.records import Episode, Grasp, Proposal, Verdict
 
 PIPELINE_STAGES = ("source", "propose", "transfer", "judge")
-FILES = {"source": "demo.npz", "propose": "proposal.npz", "transfer": "episode.npz", "judge": "verdict.json"}
+#: What the store keeps: the pipeline stages, plus ``grasp``, the ContactAdapt record the transfer stage
+#: produced beside its episode (keyed with the transfer key; absent for ``retarget_only``).
+STORED_STAGES = (*PIPELINE_STAGES, "grasp")
+FILES = {"source": "demo.npz", "propose": "proposal.npz", "transfer": "episode.npz", "judge": "verdict.json",
+         "grasp": "grasp.npz"}
 KEYS_FILE = "keys.json"
 DIGESTS_FILE = "digests.json"
 STATUS_FILE = "status.json"
@@ -192,6 +196,38 @@ def episode_from_bytes(data: bytes) -> Episode:
     return Episode(**kwargs)
 
 
+_GRASP_ARRAYS = ("pregrasp_qpos", "pregrasp_qvel", "target_pos_world", "target_quat_wxyz")
+
+
+def grasp_to_bytes(grasp: Grasp) -> bytes:
+    """The Grasp as one ``.npz``: its arrays, its other fields as JSON (``meta``) and, when a
+    residual policy was trained, the SB3 PPO zip (``policy_zip``, bytes as uint8)."""
+    meta = {f.name: getattr(grasp, f.name) for f in fields(Grasp) if f.name not in (*_GRASP_ARRAYS, "model")}
+    arrays = {k: np.asarray(getattr(grasp, k), dtype=np.float64) for k in _GRASP_ARRAYS
+              if getattr(grasp, k) is not None}
+    if grasp.model is not None:
+        buf = io.BytesIO()
+        grasp.model.save(buf)
+        arrays["policy_zip"] = np.frombuffer(buf.getvalue(), dtype=np.uint8)
+    return _npz_bytes(meta=np.array(json.dumps(json_safe(meta), allow_nan=False)), **arrays)
+
+
+def grasp_from_bytes(data: bytes, load_policy: bool = True) -> Grasp:
+    """A Grasp from :func:`grasp_to_bytes`; ``load_policy=False`` leaves ``model`` None (no torch import)."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        meta = json.loads(str(z["meta"]))
+        arrays = {k: (z[k] if k in z.files else None) for k in _GRASP_ARRAYS}
+        policy = bytes(z["policy_zip"].tobytes()) if "policy_zip" in z.files else None
+    if meta.get("zero_residual_error_m") is None:
+        meta["zero_residual_error_m"] = float("nan")
+    model = None
+    if policy is not None and load_policy:
+        from stable_baselines3 import PPO
+
+        model = PPO.load(io.BytesIO(policy), device="cpu")
+    return Grasp(**meta, **arrays, model=model)
+
+
 def verdict_from_dict(d: dict) -> Verdict:
     names = {f.name for f in fields(Verdict)}
     floats = ("ep_m", "er_deg", "dtw_distance", "fingertip_error_mm", "drop_time_s", "tsr_rate_hz")
@@ -278,7 +314,7 @@ class EntryStore:
         """Write the bundle's artifacts, then their digests, then their keys (a crash in between
         leaves a stage whose key or digest does not match, which is recomputed)."""
         keys, digests = self.keys(), self.digests()
-        for stage in PIPELINE_STAGES:
+        for stage in STORED_STAGES:
             if stage in bundle.items:
                 key, data = bundle.items[stage]
                 atomic_write(self.dir / FILES[stage], data)

@@ -28,10 +28,14 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pkda_datagen.errors import DemonstrationError
+
+if TYPE_CHECKING:
+    from pkda_datagen.poses import RigidMotion
 
 FINGER_NAMES: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
 
@@ -137,6 +141,24 @@ class Demonstration:
         if not (np.isfinite(factor) and factor > 0):
             raise DemonstrationError(f"time scale must be a positive number, got {factor!r}")
         return dataclasses.replace(self, fps=self.fps / float(factor), extra={**self.extra, "time_scale": float(factor)})
+
+    def moved_rigidly(self, motion: "RigidMotion") -> "Demonstration":
+        """The same interaction moved by a world motion (a :class:`~pkda_datagen.poses.RigidMotion`).
+
+        Fingertips, wrist, palm frame and the object's pose all move together, so every
+        hand-object relation is kept: contacts stay as they are (they are in the object
+        frame) and the fingertips in the object frame are unchanged.  The variants of a
+        demonstration (a new object start pose on the table) are made this way.
+        """
+        return dataclasses.replace(
+            self, fingertips_world=motion.points(self.fingertips_world),
+            wrist_pos_world=motion.points(self.wrist_pos_world), palm_rot_world=motion.frames(self.palm_rot_world),
+            object_pos_world=motion.points(self.object_pos_world),
+            object_quat_wxyz=motion.quats_wxyz(self.object_quat_wxyz), contacts_obj=self.contacts_obj.copy(),
+            contact_fingers=self.contact_fingers.copy(), object_collision_meshes=list(self.object_collision_meshes),
+            extra={**self.extra, "moved_by": {"rot_world": motion.rot_world.round(12).tolist(),
+                                              "trans_world_m": motion.trans_world_m.round(12).tolist()}},
+        )
 
     def save(self, path) -> Path:
         """Write the ``.npz`` to a path (or a binary file object)."""

@@ -7,6 +7,8 @@ given in the object's mesh frame to the world, ``world_to_object`` back.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 
@@ -20,6 +22,78 @@ def quat_wxyz_to_mat(quat_wxyz: np.ndarray) -> np.ndarray:
         np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
         np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
     ], -2)
+
+
+def quat_wxyz_multiply(a_wxyz: np.ndarray, b_wxyz: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` (rotate by ``b``, then by ``a``) of quaternions (..., 4) wxyz (broadcast)."""
+    a, b = np.asarray(a_wxyz, dtype=float), np.asarray(b_wxyz, dtype=float)
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
+def mat_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
+    """Unit quaternion wxyz (w >= 0) of one rotation matrix (3, 3)."""
+    from scipy.spatial.transform import Rotation
+
+    q = Rotation.from_matrix(np.asarray(rot, dtype=float)).as_quat()[[3, 0, 1, 2]]
+    return q if q[0] >= 0 else -q
+
+
+@dataclass(frozen=True)
+class RigidMotion:
+    """A world motion ``p -> rot_world @ p + trans_world_m`` (a proper rotation: no mirror, no scale).
+
+    :meth:`on_table` builds the motions that keep the table where it is: a turn about the
+    vertical through a pivot and a shift along the table top.
+    """
+
+    rot_world: np.ndarray
+    trans_world_m: np.ndarray
+
+    def __post_init__(self) -> None:
+        rot = np.asarray(self.rot_world, dtype=float)
+        trans = np.asarray(self.trans_world_m, dtype=float)
+        if rot.shape != (3, 3) or not np.all(np.isfinite(rot)) or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-9) \
+                or np.linalg.det(rot) < 0:
+            raise ValueError(f"rot_world must be a proper 3x3 rotation matrix, got {rot.tolist()}")
+        if trans.shape != (3,) or not np.all(np.isfinite(trans)):
+            raise ValueError(f"trans_world_m must be 3 finite numbers, got {trans.tolist()}")
+        object.__setattr__(self, "rot_world", rot)
+        object.__setattr__(self, "trans_world_m", trans)
+
+    @classmethod
+    def identity(cls) -> "RigidMotion":
+        return cls(np.eye(3), np.zeros(3))
+
+    @classmethod
+    def on_table(cls, yaw_rad: float, pivot_world: np.ndarray, shift_xy_m: np.ndarray) -> "RigidMotion":
+        """Turn by ``yaw_rad`` about the vertical through ``pivot_world``, then shift by ``shift_xy_m`` (x, y)."""
+        c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        pivot = np.asarray(pivot_world, dtype=float)
+        shift = np.array([*np.asarray(shift_xy_m, dtype=float)[:2], 0.0])
+        return cls(rot, pivot + shift - rot @ pivot)
+
+    @property
+    def quat_wxyz(self) -> np.ndarray:
+        return mat_to_quat_wxyz(self.rot_world)
+
+    def inverse(self) -> "RigidMotion":
+        return RigidMotion(self.rot_world.T, -self.rot_world.T @ self.trans_world_m)
+
+    def points(self, points_world: np.ndarray) -> np.ndarray:
+        """Points (..., 3) moved."""
+        return np.asarray(points_world, dtype=float) @ self.rot_world.T + self.trans_world_m
+
+    def frames(self, rot_world: np.ndarray) -> np.ndarray:
+        """Frames (..., 3, 3) (columns = axes in the world) turned with the motion."""
+        return np.einsum("ij,...jk->...ik", self.rot_world, np.asarray(rot_world, dtype=float))
+
+    def quats_wxyz(self, quat_wxyz: np.ndarray) -> np.ndarray:
+        """Orientations (..., 4) wxyz turned with the motion."""
+        return quat_wxyz_multiply(self.quat_wxyz, quat_wxyz)
 
 
 def object_to_world(points_obj: np.ndarray, pos_world: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:

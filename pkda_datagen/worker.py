@@ -108,10 +108,12 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
             else:
                 def transfer():
                     scene = pipeline.scene_for(entry, demo)
-                    return pipeline.transfer_stage(_for_transfer(entry), demo, proposal, scene, cpus=cpus)
+                    return pipeline.transfer_stage_with_grasp(_for_transfer(entry), demo, proposal, scene, cpus=cpus)
 
-                episode = timed("transfer", transfer)
+                episode, grasp = timed("transfer", transfer)
                 out.bundle.items["transfer"] = (keys["transfer"], art.episode_to_bytes(episode))
+                if grasp is not None:  # kept for the variants, which reuse the trained residual policy
+                    out.bundle.items["grasp"] = (keys["transfer"], art.grasp_to_bytes(grasp))
             if "judge" in cached:
                 verdict_dict = art.json.loads(cached["judge"])
             else:

@@ -88,3 +88,13 @@ def test_artifacts_and_recording(run):
     proposal = np.load(work / "proposal.npz")
     assert proposal["a_primary"].shape[1] == 30
     assert "truncated" in (out / "work" / "corrupt" / "log.txt").read_text()
+
+
+def test_the_learned_grasp_is_kept(run):
+    from pkda_datagen import artifacts as art
+
+    out, _ = run
+    store = art.EntryStore(out, "mug")
+    assert store.has("grasp", store.keys()["transfer"])   # keyed with the transfer stage that made it
+    grasp = art.grasp_from_bytes(store.read("grasp"), load_policy=False)
+    assert grasp.target_step > 0 and grasp.grasp_end_step >= grasp.target_step - 1

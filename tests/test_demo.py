@@ -90,3 +90,55 @@ def test_time_scaled_plays_the_same_frames_slower():
     assert slow.fps == pytest.approx(demo.fps / 1.5) and slow.duration_s == pytest.approx(1.5 * demo.duration_s)
     np.testing.assert_array_equal(slow.object_pos_world, demo.object_pos_world)
     assert slow.extra["time_scale"] == 1.5 and "time_scale" not in demo.extra
+
+
+def test_moved_rigidly_keeps_every_hand_object_relation():
+    import dataclasses
+
+    from scipy.spatial.transform import Rotation
+
+    from pkda_datagen.poses import RigidMotion, world_to_object
+
+    demo = dataclasses.replace(make_demo(8), object_quat_wxyz=Rotation.random(8, random_state=3).as_quat()[:, [3, 0, 1, 2]],
+                               palm_rot_world=Rotation.random(8, random_state=4).as_matrix())
+    motion = RigidMotion.on_table(0.7, demo.object_pos_world[0], [0.05, -0.02])
+    moved = demo.moved_rigidly(motion)
+    # Contacts are in the object frame: unchanged; so are the fingertips and the wrist seen from the object.
+    np.testing.assert_array_equal(moved.contacts_obj, demo.contacts_obj)
+    np.testing.assert_array_equal(moved.contact_fingers, demo.contact_fingers)
+    for field_name in ("fingertips_world", "wrist_pos_world"):
+        before = getattr(demo, field_name).reshape(demo.num_frames, -1, 3)
+        after = getattr(moved, field_name).reshape(demo.num_frames, -1, 3)
+        np.testing.assert_allclose(world_to_object(after, moved.object_pos_world, moved.object_quat_wxyz),
+                                   world_to_object(before, demo.object_pos_world, demo.object_quat_wxyz), atol=1e-12)
+    # The palm frame turned with the object: its axes in the object frame are unchanged.
+    from pkda_datagen.poses import quat_wxyz_to_mat
+
+    rel = lambda d: np.einsum("tji,tjk->tik", quat_wxyz_to_mat(d.object_quat_wxyz), d.palm_rot_world)  # noqa: E731
+    np.testing.assert_allclose(rel(moved), rel(demo), atol=1e-12)
+    # The object starts where the motion puts it, and moving back restores the demonstration.
+    np.testing.assert_allclose(moved.object_pos_world[0], demo.object_pos_world[0] + [0.05, -0.02, 0.0], atol=1e-12)
+    back = moved.moved_rigidly(motion.inverse())
+    for name in ("fingertips_world", "wrist_pos_world", "palm_rot_world", "object_pos_world"):
+        np.testing.assert_allclose(getattr(back, name), getattr(demo, name), atol=1e-12)
+    same_rotation = np.abs(np.sum(back.object_quat_wxyz * demo.object_quat_wxyz, axis=1))  # q and -q are one rotation
+    np.testing.assert_allclose(same_rotation, 1.0, atol=1e-12)
+    assert moved.extra["moved_by"]["trans_world_m"] == motion.trans_world_m.round(12).tolist()
+    assert Demonstration.load_bytes(_saved_bytes(moved)).extra["moved_by"] == moved.extra["moved_by"]
+
+
+def test_zero_motion_is_the_identity():
+    from pkda_datagen.poses import RigidMotion
+
+    demo = make_demo(5)
+    same = demo.moved_rigidly(RigidMotion.identity())
+    for name in ("fingertips_world", "wrist_pos_world", "palm_rot_world", "object_pos_world", "object_quat_wxyz"):
+        np.testing.assert_allclose(getattr(same, name), getattr(demo, name), atol=1e-15)
+
+
+def _saved_bytes(demo: Demonstration) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    demo.save(buf)
+    return buf.getvalue()

@@ -28,3 +28,31 @@ def test_quaternion_matrix_matches_scipy_and_normalises():
     expected = Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_matrix()   # scipy is xyzw
     np.testing.assert_allclose(quat_wxyz_to_mat(quat), expected, atol=1e-12)
     np.testing.assert_allclose(quat_wxyz_to_mat(3.0 * quat[0]), expected[0], atol=1e-12)
+
+
+def test_quaternion_product_and_matrix_agree_with_scipy():
+    from pkda_datagen.poses import mat_to_quat_wxyz, quat_wxyz_multiply
+
+    a, b = Rotation.random(5, random_state=1), Rotation.random(5, random_state=2)
+    wxyz = lambda r: r.as_quat()[..., [3, 0, 1, 2]]  # noqa: E731
+    prod = quat_wxyz_multiply(wxyz(a), wxyz(b))
+    np.testing.assert_allclose(quat_wxyz_to_mat(prod), (a * b).as_matrix(), atol=1e-12)
+    q = mat_to_quat_wxyz(a[0].as_matrix())
+    assert q[0] >= 0
+    np.testing.assert_allclose(quat_wxyz_to_mat(q), a[0].as_matrix(), atol=1e-12)
+
+
+def test_rigid_motion_on_table_turns_about_the_pivot_and_inverts():
+    import pytest
+
+    from pkda_datagen.poses import RigidMotion
+
+    pivot = np.array([0.1, -0.2, 0.05])
+    m = RigidMotion.on_table(np.pi / 2, pivot, [0.03, 0.0])
+    np.testing.assert_allclose(m.points(pivot), pivot + [0.03, 0.0, 0.0], atol=1e-12)   # the pivot only shifts
+    np.testing.assert_allclose(m.points(pivot + [0.1, 0.0, 0.0]), pivot + [0.03, 0.1, 0.0], atol=1e-12)
+    assert m.points(np.array([0.5, 0.5, 0.0]))[2] == 0.0                              # the table top stays
+    pts = np.random.default_rng(0).normal(size=(7, 3))
+    np.testing.assert_allclose(m.inverse().points(m.points(pts)), pts, atol=1e-12)
+    with pytest.raises(ValueError, match="proper 3x3 rotation"):
+        RigidMotion(np.diag([1.0, 1.0, -1.0]), np.zeros(3))                             # a mirror

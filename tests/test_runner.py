@@ -59,9 +59,9 @@ def dataset_content(root: Path) -> list[tuple[str, np.ndarray]]:
 class StageSpy:
     def __init__(self, monkeypatch):
         self.calls = []
-        for name in ("source_stage", "propose_stage", "transfer_stage", "judge_stage"):
+        for name in ("source_stage", "propose_stage", "transfer_stage_with_grasp", "judge_stage"):
             original = getattr(pipeline, name)
-            monkeypatch.setattr(pipeline, name, self._wrap(name, original))
+            monkeypatch.setattr(pipeline, name, self._wrap(name.removesuffix("_with_grasp"), original))
 
     def _wrap(self, name, fn):
         def wrapped(*args, **kwargs):
@@ -129,14 +129,14 @@ def code_of(path: Path) -> int:
 
 def test_divergence_is_a_failure_with_its_stage(tmp_path, monkeypatch):
     path = write_manifest(tmp_path, TASKS[:1])
-    original = pipeline.transfer_stage
+    original = pipeline.transfer_stage_with_grasp
 
     def diverging(*args, **kwargs):
-        episode = original(*args, **kwargs)
+        episode, grasp = original(*args, **kwargs)
         episode.diverged = True
-        return episode
+        return episode, grasp
 
-    monkeypatch.setattr(pipeline, "transfer_stage", diverging)
+    monkeypatch.setattr(pipeline, "transfer_stage_with_grasp", diverging)
     (row,) = run_manifest(load_manifest(path), RunOptions(progress=False)).rows
     assert row["status"] == "failed" and row["stage"] == "transfer" and "diverged" in row["reason"]
 
@@ -211,13 +211,13 @@ def test_the_cpu_budget_is_an_argument_not_the_environment(tmp_path, monkeypatch
     from pkda_datagen.executors import make_executor
 
     seen = []
-    original = pipeline.transfer_stage
+    original = pipeline.transfer_stage_with_grasp
 
     def spy(*args, cpus=None, **kwargs):
         seen.append(cpus)
         return original(*args, cpus=cpus, **kwargs)
 
-    monkeypatch.setattr(pipeline, "transfer_stage", spy)
+    monkeypatch.setattr(pipeline, "transfer_stage_with_grasp", spy)
     monkeypatch.delenv("PKDA_CPUS_PER_ENTRY", raising=False)
     path = write_manifest(tmp_path, TASKS[:1])
     run_manifest(load_manifest(path), RunOptions(progress=False))
