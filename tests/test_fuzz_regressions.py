@@ -234,3 +234,30 @@ def test_video_object_track_of_the_wrong_kind_is_a_source_error(tmp_path, monkey
     np.savez(tmp_path / "track.npz", **arrays)
     with pytest.raises(SourceError, match=rf"'v'.*{message}"):
         video.load(make_input(fx), "v")
+
+
+def test_taco_without_object_poses_is_a_source_error(tmp_path):
+    # was ValueError: cannot reshape array of size 0 (MANO posed with zero frames)
+    from pkda_datagen.sources import taco
+    from tests.sources.test_taco import write_taco
+
+    fx = write_taco(tmp_path, n_obj=0)
+    with pytest.raises(SourceError, match=r"'t'.*at least 2 of each are needed"):
+        taco.load(taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"]), "t")
+
+
+def test_grab_table_without_rows_is_a_source_error():
+    # was IndexError: index 0 is out of bounds for axis 0 with size 0
+    assert check_grab(grab_sequence([("empty", "table.params.transl", 0, None)])) == "error"
+
+
+def test_hold_mesh_faces_of_the_wrong_shape_are_a_source_error(tmp_path):
+    # was ValueError from trimesh: conversion only works on 1D/2D arrays
+    import trimesh
+
+    def edit(misc):
+        mesh = misc["object_cano"]
+        misc["object_cano"] = trimesh.Trimesh(mesh.vertices, np.zeros((0, 3), dtype=np.int64), process=False)
+
+    with pytest.raises(SourceError, match=r"'h'.*no faces or faces that are not vertex indices"):
+        _load_hold(_hold_with(tmp_path, edit_misc=edit))
