@@ -280,7 +280,7 @@ class Exporter:
 
             try:
                 rrd.parent.mkdir(parents=True, exist_ok=True)
-                write_recording(rrd, stored.scene.model, stored.episode, verdict, entry.id,
+                write_recording(rrd, stored.scene, stored.episode, verdict, entry.id,
                                 human_contacts_world=_contacts_world(stored.demo), metrics=entry.settings.metrics)
             except Exception as exc:
                 store.append_log(f"recording {rrd} failed:\n{traceback.format_exc()}")

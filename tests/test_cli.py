@@ -98,3 +98,11 @@ def test_the_learned_grasp_is_kept(run):
     assert store.has("grasp", store.keys()["transfer"])   # keyed with the transfer stage that made it
     grasp = art.grasp_from_bytes(store.read("grasp"), load_policy=False)
     assert grasp.target_step > 0 and grasp.grasp_end_step >= grasp.target_step - 1
+
+
+def test_recording_draws_the_scene_object_on_the_reference(run):
+    rdf = pytest.importorskip("rerun.dataframe")
+    out, _ = run
+    rec = rdf.load_recording(out / "rerun" / "mug.rrd")
+    ghosts = {c.entity_path for c in rec.schema().component_columns() if c.entity_path.startswith("/world/object_ref/")}
+    assert ghosts, "the object's geoms (known from the Scene, not guessed) ride on the reference pose"

@@ -11,11 +11,10 @@ import pytest
 from pkda_datagen.errors import ExportError
 from pkda_datagen.export.rerun import (
     geom_mesh,
-    rotation_error_deg,
     write_recording,
     wxyz_to_xyzw,
 )
-from pkda_datagen.metrics import MetricsConfig, intention_timeline, judge
+from pkda_datagen.metrics import MetricsConfig, intention_timeline, judge, quat_geodesic_rad
 
 from . import FINGERS, make_episode, make_model, make_verdict
 
@@ -135,8 +134,8 @@ def test_body_transform_matches_kinematics(recording):
 def test_helpers():
     q = np.array([[1.0, 0, 0, 0]])
     qz90 = np.array([[np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]])
-    np.testing.assert_allclose(rotation_error_deg(q, qz90), [90.0], atol=1e-9)
-    np.testing.assert_allclose(rotation_error_deg(qz90, -qz90), [0.0], atol=1e-6)
+    np.testing.assert_allclose(np.degrees(quat_geodesic_rad(q, qz90)), [90.0], atol=1e-9)
+    np.testing.assert_allclose(np.degrees(quat_geodesic_rad(qz90, -qz90)), [0.0], atol=1e-6)
     np.testing.assert_allclose(wxyz_to_xyzw(qz90), [[0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)]])
     model = make_model()
     for gid in range(model.ngeom):
