@@ -65,6 +65,7 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
@@ -163,6 +164,23 @@ def handover_step(first_step: int, held_ht: np.ndarray, lifted: np.ndarray, touc
     return None if idx.size == 0 else int(first_step + idx[-1])
 
 
+class StopReason(str, Enum):
+    """Why :func:`train_residual` stopped; the value is the text reports show (``Grasp.stopped_by``)."""
+
+    NO_BUDGET = "no budget"
+    PRIMARY_TRANSFERS = "primary trajectory transfers"
+    PRIMARY_REACHES = "primary trajectory reaches the target"
+    ENV_STEP_BUDGET = "env step budget"
+    EXTENDED_ENV_STEP_BUDGET = "extended env step budget"
+    WALL_CLOCK_BUDGET = "wall-clock budget"
+    SUCCESS_IN_EXTRA_TIME = "transfer success in the extra budget"
+    TRANSFER_SUCCESS = "transfer success, followed"
+    REACHED_TARGET = "reached the target"
+
+    def __str__(self) -> str:
+        return self.value
+
+
 @dataclass
 class TrainResult:
     model: object | None
@@ -171,8 +189,43 @@ class TrainResult:
     best: Evaluation | None
     evaluations: list[Evaluation] = field(default_factory=list)
     zero_residual_error_m: float = float("nan")
-    stopped_by: str = ""
+    stopped_by: StopReason | str = ""
     kept_primary: bool = False
+
+
+@dataclass
+class _Search:
+    """The state of one training's search for the best policy: the best evaluation so far and its
+    parameters, and why the search stopped.  Every evaluation is offered to :meth:`consider`."""
+
+    best: Evaluation
+    best_params: dict
+    started_s: float
+    stopped_by: StopReason = StopReason.ENV_STEP_BUDGET
+    rollouts: int = 0
+    succeeded_at_s: float = 0.0
+    steps_before: int = 0    # env steps of the learners before the current one (a restart)
+
+    def consider(self, ev: Evaluation, params: Callable[[], dict]) -> None:
+        """Keep ``ev`` (and ``params()``) when it ranks above the best; note a success."""
+        if ev.rank() > self.best.rank():
+            if ev.succeeded and not self.best.succeeded:
+                self.succeeded_at_s = time.perf_counter() - self.started_s
+            self.best = ev
+            self.best_params = params()
+        if ev.succeeded:
+            self.stopped_by = StopReason.TRANSFER_SUCCESS if ev.final is not None else StopReason.REACHED_TARGET
+
+    def keep_going(self, settings: AdaptSettings) -> bool:
+        """False once the best is a success, or the wall-clock safety net (longer while still failing) ran out."""
+        extended = not self.best.succeeded  # the extra budget is only for a task still failing
+        seconds = settings.max_train_seconds + (settings.extra_train_seconds if extended else 0.0)
+        if time.perf_counter() - self.started_s > seconds:
+            late = self.best.succeeded and self.succeeded_at_s > settings.max_train_seconds
+            # a success found on the extra time ends training at once: the base time is spent
+            self.stopped_by = StopReason.SUCCESS_IN_EXTRA_TIME if late else StopReason.WALL_CLOCK_BUDGET
+            return False
+        return not self.best.succeeded
 
 
 def _make_env(task: GraspTask, seed: int):
@@ -289,9 +342,9 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
         n = min(len(primary_qpos), len(zero.sim_qpos))
         zero_err = float(np.abs(zero.sim_qpos[:n] - primary_qpos[:n]).max())
     if zero.succeeded or settings.max_env_steps == 0:
-        why = "no budget"
+        why = StopReason.NO_BUDGET
         if zero.succeeded:
-            why = "primary trajectory transfers" if zero.final is not None else "primary trajectory reaches the target"
+            why = StopReason.PRIMARY_TRANSFERS if zero.final is not None else StopReason.PRIMARY_REACHES
         return TrainResult(None, 0, time.perf_counter() - start, zero, [zero], zero_err, why, kept_primary=True)
 
     n_envs = settings.n_envs or max(1, cpus or default_cores())
@@ -321,55 +374,39 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
         n = min(len(primary_qpos), len(first.sim_qpos))
         zero_err = max(zero_err, float(np.abs(first.sim_qpos[:n] - primary_qpos[:n]).max()))
     evaluations = [zero, first]
-    state = {"best": first, "best_params": copy.deepcopy(model.policy.state_dict()), "rollouts": 0,
-             "stopped_by": "env step budget", "succeeded_at_s": 0.0, "steps_before": 0}
-
-    def better(a: Evaluation, b: Evaluation) -> bool:
-        return a.rank() > b.rank()
+    search = _Search(best=first, best_params=copy.deepcopy(model.policy.state_dict()), started_s=start)
 
     class _Callback(BaseCallback):
+        """Evaluates every ``eval_every_rollouts`` rollouts and stops the learner when the search says so."""
+
         def _on_step(self) -> bool:
-            extended = not state["best"].succeeded  # the extra budget is only for a task still failing
-            seconds = settings.max_train_seconds + (settings.extra_train_seconds if extended else 0.0)
-            if time.perf_counter() - start > seconds:
-                late = state["best"].succeeded and state["succeeded_at_s"] > settings.max_train_seconds
-                # a success found on the extra time ends training at once: the base time is spent
-                state["stopped_by"] = "transfer success in the extra budget" if late else "wall-clock budget"
-                return False
-            return not state["best"].succeeded
+            return search.keep_going(settings)
 
         def _on_rollout_end(self) -> None:
-            state["rollouts"] += 1
-            if state["rollouts"] % settings.eval_every_rollouts:
+            search.rollouts += 1
+            if search.rollouts % settings.eval_every_rollouts:
                 return
             ev = run_eval(self.model)
-            ev.env_steps_at = state["steps_before"] + self.num_timesteps
+            ev.env_steps_at = search.steps_before + self.num_timesteps
             evaluations.append(ev)
-            if better(ev, state["best"]):
-                if ev.succeeded and not state["best"].succeeded:
-                    state["succeeded_at_s"] = time.perf_counter() - start
-                state["best"] = ev
-                state["best_params"] = copy.deepcopy(self.model.policy.state_dict())
-            if ev.succeeded:
-                state["stopped_by"] = "transfer success, followed" if ev.final is not None else "reached the target"
+            search.consider(ev, lambda: copy.deepcopy(self.model.policy.state_dict()))
 
     try:
         model.learn(total_timesteps=settings.max_env_steps, callback=_Callback())
-        if (settings.extra_env_steps and not state["best"].succeeded
-                and state["stopped_by"] == "env step budget"):  # still failing: the extra budget
-            state["stopped_by"] = "extended env step budget"
+        if (settings.extra_env_steps and not search.best.succeeded
+                and search.stopped_by is StopReason.ENV_STEP_BUDGET):  # still failing: the extra budget
+            search.stopped_by = StopReason.EXTENDED_ENV_STEP_BUDGET
             if settings.extra_budget == "restart":
-                state["steps_before"] = int(model.num_timesteps)
+                search.steps_before = int(model.num_timesteps)
                 venv.close()
                 model, venv = new_learner(seed + settings.restart_seed_offset)
                 model.learn(total_timesteps=settings.extra_env_steps, callback=_Callback())
             else:
                 model.learn(total_timesteps=settings.extra_env_steps, callback=_Callback(), reset_num_timesteps=False)
-        env_steps = state["steps_before"] + int(model.num_timesteps)
+        env_steps = search.steps_before + int(model.num_timesteps)
     finally:
         venv.close()
         torch.set_num_threads(threads)
-    model.policy.load_state_dict(state["best_params"])
-    kept = state["best"] is first
-    return TrainResult(model, env_steps, time.perf_counter() - start, state["best"], evaluations, zero_err,
-                       state["stopped_by"], kept_primary=kept)
+    model.policy.load_state_dict(search.best_params)
+    return TrainResult(model, env_steps, time.perf_counter() - start, search.best, evaluations, zero_err,
+                       search.stopped_by, kept_primary=search.best is first)

@@ -180,7 +180,7 @@ def _grasp_record(cfg: RLConfig, guiding: str, result: TrainResult | None,
         reached_ce=bool(best and best.ever_ce), reached_ht=bool(best and best.ever_ht),
         reached_target=bool(best and best.reached),
         zero_residual_error_m=float("nan") if result is None else result.zero_residual_error_m,
-        stopped_by="" if result is None else result.stopped_by, rotation_offset=rotation_offset,
+        stopped_by="" if result is None else str(result.stopped_by), rotation_offset=rotation_offset,
         failure_notes=list(notes),
     )
 
