@@ -131,7 +131,7 @@ class GraspTask:
             finger_qpos_adr=finger_qpos_adr, action_scale=scale, ctrl_low=low, ctrl_high=high,
             tip_geoms=tip_geoms, object_geoms=np.array(sorted(scene.object_geoms), int),
             object_start_z=float(object_start_z),
-            weights=RewardWeights(alpha=tuple(settings.alpha), beta_con=settings.beta_con,
+            weights=RewardWeights(alpha=settings.alpha, beta_con=settings.beta_con,
                                   beta_sim=settings.beta_sim, contact_tolerance_m=settings.contact_tolerance_m,
                                   lift_switch_height_m=settings.lift_switch_height_m),
             phi_m=settings.contact_distance_m, target_tolerance_m=settings.target_tolerance_m,
@@ -142,6 +142,14 @@ class GraspTask:
     @property
     def num_actuators(self) -> int:
         return int(self.a_primary.shape[1])
+
+    @property
+    def pregrasp_step(self) -> int:
+        """The control step the residual policy starts at (a grasp task always has one: see ``build``)."""
+        step = self.config.pregrasp_step
+        if step is None:
+            raise ValueError("a grasp task needs a pre-grasp state (RLConfig.pregrasp_step is None)")
+        return int(step)
 
     def primary_at(self, s: int) -> np.ndarray:
         return self.a_primary[min(s, self.a_primary.shape[0] - 1)]
@@ -181,7 +189,7 @@ class GraspTask:
         tips, points = self.tips_and_points(data)
         pos, quat = self.object_pose(data)
         target_pos, target_quat = self.lift_target_at(s)
-        t_norm = (s - cfg.pregrasp_step) / max(1, cfg.horizon)
+        t_norm = (s - self.pregrasp_step) / max(1, cfg.horizon)
         return np.concatenate([
             data.qpos[scene.hand_qpos_adr], 0.1 * data.qvel[scene.hand_dof_adr],
             points.ravel(), tips.ravel(), pos, quat, target_pos, target_quat,
@@ -233,16 +241,16 @@ class ResidualGraspEnv(gym.Env):
         nu = task.num_actuators
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(nu,), dtype=np.float32)
         task.restore(self.data)
-        obs = task.observe(self.data, task.config.pregrasp_step)
+        obs = task.observe(self.data, task.pregrasp_step)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=obs.shape, dtype=np.float32)
-        self.s = task.config.pregrasp_step
+        self.s = task.pregrasp_step
         self.d_closest = 0.0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         task = self.task
         task.restore(self.data)
-        self.s = task.config.pregrasp_step
+        self.s = task.pregrasp_step
         self.d_closest = float(np.sum(task.reward_state(self.data, self.s).tip_to_grasp_m))
         return task.observe(self.data, self.s), {}
 

@@ -258,7 +258,7 @@ def evaluate(policy_model, env: ResidualGraspEnv, touch_hold_s: float = 0.2, sta
     info: dict = {}
     while not done:
         if policy_model is None:
-            action = np.zeros(env.action_space.shape, np.float32)
+            action = np.zeros(task.num_actuators, np.float32)
         else:
             action, _ = policy_model.predict(obs, deterministic=True)
         obs, reward, terminated, truncated, info = env.step(action)
@@ -275,7 +275,7 @@ def evaluate(policy_model, env: ResidualGraspEnv, touch_hold_s: float = 0.2, sta
         lifted.append(bool(z - task.object_start_z > lift_m))
         done = terminated or truncated
     rate = task.control_rate_hz
-    first_step = int(task.config.pregrasp_step) + 1
+    first_step = task.pregrasp_step + 1
     near_sustained = sustained(np.array(near, bool), np.arange(len(near)) / rate, touch_hold_s)  # SR Grasp's hold
     hand = handover_step(first_step, np.array(held_ht, bool), np.array(lifted, bool), near_sustained,
                          int(round(stable_s * rate)))
@@ -357,16 +357,16 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
         fns = [_make_env(task, learner_seed + i) for i in range(n_envs)]
         workers = SubprocVecEnv(fns, start_method="fork") if n_envs > 1 else DummyVecEnv(fns)
         workers.seed(learner_seed)
-        workers = VecNormalize(workers, norm_obs=False, norm_reward=True, gamma=settings.gamma)
+        normalized = VecNormalize(workers, norm_obs=False, norm_reward=True, gamma=settings.gamma)
         learner = PPO(
-            "MlpPolicy", workers, n_steps=settings.n_steps, batch_size=settings.batch_size, n_epochs=settings.n_epochs,
+            "MlpPolicy", normalized, n_steps=settings.n_steps, batch_size=settings.batch_size, n_epochs=settings.n_epochs,
             gamma=settings.gamma, gae_lambda=settings.gae_lambda, clip_range=settings.clip_range,
             learning_rate=settings.learning_rate, seed=learner_seed, verbose=0, device="cpu",
             policy_kwargs={"net_arch": list(settings.net_arch), "log_std_init": settings.log_std_init},
         )
         learner.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger leaves a folder per run in /tmp
         zero_residual_policy(learner)
-        return learner, workers
+        return learner, normalized
 
     model, venv = new_learner(seed)
     first = run_eval(model, same_as=zero)

@@ -56,6 +56,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -80,6 +81,9 @@ from pkda_datagen.records import Episode, Grasp, Proposal, Verdict
 from pkda_datagen.rollout import run_controlled, start_data
 from pkda_datagen.scene import Scene
 
+if TYPE_CHECKING:
+    from pkda_datagen.manifest import EntrySettings
+
 
 class PhaseController:
     """Approach on A_primary, grasp with the policy, then the planner (see the module docstring)."""
@@ -90,7 +94,7 @@ class PhaseController:
         self.policy = policy
         self.planner_settings = planner_settings
         g = int(task.config.end_step)
-        self.handover = g if handover_step is None else int(np.clip(handover_step, task.config.pregrasp_step, g))
+        self.handover = g if handover_step is None else int(np.clip(handover_step, task.pregrasp_step, g))
         self.ref_pos, self.ref_quat = ref_pos, ref_quat
         model = task.scene.model
         mount = task.scene.hand.mount_joints
@@ -107,7 +111,7 @@ class PhaseController:
 
     @property
     def pregrasp_step(self) -> int:
-        return int(self.task.config.pregrasp_step)
+        return self.task.pregrasp_step
 
     @property
     def grasp_end_step(self) -> int:
@@ -150,12 +154,15 @@ class PhaseController:
             ramp = self.planner_settings.squeeze_ramp_s * task.control_rate_hz
             u = 1.0 if ramp <= 0 else min(1.0, (s - self.handover + 1) / ramp)
             ctrl[self.finger_act] += u * self.squeeze
-            target = self.planner.mount_targets(s, self.mount_prev)
+            mount_prev = self.mount_prev
+            if mount_prev is None:  # set together with the planner, above
+                raise RuntimeError("the wrist planner runs without a previous mount target")
+            target = self.planner.mount_targets(s, mount_prev)
             a_max = self.planner_settings.max_wrist_accel_m_s2
             if a_max is not None:
                 dt = 1.0 / task.control_rate_hz
-                target_vel = (target[:3] - self.planner.mount_targets(s - 1, self.mount_prev)[:3]) / dt
-                target[:3], self.slide_vel = accel_limited_step(self.mount_prev[:3], self.slide_vel, target[:3],
+                target_vel = (target[:3] - self.planner.mount_targets(s - 1, mount_prev)[:3]) / dt
+                target[:3], self.slide_vel = accel_limited_step(mount_prev[:3], self.slide_vel, target[:3],
                                                                 target_vel, a_max, dt)
             self.mount_prev = target
             ctrl[self.mount_act] = self.mount_prev
@@ -229,7 +236,7 @@ class EpisodePlayer:
     no pre-grasp was found, and only :meth:`play_primary` applies then.
     """
 
-    settings: object  # the entry's EntrySettings
+    settings: EntrySettings
     demo: Demonstration
     scene: Scene
     cfg: RLConfig
@@ -269,6 +276,8 @@ class EpisodePlayer:
         """The whole episode with ``policy``, handing over at step ``handover`` (None: at the end of the
         grasp phase), the planner's rotation offset in ``mode``; ``plan`` overrides the entry's
         PlannerSettings (e.g. a planner variant)."""
+        if self.task is None:
+            raise ValueError("no pre-grasp was found for this entry: only play_primary applies")
         plan = (plan or self.settings.plan).model_copy(update={"rotation_offset": mode})
         controller = PhaseController(self.task, policy, plan, self.cfg.primary.ref_object_pos_world,
                                      self.cfg.primary.ref_object_quat_wxyz, handover_step=handover)
@@ -297,6 +306,8 @@ class EpisodePlayer:
             key = (out.rank(), -er)
             if best_key is None or key > best_key:
                 best, best_key = (out, v, episode), key
+        if best is None:
+            raise ValueError(f"the plan has no rotation-offset mode to play (rotation_offset={plan!r})")
         return best
 
 

@@ -49,8 +49,8 @@ def _uv_sphere(radii: Sequence[float], n_lat: int = 12, n_lon: int = 18) -> tupl
     theta = np.linspace(0.0, np.pi, n_lat + 1)
     phi = np.linspace(0.0, 2 * np.pi, n_lon, endpoint=False)
     th, ph = np.meshgrid(theta, phi, indexing="ij")
-    verts = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1).reshape(-1, 3)
-    verts = verts * np.asarray(radii, dtype=np.float64)
+    unit = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1).reshape(-1, 3)
+    verts = unit * np.asarray(radii, dtype=np.float64)
     faces = []
     for i in range(n_lat):
         for j in range(n_lon):
@@ -102,7 +102,8 @@ def _cylinder(radius: float, half_len: float, n: int = 24) -> tuple[np.ndarray, 
 
 def _box(half: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
     hx, hy, hz = half
-    verts, faces = [], []
+    verts: list[list[float]] = []
+    faces: list[tuple[int, int, int]] = []
     for axis in range(3):
         for sign in (1.0, -1.0):
             u, v = [a for a in range(3) if a != axis]
