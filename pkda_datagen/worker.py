@@ -67,8 +67,10 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
         if progress is not None:
             try:
                 progress.put((entry.id, name))
-            except Exception:  # a progress channel must never fail the entry
-                pass
+            except Exception as exc:  # a progress channel must never fail the entry: note it in its log.txt
+                logging.getLogger("pkda_datagen").warning("entry %s: the progress report of stage %s failed "
+                                                          "(%s: %s); the stage runs on", entry.id, name,
+                                                          type(exc).__name__, exc)
 
     def timed(name: str, fn):
         enter(name)
@@ -143,10 +145,7 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
 def init_worker() -> None:
     """Process initializer of a simulation worker: one torch and OpenMP thread (the entry's
     parallelism is its PPO env processes, whose number the executor passes to each entry)."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
+    import torch  # a dependency (stable-baselines3, lerobot)
 
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    torch.set_num_threads(1)
