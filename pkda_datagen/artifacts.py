@@ -21,6 +21,7 @@ import math
 import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any, Protocol, cast
 
 import numpy as np
 
@@ -177,7 +178,7 @@ def episode_to_bytes(ep: Episode) -> bytes:
 
 def episode_from_bytes(data: bytes) -> Episode:
     with np.load(io.BytesIO(data), allow_pickle=False) as z:
-        kwargs = {}
+        kwargs: dict[str, Any] = {}
         for f in fields(Episode):
             if f.name in ("images", "contact_points_world"):
                 continue
@@ -191,12 +192,18 @@ def episode_from_bytes(data: bytes) -> Episode:
             else:
                 kwargs[f.name] = value
         counts, points = z["contact_counts"], z["contact_points"]
-    splits = np.cumsum(counts)[:-1] if len(counts) else []
+    splits: np.ndarray | list[int] = np.cumsum(counts)[:-1] if len(counts) else []
     kwargs["contact_points_world"] = list(np.split(points, splits)) if len(counts) else []
     return Episode(**kwargs)
 
 
 _GRASP_ARRAYS = ("pregrasp_qpos", "pregrasp_qvel", "target_pos_world", "target_quat_wxyz")
+
+
+class _SavesToBuffer(Protocol):
+    """What :func:`grasp_to_bytes` needs of ``Grasp.model`` (an SB3 PPO): ``save`` to a file object."""
+
+    def save(self, path: io.BytesIO) -> None: ...
 
 
 def grasp_to_bytes(grasp: Grasp) -> bytes:
@@ -207,7 +214,7 @@ def grasp_to_bytes(grasp: Grasp) -> bytes:
               if getattr(grasp, k) is not None}
     if grasp.model is not None:
         buf = io.BytesIO()
-        grasp.model.save(buf)
+        cast(_SavesToBuffer, grasp.model).save(buf)
         arrays["policy_zip"] = np.frombuffer(buf.getvalue(), dtype=np.uint8)
     return _npz_bytes(meta=np.array(json.dumps(json_safe(meta), allow_nan=False)), **arrays)
 
@@ -216,7 +223,7 @@ def grasp_from_bytes(data: bytes, load_policy: bool = True) -> Grasp:
     """A Grasp from :func:`grasp_to_bytes`; ``load_policy=False`` leaves ``model`` None (no torch import)."""
     with np.load(io.BytesIO(data), allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
-        arrays = {k: (z[k] if k in z.files else None) for k in _GRASP_ARRAYS}
+        arrays: dict[str, Any] = {k: (z[k] if k in z.files else None) for k in _GRASP_ARRAYS}
         policy = bytes(z["policy_zip"].tobytes()) if "policy_zip" in z.files else None
     if meta.get("zero_residual_error_m") is None:
         meta["zero_residual_error_m"] = float("nan")
@@ -231,8 +238,8 @@ def grasp_from_bytes(data: bytes, load_policy: bool = True) -> Grasp:
 def verdict_from_dict(d: dict) -> Verdict:
     names = {f.name for f in fields(Verdict)}
     floats = ("ep_m", "er_deg", "dtw_distance", "fingertip_error_mm", "drop_time_s", "tsr_rate_hz")
-    clean = {k: (float("nan") if v is None and k in floats else v)
-             for k, v in d.items() if k in names}
+    clean: dict[str, Any] = {k: (float("nan") if v is None and k in floats else v)
+                            for k, v in d.items() if k in names}
     return Verdict(**clean)
 
 

@@ -28,7 +28,7 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -172,7 +172,7 @@ class Demonstration:
             "task": self.task,
             "extra": self.extra,
         }
-        arrays = dict(
+        arrays: dict[str, Any] = dict(
             fps=np.float64(self.fps),
             fingertips_world=self.fingertips_world,
             wrist_pos_world=self.wrist_pos_world,

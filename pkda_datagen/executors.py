@@ -23,12 +23,13 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as futures_wait
 from dataclasses import dataclass
 
+from pkda_datagen.manifest import Entry
 from pkda_datagen.worker import EntryOutcome, execute_entry, init_worker
 
 
 @dataclass
 class Task:
-    entry: object
+    entry: Entry
     keys: dict
     cached: dict
 

@@ -33,6 +33,7 @@ from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic_core import ErrorDetails
 
 from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.errors import ManifestError
@@ -151,11 +152,11 @@ def _deep_merge(base: dict, override: dict) -> dict:
     return out
 
 
-def _loc(err: dict) -> str:
+def _loc(err: ErrorDetails) -> str:
     return ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
 
 
-def _describe(err: dict, model: type[BaseModel] | None) -> str:
+def _describe(err: ErrorDetails, model: type[BaseModel] | None) -> str:
     loc = _loc(err)
     msg = err["msg"]
     if err["type"] == "extra_forbidden" and model is not None:
@@ -183,7 +184,7 @@ def _fields_at(model: type[BaseModel], path: list) -> list[str]:
 
 def _paths_relative_to(model: BaseModel, base_dir: Path) -> BaseModel:
     """Every relative ``Path`` field of a source input (nested models too) made relative to ``base_dir``."""
-    updates = {}
+    updates: dict[str, Any] = {}
     for name, value in model:
         if isinstance(value, Path) and not value.is_absolute():
             updates[name] = base_dir / value
@@ -195,7 +196,8 @@ def _paths_relative_to(model: BaseModel, base_dir: Path) -> BaseModel:
 def _entry_id(raw: dict, index: int) -> str:
     if isinstance(raw.get("id"), str) and raw["id"]:
         return raw["id"]
-    source = raw.get("source") if isinstance(raw.get("source"), dict) else {}
+    source_raw = raw.get("source")
+    source = source_raw if isinstance(source_raw, dict) else {}
     base = source.get("task") or (Path(str(source["path"])).stem if source.get("path") else None)
     return str(base) if base else f"entry{index}"
 
@@ -306,10 +308,14 @@ def load_manifest(path: str | Path, output: str | Path | None = None) -> Manifes
     if not isinstance(entries_raw, list) or not entries_raw:
         raise ManifestError(f"manifest {path}: 'entries' must be a non-empty list")
     base_dir = path.resolve().parent
-    entries, invalid = [], []
+    entries: list[Entry] = []
+    invalid: list[InvalidEntry] = []
     for i, item in enumerate(entries_raw):
         result = _validate_entry(i, item, defaults, base_dir)
-        (invalid if isinstance(result, InvalidEntry) else entries).append(result)
+        if isinstance(result, InvalidEntry):
+            invalid.append(result)
+        else:
+            entries.append(result)
     seen: dict[str, int] = {}
     for e in entries:
         if e.id in seen:

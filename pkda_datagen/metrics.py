@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import NamedTuple, Sequence
+from typing import NamedTuple, Sequence, cast
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -612,7 +612,9 @@ def follow_failure(episode: Episode, first_grasp: int, cfg: MetricsConfig) -> Fo
     checks = (
         ("dropped", after & lifted & ~held, lambda k: f"dropped at t={t[k]:.2f} s"),
         ("slipped", after & lifted & held & slipped,
-         lambda k: f"slipped {slip[k]:.3f} m > {cfg.slip_tolerance_m:g} m in the hand at t={t[k]:.2f} s"),
+         # called only where ``slipped`` holds, so ``slip`` is not None (``slipped`` is all False then)
+         lambda k: f"slipped {cast(np.ndarray, slip)[k]:.3f} m > {cfg.slip_tolerance_m:g} m "
+                   f"in the hand at t={t[k]:.2f} s"),
         ("lagged", after & lifted & held & (dist_ref > cfg.follow_tolerance_m),
          lambda k: f"lost the reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m at t={t[k]:.2f} s"),
         ("left_reference", after & ~lifted & ~held & (dist_ref > cfg.follow_tolerance_m),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -56,7 +56,7 @@ def convex_decomposition(mesh_path: Path, threshold: float) -> tuple[Path, ...]:
     done = out / "done"
     if done.is_file():
         return tuple(sorted(out.glob("hull*.stl"), key=lambda p: int(p.stem[4:])))
-    mesh = trimesh.load(mesh_path, force="mesh")
+    mesh = cast(trimesh.Trimesh, trimesh.load(mesh_path, force="mesh"))  # force="mesh" always gives a Trimesh
     parts = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), threshold=threshold)
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     tmp.mkdir(parents=True, exist_ok=True)
@@ -91,6 +91,6 @@ def mesh_lowest_z(mesh_path: Path, pos_world: np.ndarray, quat_wxyz: np.ndarray)
     import trimesh
     from scipy.spatial.transform import Rotation
 
-    mesh = trimesh.load(mesh_path, force="mesh")
+    mesh = cast(trimesh.Trimesh, trimesh.load(mesh_path, force="mesh"))  # force="mesh" always gives a Trimesh
     rot = Rotation.from_quat(np.asarray(quat_wxyz)[[1, 2, 3, 0]]).as_matrix()
     return float((mesh.vertices @ rot.T + pos_world)[:, 2].min())

@@ -39,6 +39,7 @@ import traceback
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
@@ -50,6 +51,9 @@ from pkda_datagen.manifest import Entry, Manifest
 from pkda_datagen.output_lock import OutputLock
 from pkda_datagen.report import entry_table, group_rows, group_table, write_summary
 from pkda_datagen.worker import EntryOutcome
+
+if TYPE_CHECKING:
+    from pkda_datagen.export.lerobot import LeRobotEpisodeWriter
 
 RUN_SIGNATURE = "meta/pkda_run.json"
 
@@ -223,7 +227,7 @@ class Exporter:
     def __init__(self, out: Path, manifest_name: str) -> None:
         self.out = out
         self.manifest_name = manifest_name
-        self.writers: dict[str, object] = {}
+        self.writers: dict[str, LeRobotEpisodeWriter] = {}
         self.signatures: dict[str, list] = {}
         self.added: dict[str, list[tuple[Entry, dict]]] = {}   # dataset -> (entry, verdict) written this run
         self.broken: dict[str, str] = {}     # dataset name -> why it is not written in this run
@@ -555,7 +559,7 @@ def _run_locked(manifest: Manifest, options: RunOptions, out: Path, selected: se
         executor.set_listener(show)
     try:
         pending = list(to_run)
-        while pending or (executor is not None and executor.running()):
+        while executor is not None and (pending or executor.running()):  # no executor: nothing to run
             while pending and len(executor.running()) < executor.capacity:
                 plan = pending.pop(0)
                 executor.submit(Task(plan.entry, plan.keys, _cached_bytes(out, plan)))

@@ -94,7 +94,7 @@ class CameraCalibration:
 
 def aim_fixed(points_world: np.ndarray, object_radius_m: float, cam: CameraSettings) -> FreeView:
     """The free-camera view of ``cam`` that keeps every point (and the object around it) in frame."""
-    pts = np.asarray(points_world, dtype=float).reshape(-1, 3)
+    pts: np.ndarray = np.asarray(points_world, dtype=float).reshape(-1, 3)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     if pts.size == 0:
         raise ValueError("no finite workspace point to aim the camera at")
@@ -103,7 +103,8 @@ def aim_fixed(points_world: np.ndarray, object_radius_m: float, cam: CameraSetti
     half_fovy = math.radians(cam.fovy_deg) / 2.0
     half_fovx = math.atan(math.tan(half_fovy) * cam.width / cam.height)
     distance = cam.margin * max(radius, 0.05) / math.sin(min(half_fovy, half_fovx))
-    return FreeView(tuple(float(c) for c in centre), float(distance), cam.azimuth_deg, cam.elevation_deg)
+    lookat = (float(centre[0]), float(centre[1]), float(centre[2]))
+    return FreeView(lookat, float(distance), cam.azimuth_deg, cam.elevation_deg)
 
 
 def _mjv_camera(model: mujoco.MjModel, cam: CameraSettings, view: FreeView | None) -> mujoco.MjvCamera:

@@ -69,7 +69,7 @@ import math
 import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -262,7 +262,7 @@ class LeRobotEpisodeWriter:
                 raise ExportError(f"camera '{name}': image shape must be (H, W, 3), got {shape}")
             if "/" in name or not name:
                 raise ExportError(f"camera name {name!r} must be non-empty and contain no '/'")
-        return shapes
+        return cast(dict[str, tuple[int, int, int]], shapes)  # every shape checked (H, W, 3) above
 
     def features(self) -> dict[str, dict]:
         """The LeRobot feature dictionary this writer declares."""

@@ -54,7 +54,8 @@ def load_demonstration(source_input: BaseModel, entry_id: str) -> Demonstration:
 
 def demonstration_quality(source_input: BaseModel, demo: Demonstration) -> Any | None:
     """The source kind's quality check of a loaded demonstration, if it has one."""
-    kind = SOURCE_KINDS.get(getattr(source_input, "kind", None))
+    name = getattr(source_input, "kind", None)
+    kind = SOURCE_KINDS.get(name) if isinstance(name, str) else None
     return kind.quality(demo) if kind is not None and kind.quality is not None else None
 
 

@@ -31,7 +31,7 @@ import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence, TypeVar
+from typing import Callable, Sequence, TypeVar, overload
 
 import numpy as np
 import trimesh
@@ -56,6 +56,14 @@ MCPS_21 = (5, 9, 13, 17)
 def base_folder(path: Path) -> Path:
     """The folder relative auxiliary paths resolve against: ``path`` if a folder, else its parent."""
     return path if path.is_dir() else path.parent
+
+
+@overload
+def resolve_aux(value: None, base: Path) -> None: ...
+@overload
+def resolve_aux(value: Path | str, base: Path) -> Path: ...
+@overload
+def resolve_aux(value: Path | str | None, base: Path) -> Path | None: ...
 
 
 def resolve_aux(value: Path | str | None, base: Path) -> Path | None:

@@ -26,6 +26,7 @@ largest correction of the object (mm, degrees) and of the keypoints (mm).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -146,7 +147,7 @@ def condition_tracks(keypoints: np.ndarray, obj_pos: np.ndarray, obj_rot: np.nda
     tips = kp[:, [4, 8, 12, 16, 20]]
     tips_obj = np.einsum("tji,tpj->tpi", rot.as_matrix(), tips - pos[:, None])
     dist, _ = surface_distance(mesh, tips_obj.reshape(-1, 3))
-    near = (dist.reshape(len(kp), 5) < settings.hand_near_m).any(axis=1)
+    near = cast(np.ndarray, (dist.reshape(len(kp), 5) < settings.hand_near_m).any(axis=1))  # (T,): axis=1 of (T, 5)
     t = 0
     while t < len(near):
         if near[t]:

@@ -42,7 +42,7 @@ from __future__ import annotations
 import pickle
 import zipfile
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import trimesh
@@ -102,7 +102,8 @@ def _param(params: dict, key: str, shape: tuple, path: Path, entry_id: str, bloc
 
 def _ply_vertices(path: Path, entry_id: str) -> np.ndarray:
     try:
-        mesh = trimesh.load(str(path), force="mesh", process=False)
+        # force="mesh" always gives a Trimesh
+        mesh = cast(trimesh.Trimesh, trimesh.load(str(path), force="mesh", process=False))
     except Exception as exc:  # trimesh raises many types on corrupt files
         raise SourceError(f"entry {entry_id!r}: mesh {path} could not be read: {exc}") from exc
     return np.asarray(mesh.vertices, dtype=np.float64)

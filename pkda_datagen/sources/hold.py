@@ -85,15 +85,17 @@ class HoldInput(BaseModel):
 
     kind: Literal["hold"]
     path: Path = Field(description="HOLD result folder code/logs/<exp_id>")
-    checkpoint: Path | None = Field(None, description="default: <path>/checkpoints/last.ckpt")
-    build_data: Path | None = Field(None, description="default: <code>/data/<seq>/build/data.npy")
-    mano_model: Path | None = Field(None, description="MANO_RIGHT.pkl or its folder (default: $PKDA_MANO_DIR)")
-    source_fps: float = Field(15.0, gt=0, le=1000, description="frame rate of the images HOLD reconstructed")
-    fps: float | None = Field(None, gt=0, le=1000, description="resample to this rate; null keeps source_fps")
+    checkpoint: Path | None = Field(default=None, description="default: <path>/checkpoints/last.ckpt")
+    build_data: Path | None = Field(default=None, description="default: <code>/data/<seq>/build/data.npy")
+    mano_model: Path | None = Field(default=None, description="MANO_RIGHT.pkl or its folder (default: $PKDA_MANO_DIR)")
+    source_fps: float = Field(default=15.0, gt=0, le=1000, description="frame rate of the images HOLD reconstructed")
+    fps: float | None = Field(default=None, gt=0, le=1000, description="resample to this rate; null keeps source_fps")
     table_plane: tuple[PlaneCoefficient, PlaneCoefficient, PlaneCoefficient, PlaneCoefficient] | None = Field(
-        None, description="table plane a x + b y + c z + d = 0 in the camera frame, normal up")
-    up_hint: tuple[UpComponent, UpComponent, UpComponent] = Field((0.0, -1.0, 0.0), description="rough up direction, camera frame")
-    trust_checkpoint: bool = Field(False, description="allow full unpickling of a checkpoint with Python objects")
+        default=None, description="table plane a x + b y + c z + d = 0 in the camera frame, normal up")
+    up_hint: tuple[UpComponent, UpComponent, UpComponent] = Field(
+        default=(0.0, -1.0, 0.0), description="rough up direction, camera frame")
+    trust_checkpoint: bool = Field(
+        default=False, description="allow full unpickling of a checkpoint with Python objects")
 
 
 @dataclass(frozen=True)

@@ -144,6 +144,8 @@ def load(source: VideoInput, entry_id: str) -> Demonstration:
     base = source.path.parent
     # Object first: cheap checks before the expensive tracking.
     if source.object_track is not None:
+        if source.object_mesh is None:  # VideoInput's validator requires it; a model_construct() may not
+            raise SourceError(f"entry {entry_id!r}: video input: 'object_track' needs 'object_mesh'")
         frames, o_rot, o_pos = read_object_track(resolve_aux(source.object_track, base), entry_id)
         raw = load_mesh_checked(resolve_aux(source.object_mesh, base), entry_id)
         if source.object_mesh_scale != 1.0:
@@ -152,6 +154,9 @@ def load(source: VideoInput, entry_id: str) -> Demonstration:
             mesh_path = resolve_aux(source.object_mesh, base)
         object_from = str(resolve_aux(source.object_track, base))
     else:
+        if source.object_hold is None:  # VideoInput's validator requires one of the two
+            raise SourceError(f"entry {entry_id!r}: video input: give exactly one of 'object_track' "
+                              "(with 'object_mesh') or 'object_hold'")
         hold_dir = resolve_aux(source.object_hold, base)
         res = read_hold(HoldInput(kind="hold", path=hold_dir), entry_id, with_hand=False)
         frames = np.arange(res.obj_pos_cam.shape[0]) * source.hold_frame_stride

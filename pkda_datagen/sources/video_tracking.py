@@ -144,7 +144,10 @@ def track_video(path: Path, *, hand: Literal["right", "left"] = "right", selfie:
     width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
     # MediaPipe labels the mirrored image: on a non-selfie camera the person's right hand reads "Left".
     want = {"right": "Right", "left": "Left"}[hand] if selfie else {"right": "Left", "left": "Right"}[hand]
-    px, world, score, det = [], [], [], []
+    px: list[np.ndarray] = []
+    world: list[np.ndarray] = []
+    score: list[float] = []
+    det: list[bool] = []
     other = 0
     t0 = time.perf_counter()
     with mp.solutions.hands.Hands(static_image_mode=False, max_num_hands=2, model_complexity=model_complexity,
