@@ -33,10 +33,11 @@ from pkda_datagen.records import Episode, Grasp, Proposal, Verdict
 
 PIPELINE_STAGES = ("source", "propose", "transfer", "judge")
 #: What the store keeps: the pipeline stages, plus ``grasp``, the ContactAdapt record the transfer stage
-#: produced beside its episode (keyed with the transfer key; absent for ``retarget_only``).
-STORED_STAGES = (*PIPELINE_STAGES, "grasp")
+#: produced beside its episode (keyed with the transfer key; absent for ``retarget_only``), and
+#: ``videos``: the cameras' encoded videos of an exportable episode (export.videos), keyed with the export key.
+STORED_STAGES = (*PIPELINE_STAGES, "grasp", "videos")
 FILES = {"source": "demo.npz", "propose": "proposal.npz", "transfer": "episode.npz", "judge": "verdict.json",
-         "grasp": "grasp.npz"}
+         "grasp": "grasp.npz", "videos": "videos.npz"}
 KEYS_FILE = "keys.json"
 DIGESTS_FILE = "digests.json"
 STATUS_FILE = "status.json"

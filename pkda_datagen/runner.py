@@ -171,7 +171,7 @@ def make_row(entry: Entry, outcome: EntryOutcome, verdict: dict | None, exported
         "er_deg": v.get("er_deg"), "tsr": v.get("tsr_success"), "dtw": v.get("dtw_distance"),
         "success": art.verdict_from_dict(v).success if v else False, "exported": exported,
         "minutes": sum(finite) / 60.0 if finite else None,
-        **{f"s_{k}": seconds.get(k) for k in ("source", "propose", "transfer", "judge", "export")},
+        **{f"s_{k}": seconds.get(k) for k in ("source", "propose", "transfer", "judge", "render", "export")},
         "demo_ok": outcome.demo_ok, "demo_quality": outcome.demo_quality, "reason": reason,
     }
 
@@ -229,7 +229,8 @@ class Exporter:
         self.manifest_name = manifest_name
         self.writers: dict[str, LeRobotEpisodeWriter] = {}
         self.signatures: dict[str, list] = {}
-        self.added: dict[str, list[tuple[Entry, dict]]] = {}   # dataset -> (entry, verdict) written this run
+        # dataset -> (entry, verdict, judge key) written this run
+        self.added: dict[str, list[tuple[Entry, dict, str]]] = {}
         self.broken: dict[str, str] = {}     # dataset name -> why it is not written in this run
         self.cards: dict[str, list[CardEpisode]] = {}
         self.problems: list[str] = []        # dataset-level failures, for the run's report
@@ -270,13 +271,13 @@ class Exporter:
                 raise ExportError(f"dataset {name} is not written in this run ({self.broken[name]}); "
                                   f"{EXPORT_RETRY_HINT}")
             try:
-                card = self._write_episode(stored, verdict)
+                card = self._write_episode(stored, verdict, keys["judge"])
             except Exception as exc:
                 store.append_log(f"export of {entry.id} into {name} failed:\n{traceback.format_exc()}")
                 self._rebuild(name)
                 raise ExportError(f"writing the episode into dataset {name} failed "
                                   f"({type(exc).__name__}: {exc}); {EXPORT_RETRY_HINT}") from exc
-            self.added.setdefault(name, []).append((entry, verdict_dict))
+            self.added.setdefault(name, []).append((entry, verdict_dict, keys["judge"]))
             self.cards.setdefault(name, []).append(card)
             self.signatures.setdefault(name, []).append([entry.id, export_key(entry, keys["judge"])])
         if need_rrd:
@@ -294,21 +295,32 @@ class Exporter:
             store.update_status(rerun_key=rrd_key)
         return exportable, time.perf_counter() - start
 
-    def _write_episode(self, stored: _StoredEntry, verdict) -> CardEpisode:
-        """Render (when the entry has a camera) and append one entry's episode to its dataset;
-        what the dataset card says about it is returned."""
+    def _write_episode(self, stored: _StoredEntry, verdict, judge_key: str) -> CardEpisode:
+        """Append one entry's episode to its dataset, with the camera videos the worker prepared
+        (``videos.npz``), or rendered here when there are none; what the dataset card says about it
+        is returned."""
         entry, demo, episode = stored.entry, stored.demo, stored.episode
-        calibration: dict = {}
-        if entry.settings.export.camera:
+        export = entry.settings.export
+        videos, calibration, shapes = None, {}, {}
+        if export.camera and export.use_videos:
+            from pkda_datagen.export.videos import PreparedVideos, prepare_videos
+
+            if stored.store.has("videos", export_key(entry, judge_key)):
+                videos = PreparedVideos.from_bytes(stored.store.read("videos"))
+            else:  # cached before, or the worker could not: render and encode here
+                videos = prepare_videos(stored.scene, episode, export.camera_list(entry.settings.sim),
+                                        int(round(episode.control_rate_hz)))
+            calibration, shapes = videos.calibrations, {name: v.shape for name, v in videos.videos.items()}
+        elif export.camera:  # frames stored as images: LeRobot needs the pixels themselves
             from pkda_datagen.export.cameras import render_cameras
 
-            scene = stored.scene
-            episode.images, calib = render_cameras(scene.model, scene.object_body, episode,
-                                                   entry.settings.export.camera_list(entry.settings.sim))
+            episode.images, calib = render_cameras(stored.scene.model, stored.scene.object_body, episode,
+                                                   export.camera_list(entry.settings.sim))
             calibration = {name: c.to_dict() for name, c in calib.items()}
-        self._writer_for(entry, episode, demo.licence).add_episode(
+            shapes = {name: (f.shape[1], f.shape[2], f.shape[3]) for name, f in episode.images.items()}
+        self._writer_for(entry, episode, demo.licence, shapes).add_episode(
             episode, verdict, task=_task_text(entry, demo), entry_id=entry.id, success=verdict.success,
-            cameras=calibration)
+            cameras=calibration, videos=videos)
         return CardEpisode(entry_id=entry.id, source_kind=demo.source_kind, source_id=demo.source_id,
                            licence=demo.licence, verdict=verdict.to_dict())
 
@@ -323,8 +335,9 @@ class Exporter:
         """After a failed write: a fresh build of ``name`` holding the episodes added before it."""
         self._abandon(name)
         try:
-            self.cards[name] = [self._write_episode(_StoredEntry(self.out, entry), art.verdict_from_dict(verdict))
-                                for entry, verdict in self.added.get(name, [])]
+            self.cards[name] = [self._write_episode(_StoredEntry(self.out, entry), art.verdict_from_dict(verdict),
+                                                    judge_key)
+                                for entry, verdict, judge_key in self.added.get(name, [])]
         except Exception as exc:
             self._abandon(name)
             why = f"rebuilding it after a failed write failed too: {type(exc).__name__}: {exc}"
@@ -334,7 +347,7 @@ class Exporter:
             self.signatures.pop(name, None)
             self.added.pop(name, None)
 
-    def _writer_for(self, entry: Entry, episode, licence: str):
+    def _writer_for(self, entry: Entry, episode, licence: str, camera_shapes: dict[str, tuple[int, int, int]]):
         from pkda_datagen.export.lerobot import LeRobotEpisodeWriter
 
         name = self.dataset_name(entry)
@@ -342,7 +355,7 @@ class Exporter:
             partial = self.out / "datasets" / f"{name}.partial"
             if partial.exists():
                 shutil.rmtree(partial)
-            cameras = {cam: tuple(frames.shape[1:]) for cam, frames in episode.images.items()}
+            cameras = dict(camera_shapes)
             self.writers[name] = LeRobotEpisodeWriter(
                 root=partial, repo_id=f"{entry.settings.export.repo_prefix}/{self.manifest_name}_{name}",
                 fps=int(round(episode.control_rate_hz)), robot_type=Path(entry.settings.hand).stem,
@@ -361,12 +374,12 @@ class Exporter:
         return dataset_card(CardFacts(
             repo_id=writer.repo_id, hand=writer.robot_type, fps=writer.fps,
             keep=first.settings.export.keep if first is not None else "", settings=settings,
-            episodes=self.cards.get(name, []), settings_differ=[e.id for e, _ in added if dump(e) != settings],
+            episodes=self.cards.get(name, []), settings_differ=[e.id for e, _, _ in added if dump(e) != settings],
             command=" ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), code_digest=art.code_digest()))
 
     def entries_not_published(self) -> set[str]:
         """Ids of entries whose episode was written in this run into a dataset that was not published."""
-        return {e.id for name in self.broken for e, _ in self.added.get(name, [])}
+        return {e.id for name in self.broken for e, _, _ in self.added.get(name, [])}
 
     def finalize(self) -> list[Path]:
         """Finalise every dataset built in this run and publish it (rename over the old one).
@@ -562,7 +575,8 @@ def _run_locked(manifest: Manifest, options: RunOptions, out: Path, selected: se
         while executor is not None and (pending or executor.running()):  # no executor: nothing to run
             while pending and len(executor.running()) < executor.capacity:
                 plan = pending.pop(0)
-                executor.submit(Task(plan.entry, plan.keys, _cached_bytes(out, plan)))
+                keys = {**plan.keys, "videos": export_key(plan.entry, plan.keys["judge"])}
+                executor.submit(Task(plan.entry, keys, _cached_bytes(out, plan)))
             for outcome in executor.wait(timeout=0.5):
                 collect(outcome)
             for item in executor.drain_progress():

@@ -47,6 +47,34 @@ def _for_transfer(entry: Entry) -> Entry:
     return dataclasses.replace(entry, settings=entry.settings.model_copy(update={"export": export}))
 
 
+def _needs_videos(entry: Entry, verdict_dict: dict) -> bool:
+    """Whether the driver will write this entry's episode with camera videos."""
+    from pkda_datagen.export.lerobot import should_export
+
+    export = entry.settings.export
+    return bool(export.lerobot and export.camera and export.use_videos
+                and should_export(art.verdict_from_dict(verdict_dict), export.keep))
+
+
+def _prepare_videos(entry: Entry, demo, episode, timed) -> bytes | None:
+    """The episode's camera videos, rendered and encoded here (export.videos); None when that failed,
+    noted in the entry's log: the driver then renders them itself."""
+    from pkda_datagen import pipeline
+    from pkda_datagen.export.videos import prepare_videos
+
+    settings = entry.settings
+    try:
+        scene = pipeline.scene_for(entry, demo)
+        videos = timed("render", lambda: prepare_videos(scene, episode, settings.export.camera_list(settings.sim),
+                                                        int(round(episode.control_rate_hz))))
+        return videos.to_bytes()
+    except Exception as exc:  # the machine's fault (GL, encoder): the export renders again, and reports it
+        logging.getLogger("pkda_datagen").warning("entry %s: rendering the camera videos in the worker failed "
+                                                  "(%s: %s); the export renders them", entry.id,
+                                                  type(exc).__name__, exc)
+        return None
+
+
 def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], progress=None,
                   cpus: int | None = None) -> EntryOutcome:
     """Run the stages of ``entry`` whose artifacts are not in ``cached``, on ``cpus`` cores (None: all);
@@ -126,6 +154,10 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
             if episode.diverged:
                 out.status, out.stage = "failed", "transfer"
                 out.reason = "transfer: simulation diverged (NaN or exploding velocities)"
+            elif "videos" in keys and _needs_videos(entry, verdict_dict):
+                videos = _prepare_videos(entry, demo, episode, timed)
+                if videos is not None:
+                    out.bundle.items["videos"] = (keys["videos"], videos)
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # one failing entry never stops the others

@@ -50,14 +50,15 @@ def _assert_same_as_reference(folder: Path, reference: Path, ids: list[str]) -> 
         np.testing.assert_array_equal(states, want[entry_id])
 
 
-def _fail_once(monkeypatch, owner, name: str, exc: Exception, on_call: int = 2) -> list[int]:
-    """Make ``owner.name`` raise ``exc`` on its ``on_call``-th call only."""
+def _fail_once(monkeypatch, owner, name: str, exc: Exception, on_call: int | tuple[int, ...] = 2) -> list[int]:
+    """Make ``owner.name`` raise ``exc`` on its ``on_call``-th call (or on each of several) only."""
     original = getattr(owner, name)
     calls = [0]
+    failing = on_call if isinstance(on_call, tuple) else (on_call,)
 
     def flaky(*args, **kwargs):
         calls[0] += 1
-        if calls[0] == on_call:
+        if calls[0] in failing:
             raise exc
         return original(*args, **kwargs)
 
@@ -96,11 +97,40 @@ def test_full_disk_heals(tmp_path, reference, monkeypatch):
     _heals(path, reference, monkeypatch)
 
 
-def test_video_encoder_failure_heals(tmp_path, reference, monkeypatch):
+def test_video_append_failure_heals(tmp_path, reference, monkeypatch):
     import lerobot.datasets.lerobot_dataset as lds
 
-    path = _seeded(tmp_path, reference)
-    _fail_once(monkeypatch, lds, "encode_video_frames", RuntimeError("encoder crashed"))
+    path = _seeded(tmp_path, reference)   # with the videos the workers encoded: the driver appends them
+    assert len(list((tmp_path / "out" / "work").glob("*/videos.npz"))) == 3
+    _fail_once(monkeypatch, lds, "concatenate_video_files", OSError(errno.EIO, "Input/output error"), on_call=1)
+    _heals(path, reference, monkeypatch)
+
+
+def _drop_prepared_videos(folder: Path) -> None:
+    """Without the reference's encoded videos, a worker that fails leaves the encoding to the export."""
+    for videos in (folder / "out" / "work").glob("*/videos.npz"):
+        videos.unlink()
+
+
+def test_video_encoder_failure_in_the_worker_is_redone_by_the_export(tmp_path, reference, monkeypatch):
+    from pkda_datagen.export import videos
+
+    path = _seeded(tmp_path, reference)   # each entry's worker encodes again (call 1 mug, 2 cup, 3 duck)
+    _drop_prepared_videos(tmp_path)
+    _fail_once(monkeypatch, videos, "encode_videos", RuntimeError("encoder crashed"))
+    report = run_manifest(load_manifest(path), RunOptions(progress=False))
+    assert [r["status"] for r in report.rows] == ["ok"] * 3
+    _assert_same_as_reference(path.parent, reference, IDS3)
+    log = (path.parent / "out" / "work" / "cup" / "log.txt").read_text()
+    assert "rendering the camera videos in the worker failed" in log and "encoder crashed" in log
+
+
+def test_video_encoder_failure_heals(tmp_path, reference, monkeypatch):
+    from pkda_datagen.export import videos
+
+    path = _seeded(tmp_path, reference)   # cup's worker (call 2), then its export (call 3), fail to encode
+    _drop_prepared_videos(tmp_path)
+    _fail_once(monkeypatch, videos, "encode_videos", RuntimeError("encoder crashed"), on_call=(2, 3))
     _heals(path, reference, monkeypatch)
 
 

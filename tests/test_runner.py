@@ -254,3 +254,28 @@ def test_quality_gate_skips_a_flagged_demonstration(tmp_path, monkeypatch):
     assert row["status"] == "skipped" and "quality.gate" in row["reason"] and row["demo_ok"] is False
     assert spy.calls == ["source_stage"]
     assert code_of(path) == 0
+
+
+def test_videos_encoded_in_two_workers_give_the_dataset_of_an_inline_run(tmp_path):
+    """Rendering and encoding happen in the workers (export.videos); the driver only appends, in
+    manifest order, so the dataset is the same, file for file, as one written inline."""
+    import pyarrow.parquet as pq
+
+    roots = {}
+    for kind, workers in (("inline", 1), ("pool", 2)):
+        folder = tmp_path / kind
+        folder.mkdir()
+        write_manifest(folder, TASKS[:3])
+        report = run_manifest(load_manifest(folder / "m.yaml"), RunOptions(progress=False, workers=workers))
+        assert all(r["exported"] for r in report.rows)
+        assert all(r["s_render"] is not None for r in report.rows)  # the worker rendered each episode
+        roots[kind] = folder / "out" / "datasets" / "adroit_25hz"
+    videos = {k: sorted(p.relative_to(r) for p in (r / "videos").rglob("*.mp4")) for k, r in roots.items()}
+    assert videos["inline"] == videos["pool"] and videos["inline"]
+    for rel in videos["inline"]:
+        assert (roots["inline"] / rel).read_bytes() == (roots["pool"] / rel).read_bytes(), rel
+    for rel in sorted(p.relative_to(roots["inline"]) for p in (roots["inline"] / "data").rglob("*.parquet")):
+        assert pq.read_table(roots["inline"] / rel).equals(pq.read_table(roots["pool"] / rel)), rel
+    assert dataset_content(roots["inline"])[0][0] == dataset_content(roots["pool"])[0][0]
+    stats = {k: json.loads((r / "meta" / "stats.json").read_text()) for k, r in roots.items()}
+    assert stats["inline"] == stats["pool"]

@@ -1,5 +1,7 @@
 """Runner benchmark: wall time of an 8-entry manifest with 1 and 2 workers, and the runner's
 own overhead per entry (wall time not spent inside the pipeline stages or the export).
+The workers render and encode each exportable episode's videos (``render``); the driver
+only appends them (``export``).
 
 Runs the retarget-only pipeline on 8 TCDM tasks (GRAB/MyoDM) in fresh output folders,
 ``--repeats`` times per worker count, and prints medians.
@@ -49,8 +51,9 @@ def one_run(workers: int, max_seconds: float) -> tuple[float, float, int, float]
         wall = time.perf_counter() - start
         stage_total = sum(v for r in report.rows for k, v in r.items() if k.startswith("s_") and v)
         export_total = sum(r["s_export"] or 0.0 for r in report.rows)
+        render_total = sum(r.get("s_render") or 0.0 for r in report.rows)
         failed = len(report.failed)
-    return wall, stage_total, failed, export_total
+    return wall, stage_total, failed, export_total, render_total
 
 
 def main() -> None:
@@ -61,8 +64,9 @@ def main() -> None:
     one_run(1, 0.4)  # warm caches (MyoDM data, meshes) so every measured run starts alike
     print(f"8 entries, retarget-only, {args.max_seconds:g} s of demonstration each, {os.cpu_count()} cores, "
           f"median of {args.repeats}")
-    print(f"{'workers':>7} {'wall s':>8} {'stages s':>9} {'of which export s':>17} {'overhead s/entry':>17} "
+    print(f"{'workers':>7} {'wall s':>8} {'stages s':>9} {'render s':>9} {'export s':>9} {'overhead s/entry':>17} "
           f"{'failed':>6}")
+    walls = {}
     for workers in (1, 2):
         runs = [one_run(workers, args.max_seconds) for _ in range(args.repeats)]
         wall = statistics.median(r[0] for r in runs)
@@ -70,9 +74,13 @@ def main() -> None:
         # with 1 worker the stages run back to back, so wall - stages is the runner's own time
         overhead = statistics.median((r[0] - r[1]) / len(TASKS) for r in runs) if workers == 1 else float("nan")
         export = statistics.median(r[3] for r in runs)
-        print(f"{workers:>7} {wall:>8.1f} {stages:>9.1f} {export:>17.1f} {overhead:>17.2f} {max(r[2] for r in runs):>6}")
-    print("stages: summed seconds inside source/propose/transfer/judge (workers) and export (the driver, "
-          "serial: rendering and video encoding)")
+        render = statistics.median(r[4] for r in runs)
+        walls[workers] = wall
+        print(f"{workers:>7} {wall:>8.1f} {stages:>9.1f} {render:>9.1f} {export:>9.1f} {overhead:>17.2f} "
+              f"{max(r[2] for r in runs):>6}")
+    print(f"2 workers / 1 worker wall time: {walls[2] / walls[1]:.2f}")
+    print("stages: summed seconds inside the stages; render (workers: the cameras rendered and encoded), "
+          "export (the driver, serial: appending each episode to its dataset, the recording)")
 
 
 if __name__ == "__main__":

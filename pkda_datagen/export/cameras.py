@@ -205,7 +205,9 @@ def render_cameras(model: mujoco.MjModel, object_body: int, episode, cameras: tu
     ``views``: the fixed cameras' views (default: :func:`plan_views` of ``episode``).
 
     Headless via ``MUJOCO_GL=egl``; shadows, reflections, skybox and multisampling
-    are off (the difference between ~20 and ~1400 frames per second on a CPU).
+    are off (the difference between ~20 and ~1400 frames per second on a CPU).  Cameras
+    of one size share one renderer: making a renderer (its GL context and the model's
+    meshes uploaded) costs about 0.5 s here, more than rendering a short episode.
     """
     model.vis.quality.offsamples = 0
     data = mujoco.MjData(model)
@@ -216,24 +218,31 @@ def render_cameras(model: mujoco.MjModel, object_body: int, episode, cameras: tu
     saved_fovy = float(model.vis.global_.fovy)
     model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), *(c.width for c in cameras))
     model.vis.global_.offheight = max(int(model.vis.global_.offheight), *(c.height for c in cameras))
-    for cam in cameras:
-        frames = np.zeros((len(sim_qpos), cam.height, cam.width, 3), dtype=np.uint8)
-        if cam.kind == "wrist":
-            model.cam_fovy[model.camera(WRIST_CAMERA).id] = cam.fovy_deg
-        else:
-            model.vis.global_.fovy = cam.fovy_deg
-        renderer = mujoco.Renderer(model, cam.height, cam.width)
-        mjv = _mjv_camera(model, cam, views[cam.name])
-        try:
-            for i, qpos in enumerate(sim_qpos):
-                data.qpos[:] = qpos
-                mujoco.mj_kinematics(model, data)
-                mujoco.mj_camlight(model, data)
-                frames[i] = render_frame(renderer, data, mjv)
-                if i == 0:  # the camera MuJoCo rendered with, still in the renderer's scene
-                    calibrations[cam.name] = _calibration(cam, renderer.scene.camera[0], data, model)
-        finally:
+    renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+    try:
+        for cam in cameras:
+            frames = np.zeros((len(sim_qpos), cam.height, cam.width, 3), dtype=np.uint8)
+            if cam.kind == "wrist":
+                model.cam_fovy[model.camera(WRIST_CAMERA).id] = cam.fovy_deg
+            else:
+                model.vis.global_.fovy = cam.fovy_deg
+            size = (cam.height, cam.width)
+            if size not in renderers:
+                renderers[size] = mujoco.Renderer(model, cam.height, cam.width)
+            renderer = renderers[size]
+            mjv = _mjv_camera(model, cam, views[cam.name])
+            try:
+                for i, qpos in enumerate(sim_qpos):
+                    data.qpos[:] = qpos
+                    mujoco.mj_kinematics(model, data)
+                    mujoco.mj_camlight(model, data)
+                    frames[i] = render_frame(renderer, data, mjv)
+                    if i == 0:  # the camera MuJoCo rendered with, still in the renderer's scene
+                        calibrations[cam.name] = _calibration(cam, renderer.scene.camera[0], data, model)
+            finally:
+                model.vis.global_.fovy = saved_fovy
+            images[cam.name] = frames
+    finally:
+        for renderer in renderers.values():
             renderer.close()
-            model.vis.global_.fovy = saved_fovy
-        images[cam.name] = frames
     return images, calibrations

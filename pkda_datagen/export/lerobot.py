@@ -75,6 +75,7 @@ import numpy as np
 
 from pkda_datagen.artifacts import json_safe
 from pkda_datagen.errors import ExportError
+from pkda_datagen.export.videos import IMAGE_PREFIX, PreparedVideos, ReplayEncoder, encode_videos
 from pkda_datagen.poses import pose_velocity_world
 from pkda_datagen.records import Episode, Verdict
 
@@ -86,7 +87,6 @@ KEEP_CHOICES: tuple[str, ...] = ("successes", "grasped_tsr", "all", "followed")
 STATE_KEY = "observation.state"
 ACTION_KEY = "action"
 ENV_KEY = "observation.environment_state"
-IMAGE_PREFIX = "observation.images."
 FLAG_KEYS: tuple[str, ...] = ("tsr_success", "dtw_distance", "pkda_success")
 EE_KEY = "observation.ee_pose"
 TIPS_KEY = "observation.fingertips_pos"
@@ -234,11 +234,17 @@ class LeRobotEpisodeWriter:
                 root=self.root,
                 robot_type=robot_type,
                 use_videos=use_videos,
-                image_writer_threads=image_writer_threads if self.cameras else 0,
+                image_writer_threads=image_writer_threads if self.cameras and not use_videos else 0,
                 vcodec=vcodec,
             )
         except (ValueError, OSError) as exc:
             raise ExportError(f"dataset {repo_id} at {self.root}: LeRobot refused to create it: {exc}") from exc
+        # Videos arrive encoded (export.videos: rendered and encoded in the worker, or here by add_episode),
+        # through LeRobot's streaming-encoder interface; no frame image is written.
+        self._replay: ReplayEncoder | None = None
+        if self.cameras and use_videos:
+            self._replay = ReplayEncoder()
+            self.dataset._streaming_encoder = self._replay
         info = self.dataset.meta.info
         info["license"] = licence
         info["pkda"] = {"licence": licence, "episodes_sidecar": EPISODES_SIDECAR, "writer": "pkda-datagen"}
@@ -300,7 +306,7 @@ class LeRobotEpisodeWriter:
     def num_episodes(self) -> int:
         return self._num_saved
 
-    def _check_episode(self, episode: Episode, entry_id: str) -> None:
+    def _check_episode(self, episode: Episode, entry_id: str, videos: PreparedVideos | None = None) -> None:
         S = episode.num_steps
         if S < 1:
             raise ExportError(f"entry '{entry_id}': episode has no steps")
@@ -317,6 +323,15 @@ class LeRobotEpisodeWriter:
         }
         _require_shapes(shapes, entry_id)
         for cam, shape in self.cameras.items():
+            if videos is not None:
+                v = videos.videos.get(cam)
+                if v is None:
+                    raise ExportError(f"entry '{entry_id}': no prepared video for camera '{cam}'; "
+                                      f"it has {sorted(videos.videos)}")
+                if v.shape != shape or v.num_frames != S:
+                    raise ExportError(f"entry '{entry_id}': camera '{cam}' video is {v.num_frames} frames of "
+                                      f"{v.shape}, expected {S} of {shape}")
+                continue
             frames = episode.images.get(cam)
             if frames is None:
                 raise ExportError(
@@ -353,8 +368,11 @@ class LeRobotEpisodeWriter:
         return {key: arr.astype(np.float32) for key, arr in out.items()}
 
     def add_episode(self, episode: Episode, verdict: Verdict, task: str, entry_id: str, success: bool,
-                    cameras: dict | None = None) -> int:
+                    cameras: dict | None = None, videos: PreparedVideos | None = None) -> int:
         """Write every step of ``episode`` as one LeRobot episode; return its index.
+
+        ``videos``: the cameras' encoded videos (:mod:`pkda_datagen.export.videos`, made in the
+        worker); without them, ``episode.images`` are encoded here, the same way.
 
         ``cameras``: each camera's calibration for this episode
         (:class:`~pkda_datagen.export.cameras.CameraCalibration` as a dict), recorded in the
@@ -369,7 +387,10 @@ class LeRobotEpisodeWriter:
             raise ExportError(f"dataset {self.repo_id} at {self.root} is finalized; cannot add entry '{entry_id}'")
         if not isinstance(task, str) or not task:
             raise ExportError(f"entry '{entry_id}': 'task' must be a non-empty string, got {task!r}")
-        self._check_episode(episode, entry_id)
+        if self._replay is not None and videos is None:
+            self._check_episode(episode, entry_id)   # the frames, as without prepared videos
+            videos = encode_videos({c: episode.images[c] for c in self.cameras}, self.fps, cameras)
+        self._check_episode(episode, entry_id, videos if self._replay is not None else None)
         jidx = _index_by_name(episode.joint_names, self.joint_names, "joints", entry_id)
         aidx = _index_by_name(episode.actuator_names, self.actuator_names, "actuators", entry_id)
 
@@ -386,6 +407,9 @@ class LeRobotEpisodeWriter:
 
         ds = self.dataset
         episode_index = int(ds.meta.total_episodes)
+        placeholders = {cam: np.zeros(shape, dtype=np.uint8) for cam, shape in self.cameras.items()}
+        if self._replay is not None and videos is not None:
+            self._replay.load(videos)
         try:
             for t in range(episode.num_steps):
                 frame: dict[str, Any] = {
@@ -399,8 +423,8 @@ class LeRobotEpisodeWriter:
                 }
                 for key, values in extra.items():
                     frame[key] = values[t]
-                for cam in self.cameras:
-                    frame[IMAGE_PREFIX + cam] = episode.images[cam][t]
+                for cam in self.cameras:  # the pixels travel in the prepared videos when there are any
+                    frame[IMAGE_PREFIX + cam] = placeholders[cam] if self._replay is not None else episode.images[cam][t]
                 ds.add_frame(frame)
         except Exception as exc:
             self._discard_buffer(episode_index)
@@ -434,6 +458,8 @@ class LeRobotEpisodeWriter:
     def _discard_buffer(self, episode_index: int) -> None:
         """Drop a half-written episode: LeRobot's buffer and its temporary frame images."""
         ds = self.dataset
+        if self._replay is not None:
+            self._replay.cancel_episode()
         try:
             ds._wait_image_writer()
         except Exception as exc:  # the frames are deleted below either way; say why the wait failed
