@@ -26,6 +26,7 @@ demo: $(STAMP) ffmpeg
 
 lint: $(STAMP)
 	$(PY) -m ruff check pkda_datagen tools tests
+	$(PY) -m ruff format --check pkda_datagen tools tests
 	$(PY) -m mypy
 
 test: $(STAMP) ffmpeg lint

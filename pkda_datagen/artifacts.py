@@ -36,8 +36,14 @@ PIPELINE_STAGES = ("source", "propose", "transfer", "judge")
 #: produced beside its episode (keyed with the transfer key; absent for ``retarget_only``), and
 #: ``videos``: the cameras' encoded videos of an exportable episode (export.videos), keyed with the export key.
 STORED_STAGES = (*PIPELINE_STAGES, "grasp", "videos")
-FILES = {"source": "demo.npz", "propose": "proposal.npz", "transfer": "episode.npz", "judge": "verdict.json",
-         "grasp": "grasp.npz", "videos": "videos.npz"}
+FILES = {
+    "source": "demo.npz",
+    "propose": "proposal.npz",
+    "transfer": "episode.npz",
+    "judge": "verdict.json",
+    "grasp": "grasp.npz",
+    "videos": "videos.npz",
+}
 KEYS_FILE = "keys.json"
 DIGESTS_FILE = "digests.json"
 STATUS_FILE = "status.json"
@@ -134,12 +140,22 @@ def _npz_bytes(**arrays) -> bytes:
 
 
 def proposal_to_bytes(p: Proposal) -> bytes:
-    scalars = {"demo_fps": p.demo_fps, "control_rate_hz": p.control_rate_hz,
-               "retarget_seconds": p.retarget_seconds, "frames_per_second": p.frames_per_second}
+    scalars = {
+        "demo_fps": p.demo_fps,
+        "control_rate_hz": p.control_rate_hz,
+        "retarget_seconds": p.retarget_seconds,
+        "frames_per_second": p.frames_per_second,
+    }
     return _npz_bytes(
-        joint_names=np.array(p.joint_names), q=p.q, fingertip_error_m=p.fingertip_error_m,
-        palm_error_rad=p.palm_error_rad, actuator_names=np.array(p.actuator_names), a_primary=p.a_primary,
-        q_control=p.q_control, qd_control=p.qd_control, scalars=np.array(json.dumps(scalars)),
+        joint_names=np.array(p.joint_names),
+        q=p.q,
+        fingertip_error_m=p.fingertip_error_m,
+        palm_error_rad=p.palm_error_rad,
+        actuator_names=np.array(p.actuator_names),
+        a_primary=p.a_primary,
+        q_control=p.q_control,
+        qd_control=p.qd_control,
+        scalars=np.array(json.dumps(scalars)),
     )
 
 
@@ -147,9 +163,15 @@ def proposal_from_bytes(data: bytes) -> Proposal:
     with np.load(io.BytesIO(data), allow_pickle=False) as z:
         scalars = json.loads(str(z["scalars"]))
         return Proposal(
-            joint_names=[str(n) for n in z["joint_names"]], q=z["q"], fingertip_error_m=z["fingertip_error_m"],
-            palm_error_rad=z["palm_error_rad"], actuator_names=[str(n) for n in z["actuator_names"]],
-            a_primary=z["a_primary"], q_control=z["q_control"], qd_control=z["qd_control"], **scalars,
+            joint_names=[str(n) for n in z["joint_names"]],
+            q=z["q"],
+            fingertip_error_m=z["fingertip_error_m"],
+            palm_error_rad=z["palm_error_rad"],
+            actuator_names=[str(n) for n in z["actuator_names"]],
+            a_primary=z["a_primary"],
+            q_control=z["q_control"],
+            qd_control=z["qd_control"],
+            **scalars,
         )
 
 
@@ -172,8 +194,11 @@ def episode_to_bytes(ep: Episode) -> bytes:
             arrays[f.name] = np.asarray(value)
     counts = np.array([len(c) for c in ep.contact_points_world], dtype=np.int64)
     arrays["contact_counts"] = counts
-    arrays["contact_points"] = (np.concatenate([np.asarray(c).reshape(-1, 3) for c in ep.contact_points_world])
-                                if counts.sum() else np.zeros((0, 3)))
+    arrays["contact_points"] = (
+        np.concatenate([np.asarray(c).reshape(-1, 3) for c in ep.contact_points_world])
+        if counts.sum()
+        else np.zeros((0, 3))
+    )
     return _npz_bytes(**arrays)
 
 
@@ -210,9 +235,16 @@ class _SavesToBuffer(Protocol):
 def grasp_to_bytes(grasp: Grasp) -> bytes:
     """The Grasp as one ``.npz``: its arrays, its other fields as JSON (``meta``) and, when a
     residual policy was trained, the SB3 PPO zip (``policy_zip``, bytes as uint8)."""
-    meta = {f.name: getattr(grasp, f.name) for f in fields(Grasp) if f.name not in (*_GRASP_ARRAYS, "model")}
-    arrays = {k: np.asarray(getattr(grasp, k), dtype=np.float64) for k in _GRASP_ARRAYS
-              if getattr(grasp, k) is not None}
+    meta = {
+        f.name: getattr(grasp, f.name)
+        for f in fields(Grasp)
+        if f.name not in (*_GRASP_ARRAYS, "model")
+    }
+    arrays = {
+        k: np.asarray(getattr(grasp, k), dtype=np.float64)
+        for k in _GRASP_ARRAYS
+        if getattr(grasp, k) is not None
+    }
     if grasp.model is not None:
         buf = io.BytesIO()
         cast(_SavesToBuffer, grasp.model).save(buf)
@@ -239,8 +271,9 @@ def grasp_from_bytes(data: bytes, load_policy: bool = True) -> Grasp:
 def verdict_from_dict(d: dict) -> Verdict:
     names = {f.name for f in fields(Verdict)}
     floats = ("ep_m", "er_deg", "dtw_distance", "fingertip_error_mm", "drop_time_s", "tsr_rate_hz")
-    clean: dict[str, Any] = {k: (float("nan") if v is None and k in floats else v)
-                            for k, v in d.items() if k in names}
+    clean: dict[str, Any] = {
+        k: (float("nan") if v is None and k in floats else v) for k, v in d.items() if k in names
+    }
     return Verdict(**clean)
 
 
@@ -269,7 +302,9 @@ class EntryStore:
     read or exported; :meth:`read` checks the bytes it returns too.
     """
 
-    _reported: set[tuple[str, int, int]] = set()   # damaged files already noted in log.txt (this process)
+    _reported: set[tuple[str, int, int]] = (
+        set()
+    )  # damaged files already noted in log.txt (this process)
 
     def __init__(self, out: Path, entry_id: str) -> None:
         self.dir = out / "work" / entry_id
@@ -302,20 +337,28 @@ class EntryStore:
         ok = want is not None and _digest_of_version(*sig) == want
         if not ok and sig not in self._reported:
             self._reported.add(sig)
-            self.append_log(f"{path.name} does not match the digest recorded when it was written (truncated, "
-                            f"edited or written by an older version); the {stage} stage is recomputed")
+            self.append_log(
+                f"{path.name} does not match the digest recorded when it was written (truncated, "
+                f"edited or written by an older version); the {stage} stage is recomputed"
+            )
         return ok
 
     def has(self, stage: str, key: str) -> bool:
-        return self.keys().get(stage) == key and (self.dir / FILES[stage]).is_file() and self.intact(stage)
+        return (
+            self.keys().get(stage) == key
+            and (self.dir / FILES[stage]).is_file()
+            and self.intact(stage)
+        )
 
     def read(self, stage: str) -> bytes:
         """The stage's bytes; :class:`ArtifactCorrupt` when they differ from the recorded digest."""
         path = self.dir / FILES[stage]
         data = path.read_bytes()
         if content_digest(data) != self.digests().get(stage):
-            raise ArtifactCorrupt(f"{path} does not match the digest recorded when it was written "
-                                  f"(truncated or edited); the next run recomputes it")
+            raise ArtifactCorrupt(
+                f"{path} does not match the digest recorded when it was written "
+                f"(truncated or edited); the next run recomputes it"
+            )
         return data
 
     def write_bundle(self, bundle: ArtifactBundle) -> None:
@@ -354,4 +397,3 @@ class EntryStore:
         payload = {**({} if replace else (self.status() or {})), **fields}
         atomic_write(self.dir / STATUS_FILE, to_json_bytes(payload))
         return payload
-

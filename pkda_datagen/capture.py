@@ -58,7 +58,9 @@ def keypoints_from_array(arr: np.ndarray) -> np.ndarray:
     return kp
 
 
-def object_poses_from_array(arr: np.ndarray, quat_order: str | None) -> tuple[np.ndarray, np.ndarray]:
+def object_poses_from_array(
+    arr: np.ndarray, quat_order: str | None
+) -> tuple[np.ndarray, np.ndarray]:
     """Object positions ``(T, 3)`` and unit quaternions ``(T, 4)`` wxyz from ``(T, 7)`` rows (position,
     then a quaternion in ``quat_order``) or ``(T, 4, 4)`` object-to-frame matrices."""
     from scipy.spatial.transform import Rotation
@@ -71,8 +73,10 @@ def object_poses_from_array(arr: np.ndarray, quat_order: str | None) -> tuple[np
         quat = Rotation.from_matrix(rot).as_quat()[:, [3, 0, 1, 2]]
     elif poses.ndim == 2 and poses.shape[1] == 7:
         if quat_order not in ("wxyz", "xyzw"):
-            raise DemonstrationError("'quat_order' is required for (T, 7) poses: wxyz or xyzw "
-                                     "(a unit quaternion looks valid in both orders)")
+            raise DemonstrationError(
+                "'quat_order' is required for (T, 7) poses: wxyz or xyzw "
+                "(a unit quaternion looks valid in both orders)"
+            )
         pos, quat = poses[:, :3], (poses[:, 3:] if quat_order == "wxyz" else poses[:, [6, 3, 4, 5]])
         norms = np.linalg.norm(quat, axis=1)
         if not np.all(np.isfinite(quat)) or np.max(np.abs(norms - 1.0)) > 1e-3:
@@ -136,7 +140,9 @@ def demonstration_from_arrays(
     from pkda_datagen.sources.quality import load_mesh
 
     if keypoint_order not in KEYPOINT_ORDERS:
-        raise DemonstrationError(f"keypoint_order {keypoint_order!r} is not known; valid: {sorted(KEYPOINT_ORDERS)}")
+        raise DemonstrationError(
+            f"keypoint_order {keypoint_order!r} is not known; valid: {sorted(KEYPOINT_ORDERS)}"
+        )
     if quat_order not in ("wxyz", "xyzw"):
         raise DemonstrationError(f"quat_order {quat_order!r} is not known; valid: wxyz, xyzw")
     if not (isinstance(fps, (int, float)) and np.isfinite(fps) and fps > 0):
@@ -149,20 +155,31 @@ def demonstration_from_arrays(
         quat = quat[:, [3, 0, 1, 2]]
     norms = np.linalg.norm(quat, axis=1)
     if np.max(np.abs(norms - 1.0)) > 1e-3:
-        raise DemonstrationError(f"field 'object_quat' must hold unit quaternions; worst norm "
-                                 f"{norms[np.argmax(np.abs(norms - 1.0))]:.4f}")
+        raise DemonstrationError(
+            f"field 'object_quat' must hold unit quaternions; worst norm "
+            f"{norms[np.argmax(np.abs(norms - 1.0))]:.4f}"
+        )
     mesh_path = Path(object_mesh)
     if not mesh_path.is_file():
         raise DemonstrationError(f"field 'object_mesh': file {mesh_path} does not exist")
     try:
         mesh = load_mesh(str(mesh_path.resolve()))
         return build_demonstration(
-            entry_id=source_id or mesh_path.stem, fps=float(fps),
-            joints21_world=kp[:, list(KEYPOINT_ORDERS[keypoint_order])], obj_pos_world=pos,
-            obj_quat_wxyz=quat / norms[:, None], mesh_path=mesh_path, mesh=mesh, source_kind=source_kind,
-            source_id=source_id or mesh_path.stem, licence=licence, object_name=object_name or mesh_path.stem,
-            task=task, extra={"keypoint_order": keypoint_order, "quat_order_given": quat_order},
-            fps_out=fps_out, collision_meshes=[Path(p) for p in collision_meshes],
+            entry_id=source_id or mesh_path.stem,
+            fps=float(fps),
+            joints21_world=kp[:, list(KEYPOINT_ORDERS[keypoint_order])],
+            obj_pos_world=pos,
+            obj_quat_wxyz=quat / norms[:, None],
+            mesh_path=mesh_path,
+            mesh=mesh,
+            source_kind=source_kind,
+            source_id=source_id or mesh_path.stem,
+            licence=licence,
+            object_name=object_name or mesh_path.stem,
+            task=task,
+            extra={"keypoint_order": keypoint_order, "quat_order_given": quat_order},
+            fps_out=fps_out,
+            collision_meshes=[Path(p) for p in collision_meshes],
         )
     except SourceError as exc:
         raise DemonstrationError(str(exc)) from exc

@@ -53,7 +53,7 @@ def _geom_points_world(model: mujoco.MjModel, data: mujoco.MjData, geom: int) ->
     if model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_MESH:
         mesh = model.geom_dataid[geom]
         adr, num = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
-        local = model.mesh_vert[adr:adr + num]
+        local = model.mesh_vert[adr : adr + num]
     else:
         half = model.geom_aabb[geom][3:]
         center = model.geom_aabb[geom][:3]
@@ -71,7 +71,11 @@ def _fingertip_checks(hand: HandSpec, model: mujoco.MjModel, limits: CheckLimits
         site = model.site(hand.tip_site(finger)).id
         body = int(model.site_bodyid[site])
         link = body if model.body_jntnum[body] else int(model.body_parentid[body])
-        bodies = {link} | {c for c in range(model.nbody) if model.body_parentid[c] == link and not model.body_jntnum[c]}
+        bodies = {link} | {
+            c
+            for c in range(model.nbody)
+            if model.body_parentid[c] == link and not model.body_jntnum[c]
+        }
         geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies]
         point = data.site_xpos[site]
         # the finger's first joint: walk up while the parent chain has joints and is not the palm/mount
@@ -84,17 +88,25 @@ def _fingertip_checks(hand: HandSpec, model: mujoco.MjModel, limits: CheckLimits
         direction = point - origin
         length = np.linalg.norm(direction)
         if not geoms or length < 1e-6:
-            checks.append(Check(f"fingertip {finger}", False, f"link {model.body(link).name!r} has no geometry"))
+            checks.append(
+                Check(
+                    f"fingertip {finger}", False, f"link {model.body(link).name!r} has no geometry"
+                )
+            )
             continue
         direction /= length
         pts = np.vstack([_geom_points_world(model, data, g) for g in geoms])
         beyond = float(np.max((pts - point) @ direction))
         gap = float(np.min(np.linalg.norm(pts - point, axis=1)))
         ok = beyond <= limits.tip_slack_m and gap <= limits.tip_slack_m
-        checks.append(Check(
-            f"fingertip {finger}", ok,
-            f"{hand.tip_site(finger)} on {model.body(body).name}: geometry extends {1000 * beyond:.1f} mm beyond "
-            f"the point, nearest geometry {1000 * gap:.1f} mm away (limit {1000 * limits.tip_slack_m:.0f} mm)"))
+        checks.append(
+            Check(
+                f"fingertip {finger}",
+                ok,
+                f"{hand.tip_site(finger)} on {model.body(body).name}: geometry extends {1000 * beyond:.1f} mm beyond "
+                f"the point, nearest geometry {1000 * gap:.1f} mm away (limit {1000 * limits.tip_slack_m:.0f} mm)",
+            )
+        )
     return checks
 
 
@@ -116,15 +128,20 @@ def _hold_check(hand: HandSpec, model: mujoco.MjModel, limits: CheckLimits) -> C
         mujoco.mj_step(model, data)
         if not np.all(np.isfinite(data.qpos)):
             return Check("hold under gravity", False, "simulation diverged")
-        worst_wrist = max(worst_wrist, float(np.linalg.norm(data.qpos[mount[:3]] - start[mount[:3]])))
+        worst_wrist = max(
+            worst_wrist, float(np.linalg.norm(data.qpos[mount[:3]] - start[mount[:3]]))
+        )
         finger = np.ones(model.nq, bool)
         finger[mount] = False
         worst_finger = max(worst_finger, float(np.abs(data.qpos[finger] - start[finger]).max()))
     ok = worst_wrist <= limits.hold_wrist_drift_m and worst_finger <= limits.hold_finger_drift_rad
-    return Check("hold under gravity", ok,
-                 f"{limits.hold_seconds:g} s: wrist drift {1000 * worst_wrist:.2f} mm (limit "
-                 f"{1000 * limits.hold_wrist_drift_m:.0f}), worst finger joint {worst_finger:.3f} rad "
-                 f"(limit {limits.hold_finger_drift_rad:g})")
+    return Check(
+        "hold under gravity",
+        ok,
+        f"{limits.hold_seconds:g} s: wrist drift {1000 * worst_wrist:.2f} mm (limit "
+        f"{1000 * limits.hold_wrist_drift_m:.0f}), worst finger joint {worst_finger:.3f} rad "
+        f"(limit {limits.hold_finger_drift_rad:g})",
+    )
 
 
 def _round_trip_check(hand: HandSpec, limits: CheckLimits) -> Check:
@@ -132,9 +149,12 @@ def _round_trip_check(hand: HandSpec, limits: CheckLimits) -> Check:
     from pkda_datagen.propose.roundtrip import still_pose_errors
 
     tip, palm = still_pose_errors(Retargeter(hand))
-    return Check("round-trip retargeting", tip <= limits.round_trip_tip_m,
-                 f"worst fingertip {1000 * tip:.3f} mm (limit {1000 * limits.round_trip_tip_m:g}), "
-                 f"worst palm {np.degrees(palm):.2f} deg over 3 random poses")
+    return Check(
+        "round-trip retargeting",
+        tip <= limits.round_trip_tip_m,
+        f"worst fingertip {1000 * tip:.3f} mm (limit {1000 * limits.round_trip_tip_m:g}), "
+        f"worst palm {np.degrees(palm):.2f} deg over 3 random poses",
+    )
 
 
 def check_hand(name_or_path: str, limits: CheckLimits | None = None) -> list[Check]:
@@ -146,9 +166,18 @@ def check_hand(name_or_path: str, limits: CheckLimits | None = None) -> list[Che
         return [Check("model and names", False, str(exc))]
     except ValueError as exc:  # MuJoCo compile errors
         return [Check("model and names", False, f"{name_or_path}: MJCF does not compile: {exc}")]
-    checks = [Check("model and names", True,
-                    f"{hand.model_file.name}: nq {model.nq}, nu {model.nu}, fingers {', '.join(hand.mapped_fingers)}"
-                    + (f" (left out: {', '.join(hand.config.fingers_left_out)})" if hand.config.fingers_left_out else ""))]
+    checks = [
+        Check(
+            "model and names",
+            True,
+            f"{hand.model_file.name}: nq {model.nq}, nu {model.nu}, fingers {', '.join(hand.mapped_fingers)}"
+            + (
+                f" (left out: {', '.join(hand.config.fingers_left_out)})"
+                if hand.config.fingers_left_out
+                else ""
+            ),
+        )
+    ]
     checks += _fingertip_checks(hand, model, limits)
     checks.append(_hold_check(hand, model, limits))
     checks.append(_round_trip_check(hand, limits))

@@ -22,33 +22,48 @@ import sys
 from pkda_datagen.errors import PkdaError
 from pkda_datagen.output_lock import OutputLocked
 
-EXIT_OUTPUT_LOCKED = 75  # sysexits' EX_TEMPFAIL: nothing is wrong with the manifest; try again later
+EXIT_OUTPUT_LOCKED = (
+    75  # sysexits' EX_TEMPFAIL: nothing is wrong with the manifest; try again later
+)
 
 
 def build_run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pkda-datagen",
         description="Transfer human hand-object demonstrations to robot hands (PKDA) and write LeRobot datasets. "
-                    "Other commands: 'pkda-datagen report OUT', 'pkda-datagen check-hand HAND.yaml', "
-                    "'pkda-datagen make-demo --help'.",
+        "Other commands: 'pkda-datagen report OUT', 'pkda-datagen check-hand HAND.yaml', "
+        "'pkda-datagen make-demo --help'.",
     )
     p.add_argument("manifest", help="manifest YAML (see manifests/quickstart.yaml)")
     p.add_argument("--out", default=None, help="output folder (default: the manifest's 'output')")
     p.add_argument("--workers", type=int, default=1, help="entries run in parallel (default 1)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or Ray tasks")
-    p.add_argument("--address", default=None, help="Ray cluster address for --executor ray (e.g. auto)")
+    p.add_argument(
+        "--executor", choices=("local", "ray"), default="local", help="local processes or Ray tasks"
+    )
+    p.add_argument(
+        "--address", default=None, help="Ray cluster address for --executor ray (e.g. auto)"
+    )
     p.add_argument("--only", nargs="+", metavar="ID", help="run only these entry ids")
     p.add_argument("--limit", type=int, default=None, help="run only the first N entries")
-    p.add_argument("--dry-run", action="store_true", help="validate, resolve inputs and hands, print the plan")
-    p.add_argument("--retry-failed", action="store_true", help="re-run only the entries that failed before")
+    p.add_argument(
+        "--dry-run", action="store_true", help="validate, resolve inputs and hands, print the plan"
+    )
+    p.add_argument(
+        "--retry-failed", action="store_true", help="re-run only the entries that failed before"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--wait", action="store_true",
-                   help="when another run is writing the same output, wait for it instead of stopping")
+    p.add_argument(
+        "--wait",
+        action="store_true",
+        help="when another run is writing the same output, wait for it instead of stopping",
+    )
     return p
 
 
 def build_report_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="pkda-datagen report", description="Re-print a run's summary from its artifacts.")
+    p = argparse.ArgumentParser(
+        prog="pkda-datagen report", description="Re-print a run's summary from its artifacts."
+    )
     p.add_argument("out", help="the output folder of a run")
     return p
 
@@ -85,9 +100,17 @@ def main(argv: list[str] | None = None) -> int:
         for bad in manifest.invalid:
             for problem in bad.problems:
                 print(f"pkda-datagen: invalid entry: {problem}", file=sys.stderr)
-        options = RunOptions(workers=args.workers, executor=args.executor, address=args.address, only=args.only,
-                             limit=args.limit, dry_run=args.dry_run, retry_failed=args.retry_failed,
-                             progress=not args.no_progress, wait_for_lock=args.wait)
+        options = RunOptions(
+            workers=args.workers,
+            executor=args.executor,
+            address=args.address,
+            only=args.only,
+            limit=args.limit,
+            dry_run=args.dry_run,
+            retry_failed=args.retry_failed,
+            progress=not args.no_progress,
+            wait_for_lock=args.wait,
+        )
         report = run_manifest(manifest, options)
     except OutputLocked as exc:
         print(f"pkda-datagen: {exc}", file=sys.stderr)
@@ -96,7 +119,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pkda-datagen: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("pkda-datagen: interrupted; finished entries and their datasets are saved", file=sys.stderr)
+        print(
+            "pkda-datagen: interrupted; finished entries and their datasets are saved",
+            file=sys.stderr,
+        )
         return 130
     if report.dry_run:
         return 1 if manifest.invalid else 0
@@ -108,7 +134,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pkda-datagen: export: {problem}", file=sys.stderr)
     if report.failed or report.problems:
         if report.failed:
-            print(f"pkda-datagen: {len(report.failed)} of {len(report.rows)} entries failed", file=sys.stderr)
+            print(
+                f"pkda-datagen: {len(report.failed)} of {len(report.rows)} entries failed",
+                file=sys.stderr,
+            )
         return 1
     return 0
 

@@ -17,7 +17,7 @@ from pkda_datagen.scene import Scene
 
 def object_contacts(scene: Scene, data: mujoco.MjData) -> Iterator[tuple[int, int]]:
     """``(contact index, other geom)`` for every active contact that involves the object."""
-    for i, (g1, g2) in enumerate(data.contact.geom[:data.ncon]):
+    for i, (g1, g2) in enumerate(data.contact.geom[: data.ncon]):
         g1, g2 = int(g1), int(g2)
         if g1 in scene.object_geoms:
             yield i, g2

@@ -79,13 +79,21 @@ class Demonstration:
             if isinstance(value, Path):
                 setattr(self, name, str(value))
             elif not isinstance(value, str):
-                raise DemonstrationError(f"field '{name}' must be text, got {type(value).__name__} {value!r:.60}")
+                raise DemonstrationError(
+                    f"field '{name}' must be text, got {type(value).__name__} {value!r:.60}"
+                )
         meshes = self.object_collision_meshes
-        if not isinstance(meshes, (list, tuple)) or not all(isinstance(m, (str, Path)) for m in meshes):
-            raise DemonstrationError(f"field 'object_collision_meshes' must be a list of paths, got {meshes!r:.80}")
+        if not isinstance(meshes, (list, tuple)) or not all(
+            isinstance(m, (str, Path)) for m in meshes
+        ):
+            raise DemonstrationError(
+                f"field 'object_collision_meshes' must be a list of paths, got {meshes!r:.80}"
+            )
         self.object_collision_meshes = [str(m) for m in meshes]
         if not isinstance(self.extra, dict):
-            raise DemonstrationError(f"field 'extra' must be a mapping, got {type(self.extra).__name__}")
+            raise DemonstrationError(
+                f"field 'extra' must be a mapping, got {type(self.extra).__name__}"
+            )
         arrays = {
             "fingertips_world": (None, 5, 3),
             "wrist_pos_world": (None, 3),
@@ -98,14 +106,20 @@ class Demonstration:
         for name, shape in arrays.items():
             value = np.asarray(getattr(self, name))
             setattr(self, name, value)
-            if value.ndim != len(shape) or any(s is not None and s != v for s, v in zip(shape, value.shape)):
+            if value.ndim != len(shape) or any(
+                s is not None and s != v for s, v in zip(shape, value.shape)
+            ):
                 want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-                raise DemonstrationError(f"field '{name}' must have shape {want}, got {value.shape}")
+                raise DemonstrationError(
+                    f"field '{name}' must have shape {want}, got {value.shape}"
+                )
             if not np.all(np.isfinite(value)):
                 raise DemonstrationError(f"field '{name}' holds non-finite values (NaN or inf)")
         T = self.fingertips_world.shape[0]
         if T < 2:
-            raise DemonstrationError(f"field 'fingertips_world' must hold at least 2 frames, got {T}")
+            raise DemonstrationError(
+                f"field 'fingertips_world' must hold at least 2 frames, got {T}"
+            )
         for name in ("wrist_pos_world", "palm_rot_world", "object_pos_world", "object_quat_wxyz"):
             if getattr(self, name).shape[0] != T:
                 raise DemonstrationError(
@@ -119,28 +133,46 @@ class Demonstration:
         if np.max(np.abs(norms - 1.0)) > 1e-12:
             self.object_quat_wxyz = self.object_quat_wxyz / norms[:, None]
         if self.contacts_obj.shape[0] != self.contact_fingers.shape[0]:
-            raise DemonstrationError("fields 'contacts_obj' and 'contact_fingers' must have the same length")
-        if self.contact_fingers.size and (self.contact_fingers.min() < 0 or self.contact_fingers.max() > 4):
-            raise DemonstrationError("field 'contact_fingers' must hold finger indices 0..4 (thumb..little)")
+            raise DemonstrationError(
+                "fields 'contacts_obj' and 'contact_fingers' must have the same length"
+            )
+        if self.contact_fingers.size and (
+            self.contact_fingers.min() < 0 or self.contact_fingers.max() > 4
+        ):
+            raise DemonstrationError(
+                "field 'contact_fingers' must hold finger indices 0..4 (thumb..little)"
+            )
         self.contact_fingers = self.contact_fingers.astype(np.int64)
 
     def cropped(self, num_frames: int) -> "Demonstration":
         """The first ``num_frames`` frames (contacts kept); for short test horizons."""
         n = max(2, min(int(num_frames), self.num_frames))
         return Demonstration(
-            fps=self.fps, fingertips_world=self.fingertips_world[:n], wrist_pos_world=self.wrist_pos_world[:n],
-            palm_rot_world=self.palm_rot_world[:n], object_pos_world=self.object_pos_world[:n],
-            object_quat_wxyz=self.object_quat_wxyz[:n], object_mesh=self.object_mesh,
-            contacts_obj=self.contacts_obj, contact_fingers=self.contact_fingers, source_kind=self.source_kind,
-            source_id=self.source_id, licence=self.licence, object_collision_meshes=list(self.object_collision_meshes),
-            object_name=self.object_name, task=self.task, extra=dict(self.extra),
+            fps=self.fps,
+            fingertips_world=self.fingertips_world[:n],
+            wrist_pos_world=self.wrist_pos_world[:n],
+            palm_rot_world=self.palm_rot_world[:n],
+            object_pos_world=self.object_pos_world[:n],
+            object_quat_wxyz=self.object_quat_wxyz[:n],
+            object_mesh=self.object_mesh,
+            contacts_obj=self.contacts_obj,
+            contact_fingers=self.contact_fingers,
+            source_kind=self.source_kind,
+            source_id=self.source_id,
+            licence=self.licence,
+            object_collision_meshes=list(self.object_collision_meshes),
+            object_name=self.object_name,
+            task=self.task,
+            extra=dict(self.extra),
         )
 
     def time_scaled(self, factor: float) -> "Demonstration":
         """The same frames played ``factor`` times slower (``fps / factor``); poses and contacts unchanged."""
         if not (np.isfinite(factor) and factor > 0):
             raise DemonstrationError(f"time scale must be a positive number, got {factor!r}")
-        return dataclasses.replace(self, fps=self.fps / float(factor), extra={**self.extra, "time_scale": float(factor)})
+        return dataclasses.replace(
+            self, fps=self.fps / float(factor), extra={**self.extra, "time_scale": float(factor)}
+        )
 
     def moved_rigidly(self, motion: "RigidMotion") -> "Demonstration":
         """The same interaction moved by a world motion (a :class:`~pkda_datagen.poses.RigidMotion`).
@@ -151,13 +183,22 @@ class Demonstration:
         demonstration (a new object start pose on the table) are made this way.
         """
         return dataclasses.replace(
-            self, fingertips_world=motion.points(self.fingertips_world),
-            wrist_pos_world=motion.points(self.wrist_pos_world), palm_rot_world=motion.frames(self.palm_rot_world),
+            self,
+            fingertips_world=motion.points(self.fingertips_world),
+            wrist_pos_world=motion.points(self.wrist_pos_world),
+            palm_rot_world=motion.frames(self.palm_rot_world),
             object_pos_world=motion.points(self.object_pos_world),
-            object_quat_wxyz=motion.quats_wxyz(self.object_quat_wxyz), contacts_obj=self.contacts_obj.copy(),
-            contact_fingers=self.contact_fingers.copy(), object_collision_meshes=list(self.object_collision_meshes),
-            extra={**self.extra, "moved_by": {"rot_world": motion.rot_world.round(12).tolist(),
-                                              "trans_world_m": motion.trans_world_m.round(12).tolist()}},
+            object_quat_wxyz=motion.quats_wxyz(self.object_quat_wxyz),
+            contacts_obj=self.contacts_obj.copy(),
+            contact_fingers=self.contact_fingers.copy(),
+            object_collision_meshes=list(self.object_collision_meshes),
+            extra={
+                **self.extra,
+                "moved_by": {
+                    "rot_world": motion.rot_world.round(12).tolist(),
+                    "trans_world_m": motion.trans_world_m.round(12).tolist(),
+                },
+            },
         )
 
     def save(self, path) -> Path:
@@ -226,12 +267,29 @@ class Demonstration:
         try:
             with np.load(source, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in data.files}
-        except (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, NotImplementedError, KeyError) as exc:
+        except (
+            zipfile.BadZipFile,
+            zlib.error,
+            OSError,
+            ValueError,
+            EOFError,
+            NotImplementedError,
+            KeyError,
+        ) as exc:
             # a damaged zip directory raises any of these (NotImplementedError: a garbled version field)
-            raise DemonstrationError(f"demonstration file {path} is truncated or not an .npz: {exc}") from exc
+            raise DemonstrationError(
+                f"demonstration file {path} is truncated or not an .npz: {exc}"
+            ) from exc
         required = (
-            "fps", "fingertips_world", "wrist_pos_world", "palm_rot_world",
-            "object_pos_world", "object_quat_wxyz", "contacts_obj", "contact_fingers", "meta",
+            "fps",
+            "fingertips_world",
+            "wrist_pos_world",
+            "palm_rot_world",
+            "object_pos_world",
+            "object_quat_wxyz",
+            "contacts_obj",
+            "contact_fingers",
+            "meta",
         )
         missing = [k for k in required if k not in arrays]
         if missing:
@@ -239,10 +297,14 @@ class Demonstration:
         try:
             meta = json.loads(str(arrays.pop("meta")))
         except json.JSONDecodeError as exc:
-            raise DemonstrationError(f"demonstration file {path}: field 'meta' is not valid JSON") from exc
+            raise DemonstrationError(
+                f"demonstration file {path}: field 'meta' is not valid JSON"
+            ) from exc
         try:
             return cls(fps=float(arrays.pop("fps")), **arrays, **meta)
         except DemonstrationError as exc:
             raise DemonstrationError(f"demonstration file {path}: {exc}") from exc
         except TypeError as exc:
-            raise DemonstrationError(f"demonstration file {path}: unexpected content: {exc}") from exc
+            raise DemonstrationError(
+                f"demonstration file {path}: unexpected content: {exc}"
+            ) from exc

@@ -70,7 +70,9 @@ class InlineExecutor:
             return []
         task = self._tasks[0]
         try:
-            return [execute_entry(task.entry, task.keys, task.cached, self.progress, cpus=self._cpus)]
+            return [
+                execute_entry(task.entry, task.keys, task.cached, self.progress, cpus=self._cpus)
+            ]
         finally:
             self._tasks.popleft()
 
@@ -88,12 +90,16 @@ class PoolExecutor:
         self.capacity = workers
         self._manager = ctx.Manager()
         self.progress = self._manager.Queue()
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker)
+        self._pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=init_worker
+        )
         self._cpus = cpus_per_entry
         self._futures: dict = {}
 
     def submit(self, task: Task) -> None:
-        fut = self._pool.submit(execute_entry, task.entry, task.keys, task.cached, self.progress, self._cpus)
+        fut = self._pool.submit(
+            execute_entry, task.entry, task.keys, task.cached, self.progress, self._cpus
+        )
         self._futures[fut] = task.entry.id
 
     def running(self) -> list[str]:
@@ -109,8 +115,14 @@ class PoolExecutor:
             try:
                 outcomes.append(fut.result())
             except Exception as exc:  # the worker process itself died (e.g. killed, out of memory)
-                outcomes.append(EntryOutcome(entry_id=entry_id, status="failed", stage="worker",
-                                             reason=f"worker process failed: {type(exc).__name__}: {exc}"))
+                outcomes.append(
+                    EntryOutcome(
+                        entry_id=entry_id,
+                        status="failed",
+                        stage="worker",
+                        reason=f"worker process failed: {type(exc).__name__}: {exc}",
+                    )
+                )
         return outcomes
 
     def drain_progress(self) -> list[tuple[str, str]]:
@@ -129,7 +141,9 @@ class PoolExecutor:
 
 
 class RayExecutor:
-    def __init__(self, address: str | None, cpus_per_entry: int, num_cpus: int | None = None) -> None:
+    def __init__(
+        self, address: str | None, cpus_per_entry: int, num_cpus: int | None = None
+    ) -> None:
         import ray
 
         self._ray = ray
@@ -159,8 +173,14 @@ class RayExecutor:
             try:
                 outcomes.append(self._ray.get(ref))
             except Exception as exc:  # the task's worker died
-                outcomes.append(EntryOutcome(entry_id=entry_id, status="failed", stage="worker",
-                                             reason=f"Ray task failed: {type(exc).__name__}: {exc}"))
+                outcomes.append(
+                    EntryOutcome(
+                        entry_id=entry_id,
+                        status="failed",
+                        stage="worker",
+                        reason=f"Ray task failed: {type(exc).__name__}: {exc}",
+                    )
+                )
         return outcomes
 
     def drain_progress(self) -> list[tuple[str, str]]:
@@ -180,7 +200,9 @@ def _ray_execute(entry, keys, cached, cpus_per_entry):
 def make_executor(kind: str, workers: int, address: str | None = None):
     cpus = os.cpu_count() or 1
     if kind == "ray":
-        per_entry = max(1, cpus // max(1, workers)) if not address else 1  # a cluster: one CPU per entry task
+        per_entry = (
+            max(1, cpus // max(1, workers)) if not address else 1
+        )  # a cluster: one CPU per entry task
         return RayExecutor(address, per_entry, num_cpus=cpus)
     if workers <= 1:
         return InlineExecutor()

@@ -41,9 +41,21 @@ MOUNT_BODY = "wrist_mount"
 # the palm poses of the 40 TCDM demonstrations keep |cos ry| >= 0.26 (Adroit, measured), while
 # Allegro's and LEAP's native orientation (distal +x, normal +z) brought 18 of the 40 within
 # |cos ry| < 0.2, where 5 (Allegro) and 4 (LEAP) of the retarget-only replays diverged.
-PALM_FRAME_AT_MOUNT_ZERO = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # rows x, y, z
-_SIZE_FIELDS = ("njmax", "nconmax", "nuser_body", "nuser_jnt", "nuser_site", "nuser_tendon",
-                "nuser_actuator", "nuser_sensor", "nuser_geom", "nuser_cam")
+PALM_FRAME_AT_MOUNT_ZERO = np.array(
+    [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]
+)  # rows x, y, z
+_SIZE_FIELDS = (
+    "njmax",
+    "nconmax",
+    "nuser_body",
+    "nuser_jnt",
+    "nuser_site",
+    "nuser_tendon",
+    "nuser_actuator",
+    "nuser_sensor",
+    "nuser_geom",
+    "nuser_cam",
+)
 
 
 class _Strict(BaseModel):
@@ -89,7 +101,12 @@ class MountConfig(_Strict):
     """The 6-DoF floating wrist: slides x, y, z then hinges x, y, z (world axes at zero)."""
 
     joint_names: tuple[str, str, str, str, str, str] = (
-        "wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz",
+        "wrist_tx",
+        "wrist_ty",
+        "wrist_tz",
+        "wrist_rx",
+        "wrist_ry",
+        "wrist_rz",
     )
     translation_range_m: float = Field(default=1.5, gt=0, le=100)
     kp_translation: float = Field(default=1.0e4, gt=0, le=1e9)
@@ -137,16 +154,24 @@ class HandConfig(_Strict):
     @model_validator(mode="after")
     def _fingers(self) -> "HandConfig":
         if len(set(self.mount.joint_names)) != len(self.mount.joint_names):
-            raise ValueError(f"mount.joint_names must be six different names, got {list(self.mount.joint_names)}")
+            raise ValueError(
+                f"mount.joint_names must be six different names, got {list(self.mount.joint_names)}"
+            )
         for finger in list(self.fingertips) + self.fingers_left_out:
             if finger not in FINGER_NAMES:
-                raise ValueError(f"unknown finger {finger!r}; valid fingers: {', '.join(FINGER_NAMES)}")
+                raise ValueError(
+                    f"unknown finger {finger!r}; valid fingers: {', '.join(FINGER_NAMES)}"
+                )
         overlap = set(self.fingertips) & set(self.fingers_left_out)
         if overlap:
             raise ValueError(f"fingers {sorted(overlap)} are both mapped and left out")
-        missing = [f for f in FINGER_NAMES if f not in self.fingertips and f not in self.fingers_left_out]
+        missing = [
+            f for f in FINGER_NAMES if f not in self.fingertips and f not in self.fingers_left_out
+        ]
         if missing:
-            raise ValueError(f"fingers {missing} are neither in 'fingertips' nor in 'fingers_left_out'")
+            raise ValueError(
+                f"fingers {missing} are neither in 'fingertips' nor in 'fingers_left_out'"
+            )
         if "thumb" not in self.fingertips:
             raise ValueError("the thumb must be mapped (PKDA's pre-grasp is thumb-guided)")
         return self
@@ -172,19 +197,25 @@ def resolve_hand_path(name_or_path: str) -> Path:
         return path
     candidate = HANDS_DIR / f"{name_or_path}.yaml"
     if not candidate.is_file():
-        raise HandError(f"unknown hand {name_or_path!r}.{_suggest(name_or_path, available_hands())}")
+        raise HandError(
+            f"unknown hand {name_or_path!r}.{_suggest(name_or_path, available_hands())}"
+        )
     return candidate
 
 
 def _resolve_model_file(cfg: ModelSource, yaml_path: Path) -> Path:
     if cfg.source == "package":
         if not cfg.package:
-            raise HandError(f"{yaml_path}: model.package is required when model.source is 'package'")
+            raise HandError(
+                f"{yaml_path}: model.package is required when model.source is 'package'"
+            )
         import importlib.util
 
         spec = importlib.util.find_spec(cfg.package)
         if spec is None or not spec.submodule_search_locations:
-            raise HandError(f"{yaml_path}: Python package {cfg.package!r} is not installed (model.package)")
+            raise HandError(
+                f"{yaml_path}: Python package {cfg.package!r} is not installed (model.package)"
+            )
         path = Path(list(spec.submodule_search_locations)[0]) / cfg.file
     elif cfg.source == "menagerie":
         root = os.environ.get("MENAGERIE_ROOT")
@@ -290,16 +321,32 @@ class HandSpec:
         if parent is None:
             parent = mujoco.MjSpec()
             parent.compiler.degree = False
-            for f in ("timestep", "integrator", "cone", "impratio", "iterations", "ls_iterations",
-                      "noslip_iterations", "solver", "tolerance", "jacobian"):
+            for f in (
+                "timestep",
+                "integrator",
+                "cone",
+                "impratio",
+                "iterations",
+                "ls_iterations",
+                "noslip_iterations",
+                "solver",
+                "tolerance",
+                "jacobian",
+            ):
                 setattr(parent.option, f, getattr(child.option, f))
             parent.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         for f in _SIZE_FIELDS:  # attach() keeps the parent's <size>; take the child's
             setattr(parent, f, max(getattr(parent, f), getattr(child, f)))
         self._check_points(child)
         mount = parent.worldbody.add_body(name=MOUNT_BODY, pos=[0, 0, 0])
-        mount.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.005, 0, 0], mass=1e-3,
-                       contype=0, conaffinity=0, group=3)
+        mount.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[0.005, 0, 0],
+            mass=1e-3,
+            contype=0,
+            conaffinity=0,
+            group=3,
+        )
         t_range = cfg.mount.translation_range_m
         axes = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
         for i, joint_name in enumerate(cfg.mount.joint_names):
@@ -316,8 +363,9 @@ class HandSpec:
         hand_root = frame.attach_body(root, "hand/", "")
         hand_root.pos = [0, 0, 0]
         for i, joint_name in enumerate(cfg.mount.joint_names):
-            act = parent.add_actuator(name=f"act_{joint_name}", target=joint_name,
-                                      trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            act = parent.add_actuator(
+                name=f"act_{joint_name}", target=joint_name, trntype=mujoco.mjtTrn.mjTRN_JOINT
+            )
             kp = cfg.mount.kp_translation if i < 3 else cfg.mount.kp_rotation
             act.set_to_position(kp=kp, dampratio=cfg.mount.damping_ratio)
             act.ctrlrange = [-t_range, t_range] if i < 3 else [-2 * np.pi, 2 * np.pi]
@@ -325,25 +373,29 @@ class HandSpec:
         for finger, point in cfg.fingertips.items():
             if point.body:
                 parent.body(self.prefixed(point.body)).add_site(
-                    name=f"pkda_tip_{finger}", pos=list(point.pos), size=[0.004, 0, 0], group=4)
+                    name=f"pkda_tip_{finger}", pos=list(point.pos), size=[0.004, 0, 0], group=4
+                )
         for which in ("wrist", "index_mcp", "ring_mcp"):
             point = getattr(cfg.palm, which)
             if point.body:
                 parent.body(self.prefixed(point.body)).add_site(
-                    name=f"pkda_palm_{which}", pos=list(point.pos), size=[0.003, 0, 0], group=4)
+                    name=f"pkda_palm_{which}", pos=list(point.pos), size=[0.003, 0, 0], group=4
+                )
         if cfg.gravity_compensation:
             for body in parent.bodies:
                 if body.name.startswith("hand/"):
                     body.gravcomp = 1.0
         if cfg.friction is not None:
             for geom in parent.geoms:
-                if geom.name.startswith("hand/") or (geom.parent and geom.parent.name.startswith("hand/")):
+                if geom.name.startswith("hand/") or (
+                    geom.parent and geom.parent.name.startswith("hand/")
+                ):
                     geom.friction = list(cfg.friction)
         self._apply_finger_actuation(parent)
         if not cfg.self_collision:
             hand_bodies = [b.name for b in parent.bodies if b.name.startswith("hand/")]
             for i, first in enumerate(hand_bodies):
-                for second in hand_bodies[i + 1:]:
+                for second in hand_bodies[i + 1 :]:
                     parent.add_exclude(bodyname1=first, bodyname2=second)
             for pair in list(parent.pairs):  # explicit <pair>s ignore excludes (Adroit lists 19)
                 if pair.geomname1.startswith("hand/") and pair.geomname2.startswith("hand/"):
@@ -372,14 +424,20 @@ class HandSpec:
         bodies = [b.name for b in child.bodies if b.name]
         sites = [s.name for s in child.sites if s.name]
         points = {f"fingertips.{k}": v for k, v in self.config.fingertips.items()}
-        points.update({f"palm.{k}": getattr(self.config.palm, k) for k in ("wrist", "index_mcp", "ring_mcp")})
+        points.update(
+            {f"palm.{k}": getattr(self.config.palm, k) for k in ("wrist", "index_mcp", "ring_mcp")}
+        )
         for key, point in points.items():
             if point.body and point.body not in bodies:
-                raise HandError(f"{self.yaml_path}: {key}.body {point.body!r} is not a body of "
-                                f"{self.model_file.name}." + _suggest(point.body, bodies))
+                raise HandError(
+                    f"{self.yaml_path}: {key}.body {point.body!r} is not a body of "
+                    f"{self.model_file.name}." + _suggest(point.body, bodies)
+                )
             if point.site and point.site not in sites:
-                raise HandError(f"{self.yaml_path}: {key}.site {point.site!r} is not a site of "
-                                f"{self.model_file.name}." + _suggest(point.site, sites))
+                raise HandError(
+                    f"{self.yaml_path}: {key}.site {point.site!r} is not a site of "
+                    f"{self.model_file.name}." + _suggest(point.site, sites)
+                )
 
     def _apply_finger_actuation(self, spec: mujoco.MjSpec) -> None:
         fa = self.config.finger_actuation
@@ -400,8 +458,12 @@ class HandSpec:
     def finger_servo_ids(self, model: mujoco.MjModel) -> list[int]:
         """Actuator ids of the finger servos: every actuator on a joint that is not a mount joint."""
         mount_acts = {f"act_{n}" for n in self.config.mount.joint_names}
-        return [a for a in range(model.nu)
-                if model.actuator(a).name not in mount_acts and model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT]
+        return [
+            a
+            for a in range(model.nu)
+            if model.actuator(a).name not in mount_acts
+            and model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+        ]
 
     def finalize_model(self, model: mujoco.MjModel) -> None:
         """Post-compile tweaks that need the compiled inertia (finger servo damping)."""
@@ -436,8 +498,10 @@ class HandSpec:
         mujoco.mj_kinematics(model, data)
         mount = model.body(MOUNT_BODY).id
         to_mount = data.xmat[mount].reshape(3, 3).T
-        wrist, index_mcp, ring_mcp = (to_mount @ (data.site(self.palm_site(w)).xpos - data.xpos[mount])
-                                      for w in ("wrist", "index_mcp", "ring_mcp"))
+        wrist, index_mcp, ring_mcp = (
+            to_mount @ (data.site(self.palm_site(w)).xpos - data.xpos[mount])
+            for w in ("wrist", "index_mcp", "ring_mcp")
+        )
         frame = palm_frame(wrist, index_mcp, ring_mcp)
         distal, normal = frame[:, 1], frame[:, 2]
         length = float(np.linalg.norm(0.5 * (index_mcp + ring_mcp) - wrist))
@@ -473,12 +537,21 @@ def load_hand(name_or_path: str) -> HandSpec:
     try:
         config = HandConfig.model_validate(raw)
     except ValidationError as exc:
-        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc']) or '(top)'}: {e['msg']}" for e in exc.errors())
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or '(top)'}: {e['msg']}" for e in exc.errors()
+        )
         raise HandError(f"{path}: {problems}") from exc
     model_file = _resolve_model_file(config.model, path)
     hand = HandSpec(config=config, yaml_path=path, model_file=model_file)
     try:
         hand.compile()  # resolves every name now, not inside a rollout
-    except (ValueError, KeyError, IndexError, TypeError) as exc:  # MuJoCo's spec/compiler errors, bad lookups
-        raise HandError(f"{path}: MuJoCo could not build the hand from this description: {exc}") from exc
+    except (
+        ValueError,
+        KeyError,
+        IndexError,
+        TypeError,
+    ) as exc:  # MuJoCo's spec/compiler errors, bad lookups
+        raise HandError(
+            f"{path}: MuJoCo could not build the hand from this description: {exc}"
+        ) from exc
     return hand

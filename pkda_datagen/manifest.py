@@ -59,7 +59,7 @@ class ExportSettings(_Strict):
     # grasped_tsr: SR Grasp and TSR, dropped objects included; all: every episode that did not diverge
     keep: Literal["successes", "grasped_tsr", "all", "followed"] = "successes"
     lerobot: bool = True
-    camera: bool = True               # render the cameras into the dataset
+    camera: bool = True  # render the cameras into the dataset
     # None: export.cameras.DEFAULT_CAMERAS (two fixed views aimed at each episode's workspace, one wrist view)
     cameras: list[CameraSettings] | None = Field(default=None, min_length=1, max_length=8)
     use_videos: bool = True
@@ -80,23 +80,31 @@ class ExportSettings(_Strict):
             return tuple(self.cameras)
         if sim is None:
             return DEFAULT_CAMERAS
-        return tuple(c.model_copy(update={"width": sim.image_width, "height": sim.image_height})
-                     for c in DEFAULT_CAMERAS)
+        return tuple(
+            c.model_copy(update={"width": sim.image_width, "height": sim.image_height})
+            for c in DEFAULT_CAMERAS
+        )
 
 
 class QualitySettings(_Strict):
     """The demonstration-quality check (manifest ``quality:``; :mod:`pkda_datagen.sources.quality`)."""
 
-    gate: bool = False  # true: an entry whose demonstration is flagged bad is skipped before retargeting
+    gate: bool = (
+        False  # true: an entry whose demonstration is flagged bad is skipped before retargeting
+    )
 
 
 class EntrySettings(_Strict):
     """Everything an entry can set; defaults are the paper's values where it gives one."""
 
     hand: str = "adroit"
-    pipeline: Literal["pkda", "retarget_only"] = "pkda"  # retarget_only: primary control alone (Table 1 AnyTeleop row)
+    pipeline: Literal["pkda", "retarget_only"] = (
+        "pkda"  # retarget_only: primary control alone (Table 1 AnyTeleop row)
+    )
     seed: int = Field(default=0, ge=0, le=2**31 - 1)
-    max_seconds: float | None = Field(default=None, gt=0, le=86_400)  # crop the demonstration (short test horizons)
+    max_seconds: float | None = Field(
+        default=None, gt=0, le=86_400
+    )  # crop the demonstration (short test horizons)
     # Play the demonstration this many times slower (ours; 1 = as recorded, the paper). The robot then
     # follows a slowed reference, and Ep/Er and TSR compare against it. See docs/hold.md.
     time_scale: float = Field(default=1.0, ge=0.25, le=4.0)
@@ -216,43 +224,61 @@ def cross_field_problems(settings: EntrySettings) -> list[str]:
     rate, dt = settings.control.control_rate_hz, settings.sim.timestep
     substeps = 1.0 / (rate * dt)
     if substeps < 1.0 - 1e-9:
-        problems.append(f"field 'control.control_rate_hz': {rate} Hz is faster than the physics "
-                        f"(sim.timestep {dt:g} s is {1.0 / dt:g} Hz); use at most {1.0 / dt:g} Hz")
+        problems.append(
+            f"field 'control.control_rate_hz': {rate} Hz is faster than the physics "
+            f"(sim.timestep {dt:g} s is {1.0 / dt:g} Hz); use at most {1.0 / dt:g} Hz"
+        )
     elif abs(substeps - round(substeps)) > 1e-6:
-        problems.append(f"field 'control.control_rate_hz': {rate} Hz is not a whole number of physics steps "
-                        f"of sim.timestep {dt:g} s ({substeps:.3f} steps per control step); "
-                        f"pick a rate that divides {1.0 / dt:g} Hz")
+        problems.append(
+            f"field 'control.control_rate_hz': {rate} Hz is not a whole number of physics steps "
+            f"of sim.timestep {dt:g} s ({substeps:.3f} steps per control step); "
+            f"pick a rate that divides {1.0 / dt:g} Hz"
+        )
     return problems
 
 
 def _validate_entry(index: int, raw: Any, defaults: dict, base_dir: Path) -> Entry | InvalidEntry:
     if not isinstance(raw, dict):
-        return InvalidEntry(index, f"entry{index}", [f"entries[{index}]: must be a mapping, got {type(raw).__name__}"])
+        return InvalidEntry(
+            index,
+            f"entry{index}",
+            [f"entries[{index}]: must be a mapping, got {type(raw).__name__}"],
+        )
     entry_id = _entry_id(raw, index)
     where = f"entries[{index}] (id {entry_id!r})"
     problems = []
     if not _ID_RE.match(entry_id):
-        problems.append(f"{where}: field 'id': {entry_id!r} may only hold letters, digits, '_', '-', '.'")
+        problems.append(
+            f"{where}: field 'id': {entry_id!r} may only hold letters, digits, '_', '-', '.'"
+        )
     source_raw = raw.get("source")
     source = None
     if not isinstance(source_raw, dict):
-        problems.append(f"{where}: field 'source' is required: a mapping with 'kind' "
-                        f"(valid kinds: {', '.join(sorted(SOURCE_KINDS))})")
+        problems.append(
+            f"{where}: field 'source' is required: a mapping with 'kind' "
+            f"(valid kinds: {', '.join(sorted(SOURCE_KINDS))})"
+        )
     else:
         kind = source_raw.get("kind")
         if kind not in SOURCE_KINDS:
             close = difflib.get_close_matches(str(kind), list(SOURCE_KINDS), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            problems.append(f"{where}: field 'source.kind': {kind!r} is not a source kind{hint}; "
-                            f"valid kinds: {', '.join(sorted(SOURCE_KINDS))}")
+            problems.append(
+                f"{where}: field 'source.kind': {kind!r} is not a source kind{hint}; "
+                f"valid kinds: {', '.join(sorted(SOURCE_KINDS))}"
+            )
         else:
             model = SOURCE_KINDS[kind].input_model
             try:
                 source = _paths_relative_to(model.model_validate(source_raw), base_dir)
             except ValidationError as exc:
-                problems += [f"{where}: {_describe(e, model).replace('field ' + chr(39), 'field ' + chr(39) + 'source.', 1)}"
-                             for e in exc.errors()]
-    settings_raw = _deep_merge(defaults, {k: v for k, v in raw.items() if k not in ("id", "source")})
+                problems += [
+                    f"{where}: {_describe(e, model).replace('field ' + chr(39), 'field ' + chr(39) + 'source.', 1)}"
+                    for e in exc.errors()
+                ]
+    settings_raw = _deep_merge(
+        defaults, {k: v for k, v in raw.items() if k not in ("id", "source")}
+    )
     settings = None
     try:
         settings = EntrySettings.model_validate(settings_raw)
@@ -270,8 +296,10 @@ def _validate_entry(index: int, raw: Any, defaults: dict, base_dir: Path) -> Ent
         elif settings.hand not in hands:
             close = difflib.get_close_matches(settings.hand, hands, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            problems.append(f"{where}: field 'hand': unknown hand {settings.hand!r}{hint}; "
-                            f"valid hands: {', '.join(hands)} or a path to a hand YAML")
+            problems.append(
+                f"{where}: field 'hand': unknown hand {settings.hand!r}{hint}; "
+                f"valid hands: {', '.join(hands)} or a path to a hand YAML"
+            )
     if problems or source is None or settings is None:
         return InvalidEntry(index, entry_id, problems)
     return Entry(index=index, id=entry_id, source=source, settings=settings)
@@ -285,25 +313,36 @@ def load_manifest(path: str | Path, output: str | Path | None = None) -> Manifes
     try:
         raw = yaml.safe_load(path.read_bytes().decode("utf-8"))
     except UnicodeDecodeError as exc:
-        raise ManifestError(f"manifest {path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
+        raise ManifestError(
+            f"manifest {path}: not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from exc
     except yaml.YAMLError as exc:
         raise ManifestError(f"manifest {path}: not valid YAML: {exc}") from exc
     if not isinstance(raw, dict):
-        raise ManifestError(f"manifest {path}: must be a mapping with 'entries' (and optional 'defaults', 'output')")
+        raise ManifestError(
+            f"manifest {path}: must be a mapping with 'entries' (and optional 'defaults', 'output')"
+        )
     unknown = sorted(set(raw) - {"defaults", "entries", "output"})
     if unknown:
-        raise ManifestError(f"manifest {path}: unknown top-level key(s) {unknown}; valid keys: defaults, entries, output")
-    if raw.get("output") is not None and (not isinstance(raw["output"], str) or not raw["output"].strip()
-                                          or "\0" in raw["output"]):
-        raise ManifestError(f"manifest {path}: 'output' must be a folder path (text), got {raw['output']!r:.60}")
+        raise ManifestError(
+            f"manifest {path}: unknown top-level key(s) {unknown}; valid keys: defaults, entries, output"
+        )
+    if raw.get("output") is not None and (
+        not isinstance(raw["output"], str) or not raw["output"].strip() or "\0" in raw["output"]
+    ):
+        raise ManifestError(
+            f"manifest {path}: 'output' must be a folder path (text), got {raw['output']!r:.60}"
+        )
     defaults = raw.get("defaults") or {}
     if not isinstance(defaults, dict):
         raise ManifestError(f"manifest {path}: 'defaults' must be a mapping")
     try:
         EntrySettings.model_validate(defaults)
     except ValidationError as exc:
-        raise ManifestError(f"manifest {path}: " + "; ".join(
-            f"defaults: {_describe(e, EntrySettings)}" for e in exc.errors())) from exc
+        raise ManifestError(
+            f"manifest {path}: "
+            + "; ".join(f"defaults: {_describe(e, EntrySettings)}" for e in exc.errors())
+        ) from exc
     entries_raw = raw.get("entries")
     if not isinstance(entries_raw, list) or not entries_raw:
         raise ManifestError(f"manifest {path}: 'entries' must be a non-empty list")
@@ -319,11 +358,17 @@ def load_manifest(path: str | Path, output: str | Path | None = None) -> Manifes
     seen: dict[str, int] = {}
     for e in entries:
         if e.id in seen:
-            invalid.append(InvalidEntry(e.index, e.id, [f"{e.where}: field 'id': duplicate of entries[{seen[e.id]}]"]))
+            invalid.append(
+                InvalidEntry(
+                    e.index, e.id, [f"{e.where}: field 'id': duplicate of entries[{seen[e.id]}]"]
+                )
+            )
         seen.setdefault(e.id, e.index)
     dup = {x.index for x in invalid}
     entries = [e for e in entries if e.index not in dup]
     out = Path(output) if output else Path(raw.get("output") or f"pkda_out/{path.stem}")
     if not out.is_absolute():
         out = (base_dir / out).resolve() if output is None else out.resolve()
-    return Manifest(path=path, output=out, entries=entries, invalid=sorted(invalid, key=lambda x: x.index))
+    return Manifest(
+        path=path, output=out, entries=entries, invalid=sorted(invalid, key=lambda x: x.index)
+    )

@@ -80,8 +80,10 @@ class MetricsConfig(BaseModel):
     def _check(self) -> "MetricsConfig":
         """Cross-field rules (each field's own range is in its ``Field``)."""
         if self.tsr_step > self.tsr_window:
-            raise ValueError(f"tsr_step ({self.tsr_step}) must not exceed tsr_window ({self.tsr_window}): "
-                             "windows would skip frames")
+            raise ValueError(
+                f"tsr_step ({self.tsr_step}) must not exceed tsr_window ({self.tsr_window}): "
+                "windows would skip frames"
+            )
         return self
 
 
@@ -162,7 +164,8 @@ def tilt_rotation_rad(q_first_wxyz: np.ndarray, q_last_wxyz: np.ndarray) -> tupl
 
 
 def target_frame(
-    ref_pos_world: np.ndarray, deviation_m: float = MetricsConfig.model_fields["target_deviation_m"].default
+    ref_pos_world: np.ndarray,
+    deviation_m: float = MetricsConfig.model_fields["target_deviation_m"].default,
 ) -> int:
     """Index of the paper's o_target in a reference object trajectory ``(T, 3)``.
 
@@ -509,7 +512,7 @@ def sustained(mask: np.ndarray, time_s: np.ndarray, min_duration_s: float) -> np
         while j + 1 < n and mask[j + 1]:
             j += 1
         if time_s[j] - time_s[i] >= min_duration_s - 1e-9:
-            out[i:j + 1] = True
+            out[i : j + 1] = True
         i = j + 1
     return out
 
@@ -559,12 +562,18 @@ def slip_in_wrist_m(episode: Episode, since_step: int) -> np.ndarray | None:
     tips = np.asarray(episode.fingertips_world, dtype=float)
     if tips.ndim == 3 and tips.shape[0] == steps and tips.shape[1] > 0:
         touching = np.asarray(episode.fingertip_contact, dtype=bool)[since_step]
-        grip_world = tips[since_step][touching].mean(axis=0) if touching.any() else tips[since_step].mean(axis=0)
+        grip_world = (
+            tips[since_step][touching].mean(axis=0)
+            if touching.any()
+            else tips[since_step].mean(axis=0)
+        )
     else:
         grip_world = obj_pos[since_step]
     grip_obj = world_to_object(grip_world[None], obj_pos[since_step], obj_quat[since_step])[0]
-    grip_now = object_to_world(grip_obj[None], obj_pos, obj_quat)          # (S, 1, 3)
-    in_wrist = world_to_object(grip_now, wrist_pos, np.asarray(episode.wrist_quat_wxyz, dtype=float))[:, 0]
+    grip_now = object_to_world(grip_obj[None], obj_pos, obj_quat)  # (S, 1, 3)
+    in_wrist = world_to_object(
+        grip_now, wrist_pos, np.asarray(episode.wrist_quat_wxyz, dtype=float)
+    )[:, 0]
     return np.linalg.norm(in_wrist - in_wrist[since_step], axis=1)
 
 
@@ -603,7 +612,9 @@ def follow_failure(episode: Episode, first_grasp: int, cfg: MetricsConfig) -> Fo
     ref_pos = np.asarray(episode.ref_object_pos_world, dtype=float)
     held = held_mask(episode)
     finite = np.all(np.isfinite(pos), axis=1)
-    dist_ref = np.where(finite, np.linalg.norm(np.where(finite[:, None], pos, 0.0) - ref_pos, axis=1), np.inf)
+    dist_ref = np.where(
+        finite, np.linalg.norm(np.where(finite[:, None], pos, 0.0) - ref_pos, axis=1), np.inf
+    )
     lifted = ref_pos[:, 2] - ref_pos[0, 2] > cfg.lifted_height_m
     after = np.arange(steps) > first_grasp
     slip = slip_in_wrist_m(episode, first_grasp)
@@ -611,15 +622,30 @@ def follow_failure(episode: Episode, first_grasp: int, cfg: MetricsConfig) -> Fo
     after &= finite  # a non-finite pose is a divergence, checked below
     checks = (
         ("dropped", after & lifted & ~held, lambda k: f"dropped at t={t[k]:.2f} s"),
-        ("slipped", after & lifted & held & slipped,
-         # called only where ``slipped`` holds, so ``slip`` is not None (``slipped`` is all False then)
-         lambda k: f"slipped {cast(np.ndarray, slip)[k]:.3f} m > {cfg.slip_tolerance_m:g} m "
-                   f"in the hand at t={t[k]:.2f} s"),
-        ("lagged", after & lifted & held & (dist_ref > cfg.follow_tolerance_m),
-         lambda k: f"lost the reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m at t={t[k]:.2f} s"),
-        ("left_reference", after & ~lifted & ~held & (dist_ref > cfg.follow_tolerance_m),
-         lambda k: f"left the resting reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m "
-                   f"at t={t[k]:.2f} s"),
+        (
+            "slipped",
+            after & lifted & held & slipped,
+            # called only where ``slipped`` holds, so ``slip`` is not None (``slipped`` is all False then)
+            lambda k: (
+                f"slipped {cast(np.ndarray, slip)[k]:.3f} m > {cfg.slip_tolerance_m:g} m "
+                f"in the hand at t={t[k]:.2f} s"
+            ),
+        ),
+        (
+            "lagged",
+            after & lifted & held & (dist_ref > cfg.follow_tolerance_m),
+            lambda k: (
+                f"lost the reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m at t={t[k]:.2f} s"
+            ),
+        ),
+        (
+            "left_reference",
+            after & ~lifted & ~held & (dist_ref > cfg.follow_tolerance_m),
+            lambda k: (
+                f"left the resting reference by {dist_ref[k]:.3f} m > {cfg.follow_tolerance_m:g} m "
+                f"at t={t[k]:.2f} s"
+            ),
+        ),
     )
     first: FollowFailure | None = None
     for cause, mask, message in checks:
@@ -632,7 +658,9 @@ def follow_failure(episode: Episode, first_grasp: int, cfg: MetricsConfig) -> Fo
         ended = int(nonfinite[0])
     if ended is not None and (first is None or ended < first.step):
         cause = "fell_off_table" if episode.fell_off_table else "diverged"
-        first = FollowFailure(ended, cause, f"{episode.stop_reason or 'simulation diverged'} at t={t[ended]:.2f} s")
+        first = FollowFailure(
+            ended, cause, f"{episode.stop_reason or 'simulation diverged'} at t={t[ended]:.2f} s"
+        )
     return first
 
 

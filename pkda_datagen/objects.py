@@ -29,9 +29,15 @@ class ObjectSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     density: float = Field(default=1250.0, gt=0, le=25_000)
-    friction: tuple[FrictionCoefficient, FrictionCoefficient, FrictionCoefficient] = (1.0, 0.5, 0.01)
+    friction: tuple[FrictionCoefficient, FrictionCoefficient, FrictionCoefficient] = (
+        1.0,
+        0.5,
+        0.01,
+    )
     condim: Literal[1, 3, 4, 6] = 4
-    hulls: Literal["auto", "coacd"] = "auto"  # auto: shipped hulls when present, else coacd; coacd: always decompose
+    hulls: Literal["auto", "coacd"] = (
+        "auto"  # auto: shipped hulls when present, else coacd; coacd: always decompose
+    )
     coacd_threshold: float = Field(default=0.05, ge=0.01, le=1)
     lower_com_m: float = Field(default=0.0, ge=-1, le=1)
 
@@ -56,7 +62,9 @@ def convex_decomposition(mesh_path: Path, threshold: float) -> tuple[Path, ...]:
     done = out / "done"
     if done.is_file():
         return tuple(sorted(out.glob("hull*.stl"), key=lambda p: int(p.stem[4:])))
-    mesh = cast(trimesh.Trimesh, trimesh.load(mesh_path, force="mesh"))  # force="mesh" always gives a Trimesh
+    mesh = cast(
+        trimesh.Trimesh, trimesh.load(mesh_path, force="mesh")
+    )  # force="mesh" always gives a Trimesh
     parts = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), threshold=threshold)
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     tmp.mkdir(parents=True, exist_ok=True)
@@ -72,8 +80,9 @@ def convex_decomposition(mesh_path: Path, threshold: float) -> tuple[Path, ...]:
     return tuple(sorted(out.glob("hull*.stl"), key=lambda p: int(p.stem[4:])))
 
 
-def object_geometry(visual_mesh: str | Path, shipped_hulls: list[str], settings: ObjectSettings,
-                    entry_id: str = "") -> ObjectGeometry:
+def object_geometry(
+    visual_mesh: str | Path, shipped_hulls: list[str], settings: ObjectSettings, entry_id: str = ""
+) -> ObjectGeometry:
     visual = Path(visual_mesh)
     if not visual.is_file():
         raise SourceError(f"entry {entry_id!r}: object mesh {visual} does not exist")
@@ -91,6 +100,8 @@ def mesh_lowest_z(mesh_path: Path, pos_world: np.ndarray, quat_wxyz: np.ndarray)
     import trimesh
     from scipy.spatial.transform import Rotation
 
-    mesh = cast(trimesh.Trimesh, trimesh.load(mesh_path, force="mesh"))  # force="mesh" always gives a Trimesh
+    mesh = cast(
+        trimesh.Trimesh, trimesh.load(mesh_path, force="mesh")
+    )  # force="mesh" always gives a Trimesh
     rot = Rotation.from_quat(np.asarray(quat_wxyz)[[1, 2, 3, 0]]).as_matrix()
     return float((mesh.vertices @ rot.T + pos_world)[:, 2].min())

@@ -56,8 +56,10 @@ class OutputLocked(PkdaError):
         self.out = out
         self.holder = holder
         who = holder.describe() if holder else "another process (its lock file names no holder)"
-        super().__init__(f"output {out} is in use by {who}; wait for it to finish, pass --wait to wait "
-                         f"for it, or give this run another output with --out")
+        super().__init__(
+            f"output {out} is in use by {who}; wait for it to finish, pass --wait to wait "
+            f"for it, or give this run another output with --out"
+        )
 
 
 @dataclass(frozen=True)
@@ -74,15 +76,24 @@ class LockHolder:
 
     @classmethod
     def me(cls) -> LockHolder:
-        return cls(pid=os.getpid(), host=socket.gethostname(),
-                   started=time.strftime("%Y-%m-%d %H:%M:%S %z"), command=" ".join(sys.argv)[:300])
+        return cls(
+            pid=os.getpid(),
+            host=socket.gethostname(),
+            started=time.strftime("%Y-%m-%d %H:%M:%S %z"),
+            command=" ".join(sys.argv)[:300],
+        )
 
     @classmethod
     def parse(cls, text: str) -> LockHolder | None:
         """The holder a lock file's text names; None when it is empty or unreadable."""
         try:
             d = json.loads(text)
-            return cls(pid=int(d["pid"]), host=str(d["host"]), started=str(d["started"]), command=str(d["command"]))
+            return cls(
+                pid=int(d["pid"]),
+                host=str(d["host"]),
+                started=str(d["started"]),
+                command=str(d["command"]),
+            )
         except (ValueError, KeyError, TypeError):
             return None
 
@@ -105,7 +116,9 @@ class OutputLock:
     (``timeout_s`` None: forever); otherwise raise :class:`OutputLocked` at once.
     """
 
-    def __init__(self, out: Path, wait: bool = False, poll_s: float = 1.0, timeout_s: float | None = None) -> None:
+    def __init__(
+        self, out: Path, wait: bool = False, poll_s: float = 1.0, timeout_s: float | None = None
+    ) -> None:
         self.out = Path(out)
         self.path = self.out / LOCK_FILE
         self.wait = wait
@@ -136,13 +149,17 @@ class OutputLock:
             while not self._try_lock(fd):
                 waited = time.monotonic() - start
                 if not self.wait or (self.timeout_s is not None and waited >= self.timeout_s):
-                    raise OutputLocked(self.out, LockHolder.parse(os.pread(fd, 4096, 0).decode(errors="replace")))
+                    raise OutputLocked(
+                        self.out, LockHolder.parse(os.pread(fd, 4096, 0).decode(errors="replace"))
+                    )
                 time.sleep(self.poll_s)
             self.waited_s = time.monotonic() - start
             previous = LockHolder.parse(os.pread(fd, 4096, 0).decode(errors="replace"))
             me = LockHolder.me()
             if previous is not None and (previous.pid, previous.host) != (me.pid, me.host):
-                self.took_over = previous  # its text survived, its lock did not: that run was killed
+                self.took_over = (
+                    previous  # its text survived, its lock did not: that run was killed
+                )
             os.ftruncate(fd, 0)
             os.pwrite(fd, json.dumps(asdict(me)).encode(), 0)
             os.fsync(fd)

@@ -20,9 +20,14 @@ import numpy as np
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product over the last axis of (..., 3) arrays."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
 
 
 def _unit(v: list[float]) -> tuple[list[float], float]:
@@ -30,15 +35,20 @@ def _unit(v: list[float]) -> tuple[list[float], float]:
     return [v[0] / n, v[1] / n, v[2] / n], n
 
 
-def _palm_axes(wrist: np.ndarray, index_mcp: np.ndarray, ring_mcp: np.ndarray
-               ) -> tuple[list[float], list[float], list[float], float, float, float]:
+def _palm_axes(
+    wrist: np.ndarray, index_mcp: np.ndarray, ring_mcp: np.ndarray
+) -> tuple[list[float], list[float], list[float], float, float, float]:
     """One frame in plain floats: e1, e2, e3, |d|, r.e2, |u| (notation of the Jacobian)."""
     w, i, r = wrist.tolist(), index_mcp.tolist(), ring_mcp.tolist()
     e2, d_norm = _unit([0.5 * (i[k] + r[k]) - w[k] for k in range(3)])
     rad = [i[k] - r[k] for k in range(3)]
     r_e2 = rad[0] * e2[0] + rad[1] * e2[1] + rad[2] * e2[2]
     e1, u_norm = _unit([rad[k] - r_e2 * e2[k] for k in range(3)])
-    e3 = [e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]]
+    e3 = [
+        e1[1] * e2[2] - e1[2] * e2[1],
+        e1[2] * e2[0] - e1[0] * e2[2],
+        e1[0] * e2[1] - e1[1] * e2[0],
+    ]
     return e1, e2, e3, d_norm, r_e2, u_norm
 
 
@@ -51,7 +61,9 @@ def palm_frame(wrist: np.ndarray, index_mcp: np.ndarray, ring_mcp: np.ndarray) -
     if np.ndim(wrist) == 1:
         e1, e2, e3, *_ = _palm_axes(np.asarray(wrist), np.asarray(index_mcp), np.asarray(ring_mcp))
         return np.array([e1, e2, e3]).T
-    with np.errstate(invalid="ignore", divide="ignore"):  # degenerate hands give NaN; callers check for it
+    with np.errstate(
+        invalid="ignore", divide="ignore"
+    ):  # degenerate hands give NaN; callers check for it
         distal = 0.5 * (index_mcp + ring_mcp) - wrist
         distal = distal / np.linalg.norm(distal, axis=-1, keepdims=True)
         radial = index_mcp - ring_mcp
@@ -71,24 +83,34 @@ def palm_angular_map(wrist: np.ndarray, index_mcp: np.ndarray, ring_mcp: np.ndar
     w.e1 = e3.d'/|d|,  w.e3 = -e1.d'/|d|,  w.e2 = -(e3.r' - (r.e2)(e3.d')/|d|)/|u|,
     with d' = (index' + ring')/2 - wrist' and r' = index' - ring'.
     """
-    e1, e2, e3, d_norm, r_e2, u_norm = _palm_axes(np.asarray(wrist), np.asarray(index_mcp),
-                                                  np.asarray(ring_mcp))
+    e1, e2, e3, d_norm, r_e2, u_norm = _palm_axes(
+        np.asarray(wrist), np.asarray(index_mcp), np.asarray(ring_mcp)
+    )
     # Rows: the components w.e1, w.e2, w.e3 as coefficients of (wrist', index', ring').
-    w1 = [c * x / d_norm for c in (-1.0, 0.5, 0.5) for x in e3]       # e3.d'/|d|
-    w3 = [-c * x / d_norm for c in (-1.0, 0.5, 0.5) for x in e1]      # -e1.d'/|d|
-    w2 = [(-c * x + r_e2 * y) / u_norm                                # -(e3.r' - (r.e2) w1)/|u|
-          for c, x, y in zip([0.0] * 3 + [1.0] * 3 + [-1.0] * 3, e3 * 3, w1)]
+    w1 = [c * x / d_norm for c in (-1.0, 0.5, 0.5) for x in e3]  # e3.d'/|d|
+    w3 = [-c * x / d_norm for c in (-1.0, 0.5, 0.5) for x in e1]  # -e1.d'/|d|
+    w2 = [
+        (-c * x + r_e2 * y) / u_norm  # -(e3.r' - (r.e2) w1)/|u|
+        for c, x, y in zip([0.0] * 3 + [1.0] * 3 + [-1.0] * 3, e3 * 3, w1)
+    ]
     return np.array([e1, e2, e3]).T @ np.array([w1, w2, w3])
 
 
-def palm_frame_angular_jacobian(wrist: np.ndarray, index_mcp: np.ndarray, ring_mcp: np.ndarray,
-                                jac_wrist: np.ndarray, jac_index: np.ndarray,
-                                jac_ring: np.ndarray) -> np.ndarray:
+def palm_frame_angular_jacobian(
+    wrist: np.ndarray,
+    index_mcp: np.ndarray,
+    ring_mcp: np.ndarray,
+    jac_wrist: np.ndarray,
+    jac_index: np.ndarray,
+    jac_ring: np.ndarray,
+) -> np.ndarray:
     """(3, nv) angular-velocity Jacobian of :func:`palm_frame` given the points' (3, nv) Jacobians.
 
     The result W satisfies dR/dq_j = [W[:, j]]x R; see :func:`palm_angular_map`.
     """
-    return palm_angular_map(wrist, index_mcp, ring_mcp) @ np.concatenate([jac_wrist, jac_index, jac_ring])
+    return palm_angular_map(wrist, index_mcp, ring_mcp) @ np.concatenate(
+        [jac_wrist, jac_index, jac_ring]
+    )
 
 
 def so3_log(rot: np.ndarray) -> np.ndarray:

@@ -66,23 +66,39 @@ def propose_stage(entry: Entry, demo: Demonstration) -> Proposal:
     ctl = settings.control
     traj = fit_min_jerk(result.q, demo.fps, ctl.spline_degree, ctl.jerk_penalty)
     times = control_times(demo.duration_s, ctl.control_rate_hz)
-    a_primary, q_control = primary_control(retargeter.model, traj, times, ctl.feedforward,
-                                           lead_s=ctl.zoh_lead / ctl.control_rate_hz)
+    a_primary, q_control = primary_control(
+        retargeter.model, traj, times, ctl.feedforward, lead_s=ctl.zoh_lead / ctl.control_rate_hz
+    )
     actuator_names = [retargeter.model.actuator(a).name for a in range(retargeter.model.nu)]
     return Proposal(
-        joint_names=result.joint_names, q=result.q, demo_fps=demo.fps,
-        fingertip_error_m=result.fingertip_error_m, palm_error_rad=result.palm_error_rad,
-        actuator_names=actuator_names, a_primary=a_primary, q_control=q_control, qd_control=traj.qd(times),
-        control_rate_hz=float(ctl.control_rate_hz), retarget_seconds=result.seconds,
+        joint_names=result.joint_names,
+        q=result.q,
+        demo_fps=demo.fps,
+        fingertip_error_m=result.fingertip_error_m,
+        palm_error_rad=result.palm_error_rad,
+        actuator_names=actuator_names,
+        a_primary=a_primary,
+        q_control=q_control,
+        qd_control=traj.qd(times),
+        control_rate_hz=float(ctl.control_rate_hz),
+        retarget_seconds=result.seconds,
         frames_per_second=result.frames_per_second,
     )
 
 
 def scene_for(entry: Entry, demo: Demonstration) -> Scene:
     settings = entry.settings
-    geometry = object_geometry(demo.object_mesh, demo.object_collision_meshes, settings.object, entry.id)
-    return build_scene(cached_hand(settings.hand), geometry, settings.object, settings.sim,
-                       demo.object_pos_world[0], demo.object_quat_wxyz[0])
+    geometry = object_geometry(
+        demo.object_mesh, demo.object_collision_meshes, settings.object, entry.id
+    )
+    return build_scene(
+        cached_hand(settings.hand),
+        geometry,
+        settings.object,
+        settings.sim,
+        demo.object_pos_world[0],
+        demo.object_quat_wxyz[0],
+    )
 
 
 def rollout_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene) -> Episode:
@@ -92,27 +108,50 @@ def rollout_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: 
     ctrl = primary_in_scene_order(proposal, scene)
     rate = proposal.control_rate_hz
     q0, qd0 = proposal.q_control[0], proposal.qd_control[0]
-    return run_episode(scene, demo, ctrl, q0, qd0, rate, entry.settings.sim,
-                       render=entry.settings.export.camera, hand_joint_names=proposal.joint_names)
+    return run_episode(
+        scene,
+        demo,
+        ctrl,
+        q0,
+        qd0,
+        rate,
+        entry.settings.sim,
+        render=entry.settings.export.camera,
+        hand_joint_names=proposal.joint_names,
+    )
 
 
-def transfer_stage(entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene,
-                   cpus: int | None = None) -> Episode:
+def transfer_stage(
+    entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene, cpus: int | None = None
+) -> Episode:
     """The dynamic half of the transfer, by ``entry.settings.pipeline`` (see the module docstring), on
     ``cpus`` cores (None: all of them)."""
     return transfer_stage_with_grasp(entry, demo, proposal, scene, cpus=cpus)[0]
 
 
-def transfer_stage_with_grasp(entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene,
-                              on_judged=None, cpus: int | None = None) -> tuple[Episode, Grasp | None]:
+def transfer_stage_with_grasp(
+    entry: Entry,
+    demo: Demonstration,
+    proposal: Proposal,
+    scene: Scene,
+    on_judged=None,
+    cpus: int | None = None,
+) -> tuple[Episode, Grasp | None]:
     """:func:`transfer_stage` plus the ContactAdapt record (None for ``retarget_only``); ``on_judged``
     is passed to :func:`pkda_datagen.adapt.transfer.pkda_transfer`."""
     if entry.settings.pipeline == "retarget_only":
         return rollout_stage(entry, demo, proposal, scene), None
     from pkda_datagen.adapt.transfer import pkda_transfer
 
-    return pkda_transfer(entry.settings, demo, proposal, scene, primary_in_scene_order(proposal, scene),
-                         on_judged=on_judged, cpus=cpus)
+    return pkda_transfer(
+        entry.settings,
+        demo,
+        proposal,
+        scene,
+        primary_in_scene_order(proposal, scene),
+        on_judged=on_judged,
+        cpus=cpus,
+    )
 
 
 def primary_in_scene_order(proposal: Proposal, scene: Scene) -> np.ndarray:
@@ -124,4 +163,3 @@ def primary_in_scene_order(proposal: Proposal, scene: Scene) -> np.ndarray:
 def judge_stage(entry: Entry, demo: Demonstration, episode: Episode) -> Verdict:
     metrics = entry.settings.metrics
     return judge(episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(demo.fps))
-

@@ -127,8 +127,14 @@ def mount_joints(T: np.ndarray, previous: np.ndarray | None = None) -> np.ndarra
     return np.concatenate([T[:3, 3], best])
 
 
-def accel_limited_step(cmd: np.ndarray, vel: np.ndarray, target: np.ndarray, target_vel: np.ndarray,
-                       max_accel: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def accel_limited_step(
+    cmd: np.ndarray,
+    vel: np.ndarray,
+    target: np.ndarray,
+    target_vel: np.ndarray,
+    max_accel: float,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """One control period of a position command chasing ``target`` with a bounded acceleration.
 
     ``cmd``/``vel``: the command and its velocity (units/s) of the last period; ``target`` and its
@@ -164,16 +170,21 @@ class WristTrajectoryPlanner:
     ref_quat_wxyz: np.ndarray
     control_rate_hz: float
     grasp_step: int
-    wrist_grasp: np.ndarray        # T_grasp (4x4)
-    object_grasp: np.ndarray       # o_grasp (4x4), simulated
+    wrist_grasp: np.ndarray  # T_grasp (4x4)
+    object_grasp: np.ndarray  # o_grasp (4x4), simulated
     settings: PlannerSettings
 
     def __post_init__(self) -> None:
         g = self.grasp_step
-        self._relative = pose_inverse(self.object_grasp) @ self.wrist_grasp          # o_grasp^-1 . T_grasp
-        offset = pose_inverse(object_pose_matrix(self.ref_pos_world[g], self.ref_quat_wxyz[g])) @ self.object_grasp
+        self._relative = pose_inverse(self.object_grasp) @ self.wrist_grasp  # o_grasp^-1 . T_grasp
+        offset = (
+            pose_inverse(object_pose_matrix(self.ref_pos_world[g], self.ref_quat_wxyz[g]))
+            @ self.object_grasp
+        )
         self._offset_pos = offset[:3, 3].copy()
-        self._offset_slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([offset[:3, :3], np.eye(3)])))
+        self._offset_slerp = Slerp(
+            [0.0, 1.0], Rotation.from_matrix(np.stack([offset[:3, :3], np.eye(3)]))
+        )
 
     def _reference(self, t_steps: float) -> np.ndarray:
         S = self.ref_pos_world.shape[0]
@@ -188,9 +199,15 @@ class WristTrajectoryPlanner:
 
     def offset(self, t_steps: float) -> np.ndarray:
         blend_steps = self.settings.blend_s * self.control_rate_hz
-        u = 1.0 if blend_steps <= 0 else float(np.clip((t_steps - self.grasp_step) / blend_steps, 0.0, 1.0))
+        u = (
+            1.0
+            if blend_steps <= 0
+            else float(np.clip((t_steps - self.grasp_step) / blend_steps, 0.0, 1.0))
+        )
         rotation_u = u if self.settings.rotation_offset == "blend" else 0.0
-        return pose_matrix((1 - u) * self._offset_pos, self._offset_slerp([rotation_u]).as_matrix()[0])
+        return pose_matrix(
+            (1 - u) * self._offset_pos, self._offset_slerp([rotation_u]).as_matrix()[0]
+        )
 
     def wrist_pose(self, t_steps: float) -> np.ndarray:
         """Planned wrist (mount) pose at (fractional) control step ``t_steps``."""

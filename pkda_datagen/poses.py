@@ -17,11 +17,14 @@ def quat_wxyz_to_mat(quat_wxyz: np.ndarray) -> np.ndarray:
     q = np.asarray(quat_wxyz, dtype=float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def quat_wxyz_multiply(a_wxyz: np.ndarray, b_wxyz: np.ndarray) -> np.ndarray:
@@ -29,8 +32,15 @@ def quat_wxyz_multiply(a_wxyz: np.ndarray, b_wxyz: np.ndarray) -> np.ndarray:
     a, b = np.asarray(a_wxyz, dtype=float), np.asarray(b_wxyz, dtype=float)
     aw, ax, ay, az = np.moveaxis(a, -1, 0)
     bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        -1,
+    )
 
 
 def mat_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
@@ -55,8 +65,12 @@ class RigidMotion:
     def __post_init__(self) -> None:
         rot = np.asarray(self.rot_world, dtype=float)
         trans = np.asarray(self.trans_world_m, dtype=float)
-        if rot.shape != (3, 3) or not np.all(np.isfinite(rot)) or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-9) \
-                or np.linalg.det(rot) < 0:
+        if (
+            rot.shape != (3, 3)
+            or not np.all(np.isfinite(rot))
+            or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-9)
+            or np.linalg.det(rot) < 0
+        ):
             raise ValueError(f"rot_world must be a proper 3x3 rotation matrix, got {rot.tolist()}")
         if trans.shape != (3,) or not np.all(np.isfinite(trans)):
             raise ValueError(f"trans_world_m must be 3 finite numbers, got {trans.tolist()}")
@@ -68,7 +82,9 @@ class RigidMotion:
         return cls(np.eye(3), np.zeros(3))
 
     @classmethod
-    def on_table(cls, yaw_rad: float, pivot_world: np.ndarray, shift_xy_m: np.ndarray) -> "RigidMotion":
+    def on_table(
+        cls, yaw_rad: float, pivot_world: np.ndarray, shift_xy_m: np.ndarray
+    ) -> "RigidMotion":
         """Turn by ``yaw_rad`` about the vertical through ``pivot_world``, then shift by ``shift_xy_m`` (x, y)."""
         c, s = np.cos(yaw_rad), np.sin(yaw_rad)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -96,19 +112,32 @@ class RigidMotion:
         return quat_wxyz_multiply(self.quat_wxyz, quat_wxyz)
 
 
-def object_to_world(points_obj: np.ndarray, pos_world: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
+def object_to_world(
+    points_obj: np.ndarray, pos_world: np.ndarray, quat_wxyz: np.ndarray
+) -> np.ndarray:
     """Points (..., P, 3) in the object frame to world, for poses (..., 3)/(..., 4) (broadcast)."""
     rot = quat_wxyz_to_mat(quat_wxyz)
-    return np.einsum("...ij,...pj->...pi", rot, np.asarray(points_obj, float)) + np.asarray(pos_world)[..., None, :]
+    return (
+        np.einsum("...ij,...pj->...pi", rot, np.asarray(points_obj, float))
+        + np.asarray(pos_world)[..., None, :]
+    )
 
 
-def world_to_object(points_world: np.ndarray, pos_world: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
+def world_to_object(
+    points_world: np.ndarray, pos_world: np.ndarray, quat_wxyz: np.ndarray
+) -> np.ndarray:
     """Points (..., P, 3) in the world to the object frame, for poses (..., 3)/(..., 4) (broadcast)."""
     rot = quat_wxyz_to_mat(quat_wxyz)
-    return np.einsum("...ji,...pj->...pi", rot, np.asarray(points_world, float) - np.asarray(pos_world)[..., None, :])
+    return np.einsum(
+        "...ji,...pj->...pi",
+        rot,
+        np.asarray(points_world, float) - np.asarray(pos_world)[..., None, :],
+    )
 
 
-def pose_velocity_world(time_s: np.ndarray, pos_world: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
+def pose_velocity_world(
+    time_s: np.ndarray, pos_world: np.ndarray, quat_wxyz: np.ndarray
+) -> np.ndarray:
     """Linear (m/s) and angular (rad/s) velocity in the world frame, ``(S, 6)``, of a sampled pose.
 
     Central differences inside, one-sided at the ends: ``v = dp/dt`` and ``w`` the
@@ -128,8 +157,12 @@ def pose_velocity_world(time_s: np.ndarray, pos_world: np.ndarray, quat_wxyz: np
     out[:, :3] = (p[hi] - p[lo]) / dt
     rel = rot[hi] @ np.swapaxes(rot[lo], -1, -2)
     angle = np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0))
-    axis = np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]], -1)
+    axis = np.stack(
+        [rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]], -1
+    )
     sin = np.sin(angle)
-    scale = np.where(sin > 1e-9, angle / np.maximum(2.0 * sin, 1e-12), 0.5)  # small angles: axis/2 is the vector
+    scale = np.where(
+        sin > 1e-9, angle / np.maximum(2.0 * sin, 1e-12), 0.5
+    )  # small angles: axis/2 is the vector
     out[:, 3:] = axis * scale[:, None] / dt
     return out

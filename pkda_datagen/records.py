@@ -169,7 +169,9 @@ class Verdict:
     drop_time_s: float = float("nan")
     drop_cause: str = ""
     diverged: bool = False
-    tsr_rate_hz: float = float("nan")   # the rate TSR's intention windows were coded at (metrics.intention_timeline)
+    tsr_rate_hz: float = float(
+        "nan"
+    )  # the rate TSR's intention windows were coded at (metrics.intention_timeline)
 
     @property
     def success(self) -> bool:

@@ -47,9 +47,12 @@ def _rate(values) -> float:
 
 
 def entry_table(rows: list[dict]) -> str:
-    head = (f"{'entry':<24} {'hand':<8} {'status':<7} {'tip mm':>6} {'Grasp':>5} {'Follow':>6} {'Ep m':>6} "
-            f"{'Er deg':>6} {'TSR':>4} {'DTW':>5} {'OK':>3} " + " ".join(f"{s[:6] + ' s':>8}" for s in TIMED_STAGES)
-            + "  note")
+    head = (
+        f"{'entry':<24} {'hand':<8} {'status':<7} {'tip mm':>6} {'Grasp':>5} {'Follow':>6} {'Ep m':>6} "
+        f"{'Er deg':>6} {'TSR':>4} {'DTW':>5} {'OK':>3} "
+        + " ".join(f"{s[:6] + ' s':>8}" for s in TIMED_STAGES)
+        + "  note"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
@@ -58,7 +61,8 @@ def entry_table(rows: list[dict]) -> str:
             f"{_num(r['er_deg'], '6.1f'):>6} {_yn(r['tsr']):>4} {_num(r['dtw'], '5.2f'):>5} "
             f"{_yn(r['success'] if r['sr_grasp'] is not None else None):>3} "
             + " ".join(f"{_num(r.get('s_' + s), '8.1f'):>8}" for s in TIMED_STAGES)
-            + f"  {r['reason'][:110]}")
+            + f"  {r['reason'][:110]}"
+        )
     return "\n".join(lines)
 
 
@@ -76,23 +80,34 @@ def group_rows(rows: list[dict]) -> list[dict]:
     for (source, hand), members in sorted(groups.items()):
         judged = [m for m in members if m["sr_grasp"] is not None]
         grasped = [m for m in judged if m["sr_grasp"]]
-        out.append({
-            "source": source, "hand": hand, "entries": len(members), "judged": len(judged),
-            "failed": sum(m["status"] != "ok" for m in members),
-            "sr_grasp": _rate(m["sr_grasp"] for m in judged), "sr_follow": _rate(m["sr_follow"] for m in judged),
-            "ep_m": _mean(m["ep_m"] for m in grasped), "er_deg": _mean(m["er_deg"] for m in grasped),
-            "ep_m_median": _median(m["ep_m"] for m in grasped), "er_deg_median": _median(m["er_deg"] for m in grasped),
-            "tsr": _rate(m["tsr"] for m in judged), "success": _rate(m["success"] for m in judged),
-            "minutes_per_task": _mean(m["minutes"] for m in members),
-            "exported": sum(bool(m["exported"]) for m in members),
-        })
+        out.append(
+            {
+                "source": source,
+                "hand": hand,
+                "entries": len(members),
+                "judged": len(judged),
+                "failed": sum(m["status"] != "ok" for m in members),
+                "sr_grasp": _rate(m["sr_grasp"] for m in judged),
+                "sr_follow": _rate(m["sr_follow"] for m in judged),
+                "ep_m": _mean(m["ep_m"] for m in grasped),
+                "er_deg": _mean(m["er_deg"] for m in grasped),
+                "ep_m_median": _median(m["ep_m"] for m in grasped),
+                "er_deg_median": _median(m["er_deg"] for m in grasped),
+                "tsr": _rate(m["tsr"] for m in judged),
+                "success": _rate(m["success"] for m in judged),
+                "minutes_per_task": _mean(m["minutes"] for m in members),
+                "exported": sum(bool(m["exported"]) for m in members),
+            }
+        )
     return out
 
 
 def group_table(groups: list[dict]) -> str:
     """Totals per group; Ep/Er as mean / median over the grasped entries; OK% the product's success."""
-    head = (f"{'source':<12} {'hand':<8} {'n':>4} {'failed':>6} {'Grasp%':>6} {'Follow%':>7} {'TSR%':>5} "
-            f"{'OK%':>5} {'Ep m mean/med':>13} {'Er deg mean/med':>15} {'min/task':>8} {'exported':>8}")
+    head = (
+        f"{'source':<12} {'hand':<8} {'n':>4} {'failed':>6} {'Grasp%':>6} {'Follow%':>7} {'TSR%':>5} "
+        f"{'OK%':>5} {'Ep m mean/med':>13} {'Er deg mean/med':>15} {'min/task':>8} {'exported':>8}"
+    )
     lines = [head, "-" * len(head)]
     for g in groups:
         ep = f"{_num(g['ep_m'], '.3f')}/{_num(g.get('ep_m_median'), '.3f')}"
@@ -101,18 +116,26 @@ def group_table(groups: list[dict]) -> str:
             f"{g['source'][:12]:<12} {g['hand'][:8]:<8} {g['entries']:>4} {g['failed']:>6} "
             f"{_num(g['sr_grasp'], '6.1f'):>6} {_num(g['sr_follow'], '7.1f'):>7} {_num(g['tsr'], '5.1f'):>5} "
             f"{_num(g.get('success'), '5.1f'):>5} {ep:>13} {er:>15} {_num(g['minutes_per_task'], '8.2f'):>8} "
-            f"{g['exported']:>8}")
+            f"{g['exported']:>8}"
+        )
     kept = sum(g["exported"] for g in groups)
     judged = sum(g["judged"] for g in groups)
-    lines.append(f"kept {kept} of {judged} judged episodes in the datasets "
-                 "(export.keep; successes = SR Grasp, SR Follow and TSR)")
+    lines.append(
+        f"kept {kept} of {judged} judged episodes in the datasets "
+        "(export.keep; successes = SR Grasp, SR Follow and TSR)"
+    )
     return "\n".join(lines)
 
 
 def write_summary(out: Path, rows: list[dict], extra: dict) -> tuple[Path, Path]:
     groups = group_rows(rows)
-    payload = {**extra, "groups": groups, "entries": rows,
-               "failed": sum(r["status"] != "ok" for r in rows), "count": len(rows)}
+    payload = {
+        **extra,
+        "groups": groups,
+        "entries": rows,
+        "failed": sum(r["status"] != "ok" for r in rows),
+        "count": len(rows),
+    }
     json_path, csv_path = out / "summary.json", out / "summary.csv"
     atomic_write(json_path, to_json_bytes(payload))
     buf = io.StringIO()

@@ -43,8 +43,12 @@ Controller = Callable[[int, mujoco.MjData], np.ndarray]
 
 _LOG = logging.getLogger("pkda_datagen.mujoco")
 _last_warning: list[str] = [""]
-_INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
-                         mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADCTRL)
+_INSTABILITY_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
 
 
 def _on_mujoco_warning(message: str) -> None:
@@ -61,31 +65,46 @@ def _renderer(scene: Scene, sim: SimSettings) -> mujoco.Renderer:
     return renderer
 
 
-def render_frame(renderer: mujoco.Renderer, data: mujoco.MjData, camera: str | mujoco.MjvCamera) -> np.ndarray:
+def render_frame(
+    renderer: mujoco.Renderer, data: mujoco.MjData, camera: str | mujoco.MjvCamera
+) -> np.ndarray:
     """One ``(H, W, 3)`` uint8 frame of ``camera`` in the state ``data``, with shadows, reflections and
     the skybox off (the difference between ~20 and ~1400 frames per second on a CPU)."""
     renderer.update_scene(data, camera=camera)
-    for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
-                 mujoco.mjtRndFlag.mjRND_SKYBOX):
+    for flag in (
+        mujoco.mjtRndFlag.mjRND_SHADOW,
+        mujoco.mjtRndFlag.mjRND_REFLECTION,
+        mujoco.mjtRndFlag.mjRND_SKYBOX,
+    ):
         renderer.scene.flags[flag] = 0
     return renderer.render().copy()
 
 
-def reference_at(demo: Demonstration, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def reference_at(
+    demo: Demonstration, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Demonstration object pose and fingertips interpolated at ``times`` (clamped to its span).
 
     Positions linearly, orientations by slerp (quaternions wxyz).
     """
     t_demo = np.arange(demo.num_frames) / demo.fps
     times_c = np.clip(times, 0.0, t_demo[-1])
-    pos = np.stack([np.interp(times_c, t_demo, demo.object_pos_world[:, c]) for c in range(3)], axis=-1)
+    pos = np.stack(
+        [np.interp(times_c, t_demo, demo.object_pos_world[:, c]) for c in range(3)], axis=-1
+    )
     slerp = Slerp(t_demo, Rotation.from_quat(demo.object_quat_wxyz[:, [1, 2, 3, 0]]))
     quat = slerp(times_c).as_quat()[:, [3, 0, 1, 2]]
     quat *= np.sign(quat[:, :1] + 1e-12)
-    tips = np.stack([
-        np.stack([np.interp(times, t_demo, demo.fingertips_world[:, f, c]) for c in range(3)], axis=-1)
-        for f in range(5)
-    ], axis=1)
+    tips = np.stack(
+        [
+            np.stack(
+                [np.interp(times, t_demo, demo.fingertips_world[:, f, c]) for c in range(3)],
+                axis=-1,
+            )
+            for f in range(5)
+        ],
+        axis=1,
+    )
     return pos, quat, tips
 
 
@@ -93,8 +112,14 @@ def substeps_for(scene: Scene, control_rate_hz: float) -> int:
     return max(1, int(round(1.0 / (control_rate_hz * scene.model.opt.timestep))))
 
 
-def start_data(scene: Scene, demo: Demonstration, q_start: np.ndarray, qd_start: np.ndarray,
-               ctrl0: np.ndarray, hand_joint_names: list[str] | None = None) -> mujoco.MjData:
+def start_data(
+    scene: Scene,
+    demo: Demonstration,
+    q_start: np.ndarray,
+    qd_start: np.ndarray,
+    ctrl0: np.ndarray,
+    hand_joint_names: list[str] | None = None,
+) -> mujoco.MjData:
     """MjData with the hand at ``q_start``/``qd_start`` (by joint name) and the object at rest at its first pose."""
     model = scene.model
     data = mujoco.MjData(model)
@@ -104,8 +129,8 @@ def start_data(scene: Scene, demo: Demonstration, q_start: np.ndarray, qd_start:
         data.qpos[model.jnt_qposadr[j]] = value
         data.qvel[model.jnt_dofadr[j]] = vel
     oq = scene.object_qpos_adr
-    data.qpos[oq:oq + 3] = demo.object_pos_world[0]
-    data.qpos[oq + 3:oq + 7] = demo.object_quat_wxyz[0]
+    data.qpos[oq : oq + 3] = demo.object_pos_world[0]
+    data.qpos[oq + 3 : oq + 7] = demo.object_quat_wxyz[0]
     data.ctrl[:] = ctrl0
     mujoco.mj_forward(model, data)
     return data
@@ -123,8 +148,9 @@ def divergence(data: mujoco.MjData, sim: SimSettings) -> str | None:
     return None
 
 
-def step_control(model: mujoco.MjModel, data: mujoco.MjData, ctrl: np.ndarray, substeps: int,
-                 sim: SimSettings) -> str | None:
+def step_control(
+    model: mujoco.MjModel, data: mujoco.MjData, ctrl: np.ndarray, substeps: int, sim: SimSettings
+) -> str | None:
     """Hold ``ctrl`` for one control period; the divergence reason when the simulation diverged, else None."""
     data.ctrl[:] = ctrl
     for _ in range(substeps):
@@ -143,8 +169,15 @@ def fell_off_table(scene: Scene, data: mujoco.MjData, sim: SimSettings) -> str |
 class EpisodeRecorder:
     """Records a rollout one control step at a time (state *before* the step's control)."""
 
-    def __init__(self, scene: Scene, demo: Demonstration, num_steps: int, control_rate_hz: float,
-                 sim: SimSettings, render: bool = False) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        demo: Demonstration,
+        num_steps: int,
+        control_rate_hz: float,
+        sim: SimSettings,
+        render: bool = False,
+    ) -> None:
         self.scene, self.sim, self.rate = scene, sim, control_rate_hz
         model = scene.model
         S = num_steps
@@ -155,10 +188,18 @@ class EpisodeRecorder:
         K = len(finger_idx)
         D = len(scene.hand_joint_ids)
         self.rec = {
-            "qpos": np.zeros((S, D)), "qvel": np.zeros((S, D)), "ctrl": np.zeros((S, model.nu)),
-            "obj_pos": np.zeros((S, 3)), "obj_quat": np.zeros((S, 4)), "tips": np.zeros((S, K, 3)),
-            "tip_contact": np.zeros((S, K), bool), "hand_obj": np.zeros(S, bool), "obj_table": np.zeros(S, bool),
-            "sim_qpos": np.zeros((S, model.nq)), "wrist_pos": np.zeros((S, 3)), "wrist_quat": np.zeros((S, 4)),
+            "qpos": np.zeros((S, D)),
+            "qvel": np.zeros((S, D)),
+            "ctrl": np.zeros((S, model.nu)),
+            "obj_pos": np.zeros((S, 3)),
+            "obj_quat": np.zeros((S, 4)),
+            "tips": np.zeros((S, K, 3)),
+            "tip_contact": np.zeros((S, K), bool),
+            "hand_obj": np.zeros(S, bool),
+            "obj_table": np.zeros(S, bool),
+            "sim_qpos": np.zeros((S, model.nq)),
+            "wrist_pos": np.zeros((S, 3)),
+            "wrist_quat": np.zeros((S, 4)),
             "tip_force": np.zeros((S, K)),
         }
         self.contact_points: list[np.ndarray] = []
@@ -185,36 +226,61 @@ class EpisodeRecorder:
             self.renderer.close()
             self.renderer = None
 
-    def finish(self, diverged: bool, failure_hints: list[str] | None = None, stop_reason: str = "") -> Episode:
+    def finish(
+        self, diverged: bool, failure_hints: list[str] | None = None, stop_reason: str = ""
+    ) -> Episode:
         """The Episode; steps after an early stop (``stop_reason``) repeat the last recorded state."""
         self.close()
         S, last, rec = self.num_steps, self.last, self.rec
         if last < S - 1:
             for arr in rec.values():
-                arr[last + 1:] = arr[last]
+                arr[last + 1 :] = arr[last]
             self.contact_points += [self.contact_points[-1]] * (S - len(self.contact_points))
             if self.images:
                 self.images += [self.images[-1]] * (S - len(self.images))
         scene = self.scene
         return Episode(
-            control_rate_hz=self.rate, time_s=self.times, joint_names=scene.joint_names,
-            qpos=rec["qpos"], qvel=rec["qvel"], actuator_names=scene.actuator_names, ctrl=rec["ctrl"],
-            object_pos_world=rec["obj_pos"], object_quat_wxyz=rec["obj_quat"],
-            ref_object_pos_world=self.ref_pos, ref_object_quat_wxyz=self.ref_quat,
-            finger_names=list(scene.hand.mapped_fingers), fingertips_world=rec["tips"],
-            human_fingertips_world=self.human_tips, fingertip_contact=rec["tip_contact"],
-            hand_object_contact=rec["hand_obj"], object_table_contact=rec["obj_table"], sim_qpos=rec["sim_qpos"],
+            control_rate_hz=self.rate,
+            time_s=self.times,
+            joint_names=scene.joint_names,
+            qpos=rec["qpos"],
+            qvel=rec["qvel"],
+            actuator_names=scene.actuator_names,
+            ctrl=rec["ctrl"],
+            object_pos_world=rec["obj_pos"],
+            object_quat_wxyz=rec["obj_quat"],
+            ref_object_pos_world=self.ref_pos,
+            ref_object_quat_wxyz=self.ref_quat,
+            finger_names=list(scene.hand.mapped_fingers),
+            fingertips_world=rec["tips"],
+            human_fingertips_world=self.human_tips,
+            fingertip_contact=rec["tip_contact"],
+            hand_object_contact=rec["hand_obj"],
+            object_table_contact=rec["obj_table"],
+            sim_qpos=rec["sim_qpos"],
             contact_points_world=self.contact_points,
-            images={self.sim.camera_name: np.stack(self.images)} if self.images else {}, diverged=diverged,
-            failure_hints=list(failure_hints or []), wrist_pos_world=rec["wrist_pos"],
-            wrist_quat_wxyz=rec["wrist_quat"], fingertip_force_n=rec["tip_force"],
-            stopped_at_s=float(self.times[last]) if stop_reason else float("nan"), stop_reason=stop_reason,
+            images={self.sim.camera_name: np.stack(self.images)} if self.images else {},
+            diverged=diverged,
+            failure_hints=list(failure_hints or []),
+            wrist_pos_world=rec["wrist_pos"],
+            wrist_quat_wxyz=rec["wrist_quat"],
+            fingertip_force_n=rec["tip_force"],
+            stopped_at_s=float(self.times[last]) if stop_reason else float("nan"),
+            stop_reason=stop_reason,
         )
 
 
-def run_controlled(scene: Scene, demo: Demonstration, data: mujoco.MjData, num_steps: int,
-                   controller: Controller, control_rate_hz: float, sim: SimSettings, render: bool = False,
-                   on_step: Callable[[int, mujoco.MjData], None] | None = None) -> tuple[Episode, bool]:
+def run_controlled(
+    scene: Scene,
+    demo: Demonstration,
+    data: mujoco.MjData,
+    num_steps: int,
+    controller: Controller,
+    control_rate_hz: float,
+    sim: SimSettings,
+    render: bool = False,
+    on_step: Callable[[int, mujoco.MjData], None] | None = None,
+) -> tuple[Episode, bool]:
     """Record ``num_steps`` control steps from ``data``; ``controller(s, data)`` gives step s's targets.
 
     ``on_step(s, data)`` is called after step s is recorded and before its control is
@@ -238,24 +304,35 @@ def run_controlled(scene: Scene, demo: Demonstration, data: mujoco.MjData, num_s
             reason = reason or fell_off_table(scene, data, sim)
             if reason is not None:
                 stop_reason = reason
-                if s + 1 < num_steps and not diverged:  # record the state that fell: the last valid one
+                if (
+                    s + 1 < num_steps and not diverged
+                ):  # record the state that fell: the last valid one
                     recorder.record(data, s + 1)
                     recorder.set_ctrl(s + 1, ctrl)
                 break
     finally:
         recorder.close()
     if stop_reason:
-        recorder.rec["ctrl"][recorder.last + 1:] = recorder.rec["ctrl"][recorder.last]
+        recorder.rec["ctrl"][recorder.last + 1 :] = recorder.rec["ctrl"][recorder.last]
     return recorder.finish(diverged, stop_reason=stop_reason), diverged
 
 
-def run_episode(scene: Scene, demo: Demonstration, ctrl: np.ndarray, q_start: np.ndarray,
-                qd_start: np.ndarray, control_rate_hz: float, sim: SimSettings,
-                render: bool = True, hand_joint_names: list[str] | None = None) -> Episode:
+def run_episode(
+    scene: Scene,
+    demo: Demonstration,
+    ctrl: np.ndarray,
+    q_start: np.ndarray,
+    qd_start: np.ndarray,
+    control_rate_hz: float,
+    sim: SimSettings,
+    render: bool = True,
+    hand_joint_names: list[str] | None = None,
+) -> Episode:
     """Roll ``ctrl (S, nu)`` out from hand state ``q_start`` (ordered like ``hand_joint_names``)."""
     data = start_data(scene, demo, q_start, qd_start, ctrl[0], hand_joint_names)
-    episode, _ = run_controlled(scene, demo, data, ctrl.shape[0], lambda s, _d: ctrl[s], control_rate_hz,
-                                sim, render)
+    episode, _ = run_controlled(
+        scene, demo, data, ctrl.shape[0], lambda s, _d: ctrl[s], control_rate_hz, sim, render
+    )
     episode.ctrl = ctrl.copy()
     return episode
 
@@ -264,8 +341,8 @@ def _record(scene: Scene, data: mujoco.MjData, rec: dict, s: int) -> None:
     rec["qpos"][s] = data.qpos[scene.hand_qpos_adr]
     rec["qvel"][s] = data.qvel[scene.hand_dof_adr]
     oq = scene.object_qpos_adr
-    rec["obj_pos"][s] = data.qpos[oq:oq + 3]
-    rec["obj_quat"][s] = data.qpos[oq + 3:oq + 7]
+    rec["obj_pos"][s] = data.qpos[oq : oq + 3]
+    rec["obj_quat"][s] = data.qpos[oq + 3 : oq + 7]
     rec["tips"][s] = data.site_xpos[scene.tip_site_ids]
     rec["sim_qpos"][s] = data.qpos
     rec["wrist_pos"][s] = data.xpos[scene.wrist_body]
@@ -286,5 +363,7 @@ def _hand_object_contacts(scene: Scene, data: mujoco.MjData, rec: dict, s: int) 
                 if other in geoms:
                     rec["tip_contact"][s, k] = True
                     mujoco.mj_contactForce(scene.model, data, i, wrench)
-                    rec["tip_force"][s, k] += abs(float(wrench[0]))  # normal component, contact frame
+                    rec["tip_force"][s, k] += abs(
+                        float(wrench[0])
+                    )  # normal component, contact frame
     return np.array(points).reshape(-1, 3)

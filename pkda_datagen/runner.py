@@ -61,14 +61,14 @@ RUN_SIGNATURE = "meta/pkda_run.json"
 @dataclass
 class RunOptions:
     workers: int = 1
-    executor: str = "local"          # local | ray
+    executor: str = "local"  # local | ray
     address: str | None = None
     only: list[str] | None = None
     limit: int | None = None
     dry_run: bool = False
     retry_failed: bool = False
     progress: bool = True
-    wait_for_lock: bool = False      # another run holds the output: wait for it instead of stopping
+    wait_for_lock: bool = False  # another run holds the output: wait for it instead of stopping
 
 
 # --- keys ------------------------------------------------------------------------------------------
@@ -90,17 +90,30 @@ def _hand_fingerprint(hand: str) -> str:
 
 def stage_keys(entry: Entry) -> dict[str, str]:
     s = entry.settings
-    source = art.stable_hash("source", _input_fingerprint(entry.source), s.max_seconds, s.time_scale)
-    propose = art.stable_hash("propose", source, _hand_fingerprint(s.hand), s.retarget.model_dump(mode="json"),
-                              s.control.model_dump(mode="json"))
-    transfer = art.stable_hash("transfer", propose, s.model_dump(mode="json", exclude={"export", "metrics", "quality"}))
+    source = art.stable_hash(
+        "source", _input_fingerprint(entry.source), s.max_seconds, s.time_scale
+    )
+    propose = art.stable_hash(
+        "propose",
+        source,
+        _hand_fingerprint(s.hand),
+        s.retarget.model_dump(mode="json"),
+        s.control.model_dump(mode="json"),
+    )
+    transfer = art.stable_hash(
+        "transfer", propose, s.model_dump(mode="json", exclude={"export", "metrics", "quality"})
+    )
     judge = art.stable_hash("judge", transfer, s.metrics.model_dump(mode="json"))
     return {"source": source, "propose": propose, "transfer": transfer, "judge": judge}
 
 
 def export_key(entry: Entry, judge_key: str) -> str:
-    return art.stable_hash("export", judge_key, entry.settings.export.model_dump(mode="json"),
-                           entry.settings.sim.model_dump(mode="json"))
+    return art.stable_hash(
+        "export",
+        judge_key,
+        entry.settings.export.model_dump(mode="json"),
+        entry.settings.sim.model_dump(mode="json"),
+    )
 
 
 # --- planning --------------------------------------------------------------------------------------
@@ -129,7 +142,11 @@ def plan_entry(entry: Entry, out: Path, retry_failed: bool) -> EntryPlan:
     row = status.get("row", {})
     same_keys = status.get("keys") == keys
     export_failed = _failed_in_export(row)
-    if len(cached) == len(art.PIPELINE_STAGES) and same_keys and (row.get("status") == "ok" or export_failed):
+    if (
+        len(cached) == len(art.PIPELINE_STAGES)
+        and same_keys
+        and (row.get("status") == "ok" or export_failed)
+    ):
         return EntryPlan(entry, keys, cached, "cached")
     if same_keys and row.get("status") == "failed" and not retry_failed:
         return EntryPlan(entry, keys, cached, "cached-failure")
@@ -142,8 +159,10 @@ def select_entries(manifest: Manifest, only: list[str] | None, limit: int | None
         known = {e.id for e in entries} | {b.id for b in manifest.invalid}
         unknown = [i for i in only if i not in known]
         if unknown:
-            raise ManifestError(f"--only names unknown entry id(s) {unknown}; ids in the manifest: "
-                                f"{', '.join(sorted(known))}")
+            raise ManifestError(
+                f"--only names unknown entry id(s) {unknown}; ids in the manifest: "
+                f"{', '.join(sorted(known))}"
+            )
         entries = [e for e in entries if e.id in set(only)]
     if limit is not None:
         entries = entries[:limit]
@@ -151,37 +170,84 @@ def select_entries(manifest: Manifest, only: list[str] | None, limit: int | None
 
 
 # --- rows ------------------------------------------------------------------------------------------
-def make_row(entry: Entry, outcome: EntryOutcome, verdict: dict | None, exported: bool,
-             export_seconds: float | None) -> dict:
+def make_row(
+    entry: Entry,
+    outcome: EntryOutcome,
+    verdict: dict | None,
+    exported: bool,
+    export_seconds: float | None,
+) -> dict:
     v = verdict or {}
     seconds = dict(outcome.seconds)
     if export_seconds is not None:
         seconds["export"] = export_seconds
     reason = outcome.reason or "; ".join(v.get("failure_reasons", []) or [])
     if outcome.demo_ok is False and "demo flagged bad" not in reason:
-        flag = f"demo flagged bad: {outcome.demo_reason}" if outcome.demo_reason else "demo flagged bad"
+        flag = (
+            f"demo flagged bad: {outcome.demo_reason}"
+            if outcome.demo_reason
+            else "demo flagged bad"
+        )
         reason = "; ".join(filter(None, [reason, flag]))
     finite = [x for x in seconds.values() if isinstance(x, (int, float)) and math.isfinite(x)]
     return {
-        "index": entry.index, "entry": entry.id, "source": outcome.source_kind,
-        "hand": Path(entry.settings.hand).stem, "pipeline": getattr(entry.settings, "pipeline", "retarget_only"),
-        "status": outcome.status, "stage": outcome.stage,
-        "retarget_tip_mm": outcome.retarget_tip_error_mm, "sim_tip_mm": v.get("fingertip_error_mm"),
-        "sr_grasp": v.get("sr_grasp"), "sr_follow": v.get("sr_follow"), "ep_m": v.get("ep_m"),
-        "er_deg": v.get("er_deg"), "tsr": v.get("tsr_success"), "dtw": v.get("dtw_distance"),
-        "success": art.verdict_from_dict(v).success if v else False, "exported": exported,
+        "index": entry.index,
+        "entry": entry.id,
+        "source": outcome.source_kind,
+        "hand": Path(entry.settings.hand).stem,
+        "pipeline": getattr(entry.settings, "pipeline", "retarget_only"),
+        "status": outcome.status,
+        "stage": outcome.stage,
+        "retarget_tip_mm": outcome.retarget_tip_error_mm,
+        "sim_tip_mm": v.get("fingertip_error_mm"),
+        "sr_grasp": v.get("sr_grasp"),
+        "sr_follow": v.get("sr_follow"),
+        "ep_m": v.get("ep_m"),
+        "er_deg": v.get("er_deg"),
+        "tsr": v.get("tsr_success"),
+        "dtw": v.get("dtw_distance"),
+        "success": art.verdict_from_dict(v).success if v else False,
+        "exported": exported,
         "minutes": sum(finite) / 60.0 if finite else None,
-        **{f"s_{k}": seconds.get(k) for k in ("source", "propose", "transfer", "judge", "render", "export")},
-        "demo_ok": outcome.demo_ok, "demo_quality": outcome.demo_quality, "reason": reason,
+        **{
+            f"s_{k}": seconds.get(k)
+            for k in ("source", "propose", "transfer", "judge", "render", "export")
+        },
+        "demo_ok": outcome.demo_ok,
+        "demo_quality": outcome.demo_quality,
+        "reason": reason,
     }
 
 
 def invalid_row(index: int, entry_id: str, problems: list[str]) -> dict:
-    return {"index": index, "entry": entry_id, "source": "", "hand": "", "pipeline": "", "status": "invalid",
-            "stage": "manifest", "retarget_tip_mm": None, "sim_tip_mm": None, "sr_grasp": None,
-            "sr_follow": None, "ep_m": None, "er_deg": None, "tsr": None, "dtw": None, "success": False,
-            "exported": False, "minutes": None, "s_source": None, "s_propose": None, "s_transfer": None,
-            "s_judge": None, "s_export": None, "demo_ok": None, "demo_quality": "", "reason": " | ".join(problems)}
+    return {
+        "index": index,
+        "entry": entry_id,
+        "source": "",
+        "hand": "",
+        "pipeline": "",
+        "status": "invalid",
+        "stage": "manifest",
+        "retarget_tip_mm": None,
+        "sim_tip_mm": None,
+        "sr_grasp": None,
+        "sr_follow": None,
+        "ep_m": None,
+        "er_deg": None,
+        "tsr": None,
+        "dtw": None,
+        "success": False,
+        "exported": False,
+        "minutes": None,
+        "s_source": None,
+        "s_propose": None,
+        "s_transfer": None,
+        "s_judge": None,
+        "s_export": None,
+        "demo_ok": None,
+        "demo_quality": "",
+        "reason": " | ".join(problems),
+    }
 
 
 # --- export ----------------------------------------------------------------------------------------
@@ -231,9 +297,9 @@ class Exporter:
         self.signatures: dict[str, list] = {}
         # dataset -> (entry, verdict, judge key) written this run
         self.added: dict[str, list[tuple[Entry, dict, str]]] = {}
-        self.broken: dict[str, str] = {}     # dataset name -> why it is not written in this run
+        self.broken: dict[str, str] = {}  # dataset name -> why it is not written in this run
         self.cards: dict[str, list[CardEpisode]] = {}
-        self.problems: list[str] = []        # dataset-level failures, for the run's report
+        self.problems: list[str] = []  # dataset-level failures, for the run's report
 
     @staticmethod
     def dataset_name(entry: Entry) -> str:
@@ -246,7 +312,9 @@ class Exporter:
         except (OSError, json.JSONDecodeError, KeyError):
             return None
 
-    def add(self, entry: Entry, keys: dict, verdict_dict: dict, write_dataset: bool) -> tuple[bool, float]:
+    def add(
+        self, entry: Entry, keys: dict, verdict_dict: dict, write_dataset: bool
+    ) -> tuple[bool, float]:
         """Export one finished entry: its dataset episode (when exportable) and its recording.
 
         Raises :class:`ExportError` when either could not be written (see the class docstring).
@@ -268,30 +336,47 @@ class Exporter:
         if exportable and write_dataset:
             name = self.dataset_name(entry)
             if name in self.broken:
-                raise ExportError(f"dataset {name} is not written in this run ({self.broken[name]}); "
-                                  f"{EXPORT_RETRY_HINT}")
+                raise ExportError(
+                    f"dataset {name} is not written in this run ({self.broken[name]}); "
+                    f"{EXPORT_RETRY_HINT}"
+                )
             try:
                 card = self._write_episode(stored, verdict, keys["judge"])
             except Exception as exc:
-                store.append_log(f"export of {entry.id} into {name} failed:\n{traceback.format_exc()}")
+                store.append_log(
+                    f"export of {entry.id} into {name} failed:\n{traceback.format_exc()}"
+                )
                 self._rebuild(name)
-                raise ExportError(f"writing the episode into dataset {name} failed "
-                                  f"({type(exc).__name__}: {exc}); {EXPORT_RETRY_HINT}") from exc
+                raise ExportError(
+                    f"writing the episode into dataset {name} failed "
+                    f"({type(exc).__name__}: {exc}); {EXPORT_RETRY_HINT}"
+                ) from exc
             self.added.setdefault(name, []).append((entry, verdict_dict, keys["judge"]))
             self.cards.setdefault(name, []).append(card)
-            self.signatures.setdefault(name, []).append([entry.id, export_key(entry, keys["judge"])])
+            self.signatures.setdefault(name, []).append(
+                [entry.id, export_key(entry, keys["judge"])]
+            )
         if need_rrd:
             from pkda_datagen.export.rerun import write_recording
 
             try:
                 rrd.parent.mkdir(parents=True, exist_ok=True)
-                write_recording(rrd, stored.scene, stored.episode, verdict, entry.id,
-                                human_contacts_world=_contacts_world(stored.demo), metrics=entry.settings.metrics)
+                write_recording(
+                    rrd,
+                    stored.scene,
+                    stored.episode,
+                    verdict,
+                    entry.id,
+                    human_contacts_world=_contacts_world(stored.demo),
+                    metrics=entry.settings.metrics,
+                )
             except Exception as exc:
                 store.append_log(f"recording {rrd} failed:\n{traceback.format_exc()}")
                 rrd.unlink(missing_ok=True)
-                raise ExportError(f"writing the recording {rrd.name} failed ({type(exc).__name__}: {exc}); "
-                                  f"{EXPORT_RETRY_HINT}") from exc
+                raise ExportError(
+                    f"writing the recording {rrd.name} failed ({type(exc).__name__}: {exc}); "
+                    f"{EXPORT_RETRY_HINT}"
+                ) from exc
             store.update_status(rerun_key=rrd_key)
         return exportable, time.perf_counter() - start
 
@@ -308,21 +393,45 @@ class Exporter:
             if stored.store.has("videos", export_key(entry, judge_key)):
                 videos = PreparedVideos.from_bytes(stored.store.read("videos"))
             else:  # cached before, or the worker could not: render and encode here
-                videos = prepare_videos(stored.scene, episode, export.camera_list(entry.settings.sim),
-                                        int(round(episode.control_rate_hz)))
-            calibration, shapes = videos.calibrations, {name: v.shape for name, v in videos.videos.items()}
+                videos = prepare_videos(
+                    stored.scene,
+                    episode,
+                    export.camera_list(entry.settings.sim),
+                    int(round(episode.control_rate_hz)),
+                )
+            calibration, shapes = (
+                videos.calibrations,
+                {name: v.shape for name, v in videos.videos.items()},
+            )
         elif export.camera:  # frames stored as images: LeRobot needs the pixels themselves
             from pkda_datagen.export.cameras import render_cameras
 
-            episode.images, calib = render_cameras(stored.scene.model, stored.scene.object_body, episode,
-                                                   export.camera_list(entry.settings.sim))
+            episode.images, calib = render_cameras(
+                stored.scene.model,
+                stored.scene.object_body,
+                episode,
+                export.camera_list(entry.settings.sim),
+            )
             calibration = {name: c.to_dict() for name, c in calib.items()}
-            shapes = {name: (f.shape[1], f.shape[2], f.shape[3]) for name, f in episode.images.items()}
+            shapes = {
+                name: (f.shape[1], f.shape[2], f.shape[3]) for name, f in episode.images.items()
+            }
         self._writer_for(entry, episode, demo.licence, shapes).add_episode(
-            episode, verdict, task=_task_text(entry, demo), entry_id=entry.id, success=verdict.success,
-            cameras=calibration, videos=videos)
-        return CardEpisode(entry_id=entry.id, source_kind=demo.source_kind, source_id=demo.source_id,
-                           licence=demo.licence, verdict=verdict.to_dict())
+            episode,
+            verdict,
+            task=_task_text(entry, demo),
+            entry_id=entry.id,
+            success=verdict.success,
+            cameras=calibration,
+            videos=videos,
+        )
+        return CardEpisode(
+            entry_id=entry.id,
+            source_kind=demo.source_kind,
+            source_id=demo.source_id,
+            licence=demo.licence,
+            verdict=verdict.to_dict(),
+        )
 
     def _abandon(self, name: str) -> None:
         """Throw away the dataset being built under ``name`` (never published)."""
@@ -335,19 +444,26 @@ class Exporter:
         """After a failed write: a fresh build of ``name`` holding the episodes added before it."""
         self._abandon(name)
         try:
-            self.cards[name] = [self._write_episode(_StoredEntry(self.out, entry), art.verdict_from_dict(verdict),
-                                                    judge_key)
-                                for entry, verdict, judge_key in self.added.get(name, [])]
+            self.cards[name] = [
+                self._write_episode(
+                    _StoredEntry(self.out, entry), art.verdict_from_dict(verdict), judge_key
+                )
+                for entry, verdict, judge_key in self.added.get(name, [])
+            ]
         except Exception as exc:
             self._abandon(name)
             why = f"rebuilding it after a failed write failed too: {type(exc).__name__}: {exc}"
             self.broken[name] = why
-            self.problems.append(f"dataset {name}: {why}; the published dataset is unchanged and the next "
-                                 f"run rebuilds it")
+            self.problems.append(
+                f"dataset {name}: {why}; the published dataset is unchanged and the next "
+                f"run rebuilds it"
+            )
             self.signatures.pop(name, None)
             self.added.pop(name, None)
 
-    def _writer_for(self, entry: Entry, episode, licence: str, camera_shapes: dict[str, tuple[int, int, int]]):
+    def _writer_for(
+        self, entry: Entry, episode, licence: str, camera_shapes: dict[str, tuple[int, int, int]]
+    ):
         from pkda_datagen.export.lerobot import LeRobotEpisodeWriter
 
         name = self.dataset_name(entry)
@@ -357,10 +473,16 @@ class Exporter:
                 shutil.rmtree(partial)
             cameras = dict(camera_shapes)
             self.writers[name] = LeRobotEpisodeWriter(
-                root=partial, repo_id=f"{entry.settings.export.repo_prefix}/{self.manifest_name}_{name}",
-                fps=int(round(episode.control_rate_hz)), robot_type=Path(entry.settings.hand).stem,
-                joint_names=episode.joint_names, actuator_names=episode.actuator_names, camera_names=cameras,
-                licence=licence, use_videos=entry.settings.export.use_videos, finger_names=episode.finger_names,
+                root=partial,
+                repo_id=f"{entry.settings.export.repo_prefix}/{self.manifest_name}_{name}",
+                fps=int(round(episode.control_rate_hz)),
+                robot_type=Path(entry.settings.hand).stem,
+                joint_names=episode.joint_names,
+                actuator_names=episode.actuator_names,
+                camera_names=cameras,
+                licence=licence,
+                use_videos=entry.settings.export.use_videos,
+                finger_names=episode.finger_names,
             )
         return self.writers[name]
 
@@ -368,14 +490,22 @@ class Exporter:
         """The dataset card (README.md) of dataset ``name``, from the entries added to it in this run."""
         added = self.added.get(name, [])
         first = added[0][0] if added else None
-        dump = (lambda e: e.settings.model_dump(mode="json", exclude={"export"}))
+        dump = lambda e: e.settings.model_dump(mode="json", exclude={"export"})
         settings = dump(first) if first is not None else {}
         writer = self.writers[name]
-        return dataset_card(CardFacts(
-            repo_id=writer.repo_id, hand=writer.robot_type, fps=writer.fps,
-            keep=first.settings.export.keep if first is not None else "", settings=settings,
-            episodes=self.cards.get(name, []), settings_differ=[e.id for e, _, _ in added if dump(e) != settings],
-            command=" ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), code_digest=art.code_digest()))
+        return dataset_card(
+            CardFacts(
+                repo_id=writer.repo_id,
+                hand=writer.robot_type,
+                fps=writer.fps,
+                keep=first.settings.export.keep if first is not None else "",
+                settings=settings,
+                episodes=self.cards.get(name, []),
+                settings_differ=[e.id for e, _, _ in added if dump(e) != settings],
+                command=" ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+                code_digest=art.code_digest(),
+            )
+        )
 
     def entries_not_published(self) -> set[str]:
         """Ids of entries whose episode was written in this run into a dataset that was not published."""
@@ -395,20 +525,26 @@ class Exporter:
             try:
                 writer.finalize()
                 art.atomic_write(partial / "README.md", self._card(name).encode("utf-8"))
-                art.atomic_write(partial / RUN_SIGNATURE,
-                                 art.to_json_bytes({"episodes": self.signatures.get(name, [])}))
+                art.atomic_write(
+                    partial / RUN_SIGNATURE,
+                    art.to_json_bytes({"episodes": self.signatures.get(name, [])}),
+                )
             except Exception as exc:
                 self.writers.pop(name)
                 shutil.rmtree(partial, ignore_errors=True)
                 self.broken[name] = f"finalising failed: {type(exc).__name__}: {exc}"
-                self.problems.append(f"dataset {name}: {self.broken[name]}; the published dataset is unchanged "
-                                     f"and the next run rebuilds it")
+                self.problems.append(
+                    f"dataset {name}: {self.broken[name]}; the published dataset is unchanged "
+                    f"and the next run rebuilds it"
+                )
                 continue
             old = final.with_name(f"{name}.old")
             if old.exists():
                 shutil.rmtree(old)
             if final.exists():
-                os.replace(final, old)   # a kill between the renames leaves .partial, which the next run rebuilds
+                os.replace(
+                    final, old
+                )  # a kill between the renames leaves .partial, which the next run rebuilds
             os.replace(partial, final)
             shutil.rmtree(old, ignore_errors=True)
             done.append(final)
@@ -439,11 +575,15 @@ class RunReport:
     summary_path: Path
     dry_run: bool = False
     plans: list[EntryPlan] = field(default_factory=list)
-    problems: list[str] = field(default_factory=list)  # dataset-level export failures (retried next run)
+    problems: list[str] = field(
+        default_factory=list
+    )  # dataset-level export failures (retried next run)
 
     @property
     def failed(self) -> list[dict]:
-        return [r for r in self.rows if r["status"] not in ("ok", "skipped")]  # skipped: by quality.gate
+        return [
+            r for r in self.rows if r["status"] not in ("ok", "skipped")
+        ]  # skipped: by quality.gate
 
 
 def _cached_outcome(entry: Entry, out: Path) -> tuple[EntryOutcome, dict | None]:
@@ -452,12 +592,19 @@ def _cached_outcome(entry: Entry, out: Path) -> tuple[EntryOutcome, dict | None]
     export_failed = _failed_in_export(row)  # retried: the pipeline was fine
     ok = row.get("status") == "ok" or export_failed
     outcome = EntryOutcome(
-        entry_id=entry.id, status="ok" if export_failed else row.get("status", "failed"),
+        entry_id=entry.id,
+        status="ok" if export_failed else row.get("status", "failed"),
         stage="" if export_failed else row.get("stage", ""),
         reason="" if ok else row.get("reason", ""),
-        seconds={k[2:]: v for k, v in row.items() if k.startswith("s_") and v is not None and k != "s_export"},
-        retarget_tip_error_mm=row.get("retarget_tip_mm") or float("nan"), demo_ok=row.get("demo_ok"),
-        demo_quality=row.get("demo_quality", ""), source_kind=row.get("source", ""),
+        seconds={
+            k[2:]: v
+            for k, v in row.items()
+            if k.startswith("s_") and v is not None and k != "s_export"
+        },
+        retarget_tip_error_mm=row.get("retarget_tip_mm") or float("nan"),
+        demo_ok=row.get("demo_ok"),
+        demo_quality=row.get("demo_quality", ""),
+        source_kind=row.get("source", ""),
     )
     verdict = status.get("verdict")
     return outcome, verdict
@@ -481,11 +628,22 @@ def dry_run(manifest: Manifest, entries: list[Entry], out: Path, retry_failed: b
         plan = plan_entry(entry, out, retry_failed)
         plans.append(plan)
         todo = [s for s in art.PIPELINE_STAGES if s not in plan.cached_stages]
-        what = "cached" if plan.action == "cached" else (
-            "failed before (use --retry-failed)" if plan.action == "cached-failure" else f"run {', '.join(todo)}")
-        print(f"  {entry.id:<24} {getattr(entry.source, 'kind', '?'):<12} {Path(entry.settings.hand).stem:<8} "
-              f"{what}" + (f"  ERROR: {problem}" if problem else ""))
-    return RunReport(rows=rows, datasets=[], summary_path=out / "summary.json", dry_run=True, plans=plans)
+        what = (
+            "cached"
+            if plan.action == "cached"
+            else (
+                "failed before (use --retry-failed)"
+                if plan.action == "cached-failure"
+                else f"run {', '.join(todo)}"
+            )
+        )
+        print(
+            f"  {entry.id:<24} {getattr(entry.source, 'kind', '?'):<12} {Path(entry.settings.hand).stem:<8} "
+            f"{what}" + (f"  ERROR: {problem}" if problem else "")
+        )
+    return RunReport(
+        rows=rows, datasets=[], summary_path=out / "summary.json", dry_run=True, plans=plans
+    )
 
 
 def run_manifest(manifest: Manifest, options: RunOptions | None = None) -> RunReport:
@@ -494,34 +652,53 @@ def run_manifest(manifest: Manifest, options: RunOptions | None = None) -> RunRe
     out = manifest.output
     selected = {e.id for e in select_entries(manifest, options.only, options.limit)}
     if options.dry_run:
-        return dry_run(manifest, [e for e in manifest.entries if e.id in selected], out, options.retry_failed)
+        return dry_run(
+            manifest, [e for e in manifest.entries if e.id in selected], out, options.retry_failed
+        )
     with OutputLock(out, wait=options.wait_for_lock) as lock:
         if lock.took_over is not None:
-            print(f"pkda-datagen: took over the lock of {out} left by a run that did not finish "
-                  f"({lock.took_over.describe()}); unfinished datasets are rebuilt from its artifacts",
-                  file=sys.stderr)
+            print(
+                f"pkda-datagen: took over the lock of {out} left by a run that did not finish "
+                f"({lock.took_over.describe()}); unfinished datasets are rebuilt from its artifacts",
+                file=sys.stderr,
+            )
         return _run_locked(manifest, options, out, selected)
 
 
-def _run_locked(manifest: Manifest, options: RunOptions, out: Path, selected: set[str]) -> RunReport:
+def _run_locked(
+    manifest: Manifest, options: RunOptions, out: Path, selected: set[str]
+) -> RunReport:
     """:func:`run_manifest` once this process holds the output's lock."""
     plans = [plan_entry(e, out, options.retry_failed) for e in manifest.entries]
     for p in plans:
-        previously_failed = (art.EntryStore(out, p.entry.id).status() or {}).get("row", {}).get("status") == "failed"
-        if p.action == "run" and (p.entry.id not in selected or (options.retry_failed and not previously_failed)):
+        previously_failed = (art.EntryStore(out, p.entry.id).status() or {}).get("row", {}).get(
+            "status"
+        ) == "failed"
+        if p.action == "run" and (
+            p.entry.id not in selected or (options.retry_failed and not previously_failed)
+        ):
             p.action = "skip"
     exporter = Exporter(out, manifest.name)
     write_datasets = _datasets_need_writing(plans, out, exporter)
     rows: dict[str, dict] = {b.id: invalid_row(b.index, b.id, b.problems) for b in manifest.invalid}
     outcomes: dict[str, tuple[EntryOutcome, dict | None]] = {
-        p.entry.id: _cached_outcome(p.entry, out) for p in plans if p.action in ("cached", "cached-failure")}
+        p.entry.id: _cached_outcome(p.entry, out)
+        for p in plans
+        if p.action in ("cached", "cached-failure")
+    }
     to_run = [p for p in plans if p.action == "run"]
     by_id = {p.entry.id: p for p in plans}
     stages: dict[str, str] = {}
     next_export = 0
     executor = make_executor(options.executor, options.workers, options.address) if to_run else None
-    bar = tqdm(total=len(to_run), desc="pkda-datagen", unit="entry", disable=not options.progress,
-               dynamic_ncols=True, file=sys.stderr)
+    bar = tqdm(
+        total=len(to_run),
+        desc="pkda-datagen",
+        unit="entry",
+        disable=not options.progress,
+        dynamic_ncols=True,
+        file=sys.stderr,
+    )
 
     def export_ready() -> None:
         """Export, in manifest order, every entry whose predecessors are all settled."""
@@ -542,7 +719,11 @@ def _run_locked(manifest: Manifest, options: RunOptions, out: Path, selected: se
                 try:
                     exported, seconds = exporter.add(plan.entry, plan.keys, verdict, write_datasets)
                 except PkdaError as exc:
-                    outcome.status, outcome.stage, outcome.reason = "failed", "export", f"export: {exc}"
+                    outcome.status, outcome.stage, outcome.reason = (
+                        "failed",
+                        "export",
+                        f"export: {exc}",
+                    )
             row = make_row(plan.entry, outcome, verdict, exported, seconds)
             rows[plan.entry.id] = row
             store = art.EntryStore(out, plan.entry.id)
@@ -553,11 +734,17 @@ def _run_locked(manifest: Manifest, options: RunOptions, out: Path, selected: se
         plan = by_id[outcome.entry_id]
         store = art.EntryStore(out, outcome.entry_id)
         store.write_bundle(outcome.bundle)
-        verdict = json.loads(store.read("judge")) if store.has("judge", plan.keys["judge"]) else None
+        verdict = (
+            json.loads(store.read("judge")) if store.has("judge", plan.keys["judge"]) else None
+        )
         outcomes[outcome.entry_id] = (outcome, verdict)
         # remembered with the keys it ran under, so a crash before export loses nothing
-        store.update_status(replace=True, keys=plan.keys, row=make_row(plan.entry, outcome, verdict, False, None),
-                            verdict=verdict)
+        store.update_status(
+            replace=True,
+            keys=plan.keys,
+            row=make_row(plan.entry, outcome, verdict, False, None),
+            verdict=verdict,
+        )
         stages.pop(outcome.entry_id, None)
         bar.update(1)
 
@@ -565,14 +752,19 @@ def _run_locked(manifest: Manifest, options: RunOptions, out: Path, selected: se
         stages[item[0]] = item[1]
         failed = sum(1 for o, _ in outcomes.values() if o.status != "ok")
         running = executor.running() if executor is not None else []
-        bar.set_postfix_str(f"failed {failed} | running " + ", ".join(
-            f"{i}:{stages.get(i, 'queued')}" for i in running[:3]) + (" ..." if len(running) > 3 else ""))
+        bar.set_postfix_str(
+            f"failed {failed} | running "
+            + ", ".join(f"{i}:{stages.get(i, 'queued')}" for i in running[:3])
+            + (" ..." if len(running) > 3 else "")
+        )
 
     if executor is not None and hasattr(executor, "set_listener"):
         executor.set_listener(show)
     try:
         pending = list(to_run)
-        while executor is not None and (pending or executor.running()):  # no executor: nothing to run
+        while executor is not None and (
+            pending or executor.running()
+        ):  # no executor: nothing to run
             while pending and len(executor.running()) < executor.capacity:
                 plan = pending.pop(0)
                 keys = {**plan.keys, "videos": export_key(plan.entry, plan.keys["judge"])}
@@ -594,9 +786,18 @@ def _run_locked(manifest: Manifest, options: RunOptions, out: Path, selected: se
         ordered = sorted(rows.values(), key=lambda r: r["index"])
         summary_path, _ = write_summary(out, ordered, {"manifest": str(manifest.path)})
     if not datasets:
-        datasets = sorted(p for p in (out / "datasets").glob("*") if p.is_dir() and not p.name.endswith(".partial"))
-    return RunReport(rows=ordered, datasets=datasets, summary_path=summary_path, plans=plans,
-                     problems=list(exporter.problems))
+        datasets = sorted(
+            p
+            for p in (out / "datasets").glob("*")
+            if p.is_dir() and not p.name.endswith(".partial")
+        )
+    return RunReport(
+        rows=ordered,
+        datasets=datasets,
+        summary_path=summary_path,
+        plans=plans,
+        problems=list(exporter.problems),
+    )
 
 
 def _cached_bytes(out: Path, plan: EntryPlan) -> dict[str, bytes]:
@@ -628,7 +829,9 @@ def _datasets_need_writing(plans: list[EntryPlan], out: Path, exporter: Exporter
             continue
         export = p.entry.settings.export
         if export.lerobot and should_export(art.verdict_from_dict(verdict), export.keep):
-            wanted.setdefault(Exporter.dataset_name(p.entry), []).append([p.entry.id, export_key(p.entry, p.keys["judge"])])
+            wanted.setdefault(Exporter.dataset_name(p.entry), []).append(
+                [p.entry.id, export_key(p.entry, p.keys["judge"])]
+            )
     for name, episodes in wanted.items():
         if exporter.existing_signature(name) != episodes:
             return True

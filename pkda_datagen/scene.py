@@ -23,7 +23,9 @@ from pkda_datagen.objects import ObjectGeometry, ObjectSettings
 OBJECT_BODY = "object"
 OBJECT_JOINT = "object_free"
 TABLE_GEOM = "table"
-WRIST_CAMERA = "pkda_wrist"  # on the wrist mount (HandSpec.wrist_camera_in_mount); export.cameras kind wrist
+WRIST_CAMERA = (
+    "pkda_wrist"  # on the wrist mount (HandSpec.wrist_camera_in_mount); export.cameras kind wrist
+)
 
 
 class SimSettings(BaseModel):
@@ -40,7 +42,9 @@ class SimSettings(BaseModel):
     camera_name: str = "front"
     camera_offset_m: tuple[Offset, Offset, Offset] = (0.4, -0.45, 0.12)
     camera_fovy_deg: float = Field(default=50.0, gt=1, lt=179)
-    image_height: int = Field(default=240, ge=16, le=4096)   # also the size of the default export cameras
+    image_height: int = Field(
+        default=240, ge=16, le=4096
+    )  # also the size of the default export cameras
     image_width: int = Field(default=320, ge=16, le=4096)
     divergence_qvel: float = Field(default=1.0e3, gt=0, le=1e9)
     # An object whose position is below this has left the table (top at z = 0, 0.05 m thick):
@@ -87,11 +91,21 @@ def _look_at_quat(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     return quat
 
 
-def build_scene(hand: HandSpec, geometry: ObjectGeometry, object_settings: ObjectSettings,
-                sim: SimSettings, object_start_pos: np.ndarray, object_start_quat: np.ndarray) -> Scene:
+def build_scene(
+    hand: HandSpec,
+    geometry: ObjectGeometry,
+    object_settings: ObjectSettings,
+    sim: SimSettings,
+    object_start_pos: np.ndarray,
+    object_start_quat: np.ndarray,
+) -> Scene:
     spec = hand.build_spec()
     spec.option.timestep = sim.timestep
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC if sim.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.option.cone = (
+        mujoco.mjtCone.mjCONE_ELLIPTIC
+        if sim.cone == "elliptic"
+        else mujoco.mjtCone.mjCONE_PYRAMIDAL
+    )
     spec.option.impratio = sim.impratio
     spec.option.iterations = sim.iterations
     spec.option.noslip_iterations = sim.noslip_iterations
@@ -99,33 +113,78 @@ def build_scene(hand: HandSpec, geometry: ObjectGeometry, object_settings: Objec
     spec.visual.global_.offheight = max(480, sim.image_height)
     spec.visual.quality.shadowsize = 0
     world = spec.worldbody
-    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-                     rgb1=[0.55, 0.5, 0.45], rgb2=[0.5, 0.45, 0.4], width=256, height=256)
+    spec.add_texture(
+        name="grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.55, 0.5, 0.45],
+        rgb2=[0.5, 0.45, 0.4],
+        width=256,
+        height=256,
+    )
     spec.add_material(name="table_mat", textures=["", "grid"], texrepeat=[8, 8])
     hx, hy = sim.table_half_size_m
-    world.add_geom(name=TABLE_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, 0.025],
-                   pos=[0, 0, -0.025], material="table_mat", friction=[1.0, 0.005, 0.0001], group=0)
-    world.add_light(name="key", pos=[0.5, -0.5, 2.0], dir=[-0.2, 0.2, -1.0], diffuse=[0.8, 0.8, 0.8],
-                    type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=False)
+    world.add_geom(
+        name=TABLE_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[hx, hy, 0.025],
+        pos=[0, 0, -0.025],
+        material="table_mat",
+        friction=[1.0, 0.005, 0.0001],
+        group=0,
+    )
+    world.add_light(
+        name="key",
+        pos=[0.5, -0.5, 2.0],
+        dir=[-0.2, 0.2, -1.0],
+        diffuse=[0.8, 0.8, 0.8],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        castshadow=False,
+    )
     target = np.asarray(object_start_pos, float) + np.array([0.0, 0.0, 0.18])
     eye = target + np.asarray(sim.camera_offset_m)
-    world.add_camera(name=sim.camera_name, pos=eye.tolist(), quat=_look_at_quat(eye, target).tolist(),
-                     fovy=sim.camera_fovy_deg)
+    world.add_camera(
+        name=sim.camera_name,
+        pos=eye.tolist(),
+        quat=_look_at_quat(eye, target).tolist(),
+        fovy=sim.camera_fovy_deg,
+    )
     cam_pos, cam_xyaxes = hand.wrist_camera_in_mount
     x_axis, y_axis = cam_xyaxes[:3], cam_xyaxes[3:]
     cam_quat = np.zeros(4)
-    mujoco.mju_mat2Quat(cam_quat, np.stack([x_axis, y_axis, np.cross(x_axis, y_axis)], axis=1).flatten())
-    spec.body(MOUNT_BODY).add_camera(name=WRIST_CAMERA, pos=cam_pos.tolist(), quat=cam_quat.tolist(), fovy=80.0)
-    body = world.add_body(name=OBJECT_BODY, pos=list(object_start_pos), quat=list(object_start_quat))
+    mujoco.mju_mat2Quat(
+        cam_quat, np.stack([x_axis, y_axis, np.cross(x_axis, y_axis)], axis=1).flatten()
+    )
+    spec.body(MOUNT_BODY).add_camera(
+        name=WRIST_CAMERA, pos=cam_pos.tolist(), quat=cam_quat.tolist(), fovy=80.0
+    )
+    body = world.add_body(
+        name=OBJECT_BODY, pos=list(object_start_pos), quat=list(object_start_quat)
+    )
     body.add_freejoint(name=OBJECT_JOINT)
     spec.add_mesh(name="object_visual", file=str(geometry.visual_mesh))
-    body.add_geom(name="object_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="object_visual",
-                  contype=0, conaffinity=0, group=1, density=0.0, rgba=[0.2, 0.45, 0.8, 1.0])
+    body.add_geom(
+        name="object_visual",
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname="object_visual",
+        contype=0,
+        conaffinity=0,
+        group=1,
+        density=0.0,
+        rgba=[0.2, 0.45, 0.8, 1.0],
+    )
     for i, hull in enumerate(geometry.collision_meshes):
         spec.add_mesh(name=f"object_hull{i}", file=str(hull))
-        body.add_geom(name=f"object_hull{i}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"object_hull{i}",
-                      density=object_settings.density, friction=list(object_settings.friction),
-                      condim=object_settings.condim, group=3, rgba=[0.3, 0.4, 0.5, 0.3])
+        body.add_geom(
+            name=f"object_hull{i}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=f"object_hull{i}",
+            density=object_settings.density,
+            friction=list(object_settings.friction),
+            condim=object_settings.condim,
+            group=3,
+            rgba=[0.3, 0.4, 0.5, 0.3],
+        )
     model = spec.compile()
     hand.finalize_model(model)
     if object_settings.lower_com_m:
@@ -138,25 +197,40 @@ def _index(model: mujoco.MjModel, hand: HandSpec) -> Scene:
     free = model.joint(OBJECT_JOINT).id
     hand_joints = [j for j in range(model.njnt) if j != free]
     hand_acts = list(range(model.nu))
-    object_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] == obj and model.geom_contype[g]}
+    object_geoms = {
+        g for g in range(model.ngeom) if model.geom_bodyid[g] == obj and model.geom_contype[g]
+    }
     table = model.geom(TABLE_GEOM).id
-    hand_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] != 0 and model.geom_bodyid[g] != obj}
+    hand_geoms = {
+        g for g in range(model.ngeom) if model.geom_bodyid[g] != 0 and model.geom_bodyid[g] != obj
+    }
     tip_sites = [model.site(hand.tip_site(f)).id for f in hand.mapped_fingers]
     tip_geoms = []
     for s in tip_sites:
         b = model.site_bodyid[s]
         # the fingertip link plus any jointless child bodies welded to it (e.g. Allegro *_tip)
-        bodies = {b} | {c for c in range(model.nbody) if model.body_parentid[c] == b and model.body_jntnum[c] == 0}
+        bodies = {b} | {
+            c
+            for c in range(model.nbody)
+            if model.body_parentid[c] == b and model.body_jntnum[c] == 0
+        }
         if model.body_jntnum[b] == 0:
             bodies.add(int(model.body_parentid[b]))
         tip_geoms.append({g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies})
     return Scene(
-        model=model, hand=hand, object_body=obj,
-        object_qpos_adr=int(model.jnt_qposadr[free]), object_dof_adr=int(model.jnt_dofadr[free]),
-        table_geom=table, hand_joint_ids=hand_joints,
+        model=model,
+        hand=hand,
+        object_body=obj,
+        object_qpos_adr=int(model.jnt_qposadr[free]),
+        object_dof_adr=int(model.jnt_dofadr[free]),
+        table_geom=table,
+        hand_joint_ids=hand_joints,
         hand_qpos_adr=np.array([model.jnt_qposadr[j] for j in hand_joints]),
         hand_dof_adr=np.array([model.jnt_dofadr[j] for j in hand_joints]),
-        hand_actuator_ids=hand_acts, wrist_body=int(model.body(MOUNT_BODY).id), object_geoms=object_geoms,
+        hand_actuator_ids=hand_acts,
+        wrist_body=int(model.body(MOUNT_BODY).id),
+        object_geoms=object_geoms,
         hand_geoms=hand_geoms,
-        tip_site_ids=tip_sites, tip_body_geoms=tip_geoms,
+        tip_site_ids=tip_sites,
+        tip_body_geoms=tip_geoms,
     )

@@ -26,8 +26,8 @@ from pkda_datagen.sources import demonstration_quality
 @dataclass
 class EntryOutcome:
     entry_id: str
-    status: str = "ok"          # ok | failed
-    stage: str = ""             # the stage that failed
+    status: str = "ok"  # ok | failed
+    stage: str = ""  # the stage that failed
     reason: str = ""
     bundle: art.ArtifactBundle = field(default_factory=art.ArtifactBundle)
     seconds: dict[str, float] = field(default_factory=dict)
@@ -35,7 +35,7 @@ class EntryOutcome:
     retarget_fps: float = float("nan")
     demo_ok: bool | None = None
     demo_quality: str = ""
-    demo_reason: str = ""          # why the quality check flagged the demonstration ("" when ok)
+    demo_reason: str = ""  # why the quality check flagged the demonstration ("" when ok)
     licence: str = ""
     source_kind: str = ""
     task: str = ""
@@ -52,8 +52,12 @@ def _needs_videos(entry: Entry, verdict_dict: dict) -> bool:
     from pkda_datagen.export.lerobot import should_export
 
     export = entry.settings.export
-    return bool(export.lerobot and export.camera and export.use_videos
-                and should_export(art.verdict_from_dict(verdict_dict), export.keep))
+    return bool(
+        export.lerobot
+        and export.camera
+        and export.use_videos
+        and should_export(art.verdict_from_dict(verdict_dict), export.keep)
+    )
 
 
 def _prepare_videos(entry: Entry, demo, episode, timed) -> bytes | None:
@@ -65,18 +69,36 @@ def _prepare_videos(entry: Entry, demo, episode, timed) -> bytes | None:
     settings = entry.settings
     try:
         scene = pipeline.scene_for(entry, demo)
-        videos = timed("render", lambda: prepare_videos(scene, episode, settings.export.camera_list(settings.sim),
-                                                        int(round(episode.control_rate_hz))))
+        videos = timed(
+            "render",
+            lambda: prepare_videos(
+                scene,
+                episode,
+                settings.export.camera_list(settings.sim),
+                int(round(episode.control_rate_hz)),
+            ),
+        )
         return videos.to_bytes()
-    except Exception as exc:  # the machine's fault (GL, encoder): the export renders again, and reports it
-        logging.getLogger("pkda_datagen").warning("entry %s: rendering the camera videos in the worker failed "
-                                                  "(%s: %s); the export renders them", entry.id,
-                                                  type(exc).__name__, exc)
+    except (
+        Exception
+    ) as exc:  # the machine's fault (GL, encoder): the export renders again, and reports it
+        logging.getLogger("pkda_datagen").warning(
+            "entry %s: rendering the camera videos in the worker failed "
+            "(%s: %s); the export renders them",
+            entry.id,
+            type(exc).__name__,
+            exc,
+        )
         return None
 
 
-def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], progress=None,
-                  cpus: int | None = None) -> EntryOutcome:
+def execute_entry(
+    entry: Entry,
+    keys: dict[str, str],
+    cached: dict[str, bytes],
+    progress=None,
+    cpus: int | None = None,
+) -> EntryOutcome:
     """Run the stages of ``entry`` whose artifacts are not in ``cached``, on ``cpus`` cores (None: all);
     never raises for the entry."""
     from pkda_datagen import pipeline
@@ -95,10 +117,16 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
         if progress is not None:
             try:
                 progress.put((entry.id, name))
-            except Exception as exc:  # a progress channel must never fail the entry: note it in its log.txt
-                logging.getLogger("pkda_datagen").warning("entry %s: the progress report of stage %s failed "
-                                                          "(%s: %s); the stage runs on", entry.id, name,
-                                                          type(exc).__name__, exc)
+            except (
+                Exception
+            ) as exc:  # a progress channel must never fail the entry: note it in its log.txt
+                logging.getLogger("pkda_datagen").warning(
+                    "entry %s: the progress report of stage %s failed (%s: %s); the stage runs on",
+                    entry.id,
+                    name,
+                    type(exc).__name__,
+                    exc,
+                )
 
     def timed(name: str, fn):
         enter(name)
@@ -120,7 +148,9 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
             if quality is not None:
                 out.demo_ok, out.demo_quality = bool(quality.ok), quality.line()
                 out.demo_reason = getattr(quality, "reason", "")
-            out.source_kind = demo.source_kind or out.source_kind  # a demo file says which source made it
+            out.source_kind = (
+                demo.source_kind or out.source_kind
+            )  # a demo file says which source made it
             if entry.settings.quality.gate and out.demo_ok is False:
                 out.status, out.stage = "skipped", "source"
                 out.reason = f"skipped by quality.gate: demo flagged bad: {out.demo_reason}"
@@ -136,13 +166,18 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
             if "transfer" in cached:
                 episode = art.episode_from_bytes(cached["transfer"])
             else:
+
                 def transfer():
                     scene = pipeline.scene_for(entry, demo)
-                    return pipeline.transfer_stage_with_grasp(_for_transfer(entry), demo, proposal, scene, cpus=cpus)
+                    return pipeline.transfer_stage_with_grasp(
+                        _for_transfer(entry), demo, proposal, scene, cpus=cpus
+                    )
 
                 episode, grasp = timed("transfer", transfer)
                 out.bundle.items["transfer"] = (keys["transfer"], art.episode_to_bytes(episode))
-                if grasp is not None:  # kept for the variants, which reuse the trained residual policy
+                if (
+                    grasp is not None
+                ):  # kept for the variants, which reuse the trained residual policy
                     out.bundle.items["grasp"] = (keys["transfer"], art.grasp_to_bytes(grasp))
             if "judge" in cached:
                 verdict_dict = art.json.loads(cached["judge"])
@@ -164,8 +199,9 @@ def execute_entry(entry: Entry, keys: dict[str, str], cached: dict[str, bytes], 
             out.status, out.stage = "failed", stage
             kind = "" if isinstance(exc, PkdaError) else f"internal error {type(exc).__name__}: "
             out.reason = f"{stage}: {kind}{exc}"
-            logging.getLogger("pkda_datagen").error("entry %s failed in %s:\n%s", entry.id, stage,
-                                                    traceback.format_exc())
+            logging.getLogger("pkda_datagen").error(
+                "entry %s failed in %s:\n%s", entry.id, stage, traceback.format_exc()
+            )
         finally:
             root.removeHandler(handler)
         for w in caught:

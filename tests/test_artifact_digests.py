@@ -43,7 +43,7 @@ def test_damaged_artifact_is_recomputed_and_the_dataset_stays_right(tmp_path, mo
     spy = StageSpy(monkeypatch)
     report = run_manifest(load_manifest(path), RunOptions(progress=False))
     assert [r["status"] for r in report.rows] == ["ok", "ok"]
-    assert spy.calls == rerun                       # only the damaged stage (and what follows it) re-ran
+    assert spy.calls == rerun  # only the damaged stage (and what follows it) re-ran
     assert "does not match the digest" in (work / "log.txt").read_text()
     assert json.loads((work / "verdict.json").read_text())["ep_m"] != 123.0
     got = dataset_content(root)

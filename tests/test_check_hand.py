@@ -12,7 +12,11 @@ HANDS = Path(__file__).resolve().parents[1] / "hands"
 def test_shipped_hands_pass(hand):
     checks = check_hand(str(HANDS / f"{hand}.yaml"))
     assert all(c.ok for c in checks), [c.line() for c in checks if not c.ok]
-    assert {c.name for c in checks} >= {"model and names", "hold under gravity", "round-trip retargeting"}
+    assert {c.name for c in checks} >= {
+        "model and names",
+        "hold under gravity",
+        "round-trip retargeting",
+    }
 
 
 def test_wrong_fingertip_body_fails_with_the_valid_names(tmp_path, capsys):
@@ -27,10 +31,15 @@ def test_wrong_fingertip_body_fails_with_the_valid_names(tmp_path, capsys):
 
 def test_fingertip_point_at_the_knuckle_fails_the_distal_check(tmp_path):
     original = (HANDS / "allegro.yaml").read_text()
-    text = original.replace("index: {body: ff_tip, pos: [0.012, 0.0, 0.029]}", "index: {body: ff_proximal, pos: [0.0, 0.0, 0.0]}")
+    text = original.replace(
+        "index: {body: ff_tip, pos: [0.012, 0.0, 0.029]}",
+        "index: {body: ff_proximal, pos: [0.0, 0.0, 0.0]}",
+    )
     assert text != original
     path = tmp_path / "allegro_knuckle.yaml"
     path.write_text(text)
     checks = {c.name: c for c in check_hand(str(path))}
-    assert not checks["fingertip index"].ok and "beyond the point" in checks["fingertip index"].detail
+    assert (
+        not checks["fingertip index"].ok and "beyond the point" in checks["fingertip index"].detail
+    )
     assert checks["fingertip middle"].ok

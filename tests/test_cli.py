@@ -49,13 +49,25 @@ def test_exit_code_and_summary(run, capsys):
     assert set(rows) == {"mug", "corrupt", "badhand", "typo", "unknown_task"}
     assert rows["mug"]["status"] == "ok" and rows["mug"]["exported"]
     assert rows["mug"]["retarget_tip_mm"] < 20
-    assert rows["corrupt"]["status"] == "failed" and "truncated or not an .npz" in rows["corrupt"]["reason"]
-    assert rows["badhand"]["status"] == "invalid" and "unknown hand 'shadow'" in rows["badhand"]["reason"]
+    assert (
+        rows["corrupt"]["status"] == "failed"
+        and "truncated or not an .npz" in rows["corrupt"]["reason"]
+    )
+    assert (
+        rows["badhand"]["status"] == "invalid"
+        and "unknown hand 'shadow'" in rows["badhand"]["reason"]
+    )
     assert rows["typo"]["status"] == "invalid" and "contrl" in rows["typo"]["reason"]
-    assert rows["unknown_task"]["status"] == "failed" and "mug_drink3" in rows["unknown_task"]["reason"]
+    assert (
+        rows["unknown_task"]["status"] == "failed"
+        and "mug_drink3" in rows["unknown_task"]["reason"]
+    )
     assert summary["failed"] == 4
     groups = {(g["source"], g["hand"]): g for g in summary["groups"]}
-    assert (groups["grab-myodm", "adroit"]["entries"], groups["grab-myodm", "adroit"]["failed"]) == (2, 1)
+    assert (
+        groups["grab-myodm", "adroit"]["entries"],
+        groups["grab-myodm", "adroit"]["failed"],
+    ) == (2, 1)
     assert groups["demo", "adroit"]["failed"] == 1
 
 
@@ -80,11 +92,20 @@ def test_dataset_loads_with_lerobot(run):
 def test_artifacts_and_recording(run):
     out, _ = run
     work = out / "work" / "mug"
-    for name in ("demo.npz", "proposal.npz", "episode.npz", "verdict.json", "keys.json", "status.json"):
+    for name in (
+        "demo.npz",
+        "proposal.npz",
+        "episode.npz",
+        "verdict.json",
+        "keys.json",
+        "status.json",
+    ):
         assert (work / name).is_file()
     assert (out / "rerun" / "mug.rrd").stat().st_size > 10_000
     row = json.loads((work / "status.json").read_text())["row"]
-    assert all(row[f"s_{s}"] is not None for s in ("source", "propose", "transfer", "judge", "export"))
+    assert all(
+        row[f"s_{s}"] is not None for s in ("source", "propose", "transfer", "judge", "export")
+    )
     proposal = np.load(work / "proposal.npz")
     assert proposal["a_primary"].shape[1] == 30
     assert "truncated" in (out / "work" / "corrupt" / "log.txt").read_text()
@@ -95,7 +116,9 @@ def test_the_learned_grasp_is_kept(run):
 
     out, _ = run
     store = art.EntryStore(out, "mug")
-    assert store.has("grasp", store.keys()["transfer"])   # keyed with the transfer stage that made it
+    assert store.has(
+        "grasp", store.keys()["transfer"]
+    )  # keyed with the transfer stage that made it
     grasp = art.grasp_from_bytes(store.read("grasp"), load_policy=False)
     assert grasp.target_step > 0 and grasp.grasp_end_step >= grasp.target_step - 1
 
@@ -104,5 +127,11 @@ def test_recording_draws_the_scene_object_on_the_reference(run):
     rdf = pytest.importorskip("rerun.dataframe")
     out, _ = run
     rec = rdf.load_recording(out / "rerun" / "mug.rrd")
-    ghosts = {c.entity_path for c in rec.schema().component_columns() if c.entity_path.startswith("/world/object_ref/")}
-    assert ghosts, "the object's geoms (known from the Scene, not guessed) ride on the reference pose"
+    ghosts = {
+        c.entity_path
+        for c in rec.schema().component_columns()
+        if c.entity_path.startswith("/world/object_ref/")
+    }
+    assert ghosts, (
+        "the object's geoms (known from the Scene, not guessed) ride on the reference pose"
+    )

@@ -18,15 +18,24 @@ from tests.fuzz.targets import check_grab, demo_bytes, grab_sequence, hand_doc
 
 def test_garbled_zip_version_field_is_a_demonstration_error():
     # was NotImplementedError("zip file version 10.9") from zipfile
-    data = demo_bytes(([("array", "fps", ("truncate", 0, 0.0))], [("flip", 0.9223117339188984, 64)]))
+    data = demo_bytes(
+        ([("array", "fps", ("truncate", 0, 0.0))], [("flip", 0.9223117339188984, 64)])
+    )
     with pytest.raises(DemonstrationError, match="truncated or not an .npz"):
         from pkda_datagen.demo import Demonstration
 
         Demonstration.load_bytes(data, "x.npz")
 
 
-@pytest.mark.parametrize("field, value", [("object_mesh", 3), ("extra", [1, 2]), ("task", None),
-                                          ("object_collision_meshes", "hull.stl")])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("object_mesh", 3),
+        ("extra", [1, 2]),
+        ("task", None),
+        ("object_collision_meshes", "hull.stl"),
+    ],
+)
 def test_demonstration_meta_of_the_wrong_type_is_rejected(field, value):
     from pkda_datagen.demo import Demonstration
 
@@ -73,12 +82,20 @@ def test_hand_with_a_negative_finger_gain(tmp_path):
         load_hand(str(path))
 
 
-@pytest.mark.parametrize("leaf, value", [("framerate", ""), ("framerate", None),
-                                         ("rhand.params.global_orient", {"a": 1}),
-                                         ("object.params.transl", "text")])
+@pytest.mark.parametrize(
+    "leaf, value",
+    [
+        ("framerate", ""),
+        ("framerate", None),
+        ("rhand.params.global_orient", {"a": 1}),
+        ("object.params.transl", "text"),
+    ],
+)
 def test_grab_fields_of_the_wrong_type_are_source_errors(leaf, value):
     # were ValueError / TypeError from float() and np.asarray deep in the reader
-    assert check_grab(grab_sequence([("replace", leaf, 0, value)])) == "error"  # a project error naming the entry
+    assert (
+        check_grab(grab_sequence([("replace", leaf, 0, value)])) == "error"
+    )  # a project error naming the entry
 
 
 def test_grab_nan_in_a_pose_is_named():
@@ -88,22 +105,33 @@ def test_grab_nan_in_a_pose_is_named():
 
     fx = _grab_fixture()
     path = fx["path"].parent / "nan_case.npz"
-    np.savez(path, **{k: v if isinstance(v, np.ndarray) else np.array(v, dtype=object) for k, v in data.items()})
+    np.savez(
+        path,
+        **{
+            k: v if isinstance(v, np.ndarray) else np.array(v, dtype=object)
+            for k, v in data.items()
+        },
+    )
     try:
         with pytest.raises(SourceError, match=r"'e'.*rhand.params.transl holds NaN"):
-            load_demonstration(grab.GrabInput(kind="grab", path=path, mano_model=fx["mano"], fps=None), "e")
+            load_demonstration(
+                grab.GrabInput(kind="grab", path=path, mano_model=fx["mano"], fps=None), "e"
+            )
     finally:
         path.unlink()
 
 
-@pytest.mark.parametrize("mutation", [
-    ("meta", "num_frames", "replace", None),      # was TypeError from int(None)
-    ("meta", "num_frames", "replace", -3),        # was ValueError: negative dimensions
-    ("meta", "serials", "replace", None),         # was TypeError: 'NoneType' object is not iterable
-    ("meta", "mano_sides", "replace", None),      # was TypeError from list(None)
-    ("meta", "ycb_ids", "replace", ["", ":"]),    # was ValueError from int('')
-    ("meta", "extrinsics", "replace", "x" * 300),  # was OSError: File name too long
-])
+@pytest.mark.parametrize(
+    "mutation",
+    [
+        ("meta", "num_frames", "replace", None),  # was TypeError from int(None)
+        ("meta", "num_frames", "replace", -3),  # was ValueError: negative dimensions
+        ("meta", "serials", "replace", None),  # was TypeError: 'NoneType' object is not iterable
+        ("meta", "mano_sides", "replace", None),  # was TypeError from list(None)
+        ("meta", "ycb_ids", "replace", ["", ":"]),  # was ValueError from int('')
+        ("meta", "extrinsics", "replace", "x" * 300),  # was OSError: File name too long
+    ],
+)
 def test_dexycb_meta_of_the_wrong_type_is_a_source_error(mutation):
     from tests.fuzz.targets import check_dexycb
 
@@ -165,27 +193,47 @@ def _load_hold(fx):
 OBJ = "model.nodes.object.server.object_model."
 
 
-@pytest.mark.parametrize("edit_state, message", [
-    (lambda sd: sd.update({OBJ + "obj_scale": __import__("torch").zeros(0)}), "obj_scale must be one positive"),  # IndexError
-    (lambda sd: sd.update({"model.nodes.object.params.transl.weight": {"x": 1}}), "transl.weight must be a numeric"),
-])
+@pytest.mark.parametrize(
+    "edit_state, message",
+    [
+        (
+            lambda sd: sd.update({OBJ + "obj_scale": __import__("torch").zeros(0)}),
+            "obj_scale must be one positive",
+        ),  # IndexError
+        (
+            lambda sd: sd.update({"model.nodes.object.params.transl.weight": {"x": 1}}),
+            "transl.weight must be a numeric",
+        ),
+    ],
+)
 def test_hold_checkpoint_values_of_the_wrong_kind_are_source_errors(tmp_path, edit_state, message):
     with pytest.raises(SourceError, match=rf"'h'.*{message}"):
         _load_hold(_hold_with(tmp_path, edit_state=edit_state))
 
 
-@pytest.mark.parametrize("edit_misc, message", [
-    (lambda m: m.update(img_paths=None), "lacks 'img_paths'"),          # was TypeError: not subscriptable
-    (lambda m: m.update(img_paths=[]), "lacks 'img_paths'"),            # was IndexError
-    (lambda m: m.pop("img_paths"), "lacks 'img_paths'"),                # was KeyError
-    (lambda m: m.update(K=np.eye(3)), r"K must have shape \(4, 4\)"),  # was ValueError from reshape
-])
+@pytest.mark.parametrize(
+    "edit_misc, message",
+    [
+        (
+            lambda m: m.update(img_paths=None),
+            "lacks 'img_paths'",
+        ),  # was TypeError: not subscriptable
+        (lambda m: m.update(img_paths=[]), "lacks 'img_paths'"),  # was IndexError
+        (lambda m: m.pop("img_paths"), "lacks 'img_paths'"),  # was KeyError
+        (
+            lambda m: m.update(K=np.eye(3)),
+            r"K must have shape \(4, 4\)",
+        ),  # was ValueError from reshape
+    ],
+)
 def test_hold_misc_of_the_wrong_layout_is_a_source_error(tmp_path, edit_misc, message):
     with pytest.raises(SourceError, match=rf"'h'.*{message}"):
         _load_hold(_hold_with(tmp_path, edit_misc=edit_misc))
 
 
-@pytest.mark.parametrize("keep", [0.3, 0.03])  # a cut pickle (EOFError) and a cut .npy header (SyntaxError)
+@pytest.mark.parametrize(
+    "keep", [0.3, 0.03]
+)  # a cut pickle (EOFError) and a cut .npy header (SyntaxError)
 def test_hold_cut_build_data_is_a_source_error(tmp_path, keep):
     fx = _hold_with(tmp_path)
     build = tmp_path / "data" / "ho_mug" / "build" / "data.npy"
@@ -194,11 +242,26 @@ def test_hold_cut_build_data_is_a_source_error(tmp_path, keep):
         _load_hold(fx)
 
 
-@pytest.mark.parametrize("field, value, message", [
-    ("landmarks_px", np.zeros(3), "'landmarks_px' must be a float array of shape"),     # was IndexError
-    ("detected", np.ones(1, bool), "'landmarks_px' must be a float array of shape"),  # was IndexError
-    ("world_landmarks_m", "nan", "NaN or infinite values in frames marked detected"),  # was LinAlgError
-])
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        (
+            "landmarks_px",
+            np.zeros(3),
+            "'landmarks_px' must be a float array of shape",
+        ),  # was IndexError
+        (
+            "detected",
+            np.ones(1, bool),
+            "'landmarks_px' must be a float array of shape",
+        ),  # was IndexError
+        (
+            "world_landmarks_m",
+            "nan",
+            "NaN or infinite values in frames marked detected",
+        ),  # was LinAlgError
+    ],
+)
 def test_video_tracker_output_is_checked(tmp_path, monkeypatch, field, value, message):
     import dataclasses
 
@@ -220,11 +283,22 @@ def test_video_tracker_output_is_checked(tmp_path, monkeypatch, field, value, me
         video.load(make_input(write_inputs(tmp_path)), "v")
 
 
-@pytest.mark.parametrize("arrays, message", [
-    ({"pose_cam": np.full((4, 4, 4), "x")}, "pose_cam must be a numeric array"),   # was ValueError from astype
-    ({"pose_cam": np.tile(np.eye(4), (3, 1, 1)), "frame_index": np.array([0.0, 1.5, 3.0])}, "whole video frame"),
-])
-def test_video_object_track_of_the_wrong_kind_is_a_source_error(tmp_path, monkeypatch, arrays, message):
+@pytest.mark.parametrize(
+    "arrays, message",
+    [
+        (
+            {"pose_cam": np.full((4, 4, 4), "x")},
+            "pose_cam must be a numeric array",
+        ),  # was ValueError from astype
+        (
+            {"pose_cam": np.tile(np.eye(4), (3, 1, 1)), "frame_index": np.array([0.0, 1.5, 3.0])},
+            "whole video frame",
+        ),
+    ],
+)
+def test_video_object_track_of_the_wrong_kind_is_a_source_error(
+    tmp_path, monkeypatch, arrays, message
+):
     from pkda_datagen.sources import video, video_tracking
     from tests.sources.test_video import fake_track, make_input, truth_joints_cam, write_inputs
 
@@ -257,7 +331,9 @@ def test_hold_mesh_faces_of_the_wrong_shape_are_a_source_error(tmp_path):
 
     def edit(misc):
         mesh = misc["object_cano"]
-        misc["object_cano"] = trimesh.Trimesh(mesh.vertices, np.zeros((0, 3), dtype=np.int64), process=False)
+        misc["object_cano"] = trimesh.Trimesh(
+            mesh.vertices, np.zeros((0, 3), dtype=np.int64), process=False
+        )
 
     with pytest.raises(SourceError, match=r"'h'.*no faces or faces that are not vertex indices"):
         _load_hold(_hold_with(tmp_path, edit_misc=edit))

@@ -5,7 +5,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
+os.environ.setdefault(
+    "MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie")
+)
 
 import mujoco
 import numpy as np
@@ -91,7 +93,9 @@ def _palm_frame_at_mount_zero(hand) -> np.ndarray:
     model = hand.compile()
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    return palm_frame(*[data.site(hand.palm_site(w)).xpos for w in ("wrist", "index_mcp", "ring_mcp")])
+    return palm_frame(
+        *[data.site(hand.palm_site(w)).xpos for w in ("wrist", "index_mcp", "ring_mcp")]
+    )
 
 
 @pytest.mark.parametrize("name", ["allegro", "leap"])
@@ -112,7 +116,9 @@ def test_align_palm_turns_the_palm_to_the_common_frame(name: str, tmp_path: Path
 
 def test_adroit_already_faces_the_common_frame() -> None:
     frame = _palm_frame_at_mount_zero(load_hand("adroit"))
-    angle = np.degrees(np.arccos(np.clip((np.trace(frame @ PALM_FRAME_AT_MOUNT_ZERO.T) - 1) / 2, -1, 1)))
+    angle = np.degrees(
+        np.arccos(np.clip((np.trace(frame @ PALM_FRAME_AT_MOUNT_ZERO.T) - 1) / 2, -1, 1))
+    )
     assert angle < 5.0
 
 
@@ -132,8 +138,14 @@ def _hand_hand_contacts(model: mujoco.MjModel, qpos: np.ndarray) -> int:
     data = mujoco.MjData(model)
     data.qpos[:] = qpos
     mujoco.mj_forward(model, data)
-    bodies = [model.body(model.geom_bodyid[g]).name for c in data.contact[:data.ncon] for g in (c.geom1, c.geom2)]
-    return sum(a.startswith("hand/") and b.startswith("hand/") for a, b in zip(bodies[::2], bodies[1::2]))
+    bodies = [
+        model.body(model.geom_bodyid[g]).name
+        for c in data.contact[: data.ncon]
+        for g in (c.geom1, c.geom2)
+    ]
+    return sum(
+        a.startswith("hand/") and b.startswith("hand/") for a, b in zip(bodies[::2], bodies[1::2])
+    )
 
 
 def test_self_collision_off_keeps_the_fingers_apart_only(tmp_path: Path) -> None:
@@ -142,15 +154,29 @@ def test_self_collision_off_keeps_the_fingers_apart_only(tmp_path: Path) -> None
     hand_off = load_hand(str(_adroit_variant(tmp_path, self_collision=False)))
     models = {"on": hand_on.compile(), "off": hand_off.compile()}
     qpos = models["on"].qpos0.copy()
-    for name, value in (("hand/FFJ3", -0.44), ("hand/MFJ3", 0.44), ("hand/FFJ2", 1.2), ("hand/MFJ2", 1.2)):
+    for name, value in (
+        ("hand/FFJ3", -0.44),
+        ("hand/MFJ3", 0.44),
+        ("hand/FFJ2", 1.2),
+        ("hand/MFJ2", 1.2),
+    ):
         qpos[models["on"].joint(name).qposadr[0]] = value
     assert _hand_hand_contacts(models["on"], qpos) > 0
     assert _hand_hand_contacts(models["off"], qpos) == 0
-    assert models["off"].ngeom == models["on"].ngeom  # nothing removed, the object still meets every geom
+    assert (
+        models["off"].ngeom == models["on"].ngeom
+    )  # nothing removed, the object still meets every geom
 
 
 def test_mount_armature_is_on_the_hinges_only(tmp_path: Path) -> None:
     hand = load_hand(str(_adroit_variant(tmp_path, mount={"armature_rotation": 0.005})))
     model = hand.compile()
     armature = {n: float(model.dof_armature[model.joint(n).dofadr[0]]) for n in hand.mount_joints}
-    assert armature == {"ARTx": 0.0, "ARTy": 0.0, "ARTz": 0.0, "ARRx": 0.005, "ARRy": 0.005, "ARRz": 0.005}
+    assert armature == {
+        "ARTx": 0.0,
+        "ARTy": 0.0,
+        "ARTz": 0.0,
+        "ARRx": 0.005,
+        "ARRy": 0.005,
+        "ARRz": 0.005,
+    }

@@ -13,7 +13,10 @@ def write(tmp_path: Path, text: str) -> Path:
 
 
 def test_defaults_merge_and_overrides(tmp_path):
-    m = load_manifest(write(tmp_path, """
+    m = load_manifest(
+        write(
+            tmp_path,
+            """
 defaults:
   hand: adroit
   control: {control_rate_hz: 100}
@@ -24,7 +27,9 @@ entries:
   - source: {kind: grab-myodm, task: cup_pour1}
     retarget: {w_smooth: 0.5}
     seed: 3
-"""))
+""",
+        )
+    )
     assert [e.id for e in m.entries] == ["a", "cup_pour1"]
     a, b = m.entries
     assert a.settings.control.control_rate_hz == 100 and b.settings.control.control_rate_hz == 100
@@ -34,14 +39,19 @@ entries:
 
 
 def test_typo_in_entry_names_entry_field_and_valid_choices(tmp_path):
-    m = load_manifest(write(tmp_path, """
+    m = load_manifest(
+        write(
+            tmp_path,
+            """
 entries:
   - id: good
     source: {kind: grab-myodm, task: mug_drink3}
   - id: typo
     source: {kind: grab-myodm, task: mug_drink3}
     retarget: {w_plam: 0.1}
-"""))
+""",
+        )
+    )
     assert [e.id for e in m.entries] == ["good"]
     (bad,) = m.invalid
     text = " ".join(bad.problems)
@@ -50,14 +60,19 @@ entries:
 
 
 def test_unknown_hand_and_kind(tmp_path):
-    m = load_manifest(write(tmp_path, """
+    m = load_manifest(
+        write(
+            tmp_path,
+            """
 entries:
   - id: h
     hand: adroid
     source: {kind: grab-myodm, task: mug_drink3}
   - id: k
     source: {kind: grab_myodm, task: mug_drink3}
-"""))
+""",
+        )
+    )
     problems = {b.id: " ".join(b.problems) for b in m.invalid}
     assert "unknown hand 'adroid'" in problems["h"] and "adroit, allegro, leap" in problems["h"]
     assert "did you mean 'grab-myodm'" in problems["k"] and "valid kinds" in problems["k"]
@@ -65,12 +80,17 @@ entries:
 
 
 def test_bad_value_type(tmp_path):
-    m = load_manifest(write(tmp_path, """
+    m = load_manifest(
+        write(
+            tmp_path,
+            """
 entries:
   - id: v
     source: {kind: grab-myodm, task: mug_drink3}
     control: {control_rate_hz: fast}
-"""))
+""",
+        )
+    )
     assert "control.control_rate_hz" in m.invalid[0].problems[0]
 
 
@@ -82,17 +102,27 @@ def test_whole_file_errors(tmp_path):
     with pytest.raises(ManifestError, match="non-empty list"):
         load_manifest(write(tmp_path, "entries: []"))
     with pytest.raises(ManifestError, match="defaults.*retarget.w_plam"):
-        load_manifest(write(tmp_path, "defaults: {retarget: {w_plam: 1}}\nentries: [{source: {kind: demo, path: x.npz}}]"))
+        load_manifest(
+            write(
+                tmp_path,
+                "defaults: {retarget: {w_plam: 1}}\nentries: [{source: {kind: demo, path: x.npz}}]",
+            )
+        )
     with pytest.raises(ManifestError, match="does not exist"):
         load_manifest(tmp_path / "nope.yaml")
 
 
 def test_duplicate_ids_and_relative_demo_path(tmp_path):
-    m = load_manifest(write(tmp_path, """
+    m = load_manifest(
+        write(
+            tmp_path,
+            """
 entries:
   - {id: same, source: {kind: demo, path: a.npz}}
   - {id: same, source: {kind: demo, path: b.npz}}
-"""))
+""",
+        )
+    )
     assert [e.id for e in m.entries] == ["same"]
     assert "duplicate" in m.invalid[0].problems[0]
     assert m.entries[0].source.path == tmp_path / "a.npz"

@@ -162,7 +162,15 @@ def test_code_intentions_slow_tilt_is_below_threshold():
 
 def lift_tilt_put_down() -> tuple[np.ndarray, np.ndarray]:
     """Drinking from a cup: rest, lift 0.2 m, pause, tilt 40 deg about x, pause, put down."""
-    phases = [("rest", 15), ("lift", 40), ("rest", 15), ("tilt", 20), ("rest", 15), ("fall", 40), ("rest", 15)]
+    phases = [
+        ("rest", 15),
+        ("lift", 40),
+        ("rest", 15),
+        ("tilt", 20),
+        ("rest", 15),
+        ("fall", 40),
+        ("rest", 15),
+    ]
     z, angle = 0.0, 0.0
     pos, quat = [], []
     for kind, n in phases:
@@ -276,7 +284,9 @@ def test_resample_round_trip_matches_analytic_motion():
     assert out.time_s.shape == (61,)
     np.testing.assert_allclose(np.diff(out.time_s), 1 / 30.0, atol=1e-12)
     ts = out.time_s
-    np.testing.assert_allclose(out.pos_world, np.stack([0.1 * ts, 0 * ts, 0.05 + 0.02 * ts], 1), atol=1e-12)
+    np.testing.assert_allclose(
+        out.pos_world, np.stack([0.1 * ts, 0 * ts, 0.05 + 0.02 * ts], 1), atol=1e-12
+    )
     expected = np.stack([quat_z(a) for a in 0.5 * ts])
     np.testing.assert_allclose(quat_geodesic_rad(out.quat_wxyz, expected), 0.0, atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(out.quat_wxyz, axis=1), 1.0, atol=1e-12)
@@ -311,7 +321,15 @@ RATE = 100.0
 def reference_episode_motion() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """At 100 Hz: rest 0.5 s, lift 0.2 m in 1 s, hold 0.7 s, tilt 40 deg in 0.6 s,
     hold 0.7 s, put down in 1 s, rest 0.6 s."""
-    phases = [("rest", 50), ("lift", 100), ("rest", 70), ("tilt", 60), ("rest", 70), ("fall", 100), ("rest", 60)]
+    phases = [
+        ("rest", 50),
+        ("lift", 100),
+        ("rest", 70),
+        ("tilt", 60),
+        ("rest", 70),
+        ("fall", 100),
+        ("rest", 60),
+    ]
     z, angle = 0.0, 0.0
     pos, quat = [], []
     for kind, n in phases:
@@ -402,7 +420,9 @@ def test_judge_never_grasped():
     obj_pos = np.tile(ref_pos[0], (t.shape[0], 1))
     steps = t.shape[0]
     verdict = judge(
-        make_episode(obj_pos, identity(steps), ref_pos, ref_quat, np.ones(steps, bool), np.ones(steps, bool)),
+        make_episode(
+            obj_pos, identity(steps), ref_pos, ref_quat, np.ones(steps, bool), np.ones(steps, bool)
+        ),
         CFG,
         30.0,
     )
@@ -418,13 +438,20 @@ def test_judge_pushing_on_the_table_is_not_holding():
     s = ramp(50, 100, 50)
     ref_pos = BASE + np.outer(s, [0.2, 0.0, 0.0])
     episode = make_episode(
-        ref_pos.copy(), identity(steps), ref_pos, identity(steps), np.ones(steps, bool), np.ones(steps, bool)
+        ref_pos.copy(),
+        identity(steps),
+        ref_pos,
+        identity(steps),
+        np.ones(steps, bool),
+        np.ones(steps, bool),
     )
     verdict = judge(episode, CFG, 30.0)
     assert not verdict.sr_grasp and not verdict.sr_follow
     assert verdict.tsr_success  # same intentions: [0, 3, 0]
     assert verdict.intentions_robot == [0, 3, 0]
-    assert "never held within 0.05 m of target (never held off the table)" in verdict.failure_reasons
+    assert (
+        "never held within 0.05 m of target (never held off the table)" in verdict.failure_reasons
+    )
 
 
 def test_judge_diverged_is_no_success():
@@ -446,7 +473,9 @@ def test_judge_lagging_object_fails_follow():
     obj_pos = ref_pos.copy()
     obj_pos[250:300] += [0.15, 0.0, 0.0]  # held but 0.15 m away from the reference
     on_table = ref_pos[:, 2] - ref_pos[0, 2] < 1e-3
-    verdict = judge(make_episode(obj_pos, ref_quat.copy(), ref_pos, ref_quat, t >= 0.4, on_table), CFG, 30.0)
+    verdict = judge(
+        make_episode(obj_pos, ref_quat.copy(), ref_pos, ref_quat, t >= 0.4, on_table), CFG, 30.0
+    )
     assert verdict.sr_grasp and not verdict.sr_follow
     assert any("at t=2.50 s" in r for r in verdict.failure_reasons)
 
@@ -498,11 +527,16 @@ def test_judge_object_flung_through_target_is_no_grasp():
     obj_pos[:, 0] += np.linspace(-1.0, 1.0, t.shape[0])  # sweeps through the target
     passing = np.abs(obj_pos[:, 0] - target[0]) < 0.02
     table = np.zeros(t.shape[0], dtype=bool)
-    flung = judge(make_episode(obj_pos, ref_quat.copy(), ref_pos, ref_quat, passing, table), CFG, 30.0)
+    flung = judge(
+        make_episode(obj_pos, ref_quat.copy(), ref_pos, ref_quat, passing, table), CFG, 30.0
+    )
     assert passing.sum() * (1 / RATE) < CFG.grasp_hold_s
     assert not flung.sr_grasp
-    held_long = judge(make_episode(obj_pos, ref_quat.copy(), ref_pos, ref_quat, np.ones_like(passing), table),
-                      CFG, 30.0)
+    held_long = judge(
+        make_episode(obj_pos, ref_quat.copy(), ref_pos, ref_quat, np.ones_like(passing), table),
+        CFG,
+        30.0,
+    )
     assert held_long.sr_grasp
 
 
@@ -535,13 +569,24 @@ def test_a_drop_that_tsr_forgives_is_no_success():
     t, ref_pos, ref_quat = reference_episode_motion()
     obj_pos = ref_pos + [0.01, 0.0, 0.0]
     drop = int(3.0 * RATE)
-    obj_pos[drop:drop + 10, 2] = np.linspace(obj_pos[drop, 2], BASE[2], 10)
-    obj_pos[drop + 10:, 2] = BASE[2]
+    obj_pos[drop : drop + 10, 2] = np.linspace(obj_pos[drop, 2], BASE[2], 10)
+    obj_pos[drop + 10 :, 2] = BASE[2]
     hand = (t >= 0.4) & (t < 3.0)
     table = np.abs(obj_pos[:, 2] - BASE[2]) < 1e-3
-    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos, hand_object_contact=hand,
-                             object_table_contact=table), CFG, 30.0)
-    assert verdict.sr_grasp and verdict.tsr_success and verdict.grasped_tsr  # the paper's metric passes
+    verdict = judge(
+        _carried(
+            ref_pos,
+            ref_quat,
+            object_pos_world=obj_pos,
+            hand_object_contact=hand,
+            object_table_contact=table,
+        ),
+        CFG,
+        30.0,
+    )
+    assert (
+        verdict.sr_grasp and verdict.tsr_success and verdict.grasped_tsr
+    )  # the paper's metric passes
     assert not verdict.sr_follow and not verdict.success
     assert verdict.drop_cause == "dropped" and verdict.drop_time_s == pytest.approx(3.0)
 
@@ -570,8 +615,17 @@ def test_a_throw_is_a_drop():
     obj_pos[throw, 2] = obj_pos[int(1.6 * RATE), 2] * (1 - u[throw]) + BASE[2] * u[throw]
     hand = (t >= 0.4) & (t < 1.6)
     table = t >= 2.0
-    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos, hand_object_contact=hand,
-                             object_table_contact=table), CFG, 30.0)
+    verdict = judge(
+        _carried(
+            ref_pos,
+            ref_quat,
+            object_pos_world=obj_pos,
+            hand_object_contact=hand,
+            object_table_contact=table,
+        ),
+        CFG,
+        30.0,
+    )
     assert verdict.sr_grasp and not verdict.sr_follow and not verdict.success
     assert verdict.drop_cause == "dropped" and verdict.drop_time_s == pytest.approx(1.6)
 
@@ -583,8 +637,13 @@ def test_an_object_pushed_along_the_table_is_never_grasped():
     ref_pos[:, 0] += np.clip((t - 0.5) / 2.0, 0.0, 1.0) * 0.3
     ref_quat = np.tile(ref_quat[0], (t.shape[0], 1))
     hand = t >= 0.4
-    verdict = judge(make_episode(ref_pos.copy(), ref_quat.copy(), ref_pos, ref_quat, hand,
-                                 np.ones(t.shape[0], bool)), CFG, 30.0)
+    verdict = judge(
+        make_episode(
+            ref_pos.copy(), ref_quat.copy(), ref_pos, ref_quat, hand, np.ones(t.shape[0], bool)
+        ),
+        CFG,
+        30.0,
+    )
     assert verdict.tsr_success  # the intentions match
     assert not verdict.sr_grasp and not verdict.sr_follow and not verdict.success
 
@@ -595,7 +654,9 @@ def test_an_object_thrown_away_after_the_put_down_leaves_the_reference():
     end = int(4.5 * RATE)  # the reference rests on the table again; the object is flung 0.3 m
     obj_pos[end:, 1] += np.linspace(0.0, 0.3, t.shape[0] - end)
     hand = (t >= 0.4) & (t < 4.5)
-    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos, hand_object_contact=hand), CFG, 30.0)
+    verdict = judge(
+        _carried(ref_pos, ref_quat, object_pos_world=obj_pos, hand_object_contact=hand), CFG, 30.0
+    )
     assert verdict.sr_grasp and not verdict.sr_follow and not verdict.success
     assert verdict.drop_cause == "left_reference" and verdict.drop_time_s > 4.5
 
@@ -609,14 +670,23 @@ def test_an_object_that_fell_off_the_table_ends_the_episode_as_a_drop():
     obj_pos[fly, 0] += np.linspace(0.0, 0.9, fly.sum())
     obj_pos[fly, 2] = np.linspace(obj_pos[int(2.0 * RATE), 2], -0.06, fly.sum())
     stop = round(2.3 * RATE)
-    obj_pos[stop + 1:] = obj_pos[stop]
+    obj_pos[stop + 1 :] = obj_pos[stop]
     hand = (t >= 0.4) & (t < 2.0)
-    episode = _carried(ref_pos, ref_quat, object_pos_world=obj_pos, hand_object_contact=hand,
-                       stopped_at_s=float(t[stop]), stop_reason="object fell below the table (z -0.060 m)")
+    episode = _carried(
+        ref_pos,
+        ref_quat,
+        object_pos_world=obj_pos,
+        hand_object_contact=hand,
+        stopped_at_s=float(t[stop]),
+        stop_reason="object fell below the table (z -0.060 m)",
+    )
     verdict = judge(episode, CFG, 30.0)
     assert episode.fell_off_table and not verdict.diverged
     assert not verdict.sr_follow and not verdict.success and verdict.drop_cause == "dropped"
-    assert any(r.startswith("object fell below the table") and "t=2.30 s" in r for r in verdict.failure_reasons)
+    assert any(
+        r.startswith("object fell below the table") and "t=2.30 s" in r
+        for r in verdict.failure_reasons
+    )
     assert verdict.ep_m < 1.0
 
 
@@ -635,14 +705,16 @@ def test_a_long_object_turning_about_the_grip_is_no_slip():
 
     t, ref_pos, ref_quat = reference_episode_motion()
     steps = t.shape[0]
-    grip = np.array([0.3, 0.0, 0.2])                       # fingertips pinch here, the wrist 0.1 m above
+    grip = np.array([0.3, 0.0, 0.2])  # fingertips pinch here, the wrist 0.1 m above
     angle = np.clip((t - 1.0) / 2.0, 0.0, 1.0) * math.radians(40)
     quat = np.array([quat_x(a) for a in angle])
     from pkda_datagen.poses import object_to_world
 
     # the object's origin sits 0.2 m from the grip along its own y axis; the object turns about the grip
     origin = grip - object_to_world(np.array([[0.0, 0.2, 0.0]]), np.zeros((steps, 3)), quat)[:, 0]
-    episode = make_episode(origin, quat, ref_pos, ref_quat, np.ones(steps, bool), np.zeros(steps, bool))
+    episode = make_episode(
+        origin, quat, ref_pos, ref_quat, np.ones(steps, bool), np.zeros(steps, bool)
+    )
     episode.fingertips_world = np.tile(grip, (steps, 2, 1))
     episode.fingertip_contact = np.ones((steps, 2), bool)
     episode.wrist_pos_world = np.tile(grip + [0.0, 0.0, 0.1], (steps, 1))
@@ -650,8 +722,11 @@ def test_a_long_object_turning_about_the_grip_is_no_slip():
     slip = slip_in_wrist_m(episode, 0)
     assert slip.max() < 1e-9  # the object origin moved 0.14 m, the grip point not at all
     # the same object sliding 6 cm through the fingers along its y axis is a slip
-    episode.object_pos_world = origin + object_to_world(np.array([[0.0, 0.06, 0.0]]), np.zeros((steps, 3)),
-                                                        quat)[:, 0] * (t >= 2.0)[:, None]
+    episode.object_pos_world = (
+        origin
+        + object_to_world(np.array([[0.0, 0.06, 0.0]]), np.zeros((steps, 3)), quat)[:, 0]
+        * (t >= 2.0)[:, None]
+    )
     assert slip_in_wrist_m(episode, 0).max() == pytest.approx(0.06)
 
 
@@ -662,10 +737,21 @@ def test_an_object_held_above_a_resting_reference_has_not_left_it():
     late = t >= 4.6
     obj_pos[late, 2] += 0.15
     table = (ref_pos[:, 2] - ref_pos[0, 2] < 1e-3) & ~late
-    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos, object_table_contact=table), CFG, 30.0)
+    verdict = judge(
+        _carried(ref_pos, ref_quat, object_pos_world=obj_pos, object_table_contact=table), CFG, 30.0
+    )
     assert verdict.drop_cause != "left_reference" and verdict.sr_follow
     # let go of up there, 0.15 m from the resting reference, it has left it
     hand = t < 4.6
-    verdict = judge(_carried(ref_pos, ref_quat, object_pos_world=obj_pos, object_table_contact=table,
-                             hand_object_contact=hand), CFG, 30.0)
+    verdict = judge(
+        _carried(
+            ref_pos,
+            ref_quat,
+            object_pos_world=obj_pos,
+            object_table_contact=table,
+            hand_object_contact=hand,
+        ),
+        CFG,
+        30.0,
+    )
     assert verdict.drop_cause == "left_reference"

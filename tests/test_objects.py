@@ -14,10 +14,15 @@ from pkda_datagen.objects import (
 @pytest.fixture()
 def l_shape(tmp_path, monkeypatch):
     monkeypatch.setenv("PKDA_CACHE_DIR", str(tmp_path / "cache"))
-    mesh = trimesh.util.concatenate([
-        trimesh.creation.box(extents=[0.1, 0.02, 0.02]),
-        trimesh.creation.box(extents=[0.02, 0.1, 0.02], transform=trimesh.transformations.translation_matrix([0.04, 0.04, 0])),
-    ])
+    mesh = trimesh.util.concatenate(
+        [
+            trimesh.creation.box(extents=[0.1, 0.02, 0.02]),
+            trimesh.creation.box(
+                extents=[0.02, 0.1, 0.02],
+                transform=trimesh.transformations.translation_matrix([0.04, 0.04, 0]),
+            ),
+        ]
+    )
     path = tmp_path / "l.stl"
     mesh.export(path)
     return path
@@ -45,4 +50,6 @@ def test_missing_mesh_names_entry(tmp_path):
 
 
 def test_mesh_lowest_z(l_shape):
-    assert mesh_lowest_z(l_shape, np.array([0, 0, 0.5]), np.array([1.0, 0, 0, 0])) == pytest.approx(0.49)
+    assert mesh_lowest_z(l_shape, np.array([0, 0, 0.5]), np.array([1.0, 0, 0, 0])) == pytest.approx(
+        0.49
+    )

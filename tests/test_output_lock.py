@@ -26,7 +26,9 @@ lock.release()
 
 
 def hold_in_other_process(out: Path, seconds: float) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-c", HOLDER, str(out), str(seconds)], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, str(out), str(seconds)], stdout=subprocess.PIPE, text=True
+    )
     assert proc.stdout.readline().strip() == "locked"
     return proc
 
@@ -49,7 +51,7 @@ def test_wait_takes_the_lock_when_the_holder_finishes(tmp_path):
     proc = hold_in_other_process(tmp_path, 0.8)
     with OutputLock(tmp_path, wait=True, poll_s=0.05) as lock:
         assert lock.waited_s > 0.3
-        assert lock.took_over is None          # released cleanly: nothing to take over
+        assert lock.took_over is None  # released cleanly: nothing to take over
         assert read_holder(tmp_path).pid == os.getpid()
     proc.wait()
     assert (tmp_path / LOCK_FILE).read_text() == ""  # a clean release leaves no holder
@@ -74,8 +76,10 @@ def test_same_process_cannot_lock_twice(tmp_path):
 
 def _tiny_manifest(folder: Path) -> Path:
     path = folder / "m.yaml"
-    path.write_text("output: out\ndefaults: {pipeline: retarget_only, max_seconds: 0.5}\n"
-                    "entries:\n  - {id: mug, source: {kind: grab-myodm, task: mug_drink3}}\n")
+    path.write_text(
+        "output: out\ndefaults: {pipeline: retarget_only, max_seconds: 0.5}\n"
+        "entries:\n  - {id: mug, source: {kind: grab-myodm, task: mug_drink3}}\n"
+    )
     return path
 
 
@@ -86,8 +90,8 @@ def test_cli_second_run_exits_75_and_dry_run_needs_no_lock(tmp_path, capsys):
         assert main([str(manifest), "--no-progress"]) == EXIT_OUTPUT_LOCKED
         err = capsys.readouterr().err
         assert f"PID {proc.pid}" in err and "--wait" in err
-        assert not (tmp_path / "out" / "work").exists()     # nothing written
-        assert main([str(manifest), "--dry-run"]) == 0      # read-only: no lock needed
+        assert not (tmp_path / "out" / "work").exists()  # nothing written
+        assert main([str(manifest), "--dry-run"]) == 0  # read-only: no lock needed
     finally:
         proc.kill()
         proc.wait()

@@ -9,7 +9,9 @@ from scipy.spatial.transform import Rotation
 from pkda_datagen.palm import palm_frame, palm_frame_angular_jacobian, so3_log
 
 
-def _points(rng: np.random.Generator, n: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _points(
+    rng: np.random.Generator, n: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     shape = (3,) if n is None else (n, 3)
     return rng.normal(size=shape), rng.normal(size=shape), rng.normal(size=shape)
 
@@ -48,7 +50,9 @@ def test_angular_jacobian_matches_finite_differences(seed: int) -> None:
         np.testing.assert_allclose(analytic[:, j], numeric, atol=1e-6)
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 0.5, 2.0, 3.0, np.pi - 1e-3, np.pi - 1e-6, np.pi - 1e-9, np.pi])
+@pytest.mark.parametrize(
+    "angle", [0.0, 1e-9, 1e-4, 0.5, 2.0, 3.0, np.pi - 1e-3, np.pi - 1e-6, np.pi - 1e-9, np.pi]
+)
 def test_so3_log_matches_scipy_rotvec(angle: float) -> None:
     rng = np.random.default_rng(3)
     for _ in range(20):
@@ -58,6 +62,8 @@ def test_so3_log_matches_scipy_rotvec(angle: float) -> None:
         ours = so3_log(rot.as_matrix())
         if np.pi - angle < 1e-12:  # exactly pi: both signs are the same rotation
             assert np.linalg.norm(ours) == pytest.approx(np.pi, abs=1e-9)
-            np.testing.assert_allclose(Rotation.from_rotvec(ours).as_matrix(), rot.as_matrix(), atol=1e-9)
+            np.testing.assert_allclose(
+                Rotation.from_rotvec(ours).as_matrix(), rot.as_matrix(), atol=1e-9
+            )
             continue
         np.testing.assert_allclose(ours, rot.as_rotvec(), atol=1e-7)

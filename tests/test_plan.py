@@ -52,18 +52,25 @@ def test_wrist_keeps_its_pose_relative_to_the_object():
     ref_pos = np.stack([np.linspace(0, 0.2, S), np.zeros(S), np.linspace(0.05, 0.3, S)], 1)
     ref_quat = np.stack([quat(r) for r in rots])
     g = 5
-    o_grasp = object_pose_matrix(ref_pos[g], ref_quat[g])  # simulated object exactly on the reference
+    o_grasp = object_pose_matrix(
+        ref_pos[g], ref_quat[g]
+    )  # simulated object exactly on the reference
     T_grasp = mount_pose(np.concatenate([rng.normal(size=3) * 0.1, rng.normal(size=3)]))
-    planner = WristTrajectoryPlanner(ref_pos, ref_quat, 50.0, g, T_grasp, o_grasp, PlannerSettings(blend_s=0.0))
+    planner = WristTrajectoryPlanner(
+        ref_pos, ref_quat, 50.0, g, T_grasp, o_grasp, PlannerSettings(blend_s=0.0)
+    )
     relative = pose_inverse(o_grasp) @ T_grasp
     for t in (g, 12, 30, S - 1):
         T_t = planner.wrist_pose(t)
-        np.testing.assert_allclose(pose_inverse(object_pose_matrix(ref_pos[t], ref_quat[t])) @ T_t, relative,
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            pose_inverse(object_pose_matrix(ref_pos[t], ref_quat[t])) @ T_t, relative, atol=1e-9
+        )
     np.testing.assert_allclose(planner.wrist_pose(g), T_grasp, atol=1e-9)
     # the paper's form o_t (T_grasp^-1 o_grasp)^-1
     t = 20
-    paper = object_pose_matrix(ref_pos[t], ref_quat[t]) @ np.linalg.inv(np.linalg.inv(T_grasp) @ o_grasp)
+    paper = object_pose_matrix(ref_pos[t], ref_quat[t]) @ np.linalg.inv(
+        np.linalg.inv(T_grasp) @ o_grasp
+    )
     np.testing.assert_allclose(planner.wrist_pose(t), paper, atol=1e-9)
 
 
@@ -72,21 +79,33 @@ def test_handover_offset_is_blended_out():
     ref_pos = np.stack([np.zeros(S), np.zeros(S), np.linspace(0.0, 0.3, S)], 1)
     ref_quat = np.tile([1.0, 0, 0, 0], (S, 1))
     g = 10
-    o_sim = object_pose_matrix(ref_pos[g] + np.array([0.02, 0, -0.01]), ref_quat[g])  # lags the reference
+    o_sim = object_pose_matrix(
+        ref_pos[g] + np.array([0.02, 0, -0.01]), ref_quat[g]
+    )  # lags the reference
     T_grasp = mount_pose(np.array([0.05, 0.0, 0.2, 0.0, 1.0, 0.0]))
-    planner = WristTrajectoryPlanner(ref_pos, ref_quat, 50.0, g, T_grasp, o_sim, PlannerSettings(blend_s=0.2))
-    np.testing.assert_allclose(planner.wrist_pose(g), T_grasp, atol=1e-12)  # continuous at the hand-over
+    planner = WristTrajectoryPlanner(
+        ref_pos, ref_quat, 50.0, g, T_grasp, o_sim, PlannerSettings(blend_s=0.2)
+    )
+    np.testing.assert_allclose(
+        planner.wrist_pose(g), T_grasp, atol=1e-12
+    )  # continuous at the hand-over
     after = g + 10  # 0.2 s at 50 Hz: the paper's formula from here on
     paper = object_pose_matrix(ref_pos[after], ref_quat[after]) @ pose_inverse(o_sim) @ T_grasp
     np.testing.assert_allclose(planner.wrist_pose(after), paper, atol=1e-12)
-    half = g + 5  # half way through the blend, half the offset (identity rotations: a pure translation)
+    half = (
+        g + 5
+    )  # half way through the blend, half the offset (identity rotations: a pure translation)
     paper_half = object_pose_matrix(ref_pos[half], ref_quat[half]) @ pose_inverse(o_sim) @ T_grasp
-    np.testing.assert_allclose(planner.wrist_pose(half)[:3, 3] - paper_half[:3, 3], [0.01, 0.0, -0.005], atol=1e-12)
+    np.testing.assert_allclose(
+        planner.wrist_pose(half)[:3, 3] - paper_half[:3, 3], [0.01, 0.0, -0.005], atol=1e-12
+    )
     with pytest.raises(Exception):
         PlannerSettings(blend_s=-1)
 
 
-def _held_object(planner: WristTrajectoryPlanner, T_grasp: np.ndarray, o_grasp: np.ndarray, t: int) -> np.ndarray:
+def _held_object(
+    planner: WristTrajectoryPlanner, T_grasp: np.ndarray, o_grasp: np.ndarray, t: int
+) -> np.ndarray:
     """The object pose the planned wrist pose implies, the grasp (o_grasp^-1 T_grasp) held fixed."""
     return planner.wrist_pose(t) @ pose_inverse(T_grasp) @ o_grasp
 
@@ -94,26 +113,50 @@ def _held_object(planner: WristTrajectoryPlanner, T_grasp: np.ndarray, o_grasp: 
 def test_rotation_offset_kept_or_blended_out():
     S = 60
     g = 10
-    rots = Rotation.from_rotvec(np.linspace(0, 1, S)[:, None] * np.array([0.0, 0.8, 0.4]))  # tilt and turn
+    rots = Rotation.from_rotvec(
+        np.linspace(0, 1, S)[:, None] * np.array([0.0, 0.8, 0.4])
+    )  # tilt and turn
     ref_pos = np.stack([np.linspace(0, 0.1, S), np.zeros(S), np.linspace(0.0, 0.3, S)], 1)
     ref_quat = np.stack([quat(r) for r in rots])
     grasp_rot = rots[g] * Rotation.from_rotvec([2.5, 0.0, 0.0])  # held ~143 deg off the reference
     o_sim = object_pose_matrix(ref_pos[g] + np.array([0.01, 0.0, -0.01]), quat(grasp_rot))
     T_grasp = mount_pose(np.array([0.05, 0.0, 0.2, 0.3, 0.2, 0.1]))
-    kept = WristTrajectoryPlanner(ref_pos, ref_quat, 50.0, g, T_grasp, o_sim,
-                                  PlannerSettings(blend_s=0.2, rotation_offset="keep"))
-    blended = WristTrajectoryPlanner(ref_pos, ref_quat, 50.0, g, T_grasp, o_sim,
-                                     PlannerSettings(blend_s=0.2, rotation_offset="blend"))
+    kept = WristTrajectoryPlanner(
+        ref_pos,
+        ref_quat,
+        50.0,
+        g,
+        T_grasp,
+        o_sim,
+        PlannerSettings(blend_s=0.2, rotation_offset="keep"),
+    )
+    blended = WristTrajectoryPlanner(
+        ref_pos,
+        ref_quat,
+        50.0,
+        g,
+        T_grasp,
+        o_sim,
+        PlannerSettings(blend_s=0.2, rotation_offset="blend"),
+    )
     for planner in (kept, blended):
-        np.testing.assert_allclose(planner.wrist_pose(g), T_grasp, atol=1e-12)  # continuous at the hand-over
+        np.testing.assert_allclose(
+            planner.wrist_pose(g), T_grasp, atol=1e-12
+        )  # continuous at the hand-over
     for t in (g + 10, 35, S - 1):  # after the blend: on the reference's position either way
         ref = object_pose_matrix(ref_pos[t], ref_quat[t])
         for planner in (kept, blended):
-            np.testing.assert_allclose(_held_object(planner, T_grasp, o_sim, t)[:3, 3], ref[:3, 3], atol=1e-12)
+            np.testing.assert_allclose(
+                _held_object(planner, T_grasp, o_sim, t)[:3, 3], ref[:3, 3], atol=1e-12
+            )
         # blend: on the reference's orientation; keep: the reference's world-frame rotation since the hand-over
-        np.testing.assert_allclose(_held_object(blended, T_grasp, o_sim, t)[:3, :3], ref[:3, :3], atol=1e-12)
+        np.testing.assert_allclose(
+            _held_object(blended, T_grasp, o_sim, t)[:3, :3], ref[:3, :3], atol=1e-12
+        )
         turned = ref[:3, :3] @ rots[g].as_matrix().T
-        np.testing.assert_allclose(_held_object(kept, T_grasp, o_sim, t)[:3, :3], turned @ o_sim[:3, :3], atol=1e-12)
+        np.testing.assert_allclose(
+            _held_object(kept, T_grasp, o_sim, t)[:3, :3], turned @ o_sim[:3, :3], atol=1e-12
+        )
     with pytest.raises(Exception):
         PlannerSettings(rotation_offset="snap")
 
@@ -123,7 +166,9 @@ def test_accel_limited_step_bounds_the_acceleration_and_catches_up_without_overs
 
     dt, a_max = 0.02, 4.0
     cmd, vel = np.zeros(3), np.array([0.4, 0.0, 0.0])
-    speed = np.array([0.7, 0.0, 0.0])  # the target runs faster than the command and starts 3 cm ahead
+    speed = np.array(
+        [0.7, 0.0, 0.0]
+    )  # the target runs faster than the command and starts 3 cm ahead
     cmds, vels = [], [vel]
     for k in range(200):
         target = np.array([0.03, 0.0, 0.0]) + speed * dt * (k + 1)
@@ -133,6 +178,6 @@ def test_accel_limited_step_bounds_the_acceleration_and_catches_up_without_overs
     accel = np.linalg.norm(np.diff(np.array(vels), axis=0), axis=1) / dt
     assert accel.max() <= a_max + 1e-9
     lag = np.array(cmds)[:, 0]
-    assert abs(lag[-1]) < 1e-6              # caught up
-    assert lag.max() < 0.5e-3               # never more than discretisation ahead of the target
+    assert abs(lag[-1]) < 1e-6  # caught up
+    assert lag.max() < 0.5e-3  # never more than discretisation ahead of the target
     np.testing.assert_allclose(vels[-1], speed, atol=1e-6)

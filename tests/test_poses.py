@@ -16,7 +16,9 @@ def test_object_frame_round_trip():
     np.testing.assert_allclose(world_to_object(world, pos, quat), pts, atol=1e-12)
     # 90 degrees about z maps x to y
     qz = np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])
-    np.testing.assert_allclose(object_to_world(np.array([[1.0, 0, 0]]), np.zeros(3), qz), [[0, 1.0, 0]], atol=1e-12)
+    np.testing.assert_allclose(
+        object_to_world(np.array([[1.0, 0, 0]]), np.zeros(3), qz), [[0, 1.0, 0]], atol=1e-12
+    )
     # broadcast over a trajectory of poses
     many = object_to_world(pts[None], np.zeros((5, 3)), np.tile(quat, (5, 1)))
     assert many.shape == (5, 4, 3)
@@ -25,7 +27,7 @@ def test_object_frame_round_trip():
 def test_quaternion_matrix_matches_scipy_and_normalises():
     rng = np.random.default_rng(1)
     quat = rng.normal(size=(6, 4))
-    expected = Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_matrix()   # scipy is xyzw
+    expected = Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_matrix()  # scipy is xyzw
     np.testing.assert_allclose(quat_wxyz_to_mat(quat), expected, atol=1e-12)
     np.testing.assert_allclose(quat_wxyz_to_mat(3.0 * quat[0]), expected[0], atol=1e-12)
 
@@ -49,10 +51,14 @@ def test_rigid_motion_on_table_turns_about_the_pivot_and_inverts():
 
     pivot = np.array([0.1, -0.2, 0.05])
     m = RigidMotion.on_table(np.pi / 2, pivot, [0.03, 0.0])
-    np.testing.assert_allclose(m.points(pivot), pivot + [0.03, 0.0, 0.0], atol=1e-12)   # the pivot only shifts
-    np.testing.assert_allclose(m.points(pivot + [0.1, 0.0, 0.0]), pivot + [0.03, 0.1, 0.0], atol=1e-12)
-    assert m.points(np.array([0.5, 0.5, 0.0]))[2] == 0.0                              # the table top stays
+    np.testing.assert_allclose(
+        m.points(pivot), pivot + [0.03, 0.0, 0.0], atol=1e-12
+    )  # the pivot only shifts
+    np.testing.assert_allclose(
+        m.points(pivot + [0.1, 0.0, 0.0]), pivot + [0.03, 0.1, 0.0], atol=1e-12
+    )
+    assert m.points(np.array([0.5, 0.5, 0.0]))[2] == 0.0  # the table top stays
     pts = np.random.default_rng(0).normal(size=(7, 3))
     np.testing.assert_allclose(m.inverse().points(m.points(pts)), pts, atol=1e-12)
     with pytest.raises(ValueError, match="proper 3x3 rotation"):
-        RigidMotion(np.diag([1.0, 1.0, -1.0]), np.zeros(3))                             # a mirror
+        RigidMotion(np.diag([1.0, 1.0, -1.0]), np.zeros(3))  # a mirror

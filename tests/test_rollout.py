@@ -47,11 +47,31 @@ def test_rollout_is_deterministic(episode, tmp_path):
     from pkda_datagen.scene import SimSettings
 
     entry_scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
-    ctrl = proposal.a_primary[:, [proposal.actuator_names.index(n) for n in entry_scene.actuator_names]]
-    again = run_episode(entry_scene, demo, ctrl, proposal.q_control[0], np.zeros(30), 25, SimSettings(),
-                        render=False, hand_joint_names=proposal.joint_names)
-    first = run_episode(entry_scene, demo, ctrl, proposal.q_control[0], np.zeros(30), 25, SimSettings(),
-                        render=False, hand_joint_names=proposal.joint_names)
+    ctrl = proposal.a_primary[
+        :, [proposal.actuator_names.index(n) for n in entry_scene.actuator_names]
+    ]
+    again = run_episode(
+        entry_scene,
+        demo,
+        ctrl,
+        proposal.q_control[0],
+        np.zeros(30),
+        25,
+        SimSettings(),
+        render=False,
+        hand_joint_names=proposal.joint_names,
+    )
+    first = run_episode(
+        entry_scene,
+        demo,
+        ctrl,
+        proposal.q_control[0],
+        np.zeros(30),
+        25,
+        SimSettings(),
+        render=False,
+        hand_joint_names=proposal.joint_names,
+    )
     np.testing.assert_array_equal(again.sim_qpos, first.sim_qpos)
 
 
@@ -66,7 +86,9 @@ def _primary_rollout(tmp_path, demo, proposal, sim):
 
     scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
     ctrl = proposal.a_primary[:, [proposal.actuator_names.index(n) for n in scene.actuator_names]]
-    data = start_data(scene, demo, proposal.q_control[0], np.zeros(30), ctrl[0], proposal.joint_names)
+    data = start_data(
+        scene, demo, proposal.q_control[0], np.zeros(30), ctrl[0], proposal.joint_names
+    )
     return run_controlled(scene, demo, data, ctrl.shape[0], lambda s, _d: ctrl[s], 25, sim)
 
 
@@ -90,25 +112,37 @@ def test_an_object_below_the_table_ends_the_rollout(episode, tmp_path):
 
     _, proposal, demo = episode
     # a "table" 10 m up (the manifest would reject it; model_copy skips validation): below it at once
-    ep, diverged = _primary_rollout(tmp_path, demo, proposal, SimSettings().model_copy(update={"fallen_below_z_m": 10.0}))
+    ep, diverged = _primary_rollout(
+        tmp_path, demo, proposal, SimSettings().model_copy(update={"fallen_below_z_m": 10.0})
+    )
     assert not diverged and ep.fell_off_table
-    assert ep.stop_reason.startswith("object fell below the table") and ep.stopped_at_s == pytest.approx(0.04)
-    np.testing.assert_array_equal(ep.sim_qpos[2:], np.repeat(ep.sim_qpos[1:2], ep.num_steps - 2, axis=0))
+    assert ep.stop_reason.startswith(
+        "object fell below the table"
+    ) and ep.stopped_at_s == pytest.approx(0.04)
+    np.testing.assert_array_equal(
+        ep.sim_qpos[2:], np.repeat(ep.sim_qpos[1:2], ep.num_steps - 2, axis=0)
+    )
 
 
-def test_a_mujoco_instability_is_the_stop_reason_and_stays_off_stdout(episode, tmp_path, capfd, monkeypatch):
+def test_a_mujoco_instability_is_the_stop_reason_and_stays_off_stdout(
+    episode, tmp_path, capfd, monkeypatch
+):
     from pkda_datagen.rollout import run_controlled, start_data
 
     _, proposal, demo = episode
     monkeypatch.chdir(tmp_path)
     scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
     ctrl = proposal.a_primary[:, [proposal.actuator_names.index(n) for n in scene.actuator_names]]
-    data = start_data(scene, demo, proposal.q_control[0], np.zeros(30), ctrl[0], proposal.joint_names)
+    data = start_data(
+        scene, demo, proposal.q_control[0], np.zeros(30), ctrl[0], proposal.joint_names
+    )
     data.qvel[:] = 1e30  # MuJoCo warns "Nan, Inf or huge value in QACC/QVEL" and resets
 
     from pkda_datagen.scene import SimSettings
 
-    ep, diverged = run_controlled(scene, demo, data, ctrl.shape[0], lambda s, _d: ctrl[s], 25, SimSettings())
+    ep, diverged = run_controlled(
+        scene, demo, data, ctrl.shape[0], lambda s, _d: ctrl[s], 25, SimSettings()
+    )
     out = capfd.readouterr()
     assert diverged and ep.diverged
     assert ep.stop_reason.startswith("simulation diverged (MuJoCo: Nan, Inf or huge value")

@@ -19,13 +19,19 @@ from pkda_datagen.runner import RunOptions, run_manifest
 TASKS = ("mug_drink3", "cup_pour1", "duck_lift", "waterbottle_lift")
 
 
-SMALL_CAMERA = "cameras: [{name: front, width: 40, height: 32}]"  # one small view keeps the export fast
+SMALL_CAMERA = (
+    "cameras: [{name: front, width: 40, height: 32}]"  # one small view keeps the export fast
+)
 
 
-def write_manifest(folder: Path, tasks=TASKS, export="{keep: all}", extra_entries: str = "") -> Path:
+def write_manifest(
+    folder: Path, tasks=TASKS, export="{keep: all}", extra_entries: str = ""
+) -> Path:
     if "cameras" not in export:
         export = export.rstrip("}").rstrip() + ", " + SMALL_CAMERA + "}"
-    entries = "\n".join(f"  - {{id: {t.split('_')[0]}, source: {{kind: grab-myodm, task: {t}}}}}" for t in tasks)
+    entries = "\n".join(
+        f"  - {{id: {t.split('_')[0]}, source: {{kind: grab-myodm, task: {t}}}}}" for t in tasks
+    )
     path = folder / "m.yaml"
     path.write_text(f"""
 output: out
@@ -47,12 +53,17 @@ def dataset_content(root: Path) -> list[tuple[str, np.ndarray]]:
     info = json.loads((root / "meta" / "info.json").read_text())
     ds = LeRobotDataset(f"pkda/m_{root.name}", root=root)
     assert ds.num_episodes == info["total_episodes"]
-    lines = [json.loads(line) for line in (root / "meta" / "pkda_episodes.jsonl").read_text().splitlines()]
+    lines = [
+        json.loads(line)
+        for line in (root / "meta" / "pkda_episodes.jsonl").read_text().splitlines()
+    ]
     states = []
     for ep in range(ds.num_episodes):
         start = ds.meta.episodes["dataset_from_index"][ep]
         stop = ds.meta.episodes["dataset_to_index"][ep]
-        states.append(np.stack([ds.hf_dataset[i]["observation.state"].numpy() for i in range(start, stop)]))
+        states.append(
+            np.stack([ds.hf_dataset[i]["observation.state"].numpy() for i in range(start, stop)])
+        )
     return [(line["entry_id"], s) for line, s in zip(lines, states)]
 
 
@@ -61,12 +72,15 @@ class StageSpy:
         self.calls = []
         for name in ("source_stage", "propose_stage", "transfer_stage_with_grasp", "judge_stage"):
             original = getattr(pipeline, name)
-            monkeypatch.setattr(pipeline, name, self._wrap(name.removesuffix("_with_grasp"), original))
+            monkeypatch.setattr(
+                pipeline, name, self._wrap(name.removesuffix("_with_grasp"), original)
+            )
 
     def _wrap(self, name, fn):
         def wrapped(*args, **kwargs):
             self.calls.append(name)
             return fn(*args, **kwargs)
+
         return wrapped
 
 
@@ -77,7 +91,9 @@ def test_second_run_does_no_work_and_export_change_reruns_only_export(tmp_path, 
     info = tmp_path / "out" / "datasets" / "adroit_25hz" / "meta" / "info.json"
     mtime = info.stat().st_mtime_ns
     card = (info.parent.parent / "README.md").read_text()
-    assert "**episodes:** 2" in card and "`mug_drink3`" in card and "pipeline `retarget_only`" in card
+    assert (
+        "**episodes:** 2" in card and "`mug_drink3`" in card and "pipeline `retarget_only`" in card
+    )
     spy = StageSpy(monkeypatch)
     second = run_manifest(load_manifest(path), RunOptions(progress=False))
     assert spy.calls == []
@@ -89,7 +105,9 @@ def test_second_run_does_no_work_and_export_change_reruns_only_export(tmp_path, 
     assert spy.calls == []
     assert info.stat().st_mtime_ns != mtime
     # a metrics setting re-runs the judge only
-    path.write_text(path.read_text().replace("  control:", "  metrics: {grasp_hold_s: 0.1}\n  control:"))
+    path.write_text(
+        path.read_text().replace("  control:", "  metrics: {grasp_hold_s: 0.1}\n  control:")
+    )
     run_manifest(load_manifest(path), RunOptions(progress=False))
     assert sorted(set(spy.calls)) == ["judge_stage"]
 
@@ -97,7 +115,11 @@ def test_second_run_does_no_work_and_export_change_reruns_only_export(tmp_path, 
 def test_failure_is_isolated_remembered_and_retried(tmp_path, monkeypatch):
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(b"PK\x03\x04 broken")
-    path = write_manifest(tmp_path, TASKS[:2], extra_entries=f"  - {{id: bad, source: {{kind: demo, path: {corrupt}}}}}")
+    path = write_manifest(
+        tmp_path,
+        TASKS[:2],
+        extra_entries=f"  - {{id: bad, source: {{kind: demo, path: {corrupt}}}}}",
+    )
     original = pipeline.propose_stage
 
     def flaky(entry, demo):
@@ -118,8 +140,14 @@ def test_failure_is_isolated_remembered_and_retried(tmp_path, monkeypatch):
     again = run_manifest(load_manifest(path), RunOptions(progress=False))
     assert spy.calls == [] and {r["entry"]: r["status"] for r in again.rows}["cup"] == "failed"
     retried = run_manifest(load_manifest(path), RunOptions(progress=False, retry_failed=True))
-    assert {r["entry"]: r["status"] for r in retried.rows} == {"mug": "ok", "cup": "ok", "bad": "failed"}
-    assert "source_stage" in spy.calls and spy.calls.count("source_stage") == 1  # only 'bad' re-read its source
+    assert {r["entry"]: r["status"] for r in retried.rows} == {
+        "mug": "ok",
+        "cup": "ok",
+        "bad": "failed",
+    }
+    assert (
+        "source_stage" in spy.calls and spy.calls.count("source_stage") == 1
+    )  # only 'bad' re-read its source
     assert code_of(path) == 1
 
 
@@ -149,7 +177,9 @@ def test_selection_and_dry_run(tmp_path, capsys):
     assert [r["entry"] for r in report.rows] == ["mug", "cup", "duck"]  # duck is already done
     assert main([str(path), "--dry-run"]) == 0
     out = capsys.readouterr().out
-    assert "mug" in out and "cached" in out and "run source, propose, transfer, judge" in out  # bottle
+    assert (
+        "mug" in out and "cached" in out and "run source, propose, transfer, judge" in out
+    )  # bottle
     assert not (tmp_path / "out" / "work" / "waterbottle").exists()
     assert main([str(path), "--only", "nope"]) == 2
     assert main(["report", str(tmp_path / "out")]) == 0
@@ -165,7 +195,9 @@ def test_kill9_mid_run_then_resume_matches_an_uninterrupted_run(tmp_path):
         write_manifest(folder)
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     cmd = [sys.executable, "-m", "pkda_datagen.cli", "m.yaml", "--no-progress"]
-    proc = subprocess.Popen(cmd, cwd=killed, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        cmd, cwd=killed, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.time() + 240
     marker = killed / "out" / "work" / "cup" / "status.json"
     while not marker.exists() and time.time() < deadline and proc.poll() is None:
@@ -196,11 +228,16 @@ def test_two_workers_and_ray_give_the_same_verdicts(tmp_path):
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         for kind, folder in folders.items():
-            options = RunOptions(progress=False, workers=2 if kind != "inline" else 1,
-                                 executor="ray" if kind == "ray" else "local")
+            options = RunOptions(
+                progress=False,
+                workers=2 if kind != "inline" else 1,
+                executor="ray" if kind == "ray" else "local",
+            )
             report = run_manifest(load_manifest(folder / "m.yaml"), options)
-            verdicts[kind] = [(r["entry"], r["sr_grasp"], r["sr_follow"], r["tsr"], r["ep_m"], r["dtw"])
-                              for r in report.rows]
+            verdicts[kind] = [
+                (r["entry"], r["sr_grasp"], r["sr_follow"], r["tsr"], r["ep_m"], r["dtw"])
+                for r in report.rows
+            ]
     finally:
         ray.shutdown()
     assert verdicts["inline"] == verdicts["pool"] == verdicts["ray"]
@@ -221,7 +258,7 @@ def test_the_cpu_budget_is_an_argument_not_the_environment(tmp_path, monkeypatch
     monkeypatch.delenv("PKDA_CPUS_PER_ENTRY", raising=False)
     path = write_manifest(tmp_path, TASKS[:1])
     run_manifest(load_manifest(path), RunOptions(progress=False))
-    assert seen == [os.cpu_count() or 1]            # the inline executor gives the entry every core
+    assert seen == [os.cpu_count() or 1]  # the inline executor gives the entry every core
     assert "PKDA_CPUS_PER_ENTRY" not in os.environ
     pool = make_executor("local", 2)
     try:
@@ -237,10 +274,14 @@ def test_a_demo_entry_gets_a_quality_line_and_its_files_source_kind(tmp_path):
     demo = pipeline.source_stage(load(seed).entries[0])
     demo.object_mesh = str(Path(demo.object_mesh).resolve())
     demo.save(tmp_path / "capture.npz")
-    path = write_manifest(tmp_path, (), extra_entries="  - {id: mine, source: {kind: demo, path: capture.npz}}")
+    path = write_manifest(
+        tmp_path, (), extra_entries="  - {id: mine, source: {kind: demo, path: capture.npz}}"
+    )
     (row,) = run_manifest(load_manifest(path), RunOptions(progress=False)).rows
-    assert row["source"] == "grab-myodm"            # the file's own source_kind, not "demo"
-    assert row["demo_ok"] is not None and "thumb+1" in row["demo_quality"]   # the check runs for demo files too
+    assert row["source"] == "grab-myodm"  # the file's own source_kind, not "demo"
+    assert (
+        row["demo_ok"] is not None and "thumb+1" in row["demo_quality"]
+    )  # the check runs for demo files too
     if not row["demo_ok"]:  # 1 s of the mug demonstration: the mug hardly moves yet
         assert "demo flagged bad: the object moves in only" in row["reason"]
 
@@ -251,7 +292,9 @@ def test_quality_gate_skips_a_flagged_demonstration(tmp_path, monkeypatch):
     spy = StageSpy(monkeypatch)
     (row,) = run_manifest(load_manifest(path), RunOptions(progress=False)).rows
     # 1 s of mug_drink3: the mug hardly moves yet, so the check flags it and nothing else runs
-    assert row["status"] == "skipped" and "quality.gate" in row["reason"] and row["demo_ok"] is False
+    assert (
+        row["status"] == "skipped" and "quality.gate" in row["reason"] and row["demo_ok"] is False
+    )
     assert spy.calls == ["source_stage"]
     assert code_of(path) == 0
 
@@ -266,15 +309,23 @@ def test_videos_encoded_in_two_workers_give_the_dataset_of_an_inline_run(tmp_pat
         folder = tmp_path / kind
         folder.mkdir()
         write_manifest(folder, TASKS[:3])
-        report = run_manifest(load_manifest(folder / "m.yaml"), RunOptions(progress=False, workers=workers))
+        report = run_manifest(
+            load_manifest(folder / "m.yaml"), RunOptions(progress=False, workers=workers)
+        )
         assert all(r["exported"] for r in report.rows)
-        assert all(r["s_render"] is not None for r in report.rows)  # the worker rendered each episode
+        assert all(
+            r["s_render"] is not None for r in report.rows
+        )  # the worker rendered each episode
         roots[kind] = folder / "out" / "datasets" / "adroit_25hz"
-    videos = {k: sorted(p.relative_to(r) for p in (r / "videos").rglob("*.mp4")) for k, r in roots.items()}
+    videos = {
+        k: sorted(p.relative_to(r) for p in (r / "videos").rglob("*.mp4")) for k, r in roots.items()
+    }
     assert videos["inline"] == videos["pool"] and videos["inline"]
     for rel in videos["inline"]:
         assert (roots["inline"] / rel).read_bytes() == (roots["pool"] / rel).read_bytes(), rel
-    for rel in sorted(p.relative_to(roots["inline"]) for p in (roots["inline"] / "data").rglob("*.parquet")):
+    for rel in sorted(
+        p.relative_to(roots["inline"]) for p in (roots["inline"] / "data").rglob("*.parquet")
+    ):
         assert pq.read_table(roots["inline"] / rel).equals(pq.read_table(roots["pool"] / rel)), rel
     assert dataset_content(roots["inline"])[0][0] == dataset_content(roots["pool"])[0][0]
     stats = {k: json.loads((r / "meta" / "stats.json").read_text()) for k, r in roots.items()}

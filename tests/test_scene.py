@@ -15,8 +15,14 @@ from pkda_datagen.sources.grab_myodm import GrabMyoDMInput
 def mug_scene():
     demo = load_demonstration(GrabMyoDMInput(kind="grab-myodm", task="mug_drink3"), "t")
     geo = object_geometry(demo.object_mesh, demo.object_collision_meshes, ObjectSettings())
-    scene = build_scene(load_hand("adroit"), geo, ObjectSettings(), SimSettings(), demo.object_pos_world[0],
-                        demo.object_quat_wxyz[0])
+    scene = build_scene(
+        load_hand("adroit"),
+        geo,
+        ObjectSettings(),
+        SimSettings(),
+        demo.object_pos_world[0],
+        demo.object_quat_wxyz[0],
+    )
     return scene, demo
 
 
@@ -40,10 +46,10 @@ def test_object_rests_on_table(mug_scene):
     d.ctrl[:] = 0
     d.ctrl[scene.actuator_names.index("act_ARTz")] = 1.0
     oq = scene.object_qpos_adr
-    d.qpos[oq:oq + 3] = demo.object_pos_world[0]
-    d.qpos[oq + 3:oq + 7] = demo.object_quat_wxyz[0]
+    d.qpos[oq : oq + 3] = demo.object_pos_world[0]
+    d.qpos[oq + 3 : oq + 7] = demo.object_quat_wxyz[0]
     for _ in range(500):
         mujoco.mj_step(m, d)
-    drift = np.linalg.norm(d.qpos[oq:oq + 3] - demo.object_pos_world[0])
+    drift = np.linalg.norm(d.qpos[oq : oq + 3] - demo.object_pos_world[0])
     assert drift < 0.005, drift
     assert np.isfinite(d.qpos).all()

@@ -18,7 +18,9 @@ UPPER = (at.Lt, at.Le)
 
 
 def _bounded(metadata) -> bool:
-    return any(isinstance(m, LOWER) for m in metadata) and any(isinstance(m, UPPER) for m in metadata)
+    return any(isinstance(m, LOWER) for m in metadata) and any(
+        isinstance(m, UPPER) for m in metadata
+    )
 
 
 def _unbounded_numbers(ann, metadata, where: str) -> list[str]:
@@ -33,11 +35,18 @@ def _unbounded_numbers(ann, metadata, where: str) -> list[str]:
     if origin in (typing.Union, types.UnionType):
         return [w for a in typing.get_args(ann) for w in _unbounded_numbers(a, metadata, where)]
     if origin is dict:
-        return [w for a in typing.get_args(ann)[1:] for w in _unbounded_numbers(a, [], where + "{}")]
+        return [
+            w for a in typing.get_args(ann)[1:] for w in _unbounded_numbers(a, [], where + "{}")
+        ]
     if origin is list:
         return [w for a in typing.get_args(ann) for w in _unbounded_numbers(a, [], where + "[]")]
     if origin is tuple:
-        return [w for a in typing.get_args(ann) if a is not Ellipsis for w in _unbounded_numbers(a, [], where)]
+        return [
+            w
+            for a in typing.get_args(ann)
+            if a is not Ellipsis
+            for w in _unbounded_numbers(a, [], where)
+        ]
     if isinstance(ann, type) and issubclass(ann, BaseModel):
         return _walk(ann, where + ".")
     if ann in (int, float):
@@ -76,19 +85,27 @@ def _manifest(tmp_path: Path, text: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("override, field", [
-    ("control: {control_rate_hz: -5}", "control.control_rate_hz"),
-    ("sim: {timestep: 0}", "sim.timestep"),
-    ("adapt: {gamma: 1.5}", "adapt.gamma"),
-    ("object: {friction: [1.0, -0.5, 0.01]}", "object.friction.1"),
-    ("metrics: {dtw_threshold: 2}", "metrics.dtw_threshold"),
-    ("sim: {image_width: 100000}", "sim.image_width"),
-    ("control: {control_rate_hz: 60}", "control.control_rate_hz"),   # 500 Hz / 60 is not whole
-    ("control: {control_rate_hz: 1000}", "control.control_rate_hz"),  # faster than the physics
-])
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("control: {control_rate_hz: -5}", "control.control_rate_hz"),
+        ("sim: {timestep: 0}", "sim.timestep"),
+        ("adapt: {gamma: 1.5}", "adapt.gamma"),
+        ("object: {friction: [1.0, -0.5, 0.01]}", "object.friction.1"),
+        ("metrics: {dtw_threshold: 2}", "metrics.dtw_threshold"),
+        ("sim: {image_width: 100000}", "sim.image_width"),
+        ("control: {control_rate_hz: 60}", "control.control_rate_hz"),  # 500 Hz / 60 is not whole
+        ("control: {control_rate_hz: 1000}", "control.control_rate_hz"),  # faster than the physics
+    ],
+)
 def test_out_of_range_values_are_rejected_at_load_with_entry_and_field(tmp_path, override, field):
-    m = load_manifest(_manifest(tmp_path, "entries:\n  - id: mug\n    source: {kind: grab-myodm, task: mug_drink3}\n"
-                                          f"    {override}\n"))
+    m = load_manifest(
+        _manifest(
+            tmp_path,
+            "entries:\n  - id: mug\n    source: {kind: grab-myodm, task: mug_drink3}\n"
+            f"    {override}\n",
+        )
+    )
     assert not m.entries
     (bad,) = m.invalid
     text = " | ".join(bad.problems)

@@ -21,15 +21,25 @@ print(json.dumps(stage_keys(load_manifest(sys.argv[1]).entries[0])))
 
 def _keys(package_parent: Path, manifest: Path) -> dict:
     env = {**os.environ, "PYTHONPATH": str(package_parent), "HF_HUB_OFFLINE": "1"}
-    out = subprocess.run([sys.executable, "-c", KEYS, str(manifest)], env=env, capture_output=True, text=True,
-                         check=True, cwd=package_parent)
+    out = subprocess.run(
+        [sys.executable, "-c", KEYS, str(manifest)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=package_parent,
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def test_an_edited_module_changes_the_transfer_key(tmp_path):
     copy = tmp_path / "copy"
-    shutil.copytree(artifacts.PACKAGE_DIR, copy / "pkda_datagen", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree(artifacts.PACKAGE_DIR.parent / "hands", copy / "hands")  # the hand YAMLs beside the package
+    shutil.copytree(
+        artifacts.PACKAGE_DIR, copy / "pkda_datagen", ignore=shutil.ignore_patterns("__pycache__")
+    )
+    shutil.copytree(
+        artifacts.PACKAGE_DIR.parent / "hands", copy / "hands"
+    )  # the hand YAMLs beside the package
     manifest = tmp_path / "m.yaml"
     manifest.write_text("entries: [{id: mug, source: {kind: grab-myodm, task: mug_drink3}}]\n")
     before = _keys(copy, manifest)

@@ -35,7 +35,9 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
+os.environ.setdefault(
+    "MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie")
+)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
@@ -52,7 +54,9 @@ def _calibrations(scene, episode, cameras):
     from pkda_datagen.export.cameras import render_cameras
 
     first = dataclasses.replace(episode, sim_qpos=np.asarray(episode.sim_qpos)[:1])
-    views = plan_views(scene.model, scene.object_body, episode, cameras)  # aimed at the whole episode
+    views = plan_views(
+        scene.model, scene.object_body, episode, cameras
+    )  # aimed at the whole episode
     _, calib = render_cameras(scene.model, scene.object_body, first, cameras, views=views)
     return calib
 
@@ -67,7 +71,12 @@ def measure(entry) -> dict:
     S = episode.num_steps
     points = np.concatenate([episode.object_pos_world[:, None], episode.fingertips_world], axis=1)
     held = held_mask(episode)
-    row = {"entry": entry.id, "hand": Path(entry.settings.hand).stem, "frames": S, "held_frames": int(held.sum())}
+    row = {
+        "entry": entry.id,
+        "hand": Path(entry.settings.hand).stem,
+        "frames": S,
+        "held_frames": int(held.sum()),
+    }
     for cam in cameras:
         c = calib[cam.name]
         pos, rot = camera_pose_world(c, episode.wrist_pos_world, episode.wrist_quat_wxyz)
@@ -82,11 +91,15 @@ def measure(entry) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("manifest")
     parser.add_argument("--hand", default="", help="override every entry's hand")
     parser.add_argument("--limit", type=int, default=0)
-    parser.add_argument("--rows", default="", help="JSON-lines file: append finished entries, skip those there")
+    parser.add_argument(
+        "--rows", default="", help="JSON-lines file: append finished entries, skip those there"
+    )
     args = parser.parse_args(argv)
     manifest = load_manifest(args.manifest)
     entries = manifest.entries[: args.limit or None]
@@ -115,21 +128,32 @@ def main(argv: list[str] | None = None) -> int:
                 with open(rows_path, "a") as f:
                     f.write(json.dumps(row) + "\n")
         rows.append(row)
-        shares = {k: row[k] / (row["held_frames"] if k.endswith("_when_held") else row["frames"])
-                  for k in row if k.endswith(("_in_view", "_when_held")) and (row["held_frames"] or
-                                                                                not k.endswith("_when_held"))}
-        print(f"{row['entry']:<24} {row['hand']:<8} frames {row['frames']:4d} held {row['held_frames']:4d}  "
-              + "  ".join(f"{k} {100 * v:5.1f}%" for k, v in shares.items()), flush=True)
+        shares = {
+            k: row[k] / (row["held_frames"] if k.endswith("_when_held") else row["frames"])
+            for k in row
+            if k.endswith(("_in_view", "_when_held"))
+            and (row["held_frames"] or not k.endswith("_when_held"))
+        }
+        print(
+            f"{row['entry']:<24} {row['hand']:<8} frames {row['frames']:4d} held {row['held_frames']:4d}  "
+            + "  ".join(f"{k} {100 * v:5.1f}%" for k, v in shares.items()),
+            flush=True,
+        )
     if not rows:
         return 0
     keys = [k for k in rows[0] if k.endswith(("_in_view", "_when_held"))]
-    print(f"\n{'camera metric':<28} {'all frames':>10} {'median entry':>13} {'worst entry':>12}  over {len(rows)} entries")
+    print(
+        f"\n{'camera metric':<28} {'all frames':>10} {'median entry':>13} {'worst entry':>12}  over {len(rows)} entries"
+    )
     for k in keys:
         base = "held_frames" if k.endswith("_when_held") else "frames"
         total = sum(r[k] for r in rows) / max(1, sum(r[base] for r in rows))
         per = [r[k] / r[base] for r in rows if r[base]]
-        print(f"{k:<28} {100 * total:9.2f}% {100 * statistics.median(per):12.1f}% {100 * min(per):11.1f}%"
-              if per else f"{k:<28} {'-':>10}")
+        print(
+            f"{k:<28} {100 * total:9.2f}% {100 * statistics.median(per):12.1f}% {100 * min(per):11.1f}%"
+            if per
+            else f"{k:<28} {'-':>10}"
+        )
     return 0
 
 

@@ -20,7 +20,9 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
+os.environ.setdefault(
+    "MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie")
+)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pkda_datagen import artifacts as art  # noqa: E402
@@ -31,9 +33,13 @@ from pkda_datagen.manifest import load_manifest  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("manifest")
-    parser.add_argument("--entry", required=True, help="an entry of the manifest that has finished (work/<id>/)")
+    parser.add_argument(
+        "--entry", required=True, help="an entry of the manifest that has finished (work/<id>/)"
+    )
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args(argv)
     manifest = load_manifest(args.manifest)
@@ -51,9 +57,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     scene = pipeline.scene_for(entry, demo)
     cameras = entry.settings.export.camera_list(entry.settings.sim)
-    print(f"{entry.id}: {episode.num_steps} steps at {episode.control_rate_hz:g} Hz; cameras "
-          f"{[c.name for c in cameras]} at {cameras[0].width}x{cameras[0].height}")
-    print(f"{'cameras':>7} {'render s':>9} {'write s':>8} {'total s':>8}  (median of {args.repeats})")
+    print(
+        f"{entry.id}: {episode.num_steps} steps at {episode.control_rate_hz:g} Hz; cameras "
+        f"{[c.name for c in cameras]} at {cameras[0].width}x{cameras[0].height}"
+    )
+    print(
+        f"{'cameras':>7} {'render s':>9} {'write s':>8} {'total s':>8}  (median of {args.repeats})"
+    )
     for n in range(1, len(cameras) + 1):
         render_s, write_s = [], []
         for _ in range(args.repeats):
@@ -63,11 +73,23 @@ def main(argv: list[str] | None = None) -> int:
             episode.images = images
             with tempfile.TemporaryDirectory() as tmp:
                 writer = LeRobotEpisodeWriter(
-                    root=Path(tmp) / "ds", repo_id="bench/export", fps=int(round(episode.control_rate_hz)),
-                    robot_type="bench", joint_names=episode.joint_names, actuator_names=episode.actuator_names,
-                    camera_names={k: v.shape[1:] for k, v in images.items()}, finger_names=episode.finger_names)
-                writer.add_episode(episode, verdict, "bench", entry.id, verdict.success,
-                                   cameras={k: c.to_dict() for k, c in calib.items()})
+                    root=Path(tmp) / "ds",
+                    repo_id="bench/export",
+                    fps=int(round(episode.control_rate_hz)),
+                    robot_type="bench",
+                    joint_names=episode.joint_names,
+                    actuator_names=episode.actuator_names,
+                    camera_names={k: v.shape[1:] for k, v in images.items()},
+                    finger_names=episode.finger_names,
+                )
+                writer.add_episode(
+                    episode,
+                    verdict,
+                    "bench",
+                    entry.id,
+                    verdict.success,
+                    cameras={k: c.to_dict() for k, c in calib.items()},
+                )
                 writer.finalize()
             t2 = time.perf_counter()
             render_s.append(t1 - t0)

@@ -26,7 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
+os.environ.setdefault(
+    "MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie")
+)
 
 from pkda_datagen.errors import PkdaError  # noqa: E402
 from pkda_datagen.hands import load_hand  # noqa: E402
@@ -36,14 +38,45 @@ from pkda_datagen.sources import load_demonstration  # noqa: E402
 from pkda_datagen.sources.grab_myodm import GrabMyoDMInput, available_tasks  # noqa: E402
 
 TCDM_TASKS = (  # PKDA Table 6
-    "airplane-fly1", "airplane-pass1", "alarmclock-lift", "alarmclock-see1", "banana-pass1",
-    "binoculars-pass", "cup-drink1", "cup-pour1", "duck-inspect1", "duck-lift",
-    "elephant-pass1", "eyeglasses-pass1", "flashlight-lift", "flashlight-on2", "flute-pass1",
-    "fryingpan-cook2", "hammer-use1", "hand-inspect1", "headphones-pass1", "stamp-stamp1",
-    "knife-chop1", "lightbulb-pass1", "mouse-lift", "mouse-use1", "mug-drink3",
-    "piggybank-use1", "scissors-use1", "spheremedium-lift", "stapler-lift", "toothbrush-lift",
-    "toothpaste-lift", "toruslarge-inspect1", "train-play1", "watch-lift", "waterbottle-lift",
-    "waterbottle-shake1", "wineglass-drink1", "wineglass-drink2", "wineglass-toast1",
+    "airplane-fly1",
+    "airplane-pass1",
+    "alarmclock-lift",
+    "alarmclock-see1",
+    "banana-pass1",
+    "binoculars-pass",
+    "cup-drink1",
+    "cup-pour1",
+    "duck-inspect1",
+    "duck-lift",
+    "elephant-pass1",
+    "eyeglasses-pass1",
+    "flashlight-lift",
+    "flashlight-on2",
+    "flute-pass1",
+    "fryingpan-cook2",
+    "hammer-use1",
+    "hand-inspect1",
+    "headphones-pass1",
+    "stamp-stamp1",
+    "knife-chop1",
+    "lightbulb-pass1",
+    "mouse-lift",
+    "mouse-use1",
+    "mug-drink3",
+    "piggybank-use1",
+    "scissors-use1",
+    "spheremedium-lift",
+    "stapler-lift",
+    "toothbrush-lift",
+    "toothpaste-lift",
+    "toruslarge-inspect1",
+    "train-play1",
+    "watch-lift",
+    "waterbottle-lift",
+    "waterbottle-shake1",
+    "wineglass-drink1",
+    "wineglass-drink2",
+    "wineglass-toast1",
     "stanfordbunny-inspect1",
 )
 
@@ -69,18 +102,27 @@ def bench_hand(hand: str, tasks: list[str]) -> dict[str, float]:
         contact.append(contact_point_errors(retargeter, demo, result.q))
     tip_mm = 1000.0 * np.concatenate(tips)
     contact_mm = 1000.0 * np.concatenate(contact)
-    return {"tip_mean": float(tip_mm.mean()), "tip_p95": float(np.percentile(tip_mm, 95)),
-            "palm_deg": float(np.degrees(np.concatenate(palms)).mean()), "fps": float(np.median(fps)),
-            "contact_mean": float(contact_mm.mean()) if contact_mm.size else float("nan")}
+    return {
+        "tip_mean": float(tip_mm.mean()),
+        "tip_p95": float(np.percentile(tip_mm, 95)),
+        "palm_deg": float(np.degrees(np.concatenate(palms)).mean()),
+        "fps": float(np.median(fps)),
+        "contact_mean": float(contact_mm.mean()) if contact_mm.size else float("nan"),
+    }
 
 
 def contact_point_errors(retargeter: Retargeter, demo, q: np.ndarray) -> np.ndarray:
     """At the demonstration's grasp frame: robot fingertip to the human contact point (m), per mapped finger."""
     frame = int(demo.extra.get("grasp_frame", 0))
     tips = retargeter.fingertips_at(q[frame])
-    contacts_world = object_to_world(demo.contacts_obj, demo.object_pos_world[frame], demo.object_quat_wxyz[frame])
-    errors = [np.linalg.norm(tips[retargeter.finger_index.index(finger)] - point)
-              for point, finger in zip(contacts_world, demo.contact_fingers) if finger in retargeter.finger_index]
+    contacts_world = object_to_world(
+        demo.contacts_obj, demo.object_pos_world[frame], demo.object_quat_wxyz[frame]
+    )
+    errors = [
+        np.linalg.norm(tips[retargeter.finger_index.index(finger)] - point)
+        for point, finger in zip(contacts_world, demo.contact_fingers)
+        if finger in retargeter.finger_index
+    ]
     return np.array(errors)
 
 
@@ -90,16 +132,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tasks", type=int, default=len(TCDM_TASKS), help="first N TCDM tasks")
     args = parser.parse_args(argv)
     available = available_tasks()
-    tasks = [myodm_task(t, available) for t in TCDM_TASKS[:args.tasks]]
+    tasks = [myodm_task(t, available) for t in TCDM_TASKS[: args.tasks]]
     print(f"{len(tasks)} TCDM tasks; one process, BLAS threads = {os.environ['OMP_NUM_THREADS']}")
-    print(f"{'hand':<8} {'tip mean mm':>11} {'tip p95 mm':>10} {'palm deg':>8} {'fps (median)':>12} "
-          f"{'contact mm':>10}")
+    print(
+        f"{'hand':<8} {'tip mean mm':>11} {'tip p95 mm':>10} {'palm deg':>8} {'fps (median)':>12} "
+        f"{'contact mm':>10}"
+    )
     for hand in args.hands:
         row = bench_hand(hand, tasks)
-        print(f"{hand:<8} {row['tip_mean']:>11.2f} {row['tip_p95']:>10.2f} {row['palm_deg']:>8.2f} {row['fps']:>12.0f} "
-              f"{row['contact_mean']:>10.1f}")
-    print("contact mm: at each task's grasp frame, robot fingertip to the human contact point on the object "
-          "surface (mean over mapped fingers with a contact)")
+        print(
+            f"{hand:<8} {row['tip_mean']:>11.2f} {row['tip_p95']:>10.2f} {row['palm_deg']:>8.2f} {row['fps']:>12.0f} "
+            f"{row['contact_mean']:>10.1f}"
+        )
+    print(
+        "contact mm: at each task's grasp frame, robot fingertip to the human contact point on the object "
+        "surface (mean over mapped fingers with a contact)"
+    )
     return 0
 
 

@@ -20,8 +20,16 @@ from pathlib import Path
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-TASKS = ("mug_drink3", "cup_pour1", "duck_lift", "waterbottle_lift", "banana_pass1", "stapler_lift",
-         "toothpaste_lift", "spheremedium_lift")
+TASKS = (
+    "mug_drink3",
+    "cup_pour1",
+    "duck_lift",
+    "waterbottle_lift",
+    "banana_pass1",
+    "stapler_lift",
+    "toothpaste_lift",
+    "spheremedium_lift",
+)
 
 
 def write_manifest(folder: Path, max_seconds: float) -> Path:
@@ -59,28 +67,42 @@ def one_run(workers: int, max_seconds: float) -> tuple[float, float, int, float]
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--max-seconds", type=float, default=2.0, help="demonstration length per entry")
+    parser.add_argument(
+        "--max-seconds", type=float, default=2.0, help="demonstration length per entry"
+    )
     args = parser.parse_args()
     one_run(1, 0.4)  # warm caches (MyoDM data, meshes) so every measured run starts alike
-    print(f"8 entries, retarget-only, {args.max_seconds:g} s of demonstration each, {os.cpu_count()} cores, "
-          f"median of {args.repeats}")
-    print(f"{'workers':>7} {'wall s':>8} {'stages s':>9} {'render s':>9} {'export s':>9} {'overhead s/entry':>17} "
-          f"{'failed':>6}")
+    print(
+        f"8 entries, retarget-only, {args.max_seconds:g} s of demonstration each, {os.cpu_count()} cores, "
+        f"median of {args.repeats}"
+    )
+    print(
+        f"{'workers':>7} {'wall s':>8} {'stages s':>9} {'render s':>9} {'export s':>9} {'overhead s/entry':>17} "
+        f"{'failed':>6}"
+    )
     walls = {}
     for workers in (1, 2):
         runs = [one_run(workers, args.max_seconds) for _ in range(args.repeats)]
         wall = statistics.median(r[0] for r in runs)
         stages = statistics.median(r[1] for r in runs)
         # with 1 worker the stages run back to back, so wall - stages is the runner's own time
-        overhead = statistics.median((r[0] - r[1]) / len(TASKS) for r in runs) if workers == 1 else float("nan")
+        overhead = (
+            statistics.median((r[0] - r[1]) / len(TASKS) for r in runs)
+            if workers == 1
+            else float("nan")
+        )
         export = statistics.median(r[3] for r in runs)
         render = statistics.median(r[4] for r in runs)
         walls[workers] = wall
-        print(f"{workers:>7} {wall:>8.1f} {stages:>9.1f} {render:>9.1f} {export:>9.1f} {overhead:>17.2f} "
-              f"{max(r[2] for r in runs):>6}")
+        print(
+            f"{workers:>7} {wall:>8.1f} {stages:>9.1f} {render:>9.1f} {export:>9.1f} {overhead:>17.2f} "
+            f"{max(r[2] for r in runs):>6}"
+        )
     print(f"2 workers / 1 worker wall time: {walls[2] / walls[1]:.2f}")
-    print("stages: summed seconds inside the stages; render (workers: the cameras rendered and encoded), "
-          "export (the driver, serial: appending each episode to its dataset, the recording)")
+    print(
+        "stages: summed seconds inside the stages; render (workers: the cameras rendered and encoded), "
+        "export (the driver, serial: appending each episode to its dataset, the recording)"
+    )
 
 
 if __name__ == "__main__":

@@ -46,7 +46,9 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
+os.environ.setdefault(
+    "MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie")
+)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import torch  # noqa: E402
@@ -62,21 +64,31 @@ from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
 class Candidate:
     """One judged candidate of a training run."""
 
-    policy: object | None          # SB3 ActorCriticPolicy (a copy), None for the zero residual
-    handover: int | None           # None: no valid hand-over, the judge hands over at the end of the grasp phase
+    policy: object | None  # SB3 ActorCriticPolicy (a copy), None for the zero residual
+    handover: (
+        int | None
+    )  # None: no valid hand-over, the judge hands over at the end of the grasp phase
     env_steps: int
     outcome: FinalOutcome
-    grasp_rank: tuple              # Evaluation.rank() without the judged part: reached, touched, hand-over, return
+    grasp_rank: (
+        tuple  # Evaluation.rank() without the judged part: reached, touched, hand-over, return
+    )
 
 
 def _entry(manifest: str, entry_id: str, hand: str, adapt: dict) -> Entry:
     entries = load_manifest(manifest).entries
     found = [e for e in entries if e.id == entry_id]
     if not found:
-        raise SystemExit(f"candidates: no entry {entry_id!r} in {manifest}; entries: {', '.join(e.id for e in entries)}")
+        raise SystemExit(
+            f"candidates: no entry {entry_id!r} in {manifest}; entries: {', '.join(e.id for e in entries)}"
+        )
     entry = override_entry(found[0], hand=hand, adapt=adapt)
-    settings = entry.settings.model_copy(update={
-        "pipeline": "pkda", "export": entry.settings.export.model_copy(update={"camera": False})})
+    settings = entry.settings.model_copy(
+        update={
+            "pipeline": "pkda",
+            "export": entry.settings.export.model_copy(update={"camera": False}),
+        }
+    )
     return replace(entry, settings=settings)
 
 
@@ -90,16 +102,25 @@ def _policy_copy(model) -> object:
 def _commit() -> str:
     root = Path(__file__).resolve().parents[1]
     try:
-        out = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+        out = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+        )
         return out.stdout.strip() or "unknown"
     except OSError:
         return "unknown"
 
 
 def _verdict_fields(v) -> dict:
-    return {"sr_grasp": bool(v.sr_grasp), "tsr": bool(v.tsr_success), "sr_follow": bool(v.sr_follow),
-            "dtw": float(v.dtw_distance), "ep_m": float(v.ep_m), "er_deg": float(v.er_deg),
-            "drop_cause": v.drop_cause, "drop_time_s": float(v.drop_time_s)}
+    return {
+        "sr_grasp": bool(v.sr_grasp),
+        "tsr": bool(v.tsr_success),
+        "sr_follow": bool(v.sr_follow),
+        "dtw": float(v.dtw_distance),
+        "ep_m": float(v.ep_m),
+        "er_deg": float(v.er_deg),
+        "drop_cause": v.drop_cause,
+        "drop_time_s": float(v.drop_time_s),
+    }
 
 
 def capture(args) -> int:
@@ -112,23 +133,50 @@ def capture(args) -> int:
     candidates: list[Candidate] = []
 
     def on_judged(policy, ev, outcome: FinalOutcome) -> None:
-        grasp_rank = ev.rank()[len(outcome.rank()):]  # ev.final is not set yet: its judged part is NOT_JUDGED
-        candidates.append(Candidate(None if policy is None else _policy_copy(policy), ev.handover,
-                                    0 if policy is None else int(policy.num_timesteps), outcome, tuple(grasp_rank)))
-        print(f"  candidate {len(candidates) - 1:3d} at {candidates[-1].env_steps:7d} env steps: {_outcome_text(outcome)}",
-              flush=True)
+        grasp_rank = ev.rank()[
+            len(outcome.rank()) :
+        ]  # ev.final is not set yet: its judged part is NOT_JUDGED
+        candidates.append(
+            Candidate(
+                None if policy is None else _policy_copy(policy),
+                ev.handover,
+                0 if policy is None else int(policy.num_timesteps),
+                outcome,
+                tuple(grasp_rank),
+            )
+        )
+        print(
+            f"  candidate {len(candidates) - 1:3d} at {candidates[-1].env_steps:7d} env steps: {_outcome_text(outcome)}",
+            flush=True,
+        )
 
     start = time.perf_counter()
-    episode, grasp = pipeline.transfer_stage_with_grasp(entry, demo, proposal, scene, on_judged=on_judged)
+    episode, grasp = pipeline.transfer_stage_with_grasp(
+        entry, demo, proposal, scene, on_judged=on_judged
+    )
     seconds = time.perf_counter() - start
     verdict = pipeline.judge_stage(entry, demo, episode)
-    torch.save({"manifest": args.manifest, "entry": entry.id, "hand": args.hand, "adapt": args.adapt,
-                "commit": _commit(), "candidates": [vars(c) for c in candidates], "seconds": seconds,
-                "env_steps": grasp.env_steps, "stopped_by": grasp.stopped_by, "rotation_offset": grasp.rotation_offset,
-                "verdict": _verdict_fields(verdict)}, out)
-    print(f"{entry.id} ({entry.settings.hand}): {len(candidates)} judged candidates, {grasp.env_steps} env steps, "
-          f"{seconds:.0f} s, stopped by {grasp.stopped_by}; result {_fields_text(_verdict_fields(verdict))} "
-          f"({grasp.rotation_offset}) -> {out}")
+    torch.save(
+        {
+            "manifest": args.manifest,
+            "entry": entry.id,
+            "hand": args.hand,
+            "adapt": args.adapt,
+            "commit": _commit(),
+            "candidates": [vars(c) for c in candidates],
+            "seconds": seconds,
+            "env_steps": grasp.env_steps,
+            "stopped_by": grasp.stopped_by,
+            "rotation_offset": grasp.rotation_offset,
+            "verdict": _verdict_fields(verdict),
+        },
+        out,
+    )
+    print(
+        f"{entry.id} ({entry.settings.hand}): {len(candidates)} judged candidates, {grasp.env_steps} env steps, "
+        f"{seconds:.0f} s, stopped by {grasp.stopped_by}; result {_fields_text(_verdict_fields(verdict))} "
+        f"({grasp.rotation_offset}) -> {out}"
+    )
     return 0
 
 
@@ -139,8 +187,10 @@ def _outcome_text(o: FinalOutcome) -> str:
 
 def _fields_text(f: dict) -> str:
     yn = lambda v: "yes" if v else "no"  # noqa: E731
-    return (f"grasp {yn(f['sr_grasp'])} tsr {yn(f['tsr'])} follow {yn(f['sr_follow'])} DTW {f['dtw']:.2f} "
-            f"Ep {f['ep_m']:.3f} m Er {f['er_deg']:.1f} deg")
+    return (
+        f"grasp {yn(f['sr_grasp'])} tsr {yn(f['tsr'])} follow {yn(f['sr_follow'])} DTW {f['dtw']:.2f} "
+        f"Ep {f['ep_m']:.3f} m Er {f['er_deg']:.1f} deg"
+    )
 
 
 def _returned(results: list[tuple[Candidate, FinalOutcome, dict]]) -> int:
@@ -162,7 +212,9 @@ def _handover_variant(text: str):
     try:
         shift = int(text)
     except ValueError:
-        raise OverrideError(f"--handover {text!r}: expected 'end' or a signed number of control steps, e.g. -5") from None
+        raise OverrideError(
+            f"--handover {text!r}: expected 'end' or a signed number of control steps, e.g. -5"
+        ) from None
     return lambda saved, g: min(g, (g if saved is None else saved) + shift)
 
 
@@ -171,12 +223,26 @@ def replay(args) -> int:
     entry = _entry(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"])
     variants = [("manifest", None, None, None)]
     for text in args.plan:
-        variants.append((text, override_entry(entry, plan=parse_pairs(text, "--plan")).settings.plan, None, None))
+        variants.append(
+            (
+                text,
+                override_entry(entry, plan=parse_pairs(text, "--plan")).settings.plan,
+                None,
+                None,
+            )
+        )
     for text in args.handover:
         variants.append((f"hand-over {text}", None, _handover_variant(text), None))
     for flag, texts in (("sim", args.sim), ("obj", args.object)):
         for text in texts:
-            variants.append((f"{flag} {text}", None, None, override_entry(entry, **{flag: parse_pairs(text, f"--{flag}")})))
+            variants.append(
+                (
+                    f"{flag} {text}",
+                    None,
+                    None,
+                    override_entry(entry, **{flag: parse_pairs(text, f"--{flag}")}),
+                )
+            )
     for hand in args.hand_variant:
         variants.append((f"hand {Path(hand).name}", None, None, override_entry(entry, hand=hand)))
     demo = pipeline.source_stage(entry)
@@ -184,15 +250,21 @@ def replay(args) -> int:
 
     def player_for(e):
         scene = pipeline.scene_for(e, demo)
-        built = EpisodePlayer.build(e.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene))
+        built = EpisodePlayer.build(
+            e.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene)
+        )
         if built.task is None:
-            raise SystemExit(f"candidates: {e.id} has no pre-grasp on the current code; nothing to replay")
+            raise SystemExit(
+                f"candidates: {e.id} has no pre-grasp on the current code; nothing to replay"
+            )
         return built
 
     base_player = player_for(entry)
     cands = [Candidate(**fields) for fields in saved["candidates"]]
-    print(f"{entry.id} ({entry.settings.hand}), captured on {saved['commit']}, replayed on {_commit()}: "
-          f"{len(cands)} candidates; the captured run: {_fields_text(saved['verdict'])} ({saved['rotation_offset']})")
+    print(
+        f"{entry.id} ({entry.settings.hand}), captured on {saved['commit']}, replayed on {_commit()}: "
+        f"{len(cands)} candidates; the captured run: {_fields_text(saved['verdict'])} ({saved['rotation_offset']})"
+    )
     print(f"{'variant':<40} {'transfer':>8} {'follow':>6}  returned")
     g = int(base_player.cfg.end_step)
     for name, plan, move, variant_entry in variants:
@@ -204,8 +276,10 @@ def replay(args) -> int:
             outcome, v = player.judged_with_verdict(c.policy, handover, plan=plan)
             results.append((c, outcome, _verdict_fields(v)))
             if args.each:
-                print(f"  {len(results) - 1:3d} {c.env_steps:7d} steps, hand-over {handover}: {_outcome_text(outcome)}, "
-                      f"{_fields_text(results[-1][2])}")
+                print(
+                    f"  {len(results) - 1:3d} {c.env_steps:7d} steps, hand-over {handover}: {_outcome_text(outcome)}, "
+                    f"{_fields_text(results[-1][2])}"
+                )
         if not results:
             print(f"{name[:40]:<40} no judged candidates")
             continue
@@ -214,13 +288,17 @@ def replay(args) -> int:
         n_ok = sum(o.grasped_tsr for _, o, _ in results)
         n_follow = sum(o.success for _, o, _ in results)
         causes = Counter(r[2]["drop_cause"] or "held" for r in results if r[2]["sr_grasp"])
-        print(f"{name[:40]:<40} {n_ok:>4}/{len(results):<3} {n_follow:>6}  #{i} at {c.env_steps} steps: "
-              f"{_fields_text(f)} ({o.rotation_offset}); {time.perf_counter() - start:.0f} s; grasped: "
-              + (", ".join(f"{k} {n}" for k, n in causes.most_common()) or "none"))
+        print(
+            f"{name[:40]:<40} {n_ok:>4}/{len(results):<3} {n_follow:>6}  #{i} at {c.env_steps} steps: "
+            f"{_fields_text(f)} ({o.rotation_offset}); {time.perf_counter() - start:.0f} s; grasped: "
+            + (", ".join(f"{k} {n}" for k, n in causes.most_common()) or "none")
+        )
     return 0
 
 
-HANDOVER_WINDOW_S = 0.1  # a hold lost this soon after the hand-over is counted as lost *at* the hand-over
+HANDOVER_WINDOW_S = (
+    0.1  # a hold lost this soon after the hand-over is counted as lost *at* the hand-over
+)
 
 
 def hold_cause(episode, verdict, handover: int) -> str:
@@ -259,8 +337,9 @@ def causes(args) -> int:
         demo = pipeline.source_stage(entry)
         proposal = pipeline.propose_stage(entry, demo)
         scene = pipeline.scene_for(entry, demo)
-        player = EpisodePlayer.build(entry.settings, demo, proposal, scene,
-                                     pipeline.primary_in_scene_order(proposal, scene))
+        player = EpisodePlayer.build(
+            entry.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene)
+        )
         if player.task is None:
             print(f"{entry.id}: no pre-grasp on the current code")
             continue
@@ -268,10 +347,17 @@ def causes(args) -> int:
         for fields in saved["candidates"]:
             c = Candidate(**fields)
             _, verdict, episode = player.judged_episode(c.policy, c.handover)
-            mine[hold_cause(episode, verdict, c.handover if c.handover is not None else player.cfg.end_step)] += 1
+            mine[
+                hold_cause(
+                    episode, verdict, c.handover if c.handover is not None else player.cfg.end_step
+                )
+            ] += 1
         total.update(mine)
-        print(f"{entry.id} ({len(saved['candidates'])} candidates): "
-              + ", ".join(f"{k} {n}" for k, n in mine.most_common()), flush=True)
+        print(
+            f"{entry.id} ({len(saved['candidates'])} candidates): "
+            + ", ".join(f"{k} {n}" for k, n in mine.most_common()),
+            flush=True,
+        )
     n = sum(total.values())
     print(f"\n{'how the candidate ended':<40} {'count':>5} {'share':>6}")
     for cause, count in total.most_common():
@@ -280,26 +366,53 @@ def causes(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     cap = sub.add_parser("capture", help="train one entry and save its judged candidates")
     cap.add_argument("manifest")
     cap.add_argument("entry")
-    cap.add_argument("--hand", default="", help="override the entry's hand (name or hands/*.yaml path)")
-    cap.add_argument("--adapt", default="", help="override adapt settings, e.g. max_env_steps=20000")
-    cap.add_argument("--out", default="", help="where to save (default out/candidates/ENTRY_HAND.pt)")
+    cap.add_argument(
+        "--hand", default="", help="override the entry's hand (name or hands/*.yaml path)"
+    )
+    cap.add_argument(
+        "--adapt", default="", help="override adapt settings, e.g. max_env_steps=20000"
+    )
+    cap.add_argument(
+        "--out", default="", help="where to save (default out/candidates/ENTRY_HAND.pt)"
+    )
     rep = sub.add_parser("replay", help="replay saved candidates through planner variants")
     rep.add_argument("file")
-    rep.add_argument("--plan", action="append", default=[], help="a planner variant, KEY=VALUE,... (repeatable)")
-    rep.add_argument("--handover", action="append", default=[],
-                     help="a hand-over variant: 'end' or a step offset from the saved one, e.g. -5 (repeatable)")
-    rep.add_argument("--sim", action="append", default=[], help="a physics variant of sim:, KEY=VALUE,... (repeatable)")
-    rep.add_argument("--object", action="append", default=[],
-                     help="a physics variant of object:, KEY=VALUE,... (repeatable)")
+    rep.add_argument(
+        "--plan", action="append", default=[], help="a planner variant, KEY=VALUE,... (repeatable)"
+    )
+    rep.add_argument(
+        "--handover",
+        action="append",
+        default=[],
+        help="a hand-over variant: 'end' or a step offset from the saved one, e.g. -5 (repeatable)",
+    )
+    rep.add_argument(
+        "--sim",
+        action="append",
+        default=[],
+        help="a physics variant of sim:, KEY=VALUE,... (repeatable)",
+    )
+    rep.add_argument(
+        "--object",
+        action="append",
+        default=[],
+        help="a physics variant of object:, KEY=VALUE,... (repeatable)",
+    )
     cau = sub.add_parser("causes", help="count how every saved candidate lost (or kept) its hold")
     cau.add_argument("files", nargs="+")
-    rep.add_argument("--hand-variant", action="append", default=[],
-                     help="another hand YAML to replay in (e.g. other finger gains; repeatable)")
+    rep.add_argument(
+        "--hand-variant",
+        action="append",
+        default=[],
+        help="another hand YAML to replay in (e.g. other finger gains; repeatable)",
+    )
     rep.add_argument("--each", action="store_true", help="print every candidate's outcome")
     args = parser.parse_args(argv)
     try:

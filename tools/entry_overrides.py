@@ -41,16 +41,28 @@ def parse_pairs(text: str, flag: str) -> dict:
     return pairs
 
 
-def override_entry(entry: Entry, hand: str = "", adapt: dict | None = None, plan: dict | None = None,
-                   sim: dict | None = None, obj: dict | None = None) -> Entry:
+def override_entry(
+    entry: Entry,
+    hand: str = "",
+    adapt: dict | None = None,
+    plan: dict | None = None,
+    sim: dict | None = None,
+    obj: dict | None = None,
+) -> Entry:
     """``entry`` with its hand, adapt, plan, sim and object settings overridden (validated)."""
     settings = entry.settings
     update: dict = {"hand": hand} if hand else {}
     try:
-        for field, model, values in (("adapt", AdaptSettings, adapt), ("plan", PlannerSettings, plan),
-                                     ("sim", SimSettings, sim), ("object", ObjectSettings, obj)):
+        for field, model, values in (
+            ("adapt", AdaptSettings, adapt),
+            ("plan", PlannerSettings, plan),
+            ("sim", SimSettings, sim),
+            ("object", ObjectSettings, obj),
+        ):
             if values:
-                update[field] = model.model_validate({**getattr(settings, field).model_dump(), **values})
+                update[field] = model.model_validate(
+                    {**getattr(settings, field).model_dump(), **values}
+                )
     except ValidationError as exc:
         raise OverrideError(f"entry {entry.id!r}: {exc}") from exc
     return replace(entry, settings=settings.model_copy(update=update)) if update else entry

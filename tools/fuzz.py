@@ -28,7 +28,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie"))
+os.environ.setdefault(
+    "MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie")
+)
 
 from hypothesis import HealthCheck, given, seed, settings  # noqa: E402
 
@@ -40,8 +42,9 @@ def fuzz(name: str, examples: int, rng_seed: int) -> tuple[Counter, str]:
     outcomes: Counter = Counter()
 
     @seed(rng_seed)
-    @settings(max_examples=examples, deadline=None, database=None,
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=examples, deadline=None, database=None, suppress_health_check=list(HealthCheck)
+    )
     @given(strategy)
     def run(value):
         outcomes[check(value)] += 1
@@ -57,7 +60,11 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--examples", type=int, default=2000, help="cases per target")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: from the clock)")
-    p.add_argument("--targets", default=",".join(sorted(TARGETS)), help=f"comma-separated, of {sorted(TARGETS)}")
+    p.add_argument(
+        "--targets",
+        default=",".join(sorted(TARGETS)),
+        help=f"comma-separated, of {sorted(TARGETS)}",
+    )
     args = p.parse_args()
     rng_seed = args.seed if args.seed is not None else int(time.time())
     names = [n for n in args.targets.split(",") if n]
@@ -72,8 +79,10 @@ def main() -> int:
         outcomes, failure = fuzz(name, args.examples, rng_seed)
         tried = sum(outcomes.values()) + (1 if failure else 0)
         accepted = outcomes["ok"] + outcomes["invalid entries"]
-        print(f"{name:<12} {tried:>7} {accepted:>9} {outcomes['error']:>9} {time.perf_counter() - start:>8.1f}  "
-              + ("FAILED" if failure else "ok"))
+        print(
+            f"{name:<12} {tried:>7} {accepted:>9} {outcomes['error']:>9} {time.perf_counter() - start:>8.1f}  "
+            + ("FAILED" if failure else "ok")
+        )
         if failure:
             failed = True
             print(failure)

@@ -37,7 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     for task in tasks:
         t1 = time.perf_counter()
         try:
-            demo = grab_myodm.load(grab_myodm.GrabMyoDMInput(kind="grab-myodm", task=task), entry_id=task)
+            demo = grab_myodm.load(
+                grab_myodm.GrabMyoDMInput(kind="grab-myodm", task=task), entry_id=task
+            )
         except PkdaError as exc:
             failed.append(task)
             print(f"{task:<26} LOAD FAILED: {exc}", file=sys.stderr)

@@ -57,7 +57,9 @@ def grasp_points_obj(demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
     points = np.zeros((5, 3))
     is_contact = np.zeros(5, dtype=bool)
     g = demo_grasp_frame(demo)
-    tips_obj = world_to_object(demo.fingertips_world[g], demo.object_pos_world[g], demo.object_quat_wxyz[g])
+    tips_obj = world_to_object(
+        demo.fingertips_world[g], demo.object_pos_world[g], demo.object_quat_wxyz[g]
+    )
     for f in range(5):
         mine = demo.contacts_obj[demo.contact_fingers == f]
         if len(mine):
@@ -74,8 +76,13 @@ class PregraspChoice:
     note: str = ""
 
 
-def select_pregrasp(guide_distance_m: np.ndarray, hand_object_contact: np.ndarray, last_step: int,
-                    trigger: str = "nearest", trigger_distance_m: float = 0.05) -> PregraspChoice:
+def select_pregrasp(
+    guide_distance_m: np.ndarray,
+    hand_object_contact: np.ndarray,
+    last_step: int,
+    trigger: str = "nearest",
+    trigger_distance_m: float = 0.05,
+) -> PregraspChoice:
     """Pre-grasp step of a primary trajectory (see the module docstring).
 
     ``guide_distance_m (S,)``: guiding fingertip to its grasp point per step;
@@ -88,7 +95,9 @@ def select_pregrasp(guide_distance_m: np.ndarray, hand_object_contact: np.ndarra
     end = int(touched[0]) if touched.size else d.shape[0]
     end = min(end, int(last_step) + 1, d.shape[0])
     if end <= 0:
-        return PregraspChoice(None, "no pre-grasp found: the hand touches the object from the first step")
+        return PregraspChoice(
+            None, "no pre-grasp found: the hand touches the object from the first step"
+        )
     candidates = d[:end]
     nearest = int(np.argmin(candidates))
     if trigger == "nearest":
@@ -98,8 +107,11 @@ def select_pregrasp(guide_distance_m: np.ndarray, hand_object_contact: np.ndarra
     within = np.flatnonzero(candidates <= trigger_distance_m)
     if within.size:
         return PregraspChoice(int(within[0]))
-    return PregraspChoice(nearest, f"guiding tip never within {trigger_distance_m:g} m before contact "
-                                   f"(closest {candidates[nearest]:.3f} m); used the nearest state")
+    return PregraspChoice(
+        nearest,
+        f"guiding tip never within {trigger_distance_m:g} m before contact "
+        f"(closest {candidates[nearest]:.3f} m); used the nearest state",
+    )
 
 
 def grasp_fingers(hand_fingers: list[str], is_contact: np.ndarray) -> list[int]:
@@ -123,11 +135,11 @@ class RLConfig:
     target_pos_world: np.ndarray
     target_quat_wxyz: np.ndarray
     end_step: int
-    grasp_points_obj: np.ndarray          # (K, 3) per mapped finger
-    grasp_finger_index: list[int]         # mapped fingers with a human contact point
-    guide_index: int                      # guiding finger among the mapped fingers
+    grasp_points_obj: np.ndarray  # (K, 3) per mapped finger
+    grasp_finger_index: list[int]  # mapped fingers with a human contact point
+    guide_index: int  # guiding finger among the mapped fingers
     thumb_index: int
-    guide_distance_m: np.ndarray          # (S,) along the primary trajectory
+    guide_distance_m: np.ndarray  # (S,) along the primary trajectory
     primary: Episode
     notes: list[str] = field(default_factory=list)
 
@@ -136,9 +148,18 @@ class RLConfig:
         return 0 if self.pregrasp_step is None else self.end_step - self.pregrasp_step
 
 
-def configure(scene: Scene, demo: Demonstration, a_primary: np.ndarray, q_start: np.ndarray,
-              qd_start: np.ndarray, hand_joint_names: list[str], control_rate_hz: float,
-              settings: AdaptSettings, metrics: MetricsConfig, sim: SimSettings) -> RLConfig:
+def configure(
+    scene: Scene,
+    demo: Demonstration,
+    a_primary: np.ndarray,
+    q_start: np.ndarray,
+    qd_start: np.ndarray,
+    hand_joint_names: list[str],
+    control_rate_hz: float,
+    settings: AdaptSettings,
+    metrics: MetricsConfig,
+    sim: SimSettings,
+) -> RLConfig:
     """Simulate A_primary (scene actuator order) and pick the pre-grasp and the target."""
     model = scene.model
     S = a_primary.shape[0]
@@ -151,18 +172,34 @@ def configure(scene: Scene, demo: Demonstration, a_primary: np.ndarray, q_start:
         states.append(state)
 
     data = start_data(scene, demo, q_start, qd_start, a_primary[0], hand_joint_names)
-    primary, _ = run_controlled(scene, demo, data, S, lambda s, _d: a_primary[s], control_rate_hz, sim,
-                                render=False, on_step=snapshot)
+    primary, _ = run_controlled(
+        scene,
+        demo,
+        data,
+        S,
+        lambda s, _d: a_primary[s],
+        control_rate_hz,
+        sim,
+        render=False,
+        on_step=snapshot,
+    )
     fingers = list(scene.hand.mapped_fingers)
     points5, is_contact = grasp_points_obj(demo)
     points = points5[[FINGER_NAMES.index(f) for f in fingers]]
     guide = fingers.index(settings.guiding_finger)
-    points_world = object_to_world(points[guide][None], primary.object_pos_world, primary.object_quat_wxyz)[:, 0]
+    points_world = object_to_world(
+        points[guide][None], primary.object_pos_world, primary.object_quat_wxyz
+    )[:, 0]
     guide_dist = np.linalg.norm(primary.fingertips_world[:, guide] - points_world, axis=1)
 
     target = target_frame(primary.ref_object_pos_world, metrics.target_deviation_m)
-    choice = select_pregrasp(guide_dist, primary.hand_object_contact, target, settings.trigger,
-                             settings.trigger_distance_m)
+    choice = select_pregrasp(
+        guide_dist,
+        primary.hand_object_contact,
+        target,
+        settings.trigger,
+        settings.trigger_distance_m,
+    )
     notes = [choice.note] if choice.note else []
     margin = int(round(settings.horizon_margin_s * control_rate_hz))
     end = min(S - 1, target + margin)
@@ -170,9 +207,18 @@ def configure(scene: Scene, demo: Demonstration, a_primary: np.ndarray, q_start:
         end = max(end, min(S - 1, choice.step + 1))
     return RLConfig(
         pregrasp_step=choice.step,
-        pregrasp_state=None if choice.step is None or choice.step >= len(states) else states[choice.step],
-        target_step=target, target_pos_world=primary.ref_object_pos_world[target].copy(),
-        target_quat_wxyz=primary.ref_object_quat_wxyz[target].copy(), end_step=end,
-        grasp_points_obj=points, grasp_finger_index=grasp_fingers(fingers, is_contact), guide_index=guide,
-        thumb_index=fingers.index("thumb"), guide_distance_m=guide_dist, primary=primary, notes=notes,
+        pregrasp_state=None
+        if choice.step is None or choice.step >= len(states)
+        else states[choice.step],
+        target_step=target,
+        target_pos_world=primary.ref_object_pos_world[target].copy(),
+        target_quat_wxyz=primary.ref_object_quat_wxyz[target].copy(),
+        end_step=end,
+        grasp_points_obj=points,
+        grasp_finger_index=grasp_fingers(fingers, is_contact),
+        guide_index=guide,
+        thumb_index=fingers.index("thumb"),
+        guide_distance_m=guide_dist,
+        primary=primary,
+        notes=notes,
     )

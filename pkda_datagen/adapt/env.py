@@ -52,8 +52,13 @@ from pkda_datagen.rollout import step_control, substeps_for
 from pkda_datagen.scene import Scene, SimSettings
 
 
-def distal_contacts(model: mujoco.MjModel, data: mujoco.MjData, tip_geoms: list[np.ndarray],
-                    object_geoms: np.ndarray, phi_m: float) -> np.ndarray:
+def distal_contacts(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    tip_geoms: list[np.ndarray],
+    object_geoms: np.ndarray,
+    phi_m: float,
+) -> np.ndarray:
     """Whether each distal phalanx is within ``phi_m`` of the object (K,) bool.
 
     A bounding-sphere test skips far pairs; the rest use ``mj_geomDistance``
@@ -63,7 +68,11 @@ def distal_contacts(model: mujoco.MjModel, data: mujoco.MjData, tip_geoms: list[
     xpos, rbound = data.geom_xpos, model.geom_rbound
     for k, geoms in enumerate(tip_geoms):
         for g1 in geoms:
-            gap = np.linalg.norm(xpos[object_geoms] - xpos[g1], axis=1) - rbound[object_geoms] - rbound[g1]
+            gap = (
+                np.linalg.norm(xpos[object_geoms] - xpos[g1], axis=1)
+                - rbound[object_geoms]
+                - rbound[g1]
+            )
             for g2 in object_geoms[gap <= phi_m]:
                 if mujoco.mj_geomDistance(model, data, int(g1), int(g2), phi_m, None) <= phi_m:
                     out[k] = True
@@ -100,9 +109,18 @@ class GraspTask:
     lift_target: str = "fixed"
 
     @classmethod
-    def build(cls, scene: Scene, config: RLConfig, a_primary: np.ndarray, q_control: np.ndarray,
-              q_joint_names: list[str], settings: AdaptSettings, control_rate_hz: float,
-              sim: SimSettings, object_start_z: float) -> "GraspTask":
+    def build(
+        cls,
+        scene: Scene,
+        config: RLConfig,
+        a_primary: np.ndarray,
+        q_control: np.ndarray,
+        q_joint_names: list[str],
+        settings: AdaptSettings,
+        control_rate_hz: float,
+        sim: SimSettings,
+        object_start_z: float,
+    ) -> "GraspTask":
         model = scene.model
         mount = scene.hand.mount_joints
         finger_joints = [n for n in scene.joint_names if n not in mount]
@@ -114,28 +132,52 @@ class GraspTask:
         low[~limited], high[~limited] = -np.inf, np.inf
         scale = np.zeros(model.nu)
         for a in range(model.nu):
-            joint = model.joint(model.actuator_trnid[a, 0]).name if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT else ""
+            joint = (
+                model.joint(model.actuator_trnid[a, 0]).name
+                if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+                else ""
+            )
             half = 0.5 * (high[a] - low[a]) if limited[a] else 1.0
             if joint in mount:
                 translation = mount.index(joint) < 3
                 if settings.rescale:
-                    scale[a] = settings.rho_translation_m if translation else settings.rho_rotation_rad
+                    scale[a] = (
+                        settings.rho_translation_m if translation else settings.rho_rotation_rad
+                    )
                 else:
                     scale[a] = half
             else:
                 scale[a] = half
-        tip_geoms = [np.array(sorted(g for g in geoms if model.geom_contype[g] or model.geom_conaffinity[g]), int)
-                     for geoms in scene.tip_body_geoms]
+        tip_geoms = [
+            np.array(
+                sorted(g for g in geoms if model.geom_contype[g] or model.geom_conaffinity[g]), int
+            )
+            for geoms in scene.tip_body_geoms
+        ]
         return cls(
-            scene=scene, config=config, a_primary=a_primary, q_fingers_target=q_fingers_target,
-            finger_qpos_adr=finger_qpos_adr, action_scale=scale, ctrl_low=low, ctrl_high=high,
-            tip_geoms=tip_geoms, object_geoms=np.array(sorted(scene.object_geoms), int),
+            scene=scene,
+            config=config,
+            a_primary=a_primary,
+            q_fingers_target=q_fingers_target,
+            finger_qpos_adr=finger_qpos_adr,
+            action_scale=scale,
+            ctrl_low=low,
+            ctrl_high=high,
+            tip_geoms=tip_geoms,
+            object_geoms=np.array(sorted(scene.object_geoms), int),
             object_start_z=float(object_start_z),
-            weights=RewardWeights(alpha=settings.alpha, beta_con=settings.beta_con,
-                                  beta_sim=settings.beta_sim, contact_tolerance_m=settings.contact_tolerance_m,
-                                  lift_switch_height_m=settings.lift_switch_height_m),
-            phi_m=settings.contact_distance_m, target_tolerance_m=settings.target_tolerance_m,
-            control_rate_hz=control_rate_hz, sim=sim, lift_target=settings.lift_target,
+            weights=RewardWeights(
+                alpha=settings.alpha,
+                beta_con=settings.beta_con,
+                beta_sim=settings.beta_sim,
+                contact_tolerance_m=settings.contact_tolerance_m,
+                lift_switch_height_m=settings.lift_switch_height_m,
+            ),
+            phi_m=settings.contact_distance_m,
+            target_tolerance_m=settings.target_tolerance_m,
+            control_rate_hz=control_rate_hz,
+            sim=sim,
+            lift_target=settings.lift_target,
         )
 
     # ---------------------------------------------------------------- pieces
@@ -148,7 +190,9 @@ class GraspTask:
         """The control step the residual policy starts at (a grasp task always has one: see ``build``)."""
         step = self.config.pregrasp_step
         if step is None:
-            raise ValueError("a grasp task needs a pre-grasp state (RLConfig.pregrasp_step is None)")
+            raise ValueError(
+                "a grasp task needs a pre-grasp state (RLConfig.pregrasp_step is None)"
+            )
         return int(step)
 
     def primary_at(self, s: int) -> np.ndarray:
@@ -157,11 +201,13 @@ class GraspTask:
     def compose_ctrl(self, s: int, delta: np.ndarray) -> np.ndarray:
         """``clip(A_primary[s] + scale * delta)``, ``delta`` clipped to [-1, 1]."""
         delta = np.clip(np.asarray(delta, dtype=float), -1.0, 1.0)
-        return np.clip(self.primary_at(s) + self.action_scale * delta, self.ctrl_low, self.ctrl_high)
+        return np.clip(
+            self.primary_at(s) + self.action_scale * delta, self.ctrl_low, self.ctrl_high
+        )
 
     def object_pose(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         oq = self.scene.object_qpos_adr
-        return data.qpos[oq:oq + 3].copy(), data.qpos[oq + 3:oq + 7].copy()
+        return data.qpos[oq : oq + 3].copy(), data.qpos[oq + 3 : oq + 7].copy()
 
     def tips_and_points(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         pos, quat = self.object_pose(data)
@@ -190,12 +236,21 @@ class GraspTask:
         pos, quat = self.object_pose(data)
         target_pos, target_quat = self.lift_target_at(s)
         t_norm = (s - self.pregrasp_step) / max(1, cfg.horizon)
-        return np.concatenate([
-            data.qpos[scene.hand_qpos_adr], 0.1 * data.qvel[scene.hand_dof_adr],
-            points.ravel(), tips.ravel(), pos, quat, target_pos, target_quat,
-            np.linalg.norm(tips - points, axis=1),
-            [float(quat_geodesic_rad(quat, target_quat))], [np.clip(t_norm, 0.0, 1.0)],
-        ]).astype(np.float32)
+        return np.concatenate(
+            [
+                data.qpos[scene.hand_qpos_adr],
+                0.1 * data.qvel[scene.hand_dof_adr],
+                points.ravel(),
+                tips.ravel(),
+                pos,
+                quat,
+                target_pos,
+                target_quat,
+                np.linalg.norm(tips - points, axis=1),
+                [float(quat_geodesic_rad(quat, target_quat))],
+                [np.clip(t_norm, 0.0, 1.0)],
+            ]
+        ).astype(np.float32)
 
     def reward_state(self, data: mujoco.MjData, s: int) -> RewardState:
         cfg = self.config
@@ -205,12 +260,17 @@ class GraspTask:
         target_pos, target_quat = self.lift_target_at(s)
         return RewardState(
             tip_to_grasp_m=np.linalg.norm(tips[sel] - points[sel], axis=1),
-            distal_contact=distal_contacts(self.scene.model, data, self.tip_geoms, self.object_geoms, self.phi_m),
+            distal_contact=distal_contacts(
+                self.scene.model, data, self.tip_geoms, self.object_geoms, self.phi_m
+            ),
             thumb_index=cfg.thumb_index,
             q_fingers=data.qpos[self.finger_qpos_adr].copy(),
             q_fingers_target=self.q_fingers_target[min(s, self.q_fingers_target.shape[0] - 1)],
-            height_m=float(pos[2] - self.object_start_z), object_pos_world=pos, object_quat_wxyz=quat,
-            target_pos_world=target_pos, target_quat_wxyz=target_quat,
+            height_m=float(pos[2] - self.object_start_z),
+            object_pos_world=pos,
+            object_quat_wxyz=quat,
+            target_pos_world=target_pos,
+            target_quat_wxyz=target_quat,
         )
 
     def held(self, data: mujoco.MjData) -> bool:
@@ -233,7 +293,9 @@ class ResidualGraspEnv(gym.Env):
 
     def __init__(self, task: GraspTask) -> None:
         if task.config.pregrasp_step is None or task.config.pregrasp_state is None:
-            raise ValueError("ResidualGraspEnv needs a pre-grasp state (RLConfig.pregrasp_step is None)")
+            raise ValueError(
+                "ResidualGraspEnv needs a pre-grasp state (RLConfig.pregrasp_step is None)"
+            )
         self.task = task
         self.model = task.scene.model
         self.data = mujoco.MjData(self.model)
@@ -261,15 +323,31 @@ class ResidualGraspEnv(gym.Env):
         self.s += 1
         truncated = self.s >= task.config.end_step
         if diverged:
-            info = {"ce": False, "ht": False, "held": False, "target_m": np.inf, "reached": False,
-                    "diverged": True, "ctrl": ctrl}
+            info = {
+                "ce": False,
+                "ht": False,
+                "held": False,
+                "target_m": np.inf,
+                "reached": False,
+                "diverged": True,
+                "ctrl": ctrl,
+            }
             return np.zeros(self.observation_space.shape, np.float32), 0.0, True, False, info
         mujoco.mj_forward(self.model, self.data)
-        terms: RewardTerms = unified_reward(task.reward_state(self.data, self.s), self.d_closest, task.weights)
+        terms: RewardTerms = unified_reward(
+            task.reward_state(self.data, self.s), self.d_closest, task.weights
+        )
         self.d_closest = terms.d_closest_m
         held = task.held(self.data)
         target_m = task.target_distance(self.data)
-        info = {"ce": terms.ce, "ht": terms.ht, "held": held, "target_m": target_m,
-                "reached": bool(held and terms.ht and target_m <= task.target_tolerance_m),
-                "diverged": False, "ctrl": ctrl, "terms": terms}
+        info = {
+            "ce": terms.ce,
+            "ht": terms.ht,
+            "held": held,
+            "target_m": target_m,
+            "reached": bool(held and terms.ht and target_m <= task.target_tolerance_m),
+            "diverged": False,
+            "ctrl": ctrl,
+            "terms": terms,
+        }
         return task.observe(self.data, self.s), float(terms.total), False, truncated, info

@@ -99,8 +99,13 @@ def imitation_reward(q: np.ndarray, q_target: np.ndarray) -> float:
     return float(q @ qt / norm) if norm > 1e-12 else 0.0
 
 
-def grasp_reward(distal_contact: np.ndarray, q: np.ndarray, q_target: np.ndarray,
-                 beta_con: float, beta_sim: float) -> float:
+def grasp_reward(
+    distal_contact: np.ndarray,
+    q: np.ndarray,
+    q_target: np.ndarray,
+    beta_con: float,
+    beta_sim: float,
+) -> float:
     """Eq. 9: ``beta_con * r_con + beta_sim * r_sim``."""
     return beta_con * contact_reward(distal_contact) + beta_sim * imitation_reward(q, q_target)
 
@@ -112,14 +117,21 @@ def have_touched(distal_contact: np.ndarray, thumb_index: int) -> bool:
     return bool(c[thumb_index] and others.any())
 
 
-def lift_reward(height_m: float, object_pos_world: np.ndarray, object_quat_wxyz: np.ndarray,
-                target_pos_world: np.ndarray, target_quat_wxyz: np.ndarray,
-                switch_height_m: float = 0.02) -> float:
+def lift_reward(
+    height_m: float,
+    object_pos_world: np.ndarray,
+    object_quat_wxyz: np.ndarray,
+    target_pos_world: np.ndarray,
+    target_quat_wxyz: np.ndarray,
+    switch_height_m: float = 0.02,
+) -> float:
     """Eq. 12, the piecewise lift reward (``G`` in radians, distances in metres)."""
     if height_m <= switch_height_m:
         return float(min(2.0, 100.0 * height_m))
     g = float(quat_geodesic_rad(object_quat_wxyz, target_quat_wxyz))
-    d = float(np.linalg.norm(np.asarray(object_pos_world, float) - np.asarray(target_pos_world, float)))
+    d = float(
+        np.linalg.norm(np.asarray(object_pos_world, float) - np.asarray(target_pos_world, float))
+    )
     return 15.0 - min(5.0, 10.0 * g) - min(5.0, 50.0 * d)
 
 
@@ -134,17 +146,39 @@ class RewardTerms:
     d_closest_m: float
 
 
-def unified_reward(state: RewardState, d_closest_m: float, weights: RewardWeights = RewardWeights()) -> RewardTerms:
+def unified_reward(
+    state: RewardState, d_closest_m: float, weights: RewardWeights = RewardWeights()
+) -> RewardTerms:
     """Eq. 13 for one state; ``d_closest_m`` is the running minimum before this state."""
     d_sum = float(np.sum(state.tip_to_grasp_m))
     r_app, d_closest = approach_reward(d_sum, d_closest_m)
     ce = close_enough(state.tip_to_grasp_m, weights.contact_tolerance_m)
     ht = have_touched(state.distal_contact, state.thumb_index)
-    r_grasp = grasp_reward(state.distal_contact, state.q_fingers, state.q_fingers_target,
-                           weights.beta_con, weights.beta_sim) if ce else 0.0
-    r_lift = lift_reward(state.height_m, state.object_pos_world, state.object_quat_wxyz,
-                         state.target_pos_world, state.target_quat_wxyz, weights.lift_switch_height_m) if ht else 0.0
+    r_grasp = (
+        grasp_reward(
+            state.distal_contact,
+            state.q_fingers,
+            state.q_fingers_target,
+            weights.beta_con,
+            weights.beta_sim,
+        )
+        if ce
+        else 0.0
+    )
+    r_lift = (
+        lift_reward(
+            state.height_m,
+            state.object_pos_world,
+            state.object_quat_wxyz,
+            state.target_pos_world,
+            state.target_quat_wxyz,
+            weights.lift_switch_height_m,
+        )
+        if ht
+        else 0.0
+    )
     a1, a2, a3 = weights.alpha
     total = a1 * r_app + float(ce) * a2 * r_grasp + float(ht) * a3 * r_lift
-    return RewardTerms(total=total, approach=r_app, grasp=r_grasp, lift=r_lift, ce=ce, ht=ht,
-                       d_closest_m=d_closest)
+    return RewardTerms(
+        total=total, approach=r_app, grasp=r_grasp, lift=r_lift, ce=ce, ht=ht, d_closest_m=d_closest
+    )

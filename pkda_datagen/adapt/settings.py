@@ -62,26 +62,26 @@ class AdaptSettings(BaseModel):
     rescale: bool = True
     rho_translation_m: float = Field(default=0.04, gt=0, le=10)
     rho_rotation_rad: float = Field(default=0.2, gt=0, le=6.3)
-    contact_tolerance_m: float = Field(default=0.06, gt=0, le=10)     # epsilon (CE)
-    contact_distance_m: float = Field(default=0.002, ge=0, le=1)     # phi (distal phalanx contact)
+    contact_tolerance_m: float = Field(default=0.06, gt=0, le=10)  # epsilon (CE)
+    contact_distance_m: float = Field(default=0.002, ge=0, le=1)  # phi (distal phalanx contact)
     lift_switch_height_m: float = Field(default=0.02, gt=0, le=10)
     alpha: tuple[RewardWeight, RewardWeight, RewardWeight] = (10.0, 10.0, 20.0)
     beta_con: float = Field(default=1.0, ge=0, le=1e4)
     beta_sim: float = Field(default=1.0, ge=0, le=1e4)
     target_tolerance_m: float = Field(default=0.05, gt=0, le=10)
     horizon_margin_s: float = Field(default=0.5, ge=0, le=60)
-    lift_target: Literal["fixed", "reference"] = "fixed"       # see GraspTask.lift_target_at
+    lift_target: Literal["fixed", "reference"] = "fixed"  # see GraspTask.lift_target_at
     touch_hold_s: float = Field(default=0.2, ge=0, le=60)
     handover_stable_s: float = Field(default=0.1, ge=0, le=60)
     # trainer (A.4)
     max_env_steps: int = Field(default=150_000, ge=0, le=10**9)
     max_train_seconds: float = Field(default=480.0, gt=0, le=7 * 86_400)
-    extra_env_steps: int = Field(default=0, ge=0, le=10**9)              # only while nothing transfers yet
+    extra_env_steps: int = Field(default=0, ge=0, le=10**9)  # only while nothing transfers yet
     extra_train_seconds: float = Field(default=0.0, ge=0, le=7 * 86_400)
     extra_budget: Literal["continue", "restart"] = "continue"
     restart_seed_offset: int = Field(default=1000, ge=1, le=2**31 - 1)
     n_envs: int | None = Field(default=None, ge=1, le=1024)
-    n_steps: int = Field(default=256, ge=8, le=10**6)                     # per env and PPO rollout
+    n_steps: int = Field(default=256, ge=8, le=10**6)  # per env and PPO rollout
     batch_size: int = Field(default=64, ge=2, le=10**6)
     n_epochs: int = Field(default=5, ge=1, le=1000)
     gamma: float = Field(default=0.995, gt=0, le=1)

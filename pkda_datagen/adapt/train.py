@@ -82,13 +82,19 @@ class FinalOutcome:
     sr_grasp: bool
     tsr: bool
     sr_follow: bool
-    rotation_offset: str = ""  # the planner's rotation-offset mode it was played with (plan.rotation_offset)
+    rotation_offset: str = (
+        ""  # the planner's rotation-offset mode it was played with (plan.rotation_offset)
+    )
 
     @classmethod
     def of(cls, verdict, rotation_offset: str = "") -> FinalOutcome:
         """The outcome of a judged :class:`~pkda_datagen.records.Verdict`."""
-        return cls(sr_grasp=bool(verdict.sr_grasp), tsr=bool(verdict.tsr_success), sr_follow=bool(verdict.sr_follow),
-                   rotation_offset=rotation_offset)
+        return cls(
+            sr_grasp=bool(verdict.sr_grasp),
+            tsr=bool(verdict.tsr_success),
+            sr_follow=bool(verdict.sr_follow),
+            rotation_offset=rotation_offset,
+        )
 
     @property
     def success(self) -> bool:
@@ -119,7 +125,9 @@ class Evaluation:
     sim_qpos: np.ndarray
     env_steps_at: int = 0
     touched: bool = False
-    handover: int | None = None    # control step (of the full trajectory) to hand over at, see handover_step
+    handover: int | None = (
+        None  # control step (of the full trajectory) to hand over at, see handover_step
+    )
     final: FinalOutcome | None = None  # the whole episode, judged (None: not judged)
 
     def rank(self) -> tuple:
@@ -134,8 +142,9 @@ class Evaluation:
         return self.final.success if self.final is not None else self.reached
 
 
-def handover_step(first_step: int, held_ht: np.ndarray, lifted: np.ndarray, touched: np.ndarray,
-                  stable_steps: int) -> int | None:
+def handover_step(
+    first_step: int, held_ht: np.ndarray, lifted: np.ndarray, touched: np.ndarray, stable_steps: int
+) -> int | None:
     """The state to hand the grasp over to the Wrist Trajectory Planner at (ours; the paper hands over
     at the end of the grasp phase and assumes the object is held there).
 
@@ -159,7 +168,7 @@ def handover_step(first_step: int, held_ht: np.ndarray, lifted: np.ndarray, touc
     ok &= run >= k
     hits = np.flatnonzero(np.asarray(touched, bool))
     if hits.size:
-        ok[:hits[0]] = False
+        ok[: hits[0]] = False
     idx = np.flatnonzero(ok)
     return None if idx.size == 0 else int(first_step + idx[-1])
 
@@ -204,7 +213,7 @@ class _Search:
     stopped_by: StopReason = StopReason.ENV_STEP_BUDGET
     rollouts: int = 0
     succeeded_at_s: float = 0.0
-    steps_before: int = 0    # env steps of the learners before the current one (a restart)
+    steps_before: int = 0  # env steps of the learners before the current one (a restart)
 
     def consider(self, ev: Evaluation, params: Callable[[], dict]) -> None:
         """Keep ``ev`` (and ``params()``) when it ranks above the best; note a success."""
@@ -214,7 +223,9 @@ class _Search:
             self.best = ev
             self.best_params = params()
         if ev.succeeded:
-            self.stopped_by = StopReason.TRANSFER_SUCCESS if ev.final is not None else StopReason.REACHED_TARGET
+            self.stopped_by = (
+                StopReason.TRANSFER_SUCCESS if ev.final is not None else StopReason.REACHED_TARGET
+            )
 
     def keep_going(self, settings: AdaptSettings) -> bool:
         """False once the best is a success, or the wall-clock safety net (longer while still failing) ran out."""
@@ -223,7 +234,9 @@ class _Search:
         if time.perf_counter() - self.started_s > seconds:
             late = self.best.succeeded and self.succeeded_at_s > settings.max_train_seconds
             # a success found on the extra time ends training at once: the base time is spent
-            self.stopped_by = StopReason.SUCCESS_IN_EXTRA_TIME if late else StopReason.WALL_CLOCK_BUDGET
+            self.stopped_by = (
+                StopReason.SUCCESS_IN_EXTRA_TIME if late else StopReason.WALL_CLOCK_BUDGET
+            )
             return False
         return not self.best.succeeded
 
@@ -240,7 +253,9 @@ def _make_env(task: GraspTask, seed: int):
     return thunk
 
 
-def evaluate(policy_model, env: ResidualGraspEnv, touch_hold_s: float = 0.2, stable_s: float = 0.1) -> Evaluation:
+def evaluate(
+    policy_model, env: ResidualGraspEnv, touch_hold_s: float = 0.2, stable_s: float = 0.1
+) -> Evaluation:
     """Deterministic episode of ``policy_model`` (None: zero residual) in ``env``.
 
     ``touch_hold_s``: the sustained hold within the target tolerance that
@@ -270,19 +285,38 @@ def evaluate(policy_model, env: ResidualGraspEnv, touch_hold_s: float = 0.2, sta
         qpos.append(env.data.qpos.copy())
         diverged = info.get("diverged", False)
         held_ht.append(bool(info["held"] and info["ht"]) and not diverged)
-        near.append(bool(info["held"] and info["target_m"] <= task.target_tolerance_m) and not diverged)
+        near.append(
+            bool(info["held"] and info["target_m"] <= task.target_tolerance_m) and not diverged
+        )
         z = env.data.qpos[task.scene.object_qpos_adr + 2] if not diverged else -np.inf
         lifted.append(bool(z - task.object_start_z > lift_m))
         done = terminated or truncated
     rate = task.control_rate_hz
     first_step = task.pregrasp_step + 1
-    near_sustained = sustained(np.array(near, bool), np.arange(len(near)) / rate, touch_hold_s)  # SR Grasp's hold
-    hand = handover_step(first_step, np.array(held_ht, bool), np.array(lifted, bool), near_sustained,
-                         int(round(stable_s * rate)))
+    near_sustained = sustained(
+        np.array(near, bool), np.arange(len(near)) / rate, touch_hold_s
+    )  # SR Grasp's hold
+    hand = handover_step(
+        first_step,
+        np.array(held_ht, bool),
+        np.array(lifted, bool),
+        near_sustained,
+        int(round(stable_s * rate)),
+    )
     last = first_step + len(held_ht) - 1
-    reached = bool(touched and near_sustained.any() and hand == last and not info.get("diverged", False))
-    return Evaluation(total, reached, ce, ht, float(best), np.array(qpos), touched=bool(near_sustained.any()),
-                      handover=hand)
+    reached = bool(
+        touched and near_sustained.any() and hand == last and not info.get("diverged", False)
+    )
+    return Evaluation(
+        total,
+        reached,
+        ce,
+        ht,
+        float(best),
+        np.array(qpos),
+        touched=bool(near_sustained.any()),
+        handover=hand,
+    )
 
 
 def zero_residual_policy(model) -> None:
@@ -302,9 +336,14 @@ def default_cores() -> int:
 FinalJudge = Callable[[object | None, Evaluation], FinalOutcome]
 
 
-def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
-                   primary_qpos: np.ndarray | None = None, final_judge: FinalJudge | None = None,
-                   cpus: int | None = None) -> TrainResult:
+def train_residual(
+    task: GraspTask,
+    settings: AdaptSettings,
+    seed: int = 0,
+    primary_qpos: np.ndarray | None = None,
+    final_judge: FinalJudge | None = None,
+    cpus: int | None = None,
+) -> TrainResult:
     """Train the residual policy for ``task``; ``primary_qpos (H+1, nq)`` to check the zero start.
 
     ``cpus``: the cores this entry may use (the runner divides the machine between the
@@ -330,8 +369,14 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
     def run_eval(policy_model, same_as: Evaluation | None = None) -> Evaluation:
         ev = evaluate(policy_model, eval_env, settings.touch_hold_s, settings.handover_stable_s)
         if final_judge is not None and (ev.handover is not None or ev.touched):
-            if same_as is not None and ev.handover == same_as.handover and np.array_equal(ev.sim_qpos, same_as.sim_qpos):
-                ev.final = same_as.final  # the same grasp phase gives the same whole episode (deterministic)
+            if (
+                same_as is not None
+                and ev.handover == same_as.handover
+                and np.array_equal(ev.sim_qpos, same_as.sim_qpos)
+            ):
+                ev.final = (
+                    same_as.final
+                )  # the same grasp phase gives the same whole episode (deterministic)
             else:
                 ev.final = final_judge(policy_model, ev)
         return ev
@@ -344,12 +389,20 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
     if zero.succeeded or settings.max_env_steps == 0:
         why = StopReason.NO_BUDGET
         if zero.succeeded:
-            why = StopReason.PRIMARY_TRANSFERS if zero.final is not None else StopReason.PRIMARY_REACHES
-        return TrainResult(None, 0, time.perf_counter() - start, zero, [zero], zero_err, why, kept_primary=True)
+            why = (
+                StopReason.PRIMARY_TRANSFERS
+                if zero.final is not None
+                else StopReason.PRIMARY_REACHES
+            )
+        return TrainResult(
+            None, 0, time.perf_counter() - start, zero, [zero], zero_err, why, kept_primary=True
+        )
 
     n_envs = settings.n_envs or max(1, cpus or default_cores())
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # a 2x256 MLP gains nothing from threads; spinning OpenMP threads starve the workers
+    torch.set_num_threads(
+        1
+    )  # a 2x256 MLP gains nothing from threads; spinning OpenMP threads starve the workers
 
     def new_learner(learner_seed: int):
         """A fresh PPO learner with its workers, its residual zeroed (the first rollouts replay the primary)."""
@@ -359,12 +412,26 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
         workers.seed(learner_seed)
         normalized = VecNormalize(workers, norm_obs=False, norm_reward=True, gamma=settings.gamma)
         learner = PPO(
-            "MlpPolicy", normalized, n_steps=settings.n_steps, batch_size=settings.batch_size, n_epochs=settings.n_epochs,
-            gamma=settings.gamma, gae_lambda=settings.gae_lambda, clip_range=settings.clip_range,
-            learning_rate=settings.learning_rate, seed=learner_seed, verbose=0, device="cpu",
-            policy_kwargs={"net_arch": list(settings.net_arch), "log_std_init": settings.log_std_init},
+            "MlpPolicy",
+            normalized,
+            n_steps=settings.n_steps,
+            batch_size=settings.batch_size,
+            n_epochs=settings.n_epochs,
+            gamma=settings.gamma,
+            gae_lambda=settings.gae_lambda,
+            clip_range=settings.clip_range,
+            learning_rate=settings.learning_rate,
+            seed=learner_seed,
+            verbose=0,
+            device="cpu",
+            policy_kwargs={
+                "net_arch": list(settings.net_arch),
+                "log_std_init": settings.log_std_init,
+            },
         )
-        learner.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default logger leaves a folder per run in /tmp
+        learner.set_logger(
+            Logger(folder=None, output_formats=[])
+        )  # SB3's default logger leaves a folder per run in /tmp
         zero_residual_policy(learner)
         return learner, normalized
 
@@ -374,7 +441,9 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
         n = min(len(primary_qpos), len(first.sim_qpos))
         zero_err = max(zero_err, float(np.abs(first.sim_qpos[:n] - primary_qpos[:n]).max()))
     evaluations = [zero, first]
-    search = _Search(best=first, best_params=copy.deepcopy(model.policy.state_dict()), started_s=start)
+    search = _Search(
+        best=first, best_params=copy.deepcopy(model.policy.state_dict()), started_s=start
+    )
 
     class _Callback(BaseCallback):
         """Evaluates every ``eval_every_rollouts`` rollouts and stops the learner when the search says so."""
@@ -393,8 +462,11 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
 
     try:
         model.learn(total_timesteps=settings.max_env_steps, callback=_Callback())
-        if (settings.extra_env_steps and not search.best.succeeded
-                and search.stopped_by is StopReason.ENV_STEP_BUDGET):  # still failing: the extra budget
+        if (
+            settings.extra_env_steps
+            and not search.best.succeeded
+            and search.stopped_by is StopReason.ENV_STEP_BUDGET
+        ):  # still failing: the extra budget
             search.stopped_by = StopReason.EXTENDED_ENV_STEP_BUDGET
             if settings.extra_budget == "restart":
                 search.steps_before = int(model.num_timesteps)
@@ -402,11 +474,23 @@ def train_residual(task: GraspTask, settings: AdaptSettings, seed: int = 0,
                 model, venv = new_learner(seed + settings.restart_seed_offset)
                 model.learn(total_timesteps=settings.extra_env_steps, callback=_Callback())
             else:
-                model.learn(total_timesteps=settings.extra_env_steps, callback=_Callback(), reset_num_timesteps=False)
+                model.learn(
+                    total_timesteps=settings.extra_env_steps,
+                    callback=_Callback(),
+                    reset_num_timesteps=False,
+                )
         env_steps = search.steps_before + int(model.num_timesteps)
     finally:
         venv.close()
         torch.set_num_threads(threads)
     model.policy.load_state_dict(search.best_params)
-    return TrainResult(model, env_steps, time.perf_counter() - start, search.best, evaluations, zero_err,
-                       search.stopped_by, kept_primary=search.best is first)
+    return TrainResult(
+        model,
+        env_steps,
+        time.perf_counter() - start,
+        search.best,
+        evaluations,
+        zero_err,
+        search.stopped_by,
+        kept_primary=search.best is first,
+    )

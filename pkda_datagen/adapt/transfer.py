@@ -88,13 +88,22 @@ if TYPE_CHECKING:
 class PhaseController:
     """Approach on A_primary, grasp with the policy, then the planner (see the module docstring)."""
 
-    def __init__(self, task: GraspTask, policy, planner_settings, ref_pos: np.ndarray, ref_quat: np.ndarray,
-                 handover_step: int | None = None) -> None:
+    def __init__(
+        self,
+        task: GraspTask,
+        policy,
+        planner_settings,
+        ref_pos: np.ndarray,
+        ref_quat: np.ndarray,
+        handover_step: int | None = None,
+    ) -> None:
         self.task = task
         self.policy = policy
         self.planner_settings = planner_settings
         g = int(task.config.end_step)
-        self.handover = g if handover_step is None else int(np.clip(handover_step, task.pregrasp_step, g))
+        self.handover = (
+            g if handover_step is None else int(np.clip(handover_step, task.pregrasp_step, g))
+        )
         self.ref_pos, self.ref_quat = ref_pos, ref_quat
         model = task.scene.model
         mount = task.scene.hand.mount_joints
@@ -107,7 +116,9 @@ class PhaseController:
         self.last_ctrl: np.ndarray | None = None
         self.ctrl_before_last: np.ndarray | None = None
         self.mount_prev: np.ndarray | None = None
-        self.slide_vel = np.zeros(3)  # commanded wrist translation velocity (m/s), for max_wrist_accel_m_s2
+        self.slide_vel = np.zeros(
+            3
+        )  # commanded wrist translation velocity (m/s), for max_wrist_accel_m_s2
 
     @property
     def pregrasp_step(self) -> int:
@@ -143,13 +154,20 @@ class PhaseController:
                 self.mount_prev = commanded[self.mount_act].copy()
                 pos, quat = task.object_pose(data)
                 self.planner = WristTrajectoryPlanner(
-                    ref_pos_world=self.ref_pos, ref_quat_wxyz=self.ref_quat, control_rate_hz=task.control_rate_hz,
-                    grasp_step=s, wrist_grasp=mount_pose(self.mount_prev),
-                    object_grasp=object_pose_matrix(pos, quat), settings=self.planner_settings)
+                    ref_pos_world=self.ref_pos,
+                    ref_quat_wxyz=self.ref_quat,
+                    control_rate_hz=task.control_rate_hz,
+                    grasp_step=s,
+                    wrist_grasp=mount_pose(self.mount_prev),
+                    object_grasp=object_pose_matrix(pos, quat),
+                    settings=self.planner_settings,
+                )
                 self.held_ctrl = commanded.copy()
                 self.squeeze = self._squeeze(commanded, data)
                 if self.ctrl_before_last is not None and self.last_ctrl is not None:
-                    self.slide_vel = (self.last_ctrl - self.ctrl_before_last)[self.mount_act[:3]] * task.control_rate_hz
+                    self.slide_vel = (self.last_ctrl - self.ctrl_before_last)[
+                        self.mount_act[:3]
+                    ] * task.control_rate_hz
             ctrl = self.held_ctrl.copy()
             ramp = self.planner_settings.squeeze_ramp_s * task.control_rate_hz
             u = 1.0 if ramp <= 0 else min(1.0, (s - self.handover + 1) / ramp)
@@ -162,8 +180,9 @@ class PhaseController:
             if a_max is not None:
                 dt = 1.0 / task.control_rate_hz
                 target_vel = (target[:3] - self.planner.mount_targets(s - 1, mount_prev)[:3]) / dt
-                target[:3], self.slide_vel = accel_limited_step(mount_prev[:3], self.slide_vel, target[:3],
-                                                                target_vel, a_max, dt)
+                target[:3], self.slide_vel = accel_limited_step(
+                    mount_prev[:3], self.slide_vel, target[:3], target_vel, a_max, dt
+                )
             self.mount_prev = target
             ctrl[self.mount_act] = self.mount_prev
             ctrl = np.clip(ctrl, task.ctrl_low, task.ctrl_high)
@@ -171,23 +190,35 @@ class PhaseController:
         return ctrl
 
 
-def _grasp_record(cfg: RLConfig, guiding: str, result: TrainResult | None,
-                  notes: list[str], handover: int | None = None, rotation_offset: str = "") -> Grasp:
+def _grasp_record(
+    cfg: RLConfig,
+    guiding: str,
+    result: TrainResult | None,
+    notes: list[str],
+    handover: int | None = None,
+    rotation_offset: str = "",
+) -> Grasp:
     p = cfg.pregrasp_step
     prim = cfg.primary
     best = result.best if result is not None else None
     return Grasp(
-        pregrasp_step=p, pregrasp_qpos=None if p is None else prim.qpos[p].copy(),
-        pregrasp_qvel=None if p is None else prim.qvel[p].copy(), target_step=cfg.target_step,
-        target_pos_world=cfg.target_pos_world, target_quat_wxyz=cfg.target_quat_wxyz,
-        grasp_end_step=cfg.end_step if handover is None else handover, guiding_finger=guiding,
+        pregrasp_step=p,
+        pregrasp_qpos=None if p is None else prim.qpos[p].copy(),
+        pregrasp_qvel=None if p is None else prim.qvel[p].copy(),
+        target_step=cfg.target_step,
+        target_pos_world=cfg.target_pos_world,
+        target_quat_wxyz=cfg.target_quat_wxyz,
+        grasp_end_step=cfg.end_step if handover is None else handover,
+        guiding_finger=guiding,
         model=None if result is None or result.kept_primary else result.model,
         env_steps=0 if result is None else result.env_steps,
         train_seconds=0.0 if result is None else result.seconds,
-        reached_ce=bool(best and best.ever_ce), reached_ht=bool(best and best.ever_ht),
+        reached_ce=bool(best and best.ever_ce),
+        reached_ht=bool(best and best.ever_ht),
         reached_target=bool(best and best.reached),
         zero_residual_error_m=float("nan") if result is None else result.zero_residual_error_m,
-        stopped_by="" if result is None else str(result.stopped_by), rotation_offset=rotation_offset,
+        stopped_by="" if result is None else str(result.stopped_by),
+        rotation_offset=rotation_offset,
         failure_notes=list(notes),
     )
 
@@ -195,19 +226,29 @@ def _grasp_record(cfg: RLConfig, guiding: str, result: TrainResult | None,
 def _grasp_phase_notes(result: TrainResult, adapt, h: int, g: int, rate: float) -> list[str]:
     best, notes = result.best, []
     if result.kept_primary and result.env_steps > 0:
-        notes.append(f"ContactAdapt: no trained policy ranked above the primary (zero residual) after "
-                     f"{result.env_steps} env steps; kept the primary")
+        notes.append(
+            f"ContactAdapt: no trained policy ranked above the primary (zero residual) after "
+            f"{result.env_steps} env steps; kept the primary"
+        )
     if h < g:
-        notes.append(f"handed over to the wrist planner at t={h / rate:.2f} s, before the end of the grasp "
-                     f"phase (t={g / rate:.2f} s): the last state held with thumb + another finger and lifted")
+        notes.append(
+            f"handed over to the wrist planner at t={h / rate:.2f} s, before the end of the grasp "
+            f"phase (t={g / rate:.2f} s): the last state held with thumb + another finger and lifted"
+        )
     if best is not None and not best.ever_ce:
-        notes.append(f"ContactAdapt: fingertips never all within {adapt.contact_tolerance_m:g} m "
-                     "of their grasp points (never CE)")
+        notes.append(
+            f"ContactAdapt: fingertips never all within {adapt.contact_tolerance_m:g} m "
+            "of their grasp points (never CE)"
+        )
     if best is not None and not best.ever_ht:
-        notes.append("ContactAdapt: thumb and another finger never touched the object together (never HT)")
+        notes.append(
+            "ContactAdapt: thumb and another finger never touched the object together (never HT)"
+        )
     if best is not None and not best.reached:
-        notes.append(f"ContactAdapt: target not reached with a hold to a stable hand-over (closest "
-                     f"{best.min_target_m:.3f} m, {result.env_steps} env steps, {result.seconds:.0f} s)")
+        notes.append(
+            f"ContactAdapt: target not reached with a hold to a stable hand-over (closest "
+            f"{best.min_target_m:.3f} m, {result.env_steps} env steps, {result.seconds:.0f} s)"
+        )
     return notes
 
 
@@ -248,15 +289,36 @@ class EpisodePlayer:
     rate_hz: float
 
     @classmethod
-    def build(cls, settings, demo: Demonstration, proposal: Proposal, scene: Scene,
-              a_primary: np.ndarray) -> EpisodePlayer:
+    def build(
+        cls, settings, demo: Demonstration, proposal: Proposal, scene: Scene, a_primary: np.ndarray
+    ) -> EpisodePlayer:
         rate, names = proposal.control_rate_hz, proposal.joint_names
         q0, qd0 = proposal.q_control[0], proposal.qd_control[0]
-        cfg = configure(scene, demo, a_primary, q0, qd0, names, rate, settings.adapt, settings.metrics, settings.sim)
+        cfg = configure(
+            scene,
+            demo,
+            a_primary,
+            q0,
+            qd0,
+            names,
+            rate,
+            settings.adapt,
+            settings.metrics,
+            settings.sim,
+        )
         task = None
         if cfg.pregrasp_step is not None and cfg.pregrasp_state is not None:
-            task = GraspTask.build(scene, cfg, a_primary, proposal.q_control, names, settings.adapt, rate,
-                                   settings.sim, object_start_z=float(demo.object_pos_world[0, 2]))
+            task = GraspTask.build(
+                scene,
+                cfg,
+                a_primary,
+                proposal.q_control,
+                names,
+                settings.adapt,
+                rate,
+                settings.sim,
+                object_start_z=float(demo.object_pos_world[0, 2]),
+            )
         return cls(settings, demo, scene, cfg, task, a_primary, names, q0, qd0, rate)
 
     @property
@@ -264,37 +326,67 @@ class EpisodePlayer:
         return int(self.a_primary.shape[0])
 
     def _start(self) -> mujoco.MjData:
-        return start_data(self.scene, self.demo, self.q0, self.qd0, self.a_primary[0], self.joint_names)
+        return start_data(
+            self.scene, self.demo, self.q0, self.qd0, self.a_primary[0], self.joint_names
+        )
 
     def play_primary(self, with_camera: bool = False) -> Episode:
         """A_primary alone, open loop (the retarget-only rollout)."""
         a = self.a_primary
-        return run_controlled(self.scene, self.demo, self._start(), self.num_steps, lambda s, _d: a[s],
-                              self.rate_hz, self.settings.sim, with_camera)[0]
+        return run_controlled(
+            self.scene,
+            self.demo,
+            self._start(),
+            self.num_steps,
+            lambda s, _d: a[s],
+            self.rate_hz,
+            self.settings.sim,
+            with_camera,
+        )[0]
 
-    def play(self, policy, handover: int | None, mode: str, with_camera: bool = False, plan=None) -> Episode:
+    def play(
+        self, policy, handover: int | None, mode: str, with_camera: bool = False, plan=None
+    ) -> Episode:
         """The whole episode with ``policy``, handing over at step ``handover`` (None: at the end of the
         grasp phase), the planner's rotation offset in ``mode``; ``plan`` overrides the entry's
         PlannerSettings (e.g. a planner variant)."""
         if self.task is None:
             raise ValueError("no pre-grasp was found for this entry: only play_primary applies")
         plan = (plan or self.settings.plan).model_copy(update={"rotation_offset": mode})
-        controller = PhaseController(self.task, policy, plan, self.cfg.primary.ref_object_pos_world,
-                                     self.cfg.primary.ref_object_quat_wxyz, handover_step=handover)
-        return run_controlled(self.scene, self.demo, self._start(), self.num_steps, controller, self.rate_hz,
-                              self.settings.sim, with_camera)[0]
+        controller = PhaseController(
+            self.task,
+            policy,
+            plan,
+            self.cfg.primary.ref_object_pos_world,
+            self.cfg.primary.ref_object_quat_wxyz,
+            handover_step=handover,
+        )
+        return run_controlled(
+            self.scene,
+            self.demo,
+            self._start(),
+            self.num_steps,
+            controller,
+            self.rate_hz,
+            self.settings.sim,
+            with_camera,
+        )[0]
 
     def judged(self, policy, handover: int | None, plan=None) -> FinalOutcome:
         """Play every rotation-offset mode of the plan and judge each with the paper's metrics; the better
         wins (rank, then the smaller Er, then the first mode)."""
         return self.judged_with_verdict(policy, handover, plan)[0]
 
-    def judged_with_verdict(self, policy, handover: int | None, plan=None) -> tuple[FinalOutcome, Verdict]:
+    def judged_with_verdict(
+        self, policy, handover: int | None, plan=None
+    ) -> tuple[FinalOutcome, Verdict]:
         """:meth:`judged` and the Verdict of the winning mode's episode."""
         outcome, verdict, _ = self.judged_episode(policy, handover, plan)
         return outcome, verdict
 
-    def judged_episode(self, policy, handover: int | None, plan=None) -> tuple[FinalOutcome, Verdict, Episode]:
+    def judged_episode(
+        self, policy, handover: int | None, plan=None
+    ) -> tuple[FinalOutcome, Verdict, Episode]:
         """:meth:`judged`, the Verdict and the Episode of the winning mode."""
         metrics = self.settings.metrics
         best, best_key = None, None
@@ -307,13 +399,21 @@ class EpisodePlayer:
             if best_key is None or key > best_key:
                 best, best_key = (out, v, episode), key
         if best is None:
-            raise ValueError(f"the plan has no rotation-offset mode to play (rotation_offset={plan!r})")
+            raise ValueError(
+                f"the plan has no rotation-offset mode to play (rotation_offset={plan!r})"
+            )
         return best
 
 
-def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scene,
-                  a_primary: np.ndarray, on_judged: OnJudged | None = None,
-                  cpus: int | None = None) -> tuple[Episode, Grasp]:
+def pkda_transfer(
+    settings,
+    demo: Demonstration,
+    proposal: Proposal,
+    scene: Scene,
+    a_primary: np.ndarray,
+    on_judged: OnJudged | None = None,
+    cpus: int | None = None,
+) -> tuple[Episode, Grasp]:
     """Configure, train and roll out one entry (``settings``: its EntrySettings) on ``cpus`` cores
     (None: all of them).
 
@@ -342,21 +442,31 @@ def pkda_transfer(settings, demo: Demonstration, proposal: Proposal, scene: Scen
             on_judged(policy, ev, outcome)
         return outcome
 
-    result = train_residual(player.task, adapt, seed=settings.seed, primary_qpos=cfg.primary.sim_qpos[p:g + 1],
-                            final_judge=final_judge if adapt.judge_whole_episode else None, cpus=cpus)
+    result = train_residual(
+        player.task,
+        adapt,
+        seed=settings.seed,
+        primary_qpos=cfg.primary.sim_qpos[p : g + 1],
+        final_judge=final_judge if adapt.judge_whole_episode else None,
+        cpus=cpus,
+    )
     best = result.best
     h = g if best is None or best.handover is None else int(best.handover)
     transferred = best is not None and best.final is not None and best.final.success
     if not transferred:  # what went wrong, stage by stage (a judged success needs no excuses)
         notes.extend(_grasp_phase_notes(result, adapt, h, g, rate))
     policy = None if result.kept_primary else result.model
-    mode = (best.final.rotation_offset if best is not None and best.final is not None else "") or modes[0]
+    mode = (
+        best.final.rotation_offset if best is not None and best.final is not None else ""
+    ) or modes[0]
     episode = player.play(policy, h, mode, render)
     drop = _planning_drop(episode, h, settings.metrics.lifted_height_m) if h < S - 1 else None
     if drop:
         notes.append(drop)
     episode.failure_hints = list(notes)
-    return episode, _grasp_record(cfg, adapt.guiding_finger, result, notes, handover=h, rotation_offset=mode)
+    return episode, _grasp_record(
+        cfg, adapt.guiding_finger, result, notes, handover=h, rotation_offset=mode
+    )
 
 
 def rotation_offset_modes(plan) -> list[str]:

@@ -50,9 +50,11 @@ class CameraSettings(BaseModel):
     width: int = Field(default=320, ge=16, le=4096)
     height: int = Field(default=240, ge=16, le=4096)
     fovy_deg: float = Field(default=50.0, gt=1, lt=179)
-    azimuth_deg: float = Field(default=-60.0, ge=-360, le=360)     # fixed: where it looks from, about world z
-    elevation_deg: float = Field(default=-25.0, ge=-89, le=89)     # fixed: negative looks down
-    margin: float = Field(default=1.15, ge=1, le=5)                # fixed: workspace sphere grown by this
+    azimuth_deg: float = Field(
+        default=-60.0, ge=-360, le=360
+    )  # fixed: where it looks from, about world z
+    elevation_deg: float = Field(default=-25.0, ge=-89, le=89)  # fixed: negative looks down
+    margin: float = Field(default=1.15, ge=1, le=5)  # fixed: workspace sphere grown by this
 
 
 DEFAULT_CAMERAS: tuple[CameraSettings, ...] = (
@@ -84,9 +86,9 @@ class CameraCalibration:
     fy: float
     cx: float
     cy: float
-    pose_frame: str                      # "world" (fixed) or "wrist_mount" (mounted)
-    pos: list[float]                     # camera origin in pose_frame
-    rot: list[list[float]]               # columns: camera x (right), y (down), z (forward) in pose_frame
+    pose_frame: str  # "world" (fixed) or "wrist_mount" (mounted)
+    pos: list[float]  # camera origin in pose_frame
+    rot: list[list[float]]  # columns: camera x (right), y (down), z (forward) in pose_frame
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -107,7 +109,9 @@ def aim_fixed(points_world: np.ndarray, object_radius_m: float, cam: CameraSetti
     return FreeView(lookat, float(distance), cam.azimuth_deg, cam.elevation_deg)
 
 
-def _mjv_camera(model: mujoco.MjModel, cam: CameraSettings, view: FreeView | None) -> mujoco.MjvCamera:
+def _mjv_camera(
+    model: mujoco.MjModel, cam: CameraSettings, view: FreeView | None
+) -> mujoco.MjvCamera:
     mjv = mujoco.MjvCamera()
     if cam.kind == "wrist":
         mjv.type = mujoco.mjtCamera.mjCAMERA_FIXED
@@ -122,13 +126,14 @@ def _mjv_camera(model: mujoco.MjModel, cam: CameraSettings, view: FreeView | Non
     return mjv
 
 
-def _calibration(cam: CameraSettings, gl: mujoco.MjvGLCamera, data: mujoco.MjData, model: mujoco.MjModel
-                 ) -> CameraCalibration:
+def _calibration(
+    cam: CameraSettings, gl: mujoco.MjvGLCamera, data: mujoco.MjData, model: mujoco.MjModel
+) -> CameraCalibration:
     """Intrinsics and pose from the OpenGL camera MuJoCo rendered with (so they match the pixels)."""
     forward = np.asarray(gl.forward, float)
     up = np.asarray(gl.up, float)
     right = np.cross(forward, up)
-    rot_world = np.stack([right, -up, forward], axis=1)   # OpenCV: x right, y down, z forward
+    rot_world = np.stack([right, -up, forward], axis=1)  # OpenCV: x right, y down, z forward
     pos_world = np.asarray(gl.pos, float)
     height = gl.frustum_top - gl.frustum_bottom
     fy = cam.height * gl.frustum_near / height
@@ -138,28 +143,51 @@ def _calibration(cam: CameraSettings, gl: mujoco.MjvGLCamera, data: mujoco.MjDat
     if cam.kind == "wrist":
         b = model.cam_bodyid[model.camera(WRIST_CAMERA).id]
         body_rot = data.xmat[b].reshape(3, 3)
-        pos, rot, frame = body_rot.T @ (pos_world - data.xpos[b]), body_rot.T @ rot_world, "wrist_mount"
+        pos, rot, frame = (
+            body_rot.T @ (pos_world - data.xpos[b]),
+            body_rot.T @ rot_world,
+            "wrist_mount",
+        )
     else:
         pos, rot, frame = pos_world, rot_world, "world"
-    return CameraCalibration(name=cam.name, kind=cam.kind, width=cam.width, height=cam.height, fx=float(fx),
-                             fy=float(fy), cx=float(cx), cy=float(cy), pose_frame=frame,
-                             pos=[float(v) for v in pos], rot=rot.tolist())
+    return CameraCalibration(
+        name=cam.name,
+        kind=cam.kind,
+        width=cam.width,
+        height=cam.height,
+        fx=float(fx),
+        fy=float(fy),
+        cx=float(cx),
+        cy=float(cy),
+        pose_frame=frame,
+        pos=[float(v) for v in pos],
+        rot=rot.tolist(),
+    )
 
 
-def camera_pose_world(calib: CameraCalibration, wrist_pos_world: np.ndarray | None = None,
-                      wrist_quat_wxyz: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def camera_pose_world(
+    calib: CameraCalibration,
+    wrist_pos_world: np.ndarray | None = None,
+    wrist_quat_wxyz: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """The camera's world position (..., 3) and OpenCV rotation (..., 3, 3) (mounted: per wrist pose)."""
     pos, rot = np.asarray(calib.pos, float), np.asarray(calib.rot, float)
     if calib.pose_frame == "world":
         return pos, rot
     if wrist_pos_world is None or wrist_quat_wxyz is None:
-        raise ValueError(f"camera {calib.name} is mounted on the wrist: its world pose needs the wrist pose")
+        raise ValueError(
+            f"camera {calib.name} is mounted on the wrist: its world pose needs the wrist pose"
+        )
     wrist_rot = quat_wxyz_to_mat(wrist_quat_wxyz)
     return np.asarray(wrist_pos_world) + wrist_rot @ pos, wrist_rot @ rot
 
 
-def project(calib: CameraCalibration, points_world: np.ndarray, cam_pos_world: np.ndarray,
-            cam_rot_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def project(
+    calib: CameraCalibration,
+    points_world: np.ndarray,
+    cam_pos_world: np.ndarray,
+    cam_rot_world: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Pixels ``(..., P, 2)`` of world points ``(..., P, 3)`` and whether each lies inside the image, in front.
 
     ``cam_pos_world (..., 3)`` / ``cam_rot_world (..., 3, 3)`` from :func:`camera_pose_world`.
@@ -176,30 +204,43 @@ def project(calib: CameraCalibration, points_world: np.ndarray, cam_pos_world: n
 
 def workspace_points(episode) -> np.ndarray:
     """Every position a fixed camera must keep in view: object (simulated and reference) and fingertips."""
-    parts = [episode.object_pos_world, episode.ref_object_pos_world,
-             np.asarray(episode.fingertips_world).reshape(-1, 3), np.asarray(episode.human_fingertips_world).reshape(-1, 3)]
+    parts = [
+        episode.object_pos_world,
+        episode.ref_object_pos_world,
+        np.asarray(episode.fingertips_world).reshape(-1, 3),
+        np.asarray(episode.human_fingertips_world).reshape(-1, 3),
+    ]
     return np.concatenate([np.asarray(p, float).reshape(-1, 3) for p in parts])
 
 
 def object_radius_m(model: mujoco.MjModel, object_body: int) -> float:
     """Radius of a sphere about the object's frame origin that holds all its collision geoms."""
-    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == object_body and model.geom_contype[g]]
+    geoms = [
+        g
+        for g in range(model.ngeom)
+        if model.geom_bodyid[g] == object_body and model.geom_contype[g]
+    ]
     if not geoms:
         return 0.05
     return float(max(np.linalg.norm(model.geom_pos[g]) + model.geom_rbound[g] for g in geoms))
 
 
-def plan_views(model: mujoco.MjModel, object_body: int, episode, cameras: tuple[CameraSettings, ...] | list
-               ) -> dict[str, FreeView | None]:
+def plan_views(
+    model: mujoco.MjModel, object_body: int, episode, cameras: tuple[CameraSettings, ...] | list
+) -> dict[str, FreeView | None]:
     """The view of every camera for one episode (None for mounted cameras)."""
     points = workspace_points(episode)
     radius = object_radius_m(model, object_body)
     return {c.name: aim_fixed(points, radius, c) if c.kind == "fixed" else None for c in cameras}
 
 
-def render_cameras(model: mujoco.MjModel, object_body: int, episode, cameras: tuple[CameraSettings, ...] | list,
-                   views: dict[str, FreeView | None] | None = None
-                   ) -> tuple[dict[str, np.ndarray], dict[str, CameraCalibration]]:
+def render_cameras(
+    model: mujoco.MjModel,
+    object_body: int,
+    episode,
+    cameras: tuple[CameraSettings, ...] | list,
+    views: dict[str, FreeView | None] | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, CameraCalibration]]:
     """``(S, H, W, 3)`` uint8 frames and the calibration of every camera, rendered from ``sim_qpos``.
 
     ``views``: the fixed cameras' views (default: :func:`plan_views` of ``episode``).
@@ -217,7 +258,9 @@ def render_cameras(model: mujoco.MjModel, object_body: int, episode, cameras: tu
     calibrations: dict[str, CameraCalibration] = {}
     saved_fovy = float(model.vis.global_.fovy)
     model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), *(c.width for c in cameras))
-    model.vis.global_.offheight = max(int(model.vis.global_.offheight), *(c.height for c in cameras))
+    model.vis.global_.offheight = max(
+        int(model.vis.global_.offheight), *(c.height for c in cameras)
+    )
     renderers: dict[tuple[int, int], mujoco.Renderer] = {}
     try:
         for cam in cameras:
@@ -238,7 +281,9 @@ def render_cameras(model: mujoco.MjModel, object_body: int, episode, cameras: tu
                     mujoco.mj_camlight(model, data)
                     frames[i] = render_frame(renderer, data, mjv)
                     if i == 0:  # the camera MuJoCo rendered with, still in the renderer's scene
-                        calibrations[cam.name] = _calibration(cam, renderer.scene.camera[0], data, model)
+                        calibrations[cam.name] = _calibration(
+                            cam, renderer.scene.camera[0], data, model
+                        )
             finally:
                 model.vis.global_.fovy = saved_fovy
             images[cam.name] = frames

@@ -41,9 +41,11 @@ class CardFacts:
     hand: str
     fps: int
     keep: str
-    settings: dict                       # the EntrySettings of the first entry (JSON)
+    settings: dict  # the EntrySettings of the first entry (JSON)
     episodes: list[CardEpisode] = field(default_factory=list)
-    settings_differ: list[str] = field(default_factory=list)   # entries whose settings differ from those
+    settings_differ: list[str] = field(
+        default_factory=list
+    )  # entries whose settings differ from those
     command: str = ""
     code_digest: str = ""
 
@@ -62,8 +64,11 @@ def _rate(episodes: list[CardEpisode], key: str) -> str:
 
 
 def _mean_median(episodes: list[CardEpisode], key: str, fmt: str) -> str:
-    values = [float(e.verdict[key]) for e in episodes
-              if isinstance(e.verdict.get(key), (int, float)) and math.isfinite(float(e.verdict[key]))]
+    values = [
+        float(e.verdict[key])
+        for e in episodes
+        if isinstance(e.verdict.get(key), (int, float)) and math.isfinite(float(e.verdict[key]))
+    ]
     if not values:
         return "-"
     return f"{format(statistics.fmean(values), fmt)} / {format(statistics.median(values), fmt)}"
@@ -81,22 +86,38 @@ def dataset_card(facts: CardFacts) -> str:
     }
     kinds = sorted({e.source_kind for e in eps})
     lines = [
-        "---", yaml.safe_dump(front, sort_keys=False).rstrip(), "---", "",
-        f"# {facts.repo_id}", "",
+        "---",
+        yaml.safe_dump(front, sort_keys=False).rstrip(),
+        "---",
+        "",
+        f"# {facts.repo_id}",
+        "",
         f"Robot-hand episodes transferred from human hand-object demonstrations by pkda-datagen "
         f"{__version__} (pipeline `{facts.settings.get('pipeline', '?')}`: "
-        + ("PKDA: fingertip retargeting, primary control, ContactAdapt residual PPO and the Wrist Trajectory "
-           "Planner" if facts.settings.get("pipeline") == "pkda" else "retargeting and primary control only")
-        + "), simulated in MuJoCo.", "",
-        "## Contents", "",
+        + (
+            "PKDA: fingertip retargeting, primary control, ContactAdapt residual PPO and the Wrist Trajectory "
+            "Planner"
+            if facts.settings.get("pipeline") == "pkda"
+            else "retargeting and primary control only"
+        )
+        + "), simulated in MuJoCo.",
+        "",
+        "## Contents",
+        "",
         f"- **Hand:** {facts.hand}; **rate:** {facts.fps} Hz; **episodes:** {len(eps)} "
         f"(one per demonstration; gate `export.keep: {facts.keep}`).",
         f"- **Sources:** {', '.join(kinds) or '-'}; demonstrations: "
-        + (", ".join(f"`{e.source_id}`" for e in eps[:20]) + (" ..." if len(eps) > 20 else "") if eps else "-"),
-        "- **Licences of the source data:** " + ("; ".join(licences) if licences else "not stated")
+        + (
+            ", ".join(f"`{e.source_id}`" for e in eps[:20]) + (" ..." if len(eps) > 20 else "")
+            if eps
+            else "-"
+        ),
+        "- **Licences of the source data:** "
+        + ("; ".join(licences) if licences else "not stated")
         + ". The episodes are derived from these demonstrations and carry their terms.",
         "",
-        "## Success statistics (exported episodes)", "",
+        "## Success statistics (exported episodes)",
+        "",
         "| SR Grasp | SR Follow | TSR | Ep m mean / median | Er deg mean / median |",
         "|---|---|---|---|---|",
         f"| {_rate(eps, 'sr_grasp')} | {_rate(eps, 'sr_follow')} | {_rate(eps, 'tsr_success')} | "
@@ -106,19 +127,30 @@ def dataset_card(facts: CardFacts) -> str:
         "`meta/pkda_episodes.jsonl`; the per-frame columns `pkda_success`, `tsr_success` and "
         "`dtw_distance` repeat them for filtering.",
         "",
-        "## Features", "",
+        "## Features",
+        "",
         "`observation.state` (hand joint positions) and `action` (applied actuator targets), in the order "
         "`meta/info.json` names; `observation.environment_state` (object pose, world, quaternion wxyz); "
         "`observation.ee_pose`, `observation.fingertips_pos`, `observation.fingertip_contact`, "
         "`observation.fingertip_force_n`, `observation.object_velocity`; `reference.human_fingertips_pos` "
         "(the human targets, a label); camera videos `observation.images.*` when rendered.",
         "",
-        "## How it was made", "",
-        "```", facts.command or " ".join(sys.argv), "```", "",
+        "## How it was made",
+        "",
+        "```",
+        facts.command or " ".join(sys.argv),
+        "```",
+        "",
         f"pkda-datagen {__version__}, code digest `{facts.code_digest}`. Settings of the entries "
-        + ("(all entries share them):" if not facts.settings_differ else
-           f"(entries {', '.join(facts.settings_differ)} differ; see their `work/<id>` folders):"),
-        "", "```yaml", yaml.safe_dump(facts.settings, sort_keys=True, default_flow_style=None, width=100).rstrip(),
-        "```", "",
+        + (
+            "(all entries share them):"
+            if not facts.settings_differ
+            else f"(entries {', '.join(facts.settings_differ)} differ; see their `work/<id>` folders):"
+        ),
+        "",
+        "```yaml",
+        yaml.safe_dump(facts.settings, sort_keys=True, default_flow_style=None, width=100).rstrip(),
+        "```",
+        "",
     ]
     return "\n".join(lines)

@@ -104,7 +104,9 @@ def _quiet_libraries() -> None:
     import datasets
 
     datasets.disable_progress_bars()
-    warnings.filterwarnings("ignore", message="Converting input from bool to", category=RuntimeWarning)
+    warnings.filterwarnings(
+        "ignore", message="Converting input from bool to", category=RuntimeWarning
+    )
     try:
         import av.logging
 
@@ -139,7 +141,9 @@ def _require_shapes(arrays: Mapping[str, tuple[Any, tuple]], entry_id: str) -> N
     """ExportError naming the first episode field whose shape is not the expected one."""
     for name, (arr, want) in arrays.items():
         if np.shape(arr) != want:
-            raise ExportError(f"entry '{entry_id}': episode field '{name}' has shape {np.shape(arr)}, expected {want}")
+            raise ExportError(
+                f"entry '{entry_id}': episode field '{name}' has shape {np.shape(arr)}, expected {want}"
+            )
 
 
 def _require_finite(arrays: Mapping[str, np.ndarray], entry_id: str) -> None:
@@ -149,7 +153,9 @@ def _require_finite(arrays: Mapping[str, np.ndarray], entry_id: str) -> None:
             raise ExportError(f"entry '{entry_id}': episode {name} holds non-finite values")
 
 
-def _index_by_name(have: Sequence[str], want: Sequence[str], what: str, entry_id: str) -> np.ndarray:
+def _index_by_name(
+    have: Sequence[str], want: Sequence[str], what: str, entry_id: str
+) -> np.ndarray:
     """Column indices of ``want`` inside ``have``; ExportError naming the missing ones."""
     position = {name: i for i, name in enumerate(have)}
     missing = [n for n in want if n not in position]
@@ -206,7 +212,10 @@ class LeRobotEpisodeWriter:
 
         if self.fps <= 0 or self.fps != fps:
             raise ExportError(f"dataset {repo_id}: 'fps' must be a positive integer, got {fps!r}")
-        for what, names in (("joint_names", self.joint_names), ("actuator_names", self.actuator_names)):
+        for what, names in (
+            ("joint_names", self.joint_names),
+            ("actuator_names", self.actuator_names),
+        ):
             if not names:
                 raise ExportError(f"dataset {repo_id}: '{what}' must not be empty")
             if len(set(names)) != len(names):
@@ -238,7 +247,9 @@ class LeRobotEpisodeWriter:
                 vcodec=vcodec,
             )
         except (ValueError, OSError) as exc:
-            raise ExportError(f"dataset {repo_id} at {self.root}: LeRobot refused to create it: {exc}") from exc
+            raise ExportError(
+                f"dataset {repo_id} at {self.root}: LeRobot refused to create it: {exc}"
+            ) from exc
         # Videos arrive encoded (export.videos: rendered and encoded in the worker, or here by add_episode),
         # through LeRobot's streaming-encoder interface; no frame image is written.
         self._replay: ReplayEncoder | None = None
@@ -247,7 +258,11 @@ class LeRobotEpisodeWriter:
             self.dataset._streaming_encoder = self._replay
         info = self.dataset.meta.info
         info["license"] = licence
-        info["pkda"] = {"licence": licence, "episodes_sidecar": EPISODES_SIDECAR, "writer": "pkda-datagen"}
+        info["pkda"] = {
+            "licence": licence,
+            "episodes_sidecar": EPISODES_SIDECAR,
+            "writer": "pkda-datagen",
+        }
         write_info(info, self.root)
         self.sidecar_path = self.root / EPISODES_SIDECAR
 
@@ -273,7 +288,11 @@ class LeRobotEpisodeWriter:
     def features(self) -> dict[str, dict]:
         """The LeRobot feature dictionary this writer declares."""
         feats: dict[str, dict] = {
-            STATE_KEY: {"dtype": "float32", "shape": (len(self.joint_names),), "names": list(self.joint_names)},
+            STATE_KEY: {
+                "dtype": "float32",
+                "shape": (len(self.joint_names),),
+                "names": list(self.joint_names),
+            },
             ACTION_KEY: {
                 "dtype": "float32",
                 "shape": (len(self.actuator_names),),
@@ -289,10 +308,26 @@ class LeRobotEpisodeWriter:
             tip_names = [f"{f}.{a}" for f in fingers for a in "xyz"]
             feats[EE_KEY] = {"dtype": "float32", "shape": (7,), "names": list(ENV_STATE_NAMES)}
             feats[TIPS_KEY] = {"dtype": "float32", "shape": (3 * len(fingers),), "names": tip_names}
-            feats[TIP_CONTACT_KEY] = {"dtype": "float32", "shape": (len(fingers),), "names": list(fingers)}
-            feats[TIP_FORCE_KEY] = {"dtype": "float32", "shape": (len(fingers),), "names": list(fingers)}
-            feats[OBJECT_VEL_KEY] = {"dtype": "float32", "shape": (6,), "names": list(VELOCITY_NAMES)}
-            feats[HUMAN_TIPS_KEY] = {"dtype": "float32", "shape": (3 * len(fingers),), "names": tip_names}
+            feats[TIP_CONTACT_KEY] = {
+                "dtype": "float32",
+                "shape": (len(fingers),),
+                "names": list(fingers),
+            }
+            feats[TIP_FORCE_KEY] = {
+                "dtype": "float32",
+                "shape": (len(fingers),),
+                "names": list(fingers),
+            }
+            feats[OBJECT_VEL_KEY] = {
+                "dtype": "float32",
+                "shape": (6,),
+                "names": list(VELOCITY_NAMES),
+            }
+            feats[HUMAN_TIPS_KEY] = {
+                "dtype": "float32",
+                "shape": (3 * len(fingers),),
+                "names": tip_names,
+            }
         for cam, shape in self.cameras.items():
             feats[IMAGE_PREFIX + cam] = {
                 "dtype": "video" if self.use_videos else "image",
@@ -306,7 +341,9 @@ class LeRobotEpisodeWriter:
     def num_episodes(self) -> int:
         return self._num_saved
 
-    def _check_episode(self, episode: Episode, entry_id: str, videos: PreparedVideos | None = None) -> None:
+    def _check_episode(
+        self, episode: Episode, entry_id: str, videos: PreparedVideos | None = None
+    ) -> None:
         S = episode.num_steps
         if S < 1:
             raise ExportError(f"entry '{entry_id}': episode has no steps")
@@ -326,11 +363,15 @@ class LeRobotEpisodeWriter:
             if videos is not None:
                 v = videos.videos.get(cam)
                 if v is None:
-                    raise ExportError(f"entry '{entry_id}': no prepared video for camera '{cam}'; "
-                                      f"it has {sorted(videos.videos)}")
+                    raise ExportError(
+                        f"entry '{entry_id}': no prepared video for camera '{cam}'; "
+                        f"it has {sorted(videos.videos)}"
+                    )
                 if v.shape != shape or v.num_frames != S:
-                    raise ExportError(f"entry '{entry_id}': camera '{cam}' video is {v.num_frames} frames of "
-                                      f"{v.shape}, expected {S} of {shape}")
+                    raise ExportError(
+                        f"entry '{entry_id}': camera '{cam}' video is {v.num_frames} frames of "
+                        f"{v.shape}, expected {S} of {shape}"
+                    )
                 continue
             frames = episode.images.get(cam)
             if frames is None:
@@ -351,7 +392,10 @@ class LeRobotEpisodeWriter:
             "wrist_pos_world": (episode.wrist_pos_world, (S, 3)),
             "wrist_quat_wxyz": (episode.wrist_quat_wxyz, (S, 4)),
             "fingertips_world": (episode.fingertips_world, (S, len(episode.finger_names), 3)),
-            "human_fingertips_world": (episode.human_fingertips_world, (S, len(episode.finger_names), 3)),
+            "human_fingertips_world": (
+                episode.human_fingertips_world,
+                (S, len(episode.finger_names), 3),
+            ),
             "fingertip_contact": (episode.fingertip_contact, (S, len(episode.finger_names))),
             "fingertip_force_n": (episode.fingertip_force_n, (S, len(episode.finger_names))),
         }
@@ -361,14 +405,24 @@ class LeRobotEpisodeWriter:
             TIPS_KEY: np.asarray(episode.fingertips_world)[:, order].reshape(S, -1),
             TIP_CONTACT_KEY: np.asarray(episode.fingertip_contact, dtype=float)[:, order],
             TIP_FORCE_KEY: np.asarray(episode.fingertip_force_n, dtype=float)[:, order],
-            OBJECT_VEL_KEY: pose_velocity_world(episode.time_s, episode.object_pos_world, episode.object_quat_wxyz),
+            OBJECT_VEL_KEY: pose_velocity_world(
+                episode.time_s, episode.object_pos_world, episode.object_quat_wxyz
+            ),
             HUMAN_TIPS_KEY: np.asarray(episode.human_fingertips_world)[:, order].reshape(S, -1),
         }
         _require_finite({f"feature {key}": arr for key, arr in out.items()}, entry_id)
         return {key: arr.astype(np.float32) for key, arr in out.items()}
 
-    def add_episode(self, episode: Episode, verdict: Verdict, task: str, entry_id: str, success: bool,
-                    cameras: dict | None = None, videos: PreparedVideos | None = None) -> int:
+    def add_episode(
+        self,
+        episode: Episode,
+        verdict: Verdict,
+        task: str,
+        entry_id: str,
+        success: bool,
+        cameras: dict | None = None,
+        videos: PreparedVideos | None = None,
+    ) -> int:
         """Write every step of ``episode`` as one LeRobot episode; return its index.
 
         ``videos``: the cameras' encoded videos (:mod:`pkda_datagen.export.videos`, made in the
@@ -384,11 +438,15 @@ class LeRobotEpisodeWriter:
         own columns. Gating is the caller's job (see :func:`should_export`).
         """
         if self._finalized:
-            raise ExportError(f"dataset {self.repo_id} at {self.root} is finalized; cannot add entry '{entry_id}'")
+            raise ExportError(
+                f"dataset {self.repo_id} at {self.root} is finalized; cannot add entry '{entry_id}'"
+            )
         if not isinstance(task, str) or not task:
-            raise ExportError(f"entry '{entry_id}': 'task' must be a non-empty string, got {task!r}")
+            raise ExportError(
+                f"entry '{entry_id}': 'task' must be a non-empty string, got {task!r}"
+            )
         if self._replay is not None and videos is None:
-            self._check_episode(episode, entry_id)   # the frames, as without prepared videos
+            self._check_episode(episode, entry_id)  # the frames, as without prepared videos
             videos = encode_videos({c: episode.images[c] for c in self.cameras}, self.fps, cameras)
         self._check_episode(episode, entry_id, videos if self._replay is not None else None)
         jidx = _index_by_name(episode.joint_names, self.joint_names, "joints", entry_id)
@@ -423,17 +481,25 @@ class LeRobotEpisodeWriter:
                 }
                 for key, values in extra.items():
                     frame[key] = values[t]
-                for cam in self.cameras:  # the pixels travel in the prepared videos when there are any
-                    frame[IMAGE_PREFIX + cam] = placeholders[cam] if self._replay is not None else episode.images[cam][t]
+                for (
+                    cam
+                ) in self.cameras:  # the pixels travel in the prepared videos when there are any
+                    frame[IMAGE_PREFIX + cam] = (
+                        placeholders[cam] if self._replay is not None else episode.images[cam][t]
+                    )
                 ds.add_frame(frame)
         except Exception as exc:
             self._discard_buffer(episode_index)
-            raise ExportError(f"entry '{entry_id}': adding frames to dataset {self.repo_id} failed: {exc}") from exc
+            raise ExportError(
+                f"entry '{entry_id}': adding frames to dataset {self.repo_id} failed: {exc}"
+            ) from exc
         try:
             ds.save_episode()
         except Exception as exc:
             self._discard_buffer(episode_index)
-            raise ExportError(f"entry '{entry_id}': saving episode {episode_index} of {self.repo_id} failed: {exc}") from exc
+            raise ExportError(
+                f"entry '{entry_id}': saving episode {episode_index} of {self.repo_id} failed: {exc}"
+            ) from exc
 
         record = {
             "entry_id": entry_id,
@@ -447,8 +513,13 @@ class LeRobotEpisodeWriter:
         }
         if cameras and "cameras" not in self.dataset.meta.info["pkda"]:
             info = self.dataset.meta.info
-            info["pkda"]["cameras"] = {name: {k: c[k] for k in ("kind", "width", "height", "fx", "fy", "cx", "cy",
-                                                                "pose_frame")} for name, c in cameras.items()}
+            info["pkda"]["cameras"] = {
+                name: {
+                    k: c[k]
+                    for k in ("kind", "width", "height", "fx", "fy", "cx", "cy", "pose_frame")
+                }
+                for name, c in cameras.items()
+            }
             self._write_info(info, self.root)
         with open(self.sidecar_path, "a", encoding="utf-8") as f:
             f.write(json.dumps(json_safe(record), allow_nan=False) + "\n")
@@ -463,8 +534,12 @@ class LeRobotEpisodeWriter:
         try:
             ds._wait_image_writer()
         except Exception as exc:  # the frames are deleted below either way; say why the wait failed
-            logger.warning("dataset %s: waiting for the image writer failed while discarding episode %d: %s",
-                           self.repo_id, episode_index, exc)
+            logger.warning(
+                "dataset %s: waiting for the image writer failed while discarding episode %d: %s",
+                self.repo_id,
+                episode_index,
+                exc,
+            )
         for cam in self.cameras:
             img_dir = self.root / "images" / (IMAGE_PREFIX + cam) / f"episode-{episode_index:06d}"
             shutil.rmtree(img_dir, ignore_errors=True)
@@ -501,8 +576,11 @@ class LeRobotEpisodeWriter:
             try:
                 self.dataset.stop_image_writer()
             except Exception as exc:  # the root is deleted next; nothing of it is kept
-                logger.warning("dataset %s: stopping the image writer of an abandoned dataset failed: %s",
-                               self.repo_id, exc)
+                logger.warning(
+                    "dataset %s: stopping the image writer of an abandoned dataset failed: %s",
+                    self.repo_id,
+                    exc,
+                )
         shutil.rmtree(self.root, ignore_errors=True)
 
     @property

@@ -65,8 +65,12 @@ class PreparedVideos:
             arrays[f"{name}.mp4"] = np.frombuffer(v.mp4, dtype=np.uint8)
             for stat, value in v.stats.items():
                 arrays[f"{name}.stats.{stat}"] = np.asarray(value)
-            meta[name] = {"shape": list(v.shape), "num_frames": v.num_frames, "calibration": v.calibration,
-                          "stats": sorted(v.stats)}
+            meta[name] = {
+                "shape": list(v.shape),
+                "num_frames": v.num_frames,
+                "calibration": v.calibration,
+                "stats": sorted(v.stats),
+            }
         arrays["meta"] = np.array(json.dumps(meta))
         buf = io.BytesIO()
         np.savez(buf, allow_pickle=False, **arrays)
@@ -77,16 +81,20 @@ class PreparedVideos:
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             videos = {
-                name: CameraVideo(mp4=z[f"{name}.mp4"].tobytes(),
-                                  stats={s: z[f"{name}.stats.{s}"] for s in m["stats"]},
-                                  shape=(int(m["shape"][0]), int(m["shape"][1]), int(m["shape"][2])),
-                                  num_frames=int(m["num_frames"]), calibration=m["calibration"])
-                for name, m in meta.items()}
+                name: CameraVideo(
+                    mp4=z[f"{name}.mp4"].tobytes(),
+                    stats={s: z[f"{name}.stats.{s}"] for s in m["stats"]},
+                    shape=(int(m["shape"][0]), int(m["shape"][1]), int(m["shape"][2])),
+                    num_frames=int(m["num_frames"]),
+                    calibration=m["calibration"],
+                )
+                for name, m in meta.items()
+            }
         return cls(videos)
 
 
 VCODEC = "libsvtav1"
-CODEC_OPTIONS = {"g": "2", "crf": "30"}    # LeRobot 0.4's defaults for libsvtav1
+CODEC_OPTIONS = {"g": "2", "crf": "30"}  # LeRobot 0.4's defaults for libsvtav1
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 
 
@@ -101,9 +109,16 @@ def _downsampled(frame_hwc: np.ndarray) -> np.ndarray:
 
 def frame_statistics(frames: np.ndarray) -> dict[str, np.ndarray]:
     """Per-channel statistics of ``(S, H, W, 3)`` uint8 frames, in LeRobot's streaming-encoder form."""
-    pixels = np.concatenate([_downsampled(f).reshape(-1, f.shape[-1]) for f in frames]).astype(np.float64)
-    stats = {"min": pixels.min(axis=0), "max": pixels.max(axis=0), "mean": pixels.mean(axis=0),
-             "std": pixels.std(axis=0), "count": np.array([pixels.shape[0]])}
+    pixels = np.concatenate([_downsampled(f).reshape(-1, f.shape[-1]) for f in frames]).astype(
+        np.float64
+    )
+    stats = {
+        "min": pixels.min(axis=0),
+        "max": pixels.max(axis=0),
+        "mean": pixels.mean(axis=0),
+        "std": pixels.std(axis=0),
+        "count": np.array([pixels.shape[0]]),
+    }
     for q, value in zip(QUANTILES, np.quantile(pixels, QUANTILES, axis=0)):
         stats[f"q{int(round(q * 100)):02d}"] = value
     return stats
@@ -135,8 +150,12 @@ def encode_mp4(frames: np.ndarray, fps: int, vcodec: str = VCODEC) -> bytes:
         return path.read_bytes()
 
 
-def encode_videos(images: dict[str, np.ndarray], fps: int, calibrations: dict[str, dict] | None = None,
-                  vcodec: str = VCODEC) -> PreparedVideos:
+def encode_videos(
+    images: dict[str, np.ndarray],
+    fps: int,
+    calibrations: dict[str, dict] | None = None,
+    vcodec: str = VCODEC,
+) -> PreparedVideos:
     """Encode ``(S, H, W, 3)`` uint8 frames per camera (:func:`encode_mp4`, :func:`frame_statistics`)."""
     lengths = {name: len(frames) for name, frames in images.items()}
     if len(set(lengths.values())) > 1 or (lengths and min(lengths.values()) < 2):
@@ -145,10 +164,16 @@ def encode_videos(images: dict[str, np.ndarray], fps: int, calibrations: dict[st
     for name, frames in images.items():
         frames = np.asarray(frames)
         if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
-            raise ExportError(f"camera '{name}': frames must be uint8 (S, H, W, 3), got {frames.dtype}{frames.shape}")
-        videos[name] = CameraVideo(mp4=encode_mp4(frames, fps, vcodec), stats=frame_statistics(frames),
-                                   shape=(int(frames.shape[1]), int(frames.shape[2]), 3), num_frames=len(frames),
-                                   calibration=(calibrations or {}).get(name, {}))
+            raise ExportError(
+                f"camera '{name}': frames must be uint8 (S, H, W, 3), got {frames.dtype}{frames.shape}"
+            )
+        videos[name] = CameraVideo(
+            mp4=encode_mp4(frames, fps, vcodec),
+            stats=frame_statistics(frames),
+            shape=(int(frames.shape[1]), int(frames.shape[2]), 3),
+            num_frames=len(frames),
+            calibration=(calibrations or {}).get(name, {}),
+        )
     return PreparedVideos(videos)
 
 
@@ -194,7 +219,8 @@ class ReplayEncoder:
 
     def finish_episode(self) -> dict[str, tuple[Path, dict | None]]:
         results: dict[str, tuple[Path, dict | None]] = {
-            key: (path, dict(self._next[key].stats)) for key, path in self._paths.items()}
+            key: (path, dict(self._next[key].stats)) for key, path in self._paths.items()
+        }
         self._paths = {}
         self._next = {}
         return results

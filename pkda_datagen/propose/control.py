@@ -63,7 +63,9 @@ class JointTrajectory:
         return self.spline.derivative(2)(np.clip(t, 0.0, self.t_end))
 
 
-def fit_min_jerk(q: np.ndarray, fps: float, degree: int = 5, jerk_penalty: float = 1e-2) -> JointTrajectory:
+def fit_min_jerk(
+    q: np.ndarray, fps: float, degree: int = 5, jerk_penalty: float = 1e-2
+) -> JointTrajectory:
     """Penalised least-squares B-spline fit of Q (T, D) sampled at ``fps``.
 
     Knots sit on the frame times; the penalty is ``jerk_penalty`` times the squared
@@ -75,7 +77,7 @@ def fit_min_jerk(q: np.ndarray, fps: float, degree: int = 5, jerk_penalty: float
     t_data = np.arange(T) * h
     t_end = t_data[-1]
     knots = np.arange(-degree, T + degree) * h
-    knots = np.concatenate([[knots[0]] , knots[1:]])
+    knots = np.concatenate([[knots[0]], knots[1:]])
     basis = BSpline.design_matrix(t_data, knots, degree).toarray()
     n = basis.shape[1]
     d3 = np.diff(np.eye(n), n=3, axis=0)
@@ -90,13 +92,19 @@ def control_times(duration_s: float, rate_hz: float) -> np.ndarray:
 
 def _dense_moment(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     moment = np.zeros((model.nu, model.nv))
-    mujoco.mju_sparse2dense(moment, data.actuator_moment, data.moment_rownnz, data.moment_rowadr,
-                            data.moment_colind)
+    mujoco.mju_sparse2dense(
+        moment, data.actuator_moment, data.moment_rownnz, data.moment_rowadr, data.moment_colind
+    )
     return moment
 
 
-def primary_control(model: mujoco.MjModel, traj: JointTrajectory, times: np.ndarray,
-                    feedforward: bool = True, lead_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def primary_control(
+    model: mujoco.MjModel,
+    traj: JointTrajectory,
+    times: np.ndarray,
+    feedforward: bool = True,
+    lead_s: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """A_primary (S, nu) for a floating-hand model and the joint trajectory q(times) (S, nq).
 
     The targets are computed for ``times + lead_s`` (see the module docstring).
@@ -112,7 +120,9 @@ def primary_control(model: mujoco.MjModel, traj: JointTrajectory, times: np.ndar
     return ctrl, traj.q(times)
 
 
-def _targets(model: mujoco.MjModel, traj: JointTrajectory, times: np.ndarray, feedforward: bool) -> np.ndarray:
+def _targets(
+    model: mujoco.MjModel, traj: JointTrajectory, times: np.ndarray, feedforward: bool
+) -> np.ndarray:
     data = mujoco.MjData(model)
     q_all, qd_all, qdd_all = traj.q(times), traj.qd(times), traj.qdd(times)
     ctrl = np.zeros((len(times), model.nu))

@@ -79,9 +79,9 @@ class RetargetSettings(BaseModel):
 @dataclass
 class RetargetResult:
     joint_names: list[str]
-    q: np.ndarray                  # (T, D)
+    q: np.ndarray  # (T, D)
     fingertip_error_m: np.ndarray  # (T, K)
-    palm_error_rad: np.ndarray     # (T,)
+    palm_error_rad: np.ndarray  # (T,)
     seconds: float
 
     @property
@@ -93,10 +93,10 @@ class RetargetResult:
 class _Target:
     """What one frame's robot configuration should match."""
 
-    tips: np.ndarray               # (K, 3) human fingertips, mapped fingers only
-    palm_rot: np.ndarray           # (3, 3) human palm frame
-    wrist: np.ndarray              # (3,) human wrist point
-    q_prev: np.ndarray | None      # previous frame's solution (E_s), None on frame 0
+    tips: np.ndarray  # (K, 3) human fingertips, mapped fingers only
+    palm_rot: np.ndarray  # (3, 3) human palm frame
+    wrist: np.ndarray  # (3,) human wrist point
+    q_prev: np.ndarray | None  # previous frame's solution (E_s), None on frame 0
 
 
 def fixed_tendon_matrix(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -142,7 +142,9 @@ class Retargeter:
         self.data = mujoco.MjData(self.model)
         m = self.model
         if m.nq != m.nv:
-            raise HandError(f"{hand.yaml_path}: retargeting expects hinge/slide joints only (nq == nv)")
+            raise HandError(
+                f"{hand.yaml_path}: retargeting expects hinge/slide joints only (nq == nv)"
+            )
         self.joint_names = [m.joint(j).name for j in range(m.njnt)]
         self.fingers = hand.mapped_fingers
         self.finger_index = [FINGER_NAMES.index(f) for f in self.fingers]
@@ -203,7 +205,9 @@ class Retargeter:
         r[self._palm_rows] = np.sqrt(s.w_palm) * so3_log(frame @ target.palm_rot.T)
         if self.tendon_lower.size:
             length = self.tendon_coef @ q
-            viol = np.minimum(length - self.tendon_lower, 0.0) + np.maximum(length - self.tendon_upper, 0.0)
+            viol = np.minimum(length - self.tendon_lower, 0.0) + np.maximum(
+                length - self.tendon_upper, 0.0
+            )
             self._tendon_active = viol != 0.0
             r[self._tendon_rows] = np.sqrt(s.w_tendon) * viol
         cost = float(r @ r)
@@ -223,7 +227,7 @@ class Retargeter:
         vectors = s.variant == "finger_wrist_vectors"
         for k, site in enumerate(self.tip_sites):
             mujoco.mj_jacSite(m, d, self._jac_tip, None, site)
-            J[3 * k:3 * k + 3] = sf * (self._jac_tip - jac_w) if vectors else sf * self._jac_tip
+            J[3 * k : 3 * k + 3] = sf * (self._jac_tip - jac_w) if vectors else sf * self._jac_tip
         if vectors:
             J[self._wrist_rows] = sf * jac_w
         p = d.site_xpos[self.palm_sites]
@@ -232,7 +236,9 @@ class Retargeter:
         angular = palm_angular_map(p[0], p[1], p[2])
         J[self._palm_rows] = np.sqrt(s.w_palm) * (angular @ self._jac_palm.reshape(9, -1))
         if self.tendon_lower.size:
-            J[self._tendon_rows] = np.sqrt(s.w_tendon) * self.tendon_coef * self._tendon_active[:, None]
+            J[self._tendon_rows] = (
+                np.sqrt(s.w_tendon) * self.tendon_coef * self._tendon_active[:, None]
+            )
 
     def _step(self, q: np.ndarray, H: np.ndarray, g: np.ndarray) -> np.ndarray:
         """Damped Gauss-Newton step -H^-1 g with the joints held that sit on a limit and
@@ -278,8 +284,12 @@ class Retargeter:
 
     # --- frames -------------------------------------------------------------------------
     def _target(self, demo: Demonstration, t: int, q_prev: np.ndarray | None) -> _Target:
-        return _Target(tips=demo.fingertips_world[t, self.finger_index], palm_rot=demo.palm_rot_world[t],
-                       wrist=demo.wrist_pos_world[t], q_prev=q_prev)
+        return _Target(
+            tips=demo.fingertips_world[t, self.finger_index],
+            palm_rot=demo.palm_rot_world[t],
+            wrist=demo.wrist_pos_world[t],
+            q_prev=q_prev,
+        )
 
     def first_frame_starts(self, demo: Demonstration) -> list[np.ndarray]:
         """Starts for frame 0, all with the palm-aligned mount of :meth:`initial_guess`.
@@ -311,8 +321,10 @@ class Retargeter:
         screen = min(s.first_frame_screen_iterations, s.first_frame_iterations)
         screened = [self._solve(q, target, screen) for q in self.first_frame_starts(demo)]
         screened.sort(key=lambda qc: qc[1])
-        refined = [self._solve(q, target, s.first_frame_iterations - screen)
-                   for q, _ in screened[:max(1, s.first_frame_refine)]]
+        refined = [
+            self._solve(q, target, s.first_frame_iterations - screen)
+            for q, _ in screened[: max(1, s.first_frame_refine)]
+        ]
         return min(refined, key=lambda qc: qc[1])[0]
 
     def initial_guess(self, demo: Demonstration) -> np.ndarray:
@@ -342,9 +354,13 @@ class Retargeter:
                 q, _ = self._solve(q, self._target(demo, t, Q[t - 1]), s.max_iterations)
             Q[t] = q
             self._forward(q)
-            tip_err[t] = np.linalg.norm(self.data.site_xpos[self.tip_sites] - demo.fingertips_world[t, self.finger_index],
-                                        axis=1)
-            palm_err[t] = np.linalg.norm(so3_log(self.robot_palm_frame() @ demo.palm_rot_world[t].T))
+            tip_err[t] = np.linalg.norm(
+                self.data.site_xpos[self.tip_sites] - demo.fingertips_world[t, self.finger_index],
+                axis=1,
+            )
+            palm_err[t] = np.linalg.norm(
+                so3_log(self.robot_palm_frame() @ demo.palm_rot_world[t].T)
+            )
         seconds = time.perf_counter() - start
         return RetargetResult(self.joint_names, Q, tip_err, palm_err, seconds)
 

@@ -12,8 +12,12 @@ from pkda_datagen.demo import Demonstration
 from pkda_datagen.propose.retarget import Retargeter, fixed_tendon_matrix
 
 
-def random_configuration(r: Retargeter, rng: np.random.Generator, mount_translation_m: float = 0.3,
-                         mount_rotation_rad: float = 1.0) -> np.ndarray:
+def random_configuration(
+    r: Retargeter,
+    rng: np.random.Generator,
+    mount_translation_m: float = 0.3,
+    mount_rotation_rad: float = 1.0,
+) -> np.ndarray:
     """A feasible configuration: joint ranges and limited fixed tendons respected.
 
     Finger joints are sampled uniformly, then projected onto the tendon slabs and
@@ -46,14 +50,24 @@ def robot_demonstration(r: Retargeter, Q: np.ndarray, fps: float = 25.0) -> Demo
         tips[t] = wrist[t]  # filler for the fingers the hand leaves out
         tips[t, r.finger_index] = r.fingertips_at(q)
     return Demonstration(
-        fps=fps, fingertips_world=tips, wrist_pos_world=wrist, palm_rot_world=palm,
-        object_pos_world=np.zeros((T, 3)), object_quat_wxyz=np.tile([1.0, 0, 0, 0], (T, 1)),
-        object_mesh="", contacts_obj=np.zeros((0, 3)), contact_fingers=np.zeros(0, dtype=int),
-        source_kind="round-trip", source_id="round-trip", licence="none",
+        fps=fps,
+        fingertips_world=tips,
+        wrist_pos_world=wrist,
+        palm_rot_world=palm,
+        object_pos_world=np.zeros((T, 3)),
+        object_quat_wxyz=np.tile([1.0, 0, 0, 0], (T, 1)),
+        object_mesh="",
+        contacts_obj=np.zeros((0, 3)),
+        contact_fingers=np.zeros(0, dtype=int),
+        source_kind="round-trip",
+        source_id="round-trip",
+        licence="none",
     )
 
 
-def still_pose_errors(r: Retargeter, seeds: tuple[int, ...] = (0, 1, 2), frames: int = 4) -> tuple[float, float]:
+def still_pose_errors(
+    r: Retargeter, seeds: tuple[int, ...] = (0, 1, 2), frames: int = 4
+) -> tuple[float, float]:
     """Worst fingertip error (m) and palm error (rad) retargeting still random poses."""
     worst_tip = worst_palm = 0.0
     for seed in seeds:

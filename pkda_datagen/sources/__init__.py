@@ -46,10 +46,14 @@ def load_demonstration(source_input: BaseModel, entry_id: str) -> Demonstration:
         )
     try:
         return SOURCE_KINDS[name].load(source_input, entry_id)
-    except DemonstrationError as exc:  # the record a reader built is invalid: say which entry it was
+    except (
+        DemonstrationError
+    ) as exc:  # the record a reader built is invalid: say which entry it was
         if f"entry {entry_id!r}" in str(exc):
             raise
-        raise SourceError(f"entry {entry_id!r}: the {name} source produced an invalid demonstration: {exc}") from exc
+        raise SourceError(
+            f"entry {entry_id!r}: the {name} source produced an invalid demonstration: {exc}"
+        ) from exc
 
 
 def demonstration_quality(source_input: BaseModel, demo: Demonstration) -> Any | None:
@@ -63,15 +67,37 @@ def _register_builtin() -> None:
     from pkda_datagen.sources import demo_npz, grab_myodm
     from pkda_datagen.sources.quality import quality
 
-    register(SourceKind(name=grab_myodm.SOURCE_KIND, input_model=grab_myodm.GrabMyoDMInput, load=grab_myodm.load,
-                        quality=quality))
-    register(SourceKind(name=demo_npz.SOURCE_KIND, input_model=demo_npz.DemoNpzInput, load=demo_npz.load,
-                        quality=quality))
+    register(
+        SourceKind(
+            name=grab_myodm.SOURCE_KIND,
+            input_model=grab_myodm.GrabMyoDMInput,
+            load=grab_myodm.load,
+            quality=quality,
+        )
+    )
+    register(
+        SourceKind(
+            name=demo_npz.SOURCE_KIND,
+            input_model=demo_npz.DemoNpzInput,
+            load=demo_npz.load,
+            quality=quality,
+        )
+    )
     from pkda_datagen.sources import dexycb, grab, hold, keypoints, taco, video
 
-    for module, model in ((grab, grab.GrabInput), (dexycb, dexycb.DexYCBInput), (taco, taco.TacoInput),
-                          (hold, hold.HoldInput), (video, video.VideoInput), (keypoints, keypoints.KeypointsInput)):
-        register(SourceKind(name=module.SOURCE_KIND, input_model=model, load=module.load, quality=quality))
+    for module, model in (
+        (grab, grab.GrabInput),
+        (dexycb, dexycb.DexYCBInput),
+        (taco, taco.TacoInput),
+        (hold, hold.HoldInput),
+        (video, video.VideoInput),
+        (keypoints, keypoints.KeypointsInput),
+    ):
+        register(
+            SourceKind(
+                name=module.SOURCE_KIND, input_model=model, load=module.load, quality=quality
+            )
+        )
 
 
 _register_builtin()

@@ -89,7 +89,9 @@ def require_file(path: Path, entry_id: str, what: str) -> Path:
 
 def require_dir(path: Path, entry_id: str, what: str) -> Path:
     if not _exists(Path.is_dir, path):
-        raise SourceError(f"entry {entry_id!r}: {what} {str(path)[:300]} does not exist or is not a folder")
+        raise SourceError(
+            f"entry {entry_id!r}: {what} {str(path)[:300]} does not exist or is not a folder"
+        )
     return path
 
 
@@ -106,11 +108,15 @@ def read_checked(path: Path, entry_id: str, what: str, read: Callable[[Path], _R
     try:
         return read(path)
     except Exception as exc:  # numpy, pickle, zipfile, torch raise a dozen types on cut or foreign files (tools/fuzz.py)
-        raise SourceError(f"entry {entry_id!r}: {what} {path} could not be read: "
-                          f"{type(exc).__name__}: {str(exc)[:300]}") from exc
+        raise SourceError(
+            f"entry {entry_id!r}: {what} {path} could not be read: "
+            f"{type(exc).__name__}: {str(exc)[:300]}"
+        ) from exc
 
 
-def check_shape(arr: np.ndarray, shape: Sequence[int | None], entry_id: str, what: str) -> np.ndarray:
+def check_shape(
+    arr: np.ndarray, shape: Sequence[int | None], entry_id: str, what: str
+) -> np.ndarray:
     """Raise a SourceError naming ``what`` unless ``arr`` has ``shape`` (None = any length)."""
     arr = np.asarray(arr)
     if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
@@ -147,7 +153,9 @@ def matrix_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
     rot = np.asarray(rot, dtype=np.float64)
     xyzw = Rotation.from_matrix(rot.reshape(-1, 3, 3)).as_quat()
     q = xyzw[:, [3, 0, 1, 2]]
-    for i in range(1, q.shape[0]):  # no sign flips between frames (keeps slerp and finite differences sane)
+    for i in range(
+        1, q.shape[0]
+    ):  # no sign flips between frames (keeps slerp and finite differences sane)
         if q[i] @ q[i - 1] < 0.0:
             q[i] = -q[i]
     return q.reshape(*rot.shape[:-2], 4)
@@ -207,8 +215,9 @@ def _frame_from_up(up: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
     return np.stack([x, y, up])
 
 
-def table_frame_from_plane(plane: Sequence[float], anchor_src: np.ndarray, x_hint_src: Sequence[float],
-                           entry_id: str) -> RigidTransform:
+def table_frame_from_plane(
+    plane: Sequence[float], anchor_src: np.ndarray, x_hint_src: Sequence[float], entry_id: str
+) -> RigidTransform:
     """Source -> table transform from a plane ``a x + b y + c z + d = 0`` (source frame).
 
     ``(a, b, c)`` is the table normal and must point up (away from the table, to the
@@ -219,7 +228,9 @@ def table_frame_from_plane(plane: Sequence[float], anchor_src: np.ndarray, x_hin
     p = np.asarray(plane, dtype=np.float64)
     n = np.linalg.norm(p[:3])
     if p.shape != (4,) or not np.isfinite(p).all() or n < 1e-9:
-        raise SourceError(f"entry {entry_id!r}: field 'source.table_plane' must be [a, b, c, d] with a non-zero normal, got {list(plane)}")
+        raise SourceError(
+            f"entry {entry_id!r}: field 'source.table_plane' must be [a, b, c, d] with a non-zero normal, got {list(plane)}"
+        )
     normal, d = p[:3] / n, p[3] / n
     rot = _frame_from_up(normal, np.asarray(x_hint_src, dtype=np.float64))
     anchor = np.asarray(anchor_src, dtype=np.float64)
@@ -227,9 +238,14 @@ def table_frame_from_plane(plane: Sequence[float], anchor_src: np.ndarray, x_hin
     return RigidTransform(rot, -rot @ foot)
 
 
-def table_frame_from_object_rest(mesh: trimesh.Trimesh, obj_rot_src: np.ndarray, obj_pos_src: np.ndarray,
-                                 up_hint_src: Sequence[float], x_hint_src: Sequence[float],
-                                 entry_id: str) -> tuple[RigidTransform, dict]:
+def table_frame_from_object_rest(
+    mesh: trimesh.Trimesh,
+    obj_rot_src: np.ndarray,
+    obj_pos_src: np.ndarray,
+    up_hint_src: Sequence[float],
+    x_hint_src: Sequence[float],
+    entry_id: str,
+) -> tuple[RigidTransform, dict]:
     """Source -> table transform estimated from the object resting on the table at a frame.
 
     Among the mesh's stable resting poses (``trimesh.poses.compute_stable_poses``,
@@ -241,25 +257,36 @@ def table_frame_from_object_rest(mesh: trimesh.Trimesh, obj_rot_src: np.ndarray,
     try:
         transforms, probs = trimesh.poses.compute_stable_poses(mesh, n_samples=1, threshold=0.0)
     except Exception as exc:  # trimesh raises assorted errors on degenerate meshes
-        raise SourceError(f"entry {entry_id!r}: cannot estimate the table from the object's stable poses: {exc}; "
-                          "give the table plane in field 'source.table_plane'") from exc
+        raise SourceError(
+            f"entry {entry_id!r}: cannot estimate the table from the object's stable poses: {exc}; "
+            "give the table plane in field 'source.table_plane'"
+        ) from exc
     hint = np.asarray(up_hint_src, dtype=np.float64)
     hint = hint / np.linalg.norm(hint)
     best, best_cos, best_p = None, -2.0, 0.0
     for tf, pr in list(zip(transforms, probs))[:8]:
-        up_obj = np.asarray(tf)[:3, :3].T @ np.array([0.0, 0.0, 1.0])  # table normal in the mesh frame
+        up_obj = np.asarray(tf)[:3, :3].T @ np.array(
+            [0.0, 0.0, 1.0]
+        )  # table normal in the mesh frame
         up_src = obj_rot_src @ up_obj
         c = float(up_src @ hint)
         if c > best_cos:
             best, best_cos, best_p = up_src, c, float(pr)
     if best is None:
-        raise SourceError(f"entry {entry_id!r}: the object mesh has no stable resting pose; give 'source.table_plane'")
+        raise SourceError(
+            f"entry {entry_id!r}: the object mesh has no stable resting pose; give 'source.table_plane'"
+        )
     verts_src = mesh.vertices @ obj_rot_src.T + obj_pos_src
     height = float(np.min(verts_src @ best))
     plane = [*best, -height]
-    info = {"table_from": "object_rest", "table_up_src": [round(float(x), 5) for x in best],
-            "table_up_angle_to_hint_deg": round(float(np.degrees(np.arccos(np.clip(best_cos, -1, 1)))), 2),
-            "stable_pose_probability": round(best_p, 4)}
+    info = {
+        "table_from": "object_rest",
+        "table_up_src": [round(float(x), 5) for x in best],
+        "table_up_angle_to_hint_deg": round(
+            float(np.degrees(np.arccos(np.clip(best_cos, -1, 1)))), 2
+        ),
+        "stable_pose_probability": round(best_p, 4),
+    }
     return table_frame_from_plane(plane, obj_pos_src, x_hint_src, entry_id), info
 
 
@@ -271,7 +298,9 @@ def load_mesh_checked(path: Path, entry_id: str) -> trimesh.Trimesh:
     try:
         mesh = trimesh.load(str(path), force="mesh", process=True)
     except Exception as exc:  # trimesh raises many types on corrupt files
-        raise SourceError(f"entry {entry_id!r}: object mesh {path} could not be read: {exc}") from exc
+        raise SourceError(
+            f"entry {entry_id!r}: object mesh {path} could not be read: {exc}"
+        ) from exc
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise SourceError(f"entry {entry_id!r}: object mesh {path} holds no triangles")
     return mesh
@@ -294,8 +323,13 @@ def cached_mesh(vertices: np.ndarray, faces: np.ndarray, tag: str) -> Path:
 # ----------------------------------------------------------------------------- resampling
 
 
-def resample(fps_in: float, fps_out: float, points: np.ndarray, obj_pos: np.ndarray,
-             obj_quat_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def resample(
+    fps_in: float,
+    fps_out: float,
+    points: np.ndarray,
+    obj_pos: np.ndarray,
+    obj_quat_wxyz: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Resample (T, K, 3) points and the object pose from ``fps_in`` to ``fps_out`` over the same span."""
     T = points.shape[0]
     t_in = np.arange(T) / fps_in
@@ -314,19 +348,26 @@ def fill_gaps(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     idx = np.flatnonzero(valid)
     T = values.shape[0]
     flat = values.reshape(T, -1).astype(np.float64)
-    out = np.stack([np.interp(np.arange(T), idx, flat[idx, k]) for k in range(flat.shape[1])], axis=1)
+    out = np.stack(
+        [np.interp(np.arange(T), idx, flat[idx, k]) for k in range(flat.shape[1])], axis=1
+    )
     return out.reshape(values.shape)
 
 
 # ----------------------------------------------------------------------------- contacts and the record
 
 
-def grasp_contacts(mesh: trimesh.Trimesh, tips_world: np.ndarray, obj_pos_world: np.ndarray,
-                   obj_quat_wxyz: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+def grasp_contacts(
+    mesh: trimesh.Trimesh,
+    tips_world: np.ndarray,
+    obj_pos_world: np.ndarray,
+    obj_quat_wxyz: np.ndarray,
+) -> tuple[int, np.ndarray, np.ndarray]:
     """Grasp frame, signed tip distances (5,) and nearest surface points (5, 3), object frame
     (the grab-myodm rule: the first frame the object moves)."""
-    return grasp_contacts_when_moving(mesh, tips_world, obj_pos_world, obj_quat_wxyz,
-                                      moving_mask(obj_pos_world, obj_quat_wxyz))
+    return grasp_contacts_when_moving(
+        mesh, tips_world, obj_pos_world, obj_quat_wxyz, moving_mask(obj_pos_world, obj_quat_wxyz)
+    )
 
 
 def build_demonstration(
@@ -360,12 +401,16 @@ def build_demonstration(
         extra["resampled_from_fps"] = round(float(fps), 6)
         fps = float(fps_out)
     if j21.shape[0] < 2:
-        raise SourceError(f"entry {entry_id!r}: the demonstration has {j21.shape[0]} usable frame(s), at least 2 needed")
+        raise SourceError(
+            f"entry {entry_id!r}: the demonstration has {j21.shape[0]} usable frame(s), at least 2 needed"
+        )
     tips = j21[:, list(TIPS_21)]
     wrist = j21[:, 0]
     palm = palm_frame(wrist, j21[:, 5], j21[:, 13])
     if not np.all(np.isfinite(palm)):
-        raise SourceError(f"entry {entry_id!r}: degenerate hand (wrist, index MCP and ring MCP collinear) in some frame")
+        raise SourceError(
+            f"entry {entry_id!r}: degenerate hand (wrist, index MCP and ring MCP collinear) in some frame"
+        )
     centre = j21[0, list(MCPS_21)].mean(axis=0)
     extra["palm_centre_palm_m"] = [round(float(x), 6) for x in palm[0].T @ (centre - wrist[0])]
     grasp, tip_dist, closest = grasp_contacts(mesh, tips, pos, quat)
@@ -374,21 +419,47 @@ def build_demonstration(
     extra["grasp_tip_distance_m"] = [round(float(x), 5) for x in tip_dist]
     try:
         return Demonstration(
-            fps=float(fps), fingertips_world=tips, wrist_pos_world=wrist, palm_rot_world=palm,
-            object_pos_world=pos, object_quat_wxyz=quat, object_mesh=str(Path(mesh_path).resolve()),
-            contacts_obj=closest[fingers].reshape(-1, 3), contact_fingers=fingers.astype(np.int64),
-            source_kind=source_kind, source_id=source_id, licence=licence,
+            fps=float(fps),
+            fingertips_world=tips,
+            wrist_pos_world=wrist,
+            palm_rot_world=palm,
+            object_pos_world=pos,
+            object_quat_wxyz=quat,
+            object_mesh=str(Path(mesh_path).resolve()),
+            contacts_obj=closest[fingers].reshape(-1, 3),
+            contact_fingers=fingers.astype(np.int64),
+            source_kind=source_kind,
+            source_id=source_id,
+            licence=licence,
             object_collision_meshes=[str(Path(p).resolve()) for p in collision_meshes],
-            object_name=object_name, task=task, extra=extra,
+            object_name=object_name,
+            task=task,
+            extra=extra,
         )
     except DemonstrationError as exc:
-        raise SourceError(f"entry {entry_id!r}: the loaded data make an invalid demonstration: {exc}") from exc
+        raise SourceError(
+            f"entry {entry_id!r}: the loaded data make an invalid demonstration: {exc}"
+        ) from exc
 
 
 __all__ = [
-    "RigidTransform", "axis_angle_to_matrix", "matrix_to_quat_wxyz", "is_rotation",
-    "table_frame_from_plane", "table_frame_from_object_rest", "load_mesh_checked", "cached_mesh", "resample",
+    "RigidTransform",
+    "axis_angle_to_matrix",
+    "matrix_to_quat_wxyz",
+    "is_rotation",
+    "table_frame_from_plane",
+    "table_frame_from_object_rest",
+    "load_mesh_checked",
+    "cached_mesh",
+    "resample",
     "read_checked",
-    "fill_gaps", "grasp_contacts", "build_demonstration", "resolve_aux", "base_folder", "require_file",
-    "require_dir", "check_shape", "TIPS_21",
+    "fill_gaps",
+    "grasp_contacts",
+    "build_demonstration",
+    "resolve_aux",
+    "base_folder",
+    "require_file",
+    "require_dir",
+    "check_shape",
+    "TIPS_21",
 ]

@@ -61,10 +61,12 @@ class ConditioningReport:
     max_keypoint_correction_mm: float = 0.0
 
     def line(self) -> str:
-        return (f"conditioning: hand gaps filled {self.hand_frames_filled} frames, object outliers "
-                f"{self.object_outlier_frames}, object held still {self.object_still_frames}, smoothed "
-                f"{'yes' if self.smoothed else 'no'}; largest object correction {self.max_object_correction_mm:.1f} mm "
-                f"/ {self.max_object_correction_deg:.1f} deg, keypoints {self.max_keypoint_correction_mm:.1f} mm")
+        return (
+            f"conditioning: hand gaps filled {self.hand_frames_filled} frames, object outliers "
+            f"{self.object_outlier_frames}, object held still {self.object_still_frames}, smoothed "
+            f"{'yes' if self.smoothed else 'no'}; largest object correction {self.max_object_correction_mm:.1f} mm "
+            f"/ {self.max_object_correction_deg:.1f} deg, keypoints {self.max_keypoint_correction_mm:.1f} mm"
+        )
 
     def to_dict(self) -> dict:
         return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in asdict(self).items()}
@@ -118,9 +120,14 @@ def _lowpass(values: np.ndarray, fps: float, cutoff_hz: float) -> np.ndarray:
     return filtfilt(b, a, values, axis=0)
 
 
-def condition_tracks(keypoints: np.ndarray, obj_pos: np.ndarray, obj_rot: np.ndarray, fps: float,
-                     mesh: trimesh.Trimesh, settings: ConditioningSettings
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, ConditioningReport]:
+def condition_tracks(
+    keypoints: np.ndarray,
+    obj_pos: np.ndarray,
+    obj_rot: np.ndarray,
+    fps: float,
+    mesh: trimesh.Trimesh,
+    settings: ConditioningSettings,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, ConditioningReport]:
     """Conditioned ``keypoints (T, 21, 3)``, object ``pos (T, 3)`` and ``rot (T, 3, 3)`` and the report.
 
     Works in any frame (camera or table) as long as all three share it; fingertips are
@@ -147,7 +154,9 @@ def condition_tracks(keypoints: np.ndarray, obj_pos: np.ndarray, obj_rot: np.nda
     tips = kp[:, [4, 8, 12, 16, 20]]
     tips_obj = np.einsum("tji,tpj->tpi", rot.as_matrix(), tips - pos[:, None])
     dist, _ = surface_distance(mesh, tips_obj.reshape(-1, 3))
-    near = cast(np.ndarray, (dist.reshape(len(kp), 5) < settings.hand_near_m).any(axis=1))  # (T,): axis=1 of (T, 5)
+    near = cast(
+        np.ndarray, (dist.reshape(len(kp), 5) < settings.hand_near_m).any(axis=1)
+    )  # (T,): axis=1 of (T, 5)
     t = 0
     while t < len(near):
         if near[t]:
@@ -158,7 +167,7 @@ def condition_tracks(keypoints: np.ndarray, obj_pos: np.ndarray, obj_rot: np.nda
             end += 1
         run = slice(t, end + 1)
         pos[run] = np.median(pos[run], axis=0)
-        mean = rot[t:end + 1].mean().as_quat()
+        mean = rot[t : end + 1].mean().as_quat()
         quats = rot.as_quat()
         quats[run] = mean
         rot = Rotation.from_quat(quats)

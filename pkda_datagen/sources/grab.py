@@ -75,26 +75,40 @@ class GrabInput(BaseModel):
 
     kind: Literal["grab"]
     path: Path = Field(description="GRAB sequence, e.g. .../grab/s1/mug_pass_1.npz")
-    assets_root: Path | None = Field(None, description="folder holding tools/ (default: the folder above grab/)")
-    mano_model: Path | None = Field(None, description="MANO_RIGHT.pkl or its folder (default: $PKDA_MANO_DIR)")
-    fps: float | None = Field(30.0, gt=0, le=1000, description="resample to this rate; null keeps GRAB's 120 fps")
-    use_subject_template: bool = Field(True, description="pose the subject's own hand template (vtemp)")
+    assets_root: Path | None = Field(
+        None, description="folder holding tools/ (default: the folder above grab/)"
+    )
+    mano_model: Path | None = Field(
+        None, description="MANO_RIGHT.pkl or its folder (default: $PKDA_MANO_DIR)"
+    )
+    fps: float | None = Field(
+        30.0, gt=0, le=1000, description="resample to this rate; null keeps GRAB's 120 fps"
+    )
+    use_subject_template: bool = Field(
+        True, description="pose the subject's own hand template (vtemp)"
+    )
 
 
 def _item(npz: Any, key: str, path: Path, entry_id: str) -> Any:
     if key not in npz.files:
-        raise SourceError(f"entry {entry_id!r}: GRAB file {path} lacks key {key!r} (keys: {sorted(npz.files)})")
+        raise SourceError(
+            f"entry {entry_id!r}: GRAB file {path} lacks key {key!r} (keys: {sorted(npz.files)})"
+        )
     value = npz[key]
     return value.item() if value.dtype == object and value.ndim == 0 else value
 
 
 def _params(block: Any, name: str, path: Path, entry_id: str) -> dict:
     if not isinstance(block, dict) or not isinstance(block.get("params"), dict):
-        raise SourceError(f"entry {entry_id!r}: GRAB file {path}: key {name!r} must be a dict with a 'params' dict")
+        raise SourceError(
+            f"entry {entry_id!r}: GRAB file {path}: key {name!r} must be a dict with a 'params' dict"
+        )
     return block["params"]
 
 
-def _param(params: dict, key: str, shape: tuple, path: Path, entry_id: str, block: str) -> np.ndarray:
+def _param(
+    params: dict, key: str, shape: tuple, path: Path, entry_id: str, block: str
+) -> np.ndarray:
     if key not in params:
         raise SourceError(f"entry {entry_id!r}: GRAB file {path}: {block}.params lacks {key!r}")
     return numeric_array(params[key], shape, entry_id, f"GRAB {path.name} {block}.params.{key}")
@@ -116,12 +130,16 @@ def _framerate(value, path: Path, entry_id: str) -> float:
     except (TypeError, ValueError):
         fps = float("nan")
     if not (np.isfinite(fps) and fps > 0):
-        raise SourceError(f"entry {entry_id!r}: GRAB file {path}: 'framerate' must be a positive number, "
-                          f"got {value!r:.40}")
+        raise SourceError(
+            f"entry {entry_id!r}: GRAB file {path}: 'framerate' must be a positive number, "
+            f"got {value!r:.40}"
+        )
     return fps
 
 
-def grab_object_pose(global_orient: np.ndarray, transl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def grab_object_pose(
+    global_orient: np.ndarray, transl: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """World rotation (T, 3, 3) and position (T, 3) of a GRAB object's mesh frame: Rᵀ and transl."""
     rot = axis_angle_to_matrix(global_orient)
     return np.swapaxes(rot, -1, -2), np.asarray(transl, dtype=np.float64)
@@ -133,21 +151,35 @@ def load(source: GrabInput, entry_id: str) -> Demonstration:
         raise SourceError(f"entry {entry_id!r}: GRAB sequence file {path} does not exist")
     with open(path, "rb") as f:
         if f.read(2) != b"PK":  # an .npz is a zip; never unpickle a bare file
-            raise SourceError(f"entry {entry_id!r}: GRAB sequence file {path} is not a readable .npz (no zip header)")
+            raise SourceError(
+                f"entry {entry_id!r}: GRAB sequence file {path} is not a readable .npz (no zip header)"
+            )
     try:
         npz = np.load(path, allow_pickle=True)
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, pickle.UnpicklingError) as exc:
-        raise SourceError(f"entry {entry_id!r}: GRAB sequence file {path} is not a readable .npz: {exc}") from exc
+        raise SourceError(
+            f"entry {entry_id!r}: GRAB sequence file {path} is not a readable .npz: {exc}"
+        ) from exc
     with npz:
         rhand = _item(npz, "rhand", path, entry_id)
         obj = _item(npz, "object", path, entry_id)
         table = _item(npz, "table", path, entry_id) if "table" in npz.files else None
-        fps = _framerate(_item(npz, "framerate", path, entry_id), path, entry_id) if "framerate" in npz.files \
+        fps = (
+            _framerate(_item(npz, "framerate", path, entry_id), path, entry_id)
+            if "framerate" in npz.files
             else FPS_GRAB
-        meta = {k: str(_item(npz, k, path, entry_id)) for k in ("sbj_id", "obj_name", "motion_intent", "gender")
-                if k in npz.files}
+        )
+        meta = {
+            k: str(_item(npz, k, path, entry_id))
+            for k in ("sbj_id", "obj_name", "motion_intent", "gender")
+            if k in npz.files
+        }
     parents = path.resolve().parents
-    root = resolve_aux(source.assets_root, path.parent) if source.assets_root else parents[min(2, len(parents) - 1)]
+    root = (
+        resolve_aux(source.assets_root, path.parent)
+        if source.assets_root
+        else parents[min(2, len(parents) - 1)]
+    )
 
     hp = _params(rhand, "rhand", path, entry_id)
     go = _param(hp, "global_orient", (None, 3), path, entry_id, "rhand")
@@ -160,22 +192,30 @@ def load(source: GrabInput, entry_id: str) -> Demonstration:
         finger = _param(hp, "hand_pose", (T, None), path, entry_id, "rhand")
         pose_kind = f"hand_pose ({finger.shape[1]} PCA)"
     else:
-        raise SourceError(f"entry {entry_id!r}: GRAB file {path}: rhand.params has neither 'fullpose' nor 'hand_pose'")
+        raise SourceError(
+            f"entry {entry_id!r}: GRAB file {path}: rhand.params has neither 'fullpose' nor 'hand_pose'"
+        )
     model = mano.load_mano(resolve_aux(source.mano_model, path.parent), "right", entry_id)
     template = None
     if source.use_subject_template:
         vtemp = rhand.get("vtemp") if isinstance(rhand, dict) else None
         if not isinstance(vtemp, str):
-            raise SourceError(f"entry {entry_id!r}: GRAB file {path}: rhand has no 'vtemp' path; "
-                              "set 'use_subject_template: false' to use the mean MANO hand")
+            raise SourceError(
+                f"entry {entry_id!r}: GRAB file {path}: rhand has no 'vtemp' path; "
+                "set 'use_subject_template: false' to use the mean MANO hand"
+            )
         tpath = root / vtemp
         if not tpath.is_file():
-            raise SourceError(f"entry {entry_id!r}: GRAB subject hand template {tpath} does not exist "
-                              f"(rhand.vtemp relative to assets root {root}; set 'assets_root')")
+            raise SourceError(
+                f"entry {entry_id!r}: GRAB subject hand template {tpath} does not exist "
+                f"(rhand.vtemp relative to assets root {root}; set 'assets_root')"
+            )
         template = _ply_vertices(tpath, entry_id)
         if template.shape != model.v_template.shape:
-            raise SourceError(f"entry {entry_id!r}: GRAB hand template {tpath} has {template.shape[0]} vertices, "
-                              f"the MANO model {model.num_vertices}")
+            raise SourceError(
+                f"entry {entry_id!r}: GRAB hand template {tpath} has {template.shape[0]} vertices, "
+                f"the MANO model {model.num_vertices}"
+            )
     try:
         finger_aa = mano.finger_pose_axis_angle(model, finger, flat_hand_mean=True)
     except ValueError as exc:
@@ -183,24 +223,38 @@ def load(source: GrabInput, entry_id: str) -> Demonstration:
     hand = mano.forward(model, go, finger_aa, betas=None, transl=transl, v_template=template)
 
     op = _params(obj, "object", path, entry_id)
-    o_rot, o_pos = grab_object_pose(_param(op, "global_orient", (T, 3), path, entry_id, "object"),
-                                    _param(op, "transl", (T, 3), path, entry_id, "object"))
+    o_rot, o_pos = grab_object_pose(
+        _param(op, "global_orient", (T, 3), path, entry_id, "object"),
+        _param(op, "transl", (T, 3), path, entry_id, "object"),
+    )
     mesh_rel = obj.get("object_mesh")
     if not isinstance(mesh_rel, str):
-        raise SourceError(f"entry {entry_id!r}: GRAB file {path}: object.object_mesh must be a path string")
+        raise SourceError(
+            f"entry {entry_id!r}: GRAB file {path}: object.object_mesh must be a path string"
+        )
     mesh_path = root / mesh_rel
     if not mesh_path.is_file():
-        raise SourceError(f"entry {entry_id!r}: GRAB object mesh {mesh_path} does not exist "
-                          f"(object.object_mesh relative to assets root {root}; set 'assets_root')")
+        raise SourceError(
+            f"entry {entry_id!r}: GRAB object mesh {mesh_path} does not exist "
+            f"(object.object_mesh relative to assets root {root}; set 'assets_root')"
+        )
     mesh = load_mesh_checked(mesh_path, entry_id)
 
     table_from, top = "object_rest", float(np.min((mesh.vertices @ o_rot[0].T + o_pos[0])[:, 2]))
-    if isinstance(table, dict) and isinstance(table.get("table_mesh"), str) and (root / table["table_mesh"]).is_file():
+    if (
+        isinstance(table, dict)
+        and isinstance(table.get("table_mesh"), str)
+        and (root / table["table_mesh"]).is_file()
+    ):
         tp = _params(table, "table", path, entry_id)
-        t_go, t_tr = (_param(tp, k, (None, 3), path, entry_id, "table") for k in ("global_orient", "transl"))
+        t_go, t_tr = (
+            _param(tp, k, (None, 3), path, entry_id, "table") for k in ("global_orient", "transl")
+        )
         if len(t_go) == 0 or len(t_tr) == 0:
-            raise SourceError(f"entry {entry_id!r}: GRAB file {path}: table.params global_orient and transl "
-                              "need at least one row")
+            raise SourceError(
+                f"entry {entry_id!r}: GRAB file {path}: table.params global_orient and transl "
+                "need at least one row"
+            )
         t_rot, t_pos = grab_object_pose(t_go[:1], t_tr[:1])
         tverts = _ply_vertices(root / table["table_mesh"], entry_id)
         top, table_from = float(np.max((tverts @ t_rot[0].T + t_pos[0])[:, 2])), "table_mesh"
@@ -208,14 +262,30 @@ def load(source: GrabInput, entry_id: str) -> Demonstration:
 
     obj_name = meta.get("obj_name", path.stem.split("_")[0])
     return build_demonstration(
-        entry_id=entry_id, fps=fps, joints21_world=hand.joints21 + shift, obj_pos_world=o_pos + shift,
-        obj_quat_wxyz=matrix_to_quat_wxyz(o_rot), mesh_path=mesh_path, mesh=mesh, source_kind=SOURCE_KIND,
-        source_id=f"{meta.get('sbj_id', path.parent.name)}/{path.stem}", licence=LICENCE, object_name=obj_name,
-        task=f"{obj_name} {meta.get('motion_intent', '')}".strip(), fps_out=source.fps,
-        extra={"grab_file": str(path), "hand_pose_input": pose_kind, "mano_model": str(model.path),
-               "subject_template": bool(template is not None), "table_top_from": table_from,
-               "table_top_z_grab_m": round(top, 5), "object_rotation": "R^T of rodrigues(global_orient)",
-               "fingertips": "MANO vertices 744/320/443/554/671 (smplx ids)", **meta},
+        entry_id=entry_id,
+        fps=fps,
+        joints21_world=hand.joints21 + shift,
+        obj_pos_world=o_pos + shift,
+        obj_quat_wxyz=matrix_to_quat_wxyz(o_rot),
+        mesh_path=mesh_path,
+        mesh=mesh,
+        source_kind=SOURCE_KIND,
+        source_id=f"{meta.get('sbj_id', path.parent.name)}/{path.stem}",
+        licence=LICENCE,
+        object_name=obj_name,
+        task=f"{obj_name} {meta.get('motion_intent', '')}".strip(),
+        fps_out=source.fps,
+        extra={
+            "grab_file": str(path),
+            "hand_pose_input": pose_kind,
+            "mano_model": str(model.path),
+            "subject_template": bool(template is not None),
+            "table_top_from": table_from,
+            "table_top_z_grab_m": round(top, 5),
+            "object_rotation": "R^T of rodrigues(global_orient)",
+            "fingertips": "MANO vertices 744/320/443/554/671 (smplx ids)",
+            **meta,
+        },
     )
 
 

@@ -104,13 +104,35 @@ ROWS_DROPPED = 1
 
 #: MyoDM ``robot`` columns, in file order (GRAB_MYODM.md 2.2).
 MYODM_JOINT_NAMES: tuple[str, ...] = (
-    "ARTx", "ARTy", "ARTz", "ARRx", "ARRy", "ARRz",
-    "pro_sup", "deviation", "flexion",
-    "cmc_abduction", "cmc_flexion", "mp_flexion", "ip_flexion",
-    "mcp2_flexion", "mcp2_abduction", "pm2_flexion", "md2_flexion",
-    "mcp3_flexion", "mcp3_abduction", "pm3_flexion", "md3_flexion",
-    "mcp4_flexion", "mcp4_abduction", "pm4_flexion", "md4_flexion",
-    "mcp5_flexion", "mcp5_abduction", "pm5_flexion", "md5_flexion",
+    "ARTx",
+    "ARTy",
+    "ARTz",
+    "ARRx",
+    "ARRy",
+    "ARRz",
+    "pro_sup",
+    "deviation",
+    "flexion",
+    "cmc_abduction",
+    "cmc_flexion",
+    "mp_flexion",
+    "ip_flexion",
+    "mcp2_flexion",
+    "mcp2_abduction",
+    "pm2_flexion",
+    "md2_flexion",
+    "mcp3_flexion",
+    "mcp3_abduction",
+    "pm3_flexion",
+    "md3_flexion",
+    "mcp4_flexion",
+    "mcp4_abduction",
+    "pm4_flexion",
+    "md4_flexion",
+    "mcp5_flexion",
+    "mcp5_abduction",
+    "pm5_flexion",
+    "md5_flexion",
 )
 TIP_SITES: tuple[str, ...] = ("THtip", "IFtip", "MFtip", "RFtip", "LFtip")
 WRIST_BODY = "lunate"
@@ -199,14 +221,24 @@ class MyoDMRecord:
 def read_myodm_file(path: Path, entry_id: str = "") -> MyoDMRecord:
     """Read and fix one ``MyoHand_*.npz`` (see the module docstring)."""
     where = f"entry {entry_id!r}: " if entry_id else ""
+
     def members(p: Path) -> tuple[np.ndarray, ...]:
         with np.load(p, allow_pickle=False) as npz:
-            return (np.asarray(npz["robot"], dtype=np.float64), np.asarray(npz["object"], dtype=np.float64),
-                    np.asarray(npz["object_init"], dtype=np.float64),
-                    np.asarray(npz["time"], dtype=np.float64) if "time" in npz.files else np.zeros(0))
+            return (
+                np.asarray(npz["robot"], dtype=np.float64),
+                np.asarray(npz["object"], dtype=np.float64),
+                np.asarray(npz["object_init"], dtype=np.float64),
+                np.asarray(npz["time"], dtype=np.float64) if "time" in npz.files else np.zeros(0),
+            )
 
-    robot, obj, obj_init, stamps = read_checked(path, entry_id, "MyoDM file (robot, object, object_init)", members)
-    if robot.ndim != 2 or robot.shape[1] != len(MYODM_JOINT_NAMES) or obj.shape != (robot.shape[0], 7):
+    robot, obj, obj_init, stamps = read_checked(
+        path, entry_id, "MyoDM file (robot, object, object_init)", members
+    )
+    if (
+        robot.ndim != 2
+        or robot.shape[1] != len(MYODM_JOINT_NAMES)
+        or obj.shape != (robot.shape[0], 7)
+    ):
         raise SourceError(
             f"{where}MyoDM file {path}: expected robot (T, 29) and object (T, 7), got {robot.shape} and {obj.shape}"
         )
@@ -245,8 +277,14 @@ class HandFrames:
     def shifted(self, offset_world: np.ndarray) -> "HandFrames":
         """The same hand translated by ``offset_world`` (3,)."""
         o = np.asarray(offset_world, dtype=np.float64)
-        return HandFrames(self.fingertips_world + o, self.wrist_pos_world + o, self.index_mcp_world + o,
-                          self.ring_mcp_world + o, self.palm_centre_world + o, self.wrist_rot_world)
+        return HandFrames(
+            self.fingertips_world + o,
+            self.wrist_pos_world + o,
+            self.index_mcp_world + o,
+            self.ring_mcp_world + o,
+            self.palm_centre_world + o,
+            self.wrist_rot_world,
+        )
 
 
 class MyoHandKinematics:
@@ -272,13 +310,18 @@ class MyoHandKinematics:
             return i
 
         self.qpos_adr = np.array(
-            [m.jnt_qposadr[_id(mujoco.mjtObj.mjOBJ_JOINT, n)] for n in MYODM_JOINT_NAMES], dtype=np.int64
+            [m.jnt_qposadr[_id(mujoco.mjtObj.mjOBJ_JOINT, n)] for n in MYODM_JOINT_NAMES],
+            dtype=np.int64,
         )
-        self.tip_site_ids = np.array([_id(mujoco.mjtObj.mjOBJ_SITE, n) for n in TIP_SITES], dtype=np.int64)
+        self.tip_site_ids = np.array(
+            [_id(mujoco.mjtObj.mjOBJ_SITE, n) for n in TIP_SITES], dtype=np.int64
+        )
         self.wrist_body_id = _id(mujoco.mjtObj.mjOBJ_BODY, WRIST_BODY)
         self.index_mcp_jnt = _id(mujoco.mjtObj.mjOBJ_JOINT, INDEX_MCP_JOINT)
         self.ring_mcp_jnt = _id(mujoco.mjtObj.mjOBJ_JOINT, RING_MCP_JOINT)
-        self.mcp_jnts = np.array([_id(mujoco.mjtObj.mjOBJ_JOINT, f"mcp{i}_flexion") for i in range(2, 6)])
+        self.mcp_jnts = np.array(
+            [_id(mujoco.mjtObj.mjOBJ_JOINT, f"mcp{i}_flexion") for i in range(2, 6)]
+        )
 
     def forward(self, robot_qpos: np.ndarray) -> HandFrames:
         T = robot_qpos.shape[0]
@@ -316,7 +359,11 @@ def hand_kinematics() -> MyoHandKinematics:
 
 def _unknown_task(entry_id: str, task: str, valid: list[str]) -> SourceError:
     close = difflib.get_close_matches(task, valid, n=5, cutoff=0.5)
-    hint = f"close matches: {', '.join(close)}" if close else f"valid tasks include {', '.join(valid[:8])}, ..."
+    hint = (
+        f"close matches: {', '.join(close)}"
+        if close
+        else f"valid tasks include {', '.join(valid[:8])}, ..."
+    )
     return SourceError(
         f"entry {entry_id!r}: field 'task' = {task!r} is not a grab-myodm task ({len(valid)} available); {hint}"
     )
@@ -329,7 +376,7 @@ def _object_files(root: Path, obj: str, entry_id: str) -> tuple[Path, list[Path]
         raise SourceError(f"entry {entry_id!r}: object mesh {visual} is missing")
     hulls = sorted(
         (p for p in folder.glob("contact*.stl") if re.fullmatch(r"contact\d+\.stl", p.name)),
-        key=lambda p: int(p.stem[len("contact"):]),
+        key=lambda p: int(p.stem[len("contact") :]),
     )
     return visual, hulls
 
@@ -348,12 +395,16 @@ def load(source: GrabMyoDMInput, entry_id: str) -> Demonstration:
     hand = hand_kinematics().forward(record.robot_qpos)
     palm_rot = palm_frame(hand.wrist_pos_world, hand.index_mcp_world, hand.ring_mcp_world)
     # The MCPs are rigid w.r.t. the lunate, so the palm centre is a constant offset in the palm frame.
-    palm_centre_palm = np.einsum("ji,j->i", palm_rot[0], hand.palm_centre_world[0] - hand.wrist_pos_world[0])
+    palm_centre_palm = np.einsum(
+        "ji,j->i", palm_rot[0], hand.palm_centre_world[0] - hand.wrist_pos_world[0]
+    )
 
     mesh = load_mesh(str(visual))
     table_lift = 0.0
     if source.rest_on_table:
-        table_lift = table_lift_m(mesh, record.object_pos_world[0], record.object_quat_wxyz[0], source.rest_tolerance_m)
+        table_lift = table_lift_m(
+            mesh, record.object_pos_world[0], record.object_quat_wxyz[0], source.rest_tolerance_m
+        )
         lift = np.array([0.0, 0.0, table_lift])
         record = dataclasses.replace(record, object_pos_world=record.object_pos_world + lift)
         hand = hand.shifted(lift)
@@ -398,8 +449,22 @@ def load(source: GrabMyoDMInput, entry_id: str) -> Demonstration:
 
 
 __all__ = [
-    "GrabMyoDMInput", "available_tasks", "load", "quality", "DemoQuality", "MyoHandKinematics",
-    "hand_kinematics", "palm_frame", "read_myodm_file", "tip_surface_distances", "moving_mask",
-    "palm_normal_to_object_deg", "palm_centre_world", "table_lift_m", "LICENCE", "FPS_REAL",
-    "MYODM_JOINT_NAMES", "TIP_SITES",
+    "GrabMyoDMInput",
+    "available_tasks",
+    "load",
+    "quality",
+    "DemoQuality",
+    "MyoHandKinematics",
+    "hand_kinematics",
+    "palm_frame",
+    "read_myodm_file",
+    "tip_surface_distances",
+    "moving_mask",
+    "palm_normal_to_object_deg",
+    "palm_centre_world",
+    "table_lift_m",
+    "LICENCE",
+    "FPS_REAL",
+    "MYODM_JOINT_NAMES",
+    "TIP_SITES",
 ]

@@ -62,14 +62,18 @@ class KeypointsInput(BaseModel):
     kind: Literal["keypoints"]
     hand: Path = Field(description="(T, 21, 3) .npy or (T, 63) .csv, metres, camera frame")
     keypoint_order: Literal["mediapipe", "mano"] = "mediapipe"
-    object_poses: Path = Field(description="(T, 7) position + quaternion or (T, 4, 4) object-to-camera")
+    object_poses: Path = Field(
+        description="(T, 7) position + quaternion or (T, 4, 4) object-to-camera"
+    )
     quat_order: Literal["wxyz", "xyzw"] | None = None
     object_mesh: Path
     fps: float = Field(gt=0, le=1000)
     fps_out: float | None = Field(default=None, gt=0, le=1000)
     licence: str
     camera_to_table: tuple[tuple[Offset, Offset, Offset, Offset], ...] | None = None
-    table_plane: tuple[PlaneCoefficient, PlaneCoefficient, PlaneCoefficient, PlaneCoefficient] | None = None
+    table_plane: (
+        tuple[PlaneCoefficient, PlaneCoefficient, PlaneCoefficient, PlaneCoefficient] | None
+    ) = None
     up_hint: tuple[UpComponent, UpComponent, UpComponent] = (0.0, -1.0, 0.0)
     task: str = ""
     conditioning: ConditioningSettings = Field(default_factory=ConditioningSettings)
@@ -90,12 +94,15 @@ def read_tracks(source: KeypointsInput, entry_id: str) -> tuple[np.ndarray, np.n
         raise SourceError(f"entry {entry_id!r}: field 'source.hand': {exc}") from exc
     kp = kp[:, list(KEYPOINT_ORDERS[source.keypoint_order])]
     try:
-        pos, quat = object_poses_from_array(_read(source.object_poses, entry_id, "field 'source.object_poses'"),
-                                            source.quat_order)
+        pos, quat = object_poses_from_array(
+            _read(source.object_poses, entry_id, "field 'source.object_poses'"), source.quat_order
+        )
     except DemonstrationError as exc:
         raise SourceError(f"entry {entry_id!r}: field 'source.object_poses': {exc}") from exc
     if len(pos) != len(kp):
-        raise SourceError(f"entry {entry_id!r}: {len(kp)} keypoint frames but {len(pos)} object poses")
+        raise SourceError(
+            f"entry {entry_id!r}: {len(kp)} keypoint frames but {len(pos)} object poses"
+        )
     return kp, pos, Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_matrix()
 
 
@@ -103,29 +110,46 @@ def load(source: KeypointsInput, entry_id: str) -> Demonstration:
     kp_cam, pos_cam, rot_cam = read_tracks(source, entry_id)
     mesh = load_mesh_checked(source.object_mesh, entry_id)
     try:
-        kp_cam, pos_cam, rot_cam, report = condition_tracks(kp_cam, pos_cam, rot_cam, source.fps, mesh,
-                                                            source.conditioning)
+        kp_cam, pos_cam, rot_cam, report = condition_tracks(
+            kp_cam, pos_cam, rot_cam, source.fps, mesh, source.conditioning
+        )
     except ValueError as exc:
         raise SourceError(f"entry {entry_id!r}: {exc}") from exc
     logger.info("entry %s: %s", entry_id, report.line())
     if source.camera_to_table is not None:
         m = np.asarray(source.camera_to_table, dtype=float)
         if m.shape != (4, 4):
-            raise SourceError(f"entry {entry_id!r}: field 'source.camera_to_table' must be 4x4, got {m.shape}")
+            raise SourceError(
+                f"entry {entry_id!r}: field 'source.camera_to_table' must be 4x4, got {m.shape}"
+            )
         to_table, table_info = RigidTransform.from_matrix(m), {"table_from": "camera_to_table"}
     elif source.table_plane is not None:
         to_table = table_frame_from_plane(source.table_plane, pos_cam[0], (1.0, 0.0, 0.0), entry_id)
         table_info = {"table_from": "table_plane"}
     else:
-        to_table, table_info = table_frame_from_object_rest(mesh, rot_cam[0], pos_cam[0], source.up_hint,
-                                                            (1.0, 0.0, 0.0), entry_id)
+        to_table, table_info = table_frame_from_object_rest(
+            mesh, rot_cam[0], pos_cam[0], source.up_hint, (1.0, 0.0, 0.0), entry_id
+        )
     return build_demonstration(
-        entry_id=entry_id, fps=source.fps, joints21_world=to_table.points(kp_cam),
-        obj_pos_world=to_table.points(pos_cam), obj_quat_wxyz=matrix_to_quat_wxyz(to_table.rotations(rot_cam)),
-        mesh_path=source.object_mesh, mesh=mesh, source_kind=SOURCE_KIND, source_id=f"{source.hand.stem}",
-        licence=source.licence, object_name=source.object_mesh.stem, task=source.task, fps_out=source.fps_out,
-        extra={"conditioning": report.to_dict(), "camera_to_table": to_table.as_list(),
-               "keypoint_order": source.keypoint_order, **table_info},
+        entry_id=entry_id,
+        fps=source.fps,
+        joints21_world=to_table.points(kp_cam),
+        obj_pos_world=to_table.points(pos_cam),
+        obj_quat_wxyz=matrix_to_quat_wxyz(to_table.rotations(rot_cam)),
+        mesh_path=source.object_mesh,
+        mesh=mesh,
+        source_kind=SOURCE_KIND,
+        source_id=f"{source.hand.stem}",
+        licence=source.licence,
+        object_name=source.object_mesh.stem,
+        task=source.task,
+        fps_out=source.fps_out,
+        extra={
+            "conditioning": report.to_dict(),
+            "camera_to_table": to_table.as_list(),
+            "keypoint_order": source.keypoint_order,
+            **table_info,
+        },
     )
 
 

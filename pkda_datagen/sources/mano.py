@@ -61,15 +61,47 @@ NUM_JOINTS = 16
 TIP_VERTEX_IDS: tuple[int, ...] = (744, 320, 443, 554, 671)
 TIP_VERTEX_IDS_MANOPTH: tuple[int, ...] = (745, 317, 444, 556, 673)
 #: 16 native joints + 5 tips (indices 16..20 = thumb..little tips) -> OpenPose-like 21-point order.
-OPENPOSE_ORDER: tuple[int, ...] = (0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20)
+OPENPOSE_ORDER: tuple[int, ...] = (
+    0,
+    13,
+    14,
+    15,
+    16,
+    1,
+    2,
+    3,
+    17,
+    4,
+    5,
+    6,
+    18,
+    10,
+    11,
+    12,
+    19,
+    7,
+    8,
+    9,
+    20,
+)
 #: 21 hand keypoints as capture tools give them -> the sources' order (MediaPipe's: wrist; thumb CMC, MCP,
 #: IP, tip; index MCP, PIP, DIP, tip; middle; ring; little).  ``mano``: the 16 MANO joints then the tips.
-KEYPOINT_ORDERS: dict[str, tuple[int, ...]] = {"mediapipe": tuple(range(21)), "mano": OPENPOSE_ORDER}
+KEYPOINT_ORDERS: dict[str, tuple[int, ...]] = {
+    "mediapipe": tuple(range(21)),
+    "mano": OPENPOSE_ORDER,
+}
 TIPS_21: tuple[int, ...] = (4, 8, 12, 16, 20)
 WRIST_21, INDEX_MCP_21, RING_MCP_21 = 0, 5, 13
 REQUIRED_KEYS: tuple[str, ...] = (
-    "v_template", "shapedirs", "posedirs", "J_regressor", "weights", "kintree_table",
-    "hands_components", "hands_mean", "f",
+    "v_template",
+    "shapedirs",
+    "posedirs",
+    "J_regressor",
+    "weights",
+    "kintree_table",
+    "hands_components",
+    "hands_mean",
+    "f",
 )
 Side = Literal["right", "left"]
 
@@ -91,7 +123,9 @@ class _ChumpyStandIn:
         if isinstance(state, dict) and "x" in state:
             x = state["x"]
             return x.value(key) if isinstance(x, _ChumpyStandIn) else np.asarray(x)
-        raise ValueError(f"key {key!r} is a chumpy expression, not a plain chumpy array (no 'x' in its state)")
+        raise ValueError(
+            f"key {key!r} is a chumpy expression, not a plain chumpy array (no 'x' in its state)"
+        )
 
 
 class _ManoUnpickler(pickle.Unpickler):
@@ -99,7 +133,7 @@ class _ManoUnpickler(pickle.Unpickler):
         if module == "chumpy" or module.startswith("chumpy."):
             return _ChumpyStandIn
         if module.startswith("numpy.core") and int(np.__version__.split(".")[0]) >= 2:
-            module = "numpy._core" + module[len("numpy.core"):]
+            module = "numpy._core" + module[len("numpy.core") :]
         if module.startswith("scipy.sparse.") and name.endswith("_matrix"):
             module = "scipy.sparse"  # old private modules (scipy.sparse.csc) may be gone
         return super().find_class(module, name)
@@ -140,8 +174,12 @@ def read_mano_pkl(path: Path, side: Side = "right", entry_id: str = "") -> ManoM
     try:
         with open(path, "rb") as f:
             raw = _ManoUnpickler(f, encoding="latin1").load()
-    except Exception as exc:  # pickle raises assorted types on a damaged file (see sources.common.read_checked)
-        raise SourceError(f"{where}MANO model {path} could not be read: {type(exc).__name__}: {str(exc)[:300]}") from exc
+    except (
+        Exception
+    ) as exc:  # pickle raises assorted types on a damaged file (see sources.common.read_checked)
+        raise SourceError(
+            f"{where}MANO model {path} could not be read: {type(exc).__name__}: {str(exc)[:300]}"
+        ) from exc
     if not isinstance(raw, dict):
         raise SourceError(f"{where}MANO model {path} holds a {type(raw).__name__}, expected a dict")
     missing = [k for k in REQUIRED_KEYS if k not in raw]
@@ -169,16 +207,31 @@ def read_mano_pkl(path: Path, side: Side = "right", entry_id: str = "") -> ManoM
         shapes = ", ".join(f"{k} {arr[k].shape}" for k in bad)
         raise SourceError(f"{where}MANO model {path}: unexpected shape(s): {shapes}")
     if V <= max(max(TIP_VERTEX_IDS), max(TIP_VERTEX_IDS_MANOPTH)):
-        raise SourceError(f"{where}MANO model {path}: {V} vertices, fewer than the fingertip vertex ids need")
+        raise SourceError(
+            f"{where}MANO model {path}: {V} vertices, fewer than the fingertip vertex ids need"
+        )
     parents = arr["kintree_table"][0].astype(np.int64)
     parents[0] = -1
     if np.any(parents[1:] < 0) or np.any(parents[1:] >= np.arange(1, J)):
-        raise SourceError(f"{where}MANO model {path}: kintree_table parents {parents.tolist()} are not a tree in order")
-    f64 = {k: np.asarray(arr[k], dtype=np.float64) for k in REQUIRED_KEYS if k not in ("kintree_table", "f")}
+        raise SourceError(
+            f"{where}MANO model {path}: kintree_table parents {parents.tolist()} are not a tree in order"
+        )
+    f64 = {
+        k: np.asarray(arr[k], dtype=np.float64)
+        for k in REQUIRED_KEYS
+        if k not in ("kintree_table", "f")
+    }
     return ManoModel(
-        path=path, side=side, v_template=f64["v_template"], shapedirs=f64["shapedirs"], posedirs=f64["posedirs"],
-        j_regressor=f64["J_regressor"], weights=f64["weights"], parents=parents,
-        hands_components=f64["hands_components"], hands_mean=f64["hands_mean"].reshape(45),
+        path=path,
+        side=side,
+        v_template=f64["v_template"],
+        shapedirs=f64["shapedirs"],
+        posedirs=f64["posedirs"],
+        j_regressor=f64["J_regressor"],
+        weights=f64["weights"],
+        parents=parents,
+        hands_components=f64["hands_components"],
+        hands_mean=f64["hands_mean"].reshape(45),
         faces=np.asarray(arr["f"], dtype=np.int64),
     )
 
@@ -201,10 +254,14 @@ def resolve_mano_file(mano_model: Path | None, side: Side, entry_id: str) -> Pat
         cand = Path(os.path.expanduser(os.environ[MANO_ENV]))
         origin = f"environment variable {MANO_ENV}"
     else:
-        raise SourceError(f"entry {entry_id!r}: this source needs the MANO hand model ({fname}), and none is set. {how}")
+        raise SourceError(
+            f"entry {entry_id!r}: this source needs the MANO hand model ({fname}), and none is set. {how}"
+        )
     path = cand / fname if cand.is_dir() else cand
     if not path.is_file():
-        raise SourceError(f"entry {entry_id!r}: MANO model file {path} (from {origin}) does not exist. {how}")
+        raise SourceError(
+            f"entry {entry_id!r}: MANO model file {path} (from {origin}) does not exist. {how}"
+        )
     return path
 
 
@@ -239,7 +296,9 @@ class ManoOutput:
         return self.joints21[:, list(TIPS_21)]
 
 
-def finger_pose_axis_angle(model: ManoModel, hand_pose: np.ndarray, flat_hand_mean: bool) -> np.ndarray:
+def finger_pose_axis_angle(
+    model: ManoModel, hand_pose: np.ndarray, flat_hand_mean: bool
+) -> np.ndarray:
     """(T, 45) finger axis-angles from 45 full-pose values or n <= 45 PCA coefficients per frame."""
     hand_pose = np.atleast_2d(np.asarray(hand_pose, dtype=np.float64))
     n = hand_pose.shape[1]
@@ -248,7 +307,9 @@ def finger_pose_axis_angle(model: ManoModel, hand_pose: np.ndarray, flat_hand_me
     elif 0 < n < 45:
         aa = hand_pose @ model.hands_components[:n]
     else:
-        raise ValueError(f"hand_pose must have 45 axis-angle values or 1..44 PCA coefficients per frame, got {n}")
+        raise ValueError(
+            f"hand_pose must have 45 axis-angle values or 1..44 PCA coefficients per frame, got {n}"
+        )
     return aa if flat_hand_mean else aa + model.hands_mean
 
 
@@ -267,10 +328,14 @@ def forward(
     fp = np.atleast_2d(np.asarray(finger_pose_aa, dtype=np.float64))
     T = go.shape[0]
     if go.shape != (T, 3) or fp.shape != (T, 45):
-        raise ValueError(f"global_orient must be (T, 3) and finger pose (T, 45), got {go.shape} and {fp.shape}")
+        raise ValueError(
+            f"global_orient must be (T, 3) and finger pose (T, 45), got {go.shape} and {fp.shape}"
+        )
     template = model.v_template if v_template is None else np.asarray(v_template, dtype=np.float64)
     if template.shape != model.v_template.shape:
-        raise ValueError(f"v_template must have shape {model.v_template.shape}, got {template.shape}")
+        raise ValueError(
+            f"v_template must have shape {model.v_template.shape}, got {template.shape}"
+        )
     nb = model.shapedirs.shape[2]
     b = np.zeros((T, nb))
     if betas is not None:
@@ -312,7 +377,9 @@ def forward(
     return ManoOutput(vertices=verts, joints16=posed_joints, joints21=j21)
 
 
-def rest_wrist(model: ManoModel, betas: np.ndarray | None = None, v_template: np.ndarray | None = None) -> np.ndarray:
+def rest_wrist(
+    model: ManoModel, betas: np.ndarray | None = None, v_template: np.ndarray | None = None
+) -> np.ndarray:
     """J0 (3,) of the shaped rest hand: the wrist joint before ``transl`` (TACO's hand_trans - this = transl)."""
     template = model.v_template if v_template is None else np.asarray(v_template, dtype=np.float64)
     v = template.copy()
@@ -324,7 +391,18 @@ def rest_wrist(model: ManoModel, betas: np.ndarray | None = None, v_template: np
 
 
 __all__ = [
-    "ManoModel", "ManoOutput", "read_mano_pkl", "resolve_mano_file", "load_mano", "forward",
-    "finger_pose_axis_angle", "rest_wrist", "TIP_VERTEX_IDS", "TIP_VERTEX_IDS_MANOPTH", "OPENPOSE_ORDER",
-    "TIPS_21", "MANO_URL", "MANO_ENV",
+    "ManoModel",
+    "ManoOutput",
+    "read_mano_pkl",
+    "resolve_mano_file",
+    "load_mano",
+    "forward",
+    "finger_pose_axis_angle",
+    "rest_wrist",
+    "TIP_VERTEX_IDS",
+    "TIP_VERTEX_IDS_MANOPTH",
+    "OPENPOSE_ORDER",
+    "TIPS_21",
+    "MANO_URL",
+    "MANO_ENV",
 ]

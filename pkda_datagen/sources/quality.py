@@ -26,7 +26,9 @@ MOVE_ROT_DEG = 10.0
 NEAR_M = 0.02
 
 
-def object_motion_from_rest(pos_world: np.ndarray, quat_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def object_motion_from_rest(
+    pos_world: np.ndarray, quat_wxyz: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Per frame: displacement (m) and rotation angle (deg) from frame 0."""
     disp = np.linalg.norm(pos_world - pos_world[0], axis=1)
     dot = np.abs(quat_wxyz @ quat_wxyz[0]) / (
@@ -54,7 +56,9 @@ def load_mesh(path: str) -> trimesh.Trimesh:
     return mesh
 
 
-def surface_distance(mesh: trimesh.Trimesh, points_obj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def surface_distance(
+    mesh: trimesh.Trimesh, points_obj: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Signed distance (m, negative inside) and closest surface point of (N, 3) points.
 
     The sign comes from the normal of the closest triangle.
@@ -75,12 +79,12 @@ def tip_surface_distances(demo: Demonstration, frames: np.ndarray | None = None)
     return dist.reshape(len(idx), 5)
 
 
-def table_lift_m(mesh: trimesh.Trimesh, pos_world: np.ndarray, quat_wxyz: np.ndarray,
-                 tolerance_m: float) -> float:
+def table_lift_m(
+    mesh: trimesh.Trimesh, pos_world: np.ndarray, quat_wxyz: np.ndarray, tolerance_m: float
+) -> float:
     """How far (m, >= 0) to raise a scene whose object, at this pose, sinks more than ``tolerance_m`` into the table."""
     lowest = float((mesh.vertices @ quat_wxyz_to_mat(quat_wxyz).T)[:, 2].min() + pos_world[2])
     return -lowest if lowest < -tolerance_m else 0.0
-
 
 
 def grasp_contacts(
@@ -101,7 +105,6 @@ def grasp_contacts(
     dist, closest = dist.reshape(len(frames), 5), closest.reshape(len(frames), 5, 3)
     k = int(np.argmin(np.abs(dist).sum(axis=1)))
     return int(frames[k]), dist[k], closest[k]
-
 
 
 @dataclass(frozen=True)
@@ -159,30 +162,46 @@ class DemoQuality:
         if self.num_moving < self.MIN_MOVING_FRAMES:
             reasons.append(f"the object moves in only {self.num_moving} frames")
         elif self.frac_thumb_plus_one < self.MIN_THUMB_PLUS_ONE:
-            reasons.append(f"thumb and another finger are within 2 cm of the object in only "
-                           f"{100 * self.frac_thumb_plus_one:.0f} % of the moving frames")
+            reasons.append(
+                f"thumb and another finger are within 2 cm of the object in only "
+                f"{100 * self.frac_thumb_plus_one:.0f} % of the moving frames"
+            )
         return "; ".join(reasons)
 
 
 def input_problems(demo: Demonstration) -> tuple[str, ...]:
     """The source-independent input checks of :class:`DemoQuality` (``problems``)."""
     problems = []
-    rest_z = float((load_mesh(demo.object_mesh).vertices @ quat_wxyz_to_mat(demo.object_quat_wxyz[0]).T)[:, 2].min()
-                   + demo.object_pos_world[0, 2])
+    rest_z = float(
+        (load_mesh(demo.object_mesh).vertices @ quat_wxyz_to_mat(demo.object_quat_wxyz[0]).T)[
+            :, 2
+        ].min()
+        + demo.object_pos_world[0, 2]
+    )
     if abs(rest_z) > DemoQuality.REST_TOLERANCE_M:
         where = "above" if rest_z > 0 else "below"
-        problems.append(f"the object starts {100 * abs(rest_z):.1f} cm {where} the table, not resting on it "
-                        f"(quaternion order, mesh units or table plane wrong?)")
+        problems.append(
+            f"the object starts {100 * abs(rest_z):.1f} cm {where} the table, not resting on it "
+            f"(quaternion order, mesh units or table plane wrong?)"
+        )
     lowest_tip = float(np.min(demo.fingertips_world[..., 2]))
     if lowest_tip < -DemoQuality.BELOW_TABLE_M:
         problems.append(f"a fingertip goes {100 * -lowest_tip:.1f} cm below the table")
     if demo.num_frames > 1:
-        obj_speed = float(np.max(np.linalg.norm(np.diff(demo.object_pos_world, axis=0), axis=1)) * demo.fps)
-        tip_speed = float(np.max(np.linalg.norm(np.diff(demo.fingertips_world, axis=0), axis=2)) * demo.fps)
+        obj_speed = float(
+            np.max(np.linalg.norm(np.diff(demo.object_pos_world, axis=0), axis=1)) * demo.fps
+        )
+        tip_speed = float(
+            np.max(np.linalg.norm(np.diff(demo.fingertips_world, axis=0), axis=2)) * demo.fps
+        )
         if obj_speed > DemoQuality.MAX_OBJECT_SPEED_M_S:
-            problems.append(f"the object jumps at {obj_speed:.1f} m/s between frames (tracking jump?)")
+            problems.append(
+                f"the object jumps at {obj_speed:.1f} m/s between frames (tracking jump?)"
+            )
         if tip_speed > DemoQuality.MAX_TIP_SPEED_M_S:
-            problems.append(f"a fingertip jumps at {tip_speed:.1f} m/s between frames (tracking jump?)")
+            problems.append(
+                f"a fingertip jumps at {tip_speed:.1f} m/s between frames (tracking jump?)"
+            )
     return tuple(problems)
 
 
@@ -200,8 +219,11 @@ def quality(demo: Demonstration) -> DemoQuality:
         thumb_plus_one = three = 0.0
     med = tuple(float(x) for x in np.median(dist, axis=0) * 100.0)
     problems = input_problems(demo)
-    ok = (frames.size >= DemoQuality.MIN_MOVING_FRAMES and thumb_plus_one >= DemoQuality.MIN_THUMB_PLUS_ONE
-          and not problems)
+    ok = (
+        frames.size >= DemoQuality.MIN_MOVING_FRAMES
+        and thumb_plus_one >= DemoQuality.MIN_THUMB_PLUS_ONE
+        and not problems
+    )
     return DemoQuality(
         source_id=demo.source_id,
         num_frames=demo.num_frames,

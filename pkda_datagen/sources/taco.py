@@ -81,7 +81,9 @@ class _TacoUnpickler(pickle.Unpickler):
         if module == "torch.storage" and name == "_load_from_bytes":
             return _load_storage_safely
         if module.split(".")[0] not in _ALLOWED_MODULES:
-            raise pickle.UnpicklingError(f"global {module}.{name} is not allowed in a TACO hand pickle")
+            raise pickle.UnpicklingError(
+                f"global {module}.{name} is not allowed in a TACO hand pickle"
+            )
         return super().find_class(module, name)
 
 
@@ -111,34 +113,58 @@ class TacoInput(BaseModel):
 
     kind: Literal["taco"]
     path: Path = Field(description="<root>/Hand_Poses/<triplet>/<sequence>")
-    object: Literal["tool", "target"] = Field("tool", description="which object of the triplet the hand manipulates")
-    taco_root: Path | None = Field(None, description="folder holding Hand_Poses/, Object_Poses/, Object_Models/")
-    mano_model: Path | None = Field(None, description="MANO_RIGHT.pkl or its folder (default: $PKDA_MANO_DIR)")
-    table_plane: tuple[PlaneCoefficient, PlaneCoefficient, PlaneCoefficient, PlaneCoefficient] | None = Field(
-        None, description="table plane a x + b y + c z + d = 0 in TACO world, normal up; default: from the object's rest")
-    up_hint: tuple[UpComponent, UpComponent, UpComponent] = Field((0.0, 0.0, 1.0), description="rough up direction in TACO world")
-    fps: float | None = Field(None, gt=0, le=1000, description="resample to this rate; null keeps TACO's 30 fps")
+    object: Literal["tool", "target"] = Field(
+        "tool", description="which object of the triplet the hand manipulates"
+    )
+    taco_root: Path | None = Field(
+        None, description="folder holding Hand_Poses/, Object_Poses/, Object_Models/"
+    )
+    mano_model: Path | None = Field(
+        None, description="MANO_RIGHT.pkl or its folder (default: $PKDA_MANO_DIR)"
+    )
+    table_plane: (
+        tuple[PlaneCoefficient, PlaneCoefficient, PlaneCoefficient, PlaneCoefficient] | None
+    ) = Field(
+        None,
+        description="table plane a x + b y + c z + d = 0 in TACO world, normal up; default: from the object's rest",
+    )
+    up_hint: tuple[UpComponent, UpComponent, UpComponent] = Field(
+        (0.0, 0.0, 1.0), description="rough up direction in TACO world"
+    )
+    fps: float | None = Field(
+        None, gt=0, le=1000, description="resample to this rate; null keeps TACO's 30 fps"
+    )
 
 
 def read_hand(seq: Path, entry_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
     """(T, 48) pose, (T, 3) hand_trans (= wrist), (10,) betas and the sorted frame keys."""
     frames = read_pickle(seq / "right_hand.pkl", entry_id)
     if not isinstance(frames, dict) or not frames:
-        raise SourceError(f"entry {entry_id!r}: TACO hand file {seq / 'right_hand.pkl'} must be a non-empty dict of frames")
+        raise SourceError(
+            f"entry {entry_id!r}: TACO hand file {seq / 'right_hand.pkl'} must be a non-empty dict of frames"
+        )
     keys = sorted(frames, key=lambda k: (len(str(k)), str(k)))
     try:
         pose = np.stack([_np(frames[k]["hand_pose"]).reshape(-1) for k in keys])
         trans = np.stack([_np(frames[k]["hand_trans"]).reshape(-1) for k in keys])
     except (KeyError, TypeError, ValueError) as exc:
-        raise SourceError(f"entry {entry_id!r}: TACO hand file {seq / 'right_hand.pkl'}: every frame needs "
-                          f"'hand_pose' (48) and 'hand_trans' (3): {exc}") from exc
+        raise SourceError(
+            f"entry {entry_id!r}: TACO hand file {seq / 'right_hand.pkl'}: every frame needs "
+            f"'hand_pose' (48) and 'hand_trans' (3): {exc}"
+        ) from exc
     check_shape(pose, (len(keys), 48), entry_id, f"{seq / 'right_hand.pkl'} hand_pose")
     check_shape(trans, (len(keys), 3), entry_id, f"{seq / 'right_hand.pkl'} hand_trans")
     shape = read_pickle(seq / "right_hand_shape.pkl", entry_id)
     if not isinstance(shape, dict) or "hand_shape" not in shape:
-        raise SourceError(f"entry {entry_id!r}: TACO shape file {seq / 'right_hand_shape.pkl'} lacks 'hand_shape'")
-    betas = numeric_array(_as_numpy(shape["hand_shape"]).reshape(-1), (10,), entry_id,
-                          f"{seq / 'right_hand_shape.pkl'} hand_shape")
+        raise SourceError(
+            f"entry {entry_id!r}: TACO shape file {seq / 'right_hand_shape.pkl'} lacks 'hand_shape'"
+        )
+    betas = numeric_array(
+        _as_numpy(shape["hand_shape"]).reshape(-1),
+        (10,),
+        entry_id,
+        f"{seq / 'right_hand_shape.pkl'} hand_shape",
+    )
     return pose, trans, betas, [str(k) for k in keys]
 
 
@@ -148,28 +174,54 @@ def load(source: TacoInput, entry_id: str) -> Demonstration:
     triplet, name = seq.parent.name, seq.name
     pose, hand_trans, betas, keys = read_hand(seq, entry_id)
 
-    obj_dir = require_dir(root / "Object_Poses" / triplet / name, entry_id, "TACO object pose folder")
-    cands = sorted(p for p in obj_dir.glob(f"{source.object}_*.npy") if re.fullmatch(rf"{source.object}_[^/]+\.npy", p.name))
+    obj_dir = require_dir(
+        root / "Object_Poses" / triplet / name, entry_id, "TACO object pose folder"
+    )
+    cands = sorted(
+        p
+        for p in obj_dir.glob(f"{source.object}_*.npy")
+        if re.fullmatch(rf"{source.object}_[^/]+\.npy", p.name)
+    )
     if len(cands) != 1:
-        raise SourceError(f"entry {entry_id!r}: TACO object pose folder {obj_dir} must hold exactly one "
-                          f"{source.object}_<id>.npy, found {[p.name for p in cands]}")
+        raise SourceError(
+            f"entry {entry_id!r}: TACO object pose folder {obj_dir} must hold exactly one "
+            f"{source.object}_<id>.npy, found {[p.name for p in cands]}"
+        )
     obj_path = cands[0]
-    obj_id = obj_path.stem[len(source.object) + 1:]
-    poses = read_checked(obj_path, entry_id, "TACO object pose file", lambda p: np.load(p, allow_pickle=False))
-    poses = check_shape(np.asarray(poses, dtype=np.float64), (None, 4, 4), entry_id, f"TACO object pose file {obj_path}")
+    obj_id = obj_path.stem[len(source.object) + 1 :]
+    poses = read_checked(
+        obj_path, entry_id, "TACO object pose file", lambda p: np.load(p, allow_pickle=False)
+    )
+    poses = check_shape(
+        np.asarray(poses, dtype=np.float64),
+        (None, 4, 4),
+        entry_id,
+        f"TACO object pose file {obj_path}",
+    )
     if not is_rotation(poses[:, :3, :3]):
-        raise SourceError(f"entry {entry_id!r}: TACO object pose file {obj_path} holds non-rigid 4x4 poses")
+        raise SourceError(
+            f"entry {entry_id!r}: TACO object pose file {obj_path} holds non-rigid 4x4 poses"
+        )
     T = min(len(keys), poses.shape[0])
     if T < 2:
-        raise SourceError(f"entry {entry_id!r}: TACO sequence {seq} has {len(keys)} hand frame(s) and "
-                          f"{poses.shape[0]} object pose(s) in {obj_path.name}; at least 2 of each are needed")
+        raise SourceError(
+            f"entry {entry_id!r}: TACO sequence {seq} has {len(keys)} hand frame(s) and "
+            f"{poses.shape[0]} object pose(s) in {obj_path.name}; at least 2 of each are needed"
+        )
 
     model = mano.load_mano(resolve_aux(source.mano_model, seq), "right", entry_id)
     transl = hand_trans[:T] - mano.rest_wrist(model, betas)
-    hand = mano.forward(model, pose[:T, :3], mano.finger_pose_axis_angle(model, pose[:T, 3:], flat_hand_mean=True),
-                        betas=betas, transl=transl)
+    hand = mano.forward(
+        model,
+        pose[:T, :3],
+        mano.finger_pose_axis_angle(model, pose[:T, 3:], flat_hand_mean=True),
+        betas=betas,
+        transl=transl,
+    )
 
-    mesh_cm = require_file(root / "Object_Models" / f"{obj_id}_cm.obj", entry_id, "TACO object model")
+    mesh_cm = require_file(
+        root / "Object_Models" / f"{obj_id}_cm.obj", entry_id, "TACO object model"
+    )
     raw = load_mesh_checked(mesh_cm, entry_id)
     mesh_path = cached_mesh(raw.vertices * 0.01, raw.faces, f"taco_{obj_id}_m")
     mesh = load_mesh_checked(mesh_path, entry_id)
@@ -179,16 +231,33 @@ def load(source: TacoInput, entry_id: str) -> Demonstration:
         to_table = table_frame_from_plane(source.table_plane, o_pos[0], (1.0, 0.0, 0.0), entry_id)
         table_info = {"table_from": "table_plane", "table_plane": list(source.table_plane)}
     else:
-        to_table, table_info = table_frame_from_object_rest(mesh, o_rot[0], o_pos[0], source.up_hint,
-                                                            (1.0, 0.0, 0.0), entry_id)
+        to_table, table_info = table_frame_from_object_rest(
+            mesh, o_rot[0], o_pos[0], source.up_hint, (1.0, 0.0, 0.0), entry_id
+        )
     return build_demonstration(
-        entry_id=entry_id, fps=FPS_TACO, joints21_world=to_table.points(hand.joints21),
-        obj_pos_world=to_table.points(o_pos), obj_quat_wxyz=matrix_to_quat_wxyz(to_table.rotations(o_rot)),
-        mesh_path=mesh_path, mesh=mesh, source_kind=SOURCE_KIND, source_id=f"{triplet}/{name}", licence=LICENCE,
-        object_name=f"{source.object}_{obj_id}", task=triplet.strip("()").replace(",", ""), fps_out=source.fps,
-        extra={"hand_frames": len(keys), "object_frames": int(poses.shape[0]), "frames_used": T,
-               "object_pose_file": str(obj_path), "object_mesh_cm": str(mesh_cm), "mano_model": str(model.path),
-               "world_to_table": to_table.as_list(), **table_info},
+        entry_id=entry_id,
+        fps=FPS_TACO,
+        joints21_world=to_table.points(hand.joints21),
+        obj_pos_world=to_table.points(o_pos),
+        obj_quat_wxyz=matrix_to_quat_wxyz(to_table.rotations(o_rot)),
+        mesh_path=mesh_path,
+        mesh=mesh,
+        source_kind=SOURCE_KIND,
+        source_id=f"{triplet}/{name}",
+        licence=LICENCE,
+        object_name=f"{source.object}_{obj_id}",
+        task=triplet.strip("()").replace(",", ""),
+        fps_out=source.fps,
+        extra={
+            "hand_frames": len(keys),
+            "object_frames": int(poses.shape[0]),
+            "frames_used": T,
+            "object_pose_file": str(obj_path),
+            "object_mesh_cm": str(mesh_cm),
+            "mano_model": str(model.path),
+            "world_to_table": to_table.as_list(),
+            **table_info,
+        },
     )
 
 

@@ -48,11 +48,14 @@ INSTALL_HINT = (
 )
 #: Bones (parent, child) of the 21-point hand: per finger wrist->MCP, MCP->PIP, PIP->DIP, DIP->tip.
 BONES: tuple[tuple[int, int], ...] = tuple(
-    pair for base in (1, 5, 9, 13, 17) for pair in ((0, base), (base, base + 1), (base + 1, base + 2),
-                                                    (base + 2, base + 3))
+    pair
+    for base in (1, 5, 9, 13, 17)
+    for pair in ((0, base), (base, base + 1), (base + 1, base + 2), (base + 2, base + 3))
 )
 FINGERS = ("thumb", "index", "middle", "ring", "little")
-BONE_NAMES: tuple[str, ...] = tuple(f"{f}_{seg}" for f in FINGERS for seg in ("wrist-mcp", "mcp-pip", "pip-dip", "dip-tip"))
+BONE_NAMES: tuple[str, ...] = tuple(
+    f"{f}_{seg}" for f in FINGERS for seg in ("wrist-mcp", "mcp-pip", "pip-dip", "dip-tip")
+)
 WRIST, MIDDLE_MCP = 0, 9
 
 
@@ -62,10 +65,14 @@ def import_mediapipe(entry_id: str = "") -> Any:
     try:
         import mediapipe as mp  # noqa: PLC0415 - optional dependency
     except ImportError as exc:
-        raise SourceError(f"{where}the video source needs MediaPipe Hands, which is not installed: {INSTALL_HINT}") from exc
+        raise SourceError(
+            f"{where}the video source needs MediaPipe Hands, which is not installed: {INSTALL_HINT}"
+        ) from exc
     if not hasattr(getattr(mp, "solutions", None), "hands"):
-        raise SourceError(f"{where}mediapipe {getattr(mp, '__version__', '?')} has no mp.solutions.hands (removed in "
-                          f"0.10.30); {INSTALL_HINT}")
+        raise SourceError(
+            f"{where}mediapipe {getattr(mp, '__version__', '?')} has no mp.solutions.hands (removed in "
+            f"0.10.30); {INSTALL_HINT}"
+        )
     return mp
 
 
@@ -112,24 +119,41 @@ class HandTrack:
         where = f"entry {entry_id!r}: hand track of {self.video}"
         det = np.asarray(self.detected)
         if det.ndim != 1 or det.dtype != bool:
-            raise SourceError(f"{where}: 'detected' must be a (T,) bool array, got {det.dtype} {det.shape}")
+            raise SourceError(
+                f"{where}: 'detected' must be a (T,) bool array, got {det.dtype} {det.shape}"
+            )
         T = det.shape[0]
-        for name, shape in (("landmarks_px", (T, 21, 2)), ("world_landmarks_m", (T, 21, 3)), ("score", (T,))):
+        for name, shape in (
+            ("landmarks_px", (T, 21, 2)),
+            ("world_landmarks_m", (T, 21, 3)),
+            ("score", (T,)),
+        ):
             a = np.asarray(getattr(self, name))
             if a.shape != shape or a.dtype.kind != "f":
-                raise SourceError(f"{where}: {name!r} must be a float array of shape {shape}, got {a.dtype} {a.shape}")
+                raise SourceError(
+                    f"{where}: {name!r} must be a float array of shape {shape}, got {a.dtype} {a.shape}"
+                )
         for name in ("landmarks_px", "world_landmarks_m"):
             if not np.isfinite(np.asarray(getattr(self, name))[det]).all():
-                raise SourceError(f"{where}: {name!r} holds NaN or infinite values in frames marked detected")
+                raise SourceError(
+                    f"{where}: {name!r} holds NaN or infinite values in frames marked detected"
+                )
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise SourceError(f"{where}: frame rate {self.fps} is not a positive number")
         return self
 
 
-def track_video(path: Path, *, hand: Literal["right", "left"] = "right", selfie: bool = False,
-                model_complexity: int = 1, min_detection_confidence: float = 0.5,
-                min_tracking_confidence: float = 0.5, max_frames: int | None = None,
-                entry_id: str = "") -> HandTrack:
+def track_video(
+    path: Path,
+    *,
+    hand: Literal["right", "left"] = "right",
+    selfie: bool = False,
+    model_complexity: int = 1,
+    min_detection_confidence: float = 0.5,
+    min_tracking_confidence: float = 0.5,
+    max_frames: int | None = None,
+    entry_id: str = "",
+) -> HandTrack:
     """Run MediaPipe Hands over every frame of ``path`` (CPU, offline)."""
     import cv2  # noqa: PLC0415 - comes with the video dependencies
 
@@ -143,16 +167,24 @@ def track_video(path: Path, *, hand: Literal["right", "left"] = "right", selfie:
     fps = float(cap.get(cv2.CAP_PROP_FPS)) or float("nan")
     width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
     # MediaPipe labels the mirrored image: on a non-selfie camera the person's right hand reads "Left".
-    want = {"right": "Right", "left": "Left"}[hand] if selfie else {"right": "Left", "left": "Right"}[hand]
+    want = (
+        {"right": "Right", "left": "Left"}[hand]
+        if selfie
+        else {"right": "Left", "left": "Right"}[hand]
+    )
     px: list[np.ndarray] = []
     world: list[np.ndarray] = []
     score: list[float] = []
     det: list[bool] = []
     other = 0
     t0 = time.perf_counter()
-    with mp.solutions.hands.Hands(static_image_mode=False, max_num_hands=2, model_complexity=model_complexity,
-                                  min_detection_confidence=min_detection_confidence,
-                                  min_tracking_confidence=min_tracking_confidence) as tracker:
+    with mp.solutions.hands.Hands(
+        static_image_mode=False,
+        max_num_hands=2,
+        model_complexity=model_complexity,
+        min_detection_confidence=min_detection_confidence,
+        min_tracking_confidence=min_tracking_confidence,
+    ) as tracker:
         while max_frames is None or len(det) < max_frames:
             ok, frame = cap.read()
             if not ok:
@@ -160,7 +192,9 @@ def track_video(path: Path, *, hand: Literal["right", "left"] = "right", selfie:
             res = tracker.process(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
             found = None
             if res.multi_hand_landmarks:
-                for lm, wl, hd in zip(res.multi_hand_landmarks, res.multi_hand_world_landmarks, res.multi_handedness):
+                for lm, wl, hd in zip(
+                    res.multi_hand_landmarks, res.multi_hand_world_landmarks, res.multi_handedness
+                ):
                     c = hd.classification[0]
                     if c.label == want and (found is None or c.score > found[2]):
                         found = (lm, wl, float(c.score))
@@ -179,9 +213,18 @@ def track_video(path: Path, *, hand: Literal["right", "left"] = "right", selfie:
     cap.release()
     if not det:
         raise SourceError(f"{where}video file {path} has no decodable frame")
-    return HandTrack(video=path, fps=fps, width=width, height=height, detected=np.array(det),
-                     landmarks_px=np.stack(px), world_landmarks_m=np.stack(world), score=np.array(score),
-                     other_hand_frames=int(other), seconds=time.perf_counter() - t0)
+    return HandTrack(
+        video=path,
+        fps=fps,
+        width=width,
+        height=height,
+        detected=np.array(det),
+        landmarks_px=np.stack(px),
+        world_landmarks_m=np.stack(world),
+        score=np.array(score),
+        other_hand_frames=int(other),
+        seconds=time.perf_counter() - t0,
+    )
 
 
 def lift_to_camera(track: HandTrack, K: Intrinsics, hand_size_m: float) -> tuple[np.ndarray, float]:
@@ -214,11 +257,15 @@ def reprojection_error_px(joints_cam: np.ndarray, track: HandTrack, K: Intrinsic
     j = joints_cam[ok]
     u = K.fx * j[..., 0] / j[..., 2] + K.cx
     v = K.fy * j[..., 1] / j[..., 2] + K.cy
-    out[ok] = np.hypot(u - track.landmarks_px[ok, :, 0], v - track.landmarks_px[ok, :, 1]).mean(axis=-1)
+    out[ok] = np.hypot(u - track.landmarks_px[ok, :, 0], v - track.landmarks_px[ok, :, 1]).mean(
+        axis=-1
+    )
     return out
 
 
-def smooth_tracks(joints: np.ndarray, valid: np.ndarray, sigma: float, max_gap: int) -> tuple[np.ndarray, np.ndarray]:
+def smooth_tracks(
+    joints: np.ndarray, valid: np.ndarray, sigma: float, max_gap: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Fill gaps <= ``max_gap`` frames, then Gaussian-smooth each run; returns joints and the new valid mask."""
     out = joints.copy()
     mask = valid.copy()
@@ -226,8 +273,8 @@ def smooth_tracks(joints: np.ndarray, valid: np.ndarray, sigma: float, max_gap: 
     for a, b in zip(idx[:-1], idx[1:]):
         if 1 < b - a <= max_gap + 1:
             w = (np.arange(a + 1, b) - a) / (b - a)
-            out[a + 1:b] = (1 - w)[:, None, None] * joints[a] + w[:, None, None] * joints[b]
-            mask[a + 1:b] = True
+            out[a + 1 : b] = (1 - w)[:, None, None] * joints[a] + w[:, None, None] * joints[b]
+            mask[a + 1 : b] = True
     if sigma > 0:
         edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
         for s, e in zip(edges[::2], edges[1::2]):
@@ -249,10 +296,22 @@ def longest_run(mask: np.ndarray) -> slice:
 
 def bone_lengths(joints: np.ndarray) -> np.ndarray:
     """(T, 20) bone lengths in :data:`BONE_NAMES` order."""
-    return np.stack([np.linalg.norm(joints[:, c] - joints[:, p], axis=-1) for p, c in BONES], axis=1)
+    return np.stack(
+        [np.linalg.norm(joints[:, c] - joints[:, p], axis=-1) for p, c in BONES], axis=1
+    )
 
 
 __all__ = [
-    "HandTrack", "Intrinsics", "track_video", "lift_to_camera", "smooth_tracks", "bone_lengths", "longest_run",
-    "reprojection_error_px", "import_mediapipe", "BONES", "BONE_NAMES", "INSTALL_HINT",
+    "HandTrack",
+    "Intrinsics",
+    "track_video",
+    "lift_to_camera",
+    "smooth_tracks",
+    "bone_lengths",
+    "longest_run",
+    "reprojection_error_px",
+    "import_mediapipe",
+    "BONES",
+    "BONE_NAMES",
+    "INSTALL_HINT",
 ]

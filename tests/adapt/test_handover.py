@@ -7,7 +7,9 @@ from pkda_datagen.metrics import sustained
 
 
 def _ev(ret, reached=False, touched=False, handover=None):
-    return Evaluation(ret, reached, True, True, 0.1, np.zeros((1, 1)), touched=touched, handover=handover)
+    return Evaluation(
+        ret, reached, True, True, 0.1, np.zeros((1, 1)), touched=touched, handover=handover
+    )
 
 
 def test_handover_is_the_latest_stable_lifted_hold():
@@ -28,7 +30,9 @@ def test_handover_is_the_latest_stable_lifted_hold():
 
 def test_sustained_runs_count_steps_at_the_control_rate():
     m = np.array([1, 1, 0, 1, 1, 1, 0, 1], bool)
-    np.testing.assert_array_equal(sustained(m, np.arange(len(m)) / 10.0, 0.2), [0, 0, 0, 1, 1, 1, 0, 0])  # 3 steps
+    np.testing.assert_array_equal(
+        sustained(m, np.arange(len(m)) / 10.0, 0.2), [0, 0, 0, 1, 1, 1, 0, 0]
+    )  # 3 steps
 
 
 def test_touching_the_target_ranks_above_return():
@@ -62,8 +66,8 @@ def test_the_judged_whole_episode_ranks_first():
 
 def test_training_stops_on_a_followed_transfer_or_unjudged_reach():
     ev = _ev(1.0, reached=True, handover=3)
-    assert ev.succeeded                   # not judged: the grasp phase's "reached"
+    assert ev.succeeded  # not judged: the grasp phase's "reached"
     ev.final = _final(grasp=True, tsr=True)
-    assert not ev.succeeded               # judged: grasped and TSR but dropped is no success: trains on
+    assert not ev.succeeded  # judged: grasped and TSR but dropped is no success: trains on
     ev.final = _final(grasp=True, tsr=True, follow=True)
     assert ev.succeeded

@@ -19,12 +19,28 @@ from pkda_datagen.adapt.reward import (
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
-def state(dist=(0.01, 0.02), contact=(True, True, False, False, False), q=(0.5, 0.5), qt=(0.5, 0.5),
-          h=0.0, pos=(0.0, 0.0, 0.0), target=(0.0, 0.0, 0.1), quat=IDENTITY):
-    return RewardState(tip_to_grasp_m=np.array(dist), distal_contact=np.array(contact), thumb_index=0,
-                       q_fingers=np.array(q), q_fingers_target=np.array(qt), height_m=h,
-                       object_pos_world=np.array(pos), object_quat_wxyz=np.asarray(quat),
-                       target_pos_world=np.array(target), target_quat_wxyz=IDENTITY)
+def state(
+    dist=(0.01, 0.02),
+    contact=(True, True, False, False, False),
+    q=(0.5, 0.5),
+    qt=(0.5, 0.5),
+    h=0.0,
+    pos=(0.0, 0.0, 0.0),
+    target=(0.0, 0.0, 0.1),
+    quat=IDENTITY,
+):
+    return RewardState(
+        tip_to_grasp_m=np.array(dist),
+        distal_contact=np.array(contact),
+        thumb_index=0,
+        q_fingers=np.array(q),
+        q_fingers_target=np.array(qt),
+        height_m=h,
+        object_pos_world=np.array(pos),
+        object_quat_wxyz=np.asarray(quat),
+        target_pos_world=np.array(target),
+        target_quat_wxyz=IDENTITY,
+    )
 
 
 def test_approach_reward_is_the_improvement_over_the_running_minimum():
@@ -49,7 +65,9 @@ def test_contact_and_imitation_rewards():
     assert imitation_reward(np.array([1.0, 0.0]), np.array([2.0, 0.0])) == pytest.approx(1.0)
     assert imitation_reward(np.array([1.0, 0.0]), np.array([0.0, 3.0])) == pytest.approx(0.0)
     assert imitation_reward(np.zeros(2), np.ones(2)) == 0.0
-    assert grasp_reward(np.array([True, True]), np.ones(2), np.ones(2), 1.0, 2.0) == pytest.approx(4.0)
+    assert grasp_reward(np.array([True, True]), np.ones(2), np.ones(2), 1.0, 2.0) == pytest.approx(
+        4.0
+    )
 
 
 def test_have_touched_needs_thumb_and_one_other():
@@ -65,9 +83,13 @@ def test_lift_reward_piecewise():
     # above 0.02 m: 15 at the target, minus min(5, 10 G) and min(5, 50 d)
     assert lift_reward(0.05, np.zeros(3), IDENTITY, np.zeros(3), IDENTITY) == pytest.approx(15.0)
     quat_01 = np.array([np.cos(0.05), np.sin(0.05), 0.0, 0.0])  # 0.1 rad about x
-    assert lift_reward(0.05, np.array([0, 0, 0.04]), quat_01, np.zeros(3), IDENTITY) == pytest.approx(15 - 1 - 2)
+    assert lift_reward(
+        0.05, np.array([0, 0, 0.04]), quat_01, np.zeros(3), IDENTITY
+    ) == pytest.approx(15 - 1 - 2)
     upside_down = np.array([0.0, 1.0, 0.0, 0.0])  # pi about x: both penalties saturate at 5
-    assert lift_reward(0.05, np.array([0, 0, 1.0]), upside_down, np.zeros(3), IDENTITY) == pytest.approx(5.0)
+    assert lift_reward(
+        0.05, np.array([0, 0, 1.0]), upside_down, np.zeros(3), IDENTITY
+    ) == pytest.approx(5.0)
 
 
 def test_unified_reward_gates_and_weights():

@@ -38,19 +38,40 @@ def task(setup):
     entry, demo, proposal, scene = setup
     s = entry.settings
     a = pipeline.primary_in_scene_order(proposal, scene)
-    cfg = configure(scene, demo, a, proposal.q_control[0], proposal.qd_control[0], proposal.joint_names,
-                    proposal.control_rate_hz, s.adapt, s.metrics, s.sim)
+    cfg = configure(
+        scene,
+        demo,
+        a,
+        proposal.q_control[0],
+        proposal.qd_control[0],
+        proposal.joint_names,
+        proposal.control_rate_hz,
+        s.adapt,
+        s.metrics,
+        s.sim,
+    )
     assert cfg.pregrasp_step is not None and cfg.pregrasp_step < cfg.target_step < cfg.end_step
-    return GraspTask.build(scene, cfg, a, proposal.q_control, proposal.joint_names, s.adapt,
-                           proposal.control_rate_hz, s.sim, demo.object_pos_world[0, 2])
+    return GraspTask.build(
+        scene,
+        cfg,
+        a,
+        proposal.q_control,
+        proposal.joint_names,
+        s.adapt,
+        proposal.control_rate_hz,
+        s.sim,
+        demo.object_pos_world[0, 2],
+    )
 
 
 def test_pregrasp_is_contact_free_and_nearest(task):
     cfg = task.config
     p = cfg.pregrasp_step
-    assert not cfg.primary.hand_object_contact[:p + 1].any()
+    assert not cfg.primary.hand_object_contact[: p + 1].any()
     first_contact = np.flatnonzero(cfg.primary.hand_object_contact)
-    end = min(first_contact[0] if first_contact.size else len(cfg.guide_distance_m), cfg.target_step + 1)
+    end = min(
+        first_contact[0] if first_contact.size else len(cfg.guide_distance_m), cfg.target_step + 1
+    )
     assert cfg.guide_distance_m[p] == cfg.guide_distance_m[:end].min()
 
 
@@ -60,21 +81,36 @@ def test_action_rescaling(task, setup):
     wrist = [model.actuator(f"act_{n}").id for n in task.scene.hand.mount_joints]
     np.testing.assert_allclose(task.action_scale[wrist], [0.04] * 3 + [0.2] * 3)
     fingers = np.setdiff1d(np.arange(model.nu), wrist)
-    np.testing.assert_allclose(task.action_scale[fingers], 0.5 * np.diff(model.actuator_ctrlrange[fingers], axis=1)[:, 0])
+    np.testing.assert_allclose(
+        task.action_scale[fingers], 0.5 * np.diff(model.actuator_ctrlrange[fingers], axis=1)[:, 0]
+    )
     off = entry.settings.adapt.model_copy(update={"rescale": False})
-    unscaled = GraspTask.build(task.scene, task.config, task.a_primary, np.zeros((task.a_primary.shape[0], len(
-        task.scene.joint_names))), task.scene.joint_names, off, task.control_rate_hz, task.sim, task.object_start_z)
-    assert unscaled.action_scale[wrist[0]] == pytest.approx(1.5) and unscaled.action_scale[wrist[3]] == pytest.approx(2 * np.pi)
+    unscaled = GraspTask.build(
+        task.scene,
+        task.config,
+        task.a_primary,
+        np.zeros((task.a_primary.shape[0], len(task.scene.joint_names))),
+        task.scene.joint_names,
+        off,
+        task.control_rate_hz,
+        task.sim,
+        task.object_start_z,
+    )
+    assert unscaled.action_scale[wrist[0]] == pytest.approx(1.5) and unscaled.action_scale[
+        wrist[3]
+    ] == pytest.approx(2 * np.pi)
     # zero residual = the primary targets
-    np.testing.assert_array_equal(task.compose_ctrl(task.config.pregrasp_step, np.zeros(model.nu)),
-                                  task.a_primary[task.config.pregrasp_step])
+    np.testing.assert_array_equal(
+        task.compose_ctrl(task.config.pregrasp_step, np.zeros(model.nu)),
+        task.a_primary[task.config.pregrasp_step],
+    )
 
 
 def test_zero_residual_reproduces_the_primary_trajectory(task):
     cfg = task.config
     env = ResidualGraspEnv(task)
     ev = evaluate(None, env)
-    primary = cfg.primary.sim_qpos[cfg.pregrasp_step:cfg.end_step + 1]
+    primary = cfg.primary.sim_qpos[cfg.pregrasp_step : cfg.end_step + 1]
     assert ev.sim_qpos.shape == primary.shape
     np.testing.assert_array_equal(ev.sim_qpos, primary)
     obs, _ = env.reset()
@@ -84,10 +120,16 @@ def test_zero_residual_reproduces_the_primary_trajectory(task):
 def test_ppo_starts_at_zero_residual(task, setup):
     entry = setup[0]
     cfg = task.config
-    primary = cfg.primary.sim_qpos[cfg.pregrasp_step:cfg.end_step + 1]
-    result = train_residual(task, entry.settings.adapt.model_copy(update={"max_env_steps": 512, "n_steps": 128}),
-                            seed=1, primary_qpos=primary)
-    if result.model is not None:  # the first evaluation (zeroed action net) equals the primary trajectory
+    primary = cfg.primary.sim_qpos[cfg.pregrasp_step : cfg.end_step + 1]
+    result = train_residual(
+        task,
+        entry.settings.adapt.model_copy(update={"max_env_steps": 512, "n_steps": 128}),
+        seed=1,
+        primary_qpos=primary,
+    )
+    if (
+        result.model is not None
+    ):  # the first evaluation (zeroed action net) equals the primary trajectory
         assert result.zero_residual_error_m == 0.0
         np.testing.assert_array_equal(result.evaluations[0].sim_qpos, primary)
         assert result.env_steps >= 512
@@ -105,10 +147,10 @@ def test_pkda_pipeline_produces_one_episode_and_a_verdict(setup):
     # the approach is the primary trajectory, untouched
     retarget_only = pipeline.rollout_stage(entry, demo, proposal, scene)
     p = grasp.pregrasp_step
-    np.testing.assert_array_equal(episode.sim_qpos[:p + 1], retarget_only.sim_qpos[:p + 1])
+    np.testing.assert_array_equal(episode.sim_qpos[: p + 1], retarget_only.sim_qpos[: p + 1])
     verdict = pipeline.judge_stage(entry, demo, episode)
     assert isinstance(verdict, Verdict)
-    assert verdict.failure_reasons[:len(episode.failure_hints)] == episode.failure_hints
+    assert verdict.failure_reasons[: len(episode.failure_hints)] == episode.failure_hints
 
 
 def test_squeeze_pushes_pressing_fingers_only(task):
@@ -119,15 +161,17 @@ def test_squeeze_pushes_pressing_fingers_only(task):
 
     cfg = task.config
     settings = PlannerSettings(squeeze_gain=1.0, squeeze_max_rad=0.05)
-    ctl = PhaseController(task, None, settings, cfg.primary.ref_object_pos_world, cfg.primary.ref_object_quat_wxyz)
+    ctl = PhaseController(
+        task, None, settings, cfg.primary.ref_object_pos_world, cfg.primary.ref_object_quat_wxyz
+    )
     assert ctl.grasp_end_step == cfg.end_step  # no hand-over step given: the end of the grasp phase
     data = mujoco.MjData(task.scene.model)
     task.restore(data)
     q = data.qpos[ctl.finger_qpos]
     commanded = np.zeros(task.num_actuators)
     commanded[ctl.finger_act] = q
-    commanded[ctl.finger_act[0]] = q[0] + 0.02       # pressing a little: pushed by gain x error
-    commanded[ctl.finger_act[1]] = q[1] - 0.2        # pressing hard the other way: capped
+    commanded[ctl.finger_act[0]] = q[0] + 0.02  # pressing a little: pushed by gain x error
+    commanded[ctl.finger_act[1]] = q[1] - 0.2  # pressing hard the other way: capped
     extra = ctl._squeeze(commanded, data)
     low, high = task.ctrl_low[ctl.finger_act], task.ctrl_high[ctl.finger_act]
     want = np.zeros(len(q))
@@ -146,18 +190,40 @@ def _task_for(tmp_path, yaml_text: str) -> tuple[GraspTask, AdaptSettings]:
     scene = pipeline.scene_for(entry, demo)
     s = entry.settings
     a = pipeline.primary_in_scene_order(proposal, scene)
-    cfg = configure(scene, demo, a, proposal.q_control[0], proposal.qd_control[0], proposal.joint_names,
-                    proposal.control_rate_hz, s.adapt, s.metrics, s.sim)
-    return GraspTask.build(scene, cfg, a, proposal.q_control, proposal.joint_names, s.adapt,
-                           proposal.control_rate_hz, s.sim, demo.object_pos_world[0, 2]), s.adapt
+    cfg = configure(
+        scene,
+        demo,
+        a,
+        proposal.q_control[0],
+        proposal.qd_control[0],
+        proposal.joint_names,
+        proposal.control_rate_hz,
+        s.adapt,
+        s.metrics,
+        s.sim,
+    )
+    return GraspTask.build(
+        scene,
+        cfg,
+        a,
+        proposal.q_control,
+        proposal.joint_names,
+        s.adapt,
+        proposal.control_rate_hz,
+        s.sim,
+        demo.object_pos_world[0, 2],
+    ), s.adapt
 
 
 def test_a_primary_that_transfers_is_kept_untrained(tmp_path):
     # duck_lift's primary trajectory lifts the duck with thumb + fingers: its zero residual has a hand-over
-    task, adapt = _task_for(tmp_path, """
+    task, adapt = _task_for(
+        tmp_path,
+        """
 defaults: {max_seconds: 2.5, adapt: {n_envs: 1}}
 entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
-""")
+""",
+    )
     judged = []
 
     def judge(policy, ev):
@@ -168,7 +234,11 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
     zero = result.evaluations[0]
     assert zero.handover is not None
     assert judged == [(None, zero.handover)]
-    assert result.kept_primary and result.env_steps == 0 and result.stopped_by == "primary trajectory transfers"
+    assert (
+        result.kept_primary
+        and result.env_steps == 0
+        and result.stopped_by == "primary trajectory transfers"
+    )
 
 
 def test_a_judged_failure_trains_on(task, setup):
@@ -192,8 +262,9 @@ def test_a_judged_failure_trains_on(task, setup):
 
 
 def test_the_extra_budget_goes_to_a_failing_task_only(task, setup, tmp_path):
-    adapt = setup[0].settings.adapt.model_copy(update={"max_env_steps": 256, "n_steps": 128,
-                                                       "extra_env_steps": 256})
+    adapt = setup[0].settings.adapt.model_copy(
+        update={"max_env_steps": 256, "n_steps": 128, "extra_env_steps": 256}
+    )
 
     def failing(policy, ev):
         return FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False)
@@ -203,10 +274,13 @@ def test_the_extra_budget_goes_to_a_failing_task_only(task, setup, tmp_path):
 
     # duck_lift's primary hands over; judged grasped and TSR but not held (no SR Follow), it is no
     # success: it trains on into the extra budget
-    duck, duck_adapt = _task_for(tmp_path, """
+    duck, duck_adapt = _task_for(
+        tmp_path,
+        """
 defaults: {max_seconds: 2.5, adapt: {n_envs: 1, max_env_steps: 128, n_steps: 128, extra_env_steps: 256}}
 entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
-""")
+""",
+    )
 
     def unfollowed(policy, ev):
         return FinalOutcome(sr_grasp=True, tsr=True, sr_follow=False)
@@ -216,10 +290,15 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
     assert kept.env_steps >= 384 and kept.stopped_by == "extended env step budget"
 
 
-
 def test_a_restarted_extra_budget_trains_a_fresh_learner(task, setup):
-    adapt = setup[0].settings.adapt.model_copy(update={"max_env_steps": 256, "n_steps": 128, "extra_env_steps": 256,
-                                                       "extra_budget": "restart"})
+    adapt = setup[0].settings.adapt.model_copy(
+        update={
+            "max_env_steps": 256,
+            "n_steps": 128,
+            "extra_env_steps": 256,
+            "extra_budget": "restart",
+        }
+    )
 
     def failing(policy, ev):
         return FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False)
@@ -227,7 +306,9 @@ def test_a_restarted_extra_budget_trains_a_fresh_learner(task, setup):
     result = train_residual(task, adapt, seed=1, final_judge=failing)
     assert result.stopped_by == "extended env step budget"
     first_stage = result.env_steps - result.model.num_timesteps
-    assert first_stage >= 256 and result.model.num_timesteps >= 256  # the returned learner saw the extra stage only
+    assert (
+        first_stage >= 256 and result.model.num_timesteps >= 256
+    )  # the returned learner saw the extra stage only
     steps_at = [ev.env_steps_at for ev in result.evaluations[2:]]
     assert steps_at == sorted(steps_at) and steps_at[-1] == result.env_steps
 
@@ -245,13 +326,18 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
     return entry, demo, pipeline.propose_stage(entry, demo), pipeline.scene_for(entry, demo)
 
 
-@pytest.mark.parametrize("outcomes, chosen", [
-    ([(False, 5.0), (True, 50.0)], "blend"),   # the only success wins
-    ([(True, 30.0), (True, 10.0)], "blend"),   # a tie: the smaller Er
-    ([(True, 10.0), (True, 10.0)], "keep"),    # a full tie: the first
-    ([(True, 10.0), (False, 1.0)], "keep"),
-])
-def test_judged_rotation_offset_plays_both_modes_and_keeps_the_better(judged_duck, monkeypatch, outcomes, chosen):
+@pytest.mark.parametrize(
+    "outcomes, chosen",
+    [
+        ([(False, 5.0), (True, 50.0)], "blend"),  # the only success wins
+        ([(True, 30.0), (True, 10.0)], "blend"),  # a tie: the smaller Er
+        ([(True, 10.0), (True, 10.0)], "keep"),  # a full tie: the first
+        ([(True, 10.0), (False, 1.0)], "keep"),
+    ],
+)
+def test_judged_rotation_offset_plays_both_modes_and_keeps_the_better(
+    judged_duck, monkeypatch, outcomes, chosen
+):
     from types import SimpleNamespace
 
     from pkda_datagen.adapt import transfer
@@ -270,9 +356,11 @@ def test_judged_rotation_offset_plays_both_modes_and_keeps_the_better(judged_duc
     assert grasp.rotation_offset == chosen
     # the two modes differ after the hand-over only; the final episode is the chosen one
     h = grasp.grasp_end_step
-    np.testing.assert_array_equal(played[0].sim_qpos[:h + 1], played[1].sim_qpos[:h + 1])
+    np.testing.assert_array_equal(played[0].sim_qpos[: h + 1], played[1].sim_qpos[: h + 1])
     assert not np.array_equal(played[0].sim_qpos, played[1].sim_qpos)
-    np.testing.assert_array_equal(episode.sim_qpos, played[["keep", "blend"].index(chosen)].sim_qpos)
+    np.testing.assert_array_equal(
+        episode.sim_qpos, played[["keep", "blend"].index(chosen)].sim_qpos
+    )
 
 
 def test_on_judged_sees_each_judged_candidate_and_the_player_replays_it(judged_duck):
@@ -280,17 +368,20 @@ def test_on_judged_sees_each_judged_candidate_and_the_player_replays_it(judged_d
 
     entry, demo, proposal, scene = judged_duck
     seen = []
-    episode, grasp = pipeline.transfer_stage_with_grasp(entry, demo, proposal, scene,
-                                                        on_judged=lambda *judged: seen.append(judged))
+    episode, grasp = pipeline.transfer_stage_with_grasp(
+        entry, demo, proposal, scene, on_judged=lambda *judged: seen.append(judged)
+    )
     assert len(seen) == 1  # no PPO budget: only the zero residual is judged
     policy, evaluation, outcome = seen[0]
     assert policy is None and evaluation.handover == grasp.grasp_end_step
     assert outcome.rotation_offset == grasp.rotation_offset
     # the tools replay saved candidates with the same player: the same whole episode, step for step
-    player = EpisodePlayer.build(entry.settings, demo, proposal, scene,
-                                 pipeline.primary_in_scene_order(proposal, scene))
-    np.testing.assert_array_equal(player.play(None, grasp.grasp_end_step, grasp.rotation_offset).sim_qpos,
-                                  episode.sim_qpos)
+    player = EpisodePlayer.build(
+        entry.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene)
+    )
+    np.testing.assert_array_equal(
+        player.play(None, grasp.grasp_end_step, grasp.rotation_offset).sim_qpos, episode.sim_qpos
+    )
     assert player.judged(None, grasp.grasp_end_step) == outcome
 
 
@@ -304,5 +395,9 @@ def test_the_reference_lift_target_follows_the_demonstration_after_the_target_st
     for s in (cfg.pregrasp_step, cfg.target_step):
         np.testing.assert_array_equal(carried.lift_target_at(s)[0], cfg.target_pos_world)
     after = cfg.end_step
-    np.testing.assert_array_equal(carried.lift_target_at(after)[0], cfg.primary.ref_object_pos_world[after])
-    np.testing.assert_array_equal(carried.lift_target_at(after)[1], cfg.primary.ref_object_quat_wxyz[after])
+    np.testing.assert_array_equal(
+        carried.lift_target_at(after)[0], cfg.primary.ref_object_pos_world[after]
+    )
+    np.testing.assert_array_equal(
+        carried.lift_target_at(after)[1], cfg.primary.ref_object_quat_wxyz[after]
+    )

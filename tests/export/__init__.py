@@ -67,7 +67,9 @@ def make_model() -> mujoco.MjModel:
 
 
 def _quat_z(angle: np.ndarray) -> np.ndarray:
-    return np.stack([np.cos(angle / 2), np.zeros_like(angle), np.zeros_like(angle), np.sin(angle / 2)], axis=1)
+    return np.stack(
+        [np.cos(angle / 2), np.zeros_like(angle), np.zeros_like(angle), np.sin(angle / 2)], axis=1
+    )
 
 
 def make_episode(
@@ -87,7 +89,9 @@ def make_episode(
     rng = np.random.default_rng(seed)
     S = num_steps
     t = np.arange(S) / fps
-    qhand = 0.1 * np.sin(t[:, None] * (1.0 + np.arange(5))[None, :] + seed) + 0.01 * rng.standard_normal((S, 5))
+    qhand = 0.1 * np.sin(
+        t[:, None] * (1.0 + np.arange(5))[None, :] + seed
+    ) + 0.01 * rng.standard_normal((S, 5))
     ctrl = qhand + 0.005 * rng.standard_normal((S, 5))
     obj_pos = np.column_stack([0.1 + 0.02 * t, 0.01 * np.sin(t), 0.03 + 0.05 * t])
     obj_quat = _quat_z(0.3 * t)
@@ -129,8 +133,8 @@ def make_episode(
         yy, xx = np.mgrid[0:H, 0:W]
         frames = np.zeros((S, H, W, 3), dtype=np.uint8)
         for s in range(S):
-            frames[s, ..., 0] = (xx * 255 // max(W - 1, 1))
-            frames[s, ..., 1] = (yy * 255 // max(H - 1, 1))
+            frames[s, ..., 0] = xx * 255 // max(W - 1, 1)
+            frames[s, ..., 1] = yy * 255 // max(H - 1, 1)
             frames[s, ..., 2] = (s * 5 + 40 * seed) % 256
         images[camera] = frames
 

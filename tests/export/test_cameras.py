@@ -22,8 +22,10 @@ from pkda_datagen.manifest import load_manifest
 @pytest.fixture(scope="module")
 def rollout(tmp_path_factory):
     folder = tmp_path_factory.mktemp("cams")
-    (folder / "m.yaml").write_text("entries:\n  - {id: mug, source: {kind: grab-myodm, task: mug_drink3}, "
-                                   "pipeline: retarget_only, max_seconds: 1.5, control: {control_rate_hz: 25}}\n")
+    (folder / "m.yaml").write_text(
+        "entries:\n  - {id: mug, source: {kind: grab-myodm, task: mug_drink3}, "
+        "pipeline: retarget_only, max_seconds: 1.5, control: {control_rate_hz: 25}}\n"
+    )
     entry = load_manifest(folder / "m.yaml").entries[0]
     demo = pipeline.source_stage(entry)
     proposal = pipeline.propose_stage(entry, demo)
@@ -36,20 +38,28 @@ def test_aim_fits_the_workspace_sphere():
     points = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]])
     view = aim_fixed(points, 0.0, cam)
     assert view.lookat == pytest.approx((0.1, 0.0, 0.0))
-    assert view.distance == pytest.approx(0.1 / np.sin(np.radians(25.0)))  # fovy is the narrower one here
+    assert view.distance == pytest.approx(
+        0.1 / np.sin(np.radians(25.0))
+    )  # fovy is the narrower one here
 
 
 def test_default_views_keep_object_and_fingertips_in_frame(rollout):
     scene, episode = rollout
     images, calib = render_cameras(scene.model, scene.object_body, episode, DEFAULT_CAMERAS)
     S = episode.num_steps
-    assert set(images) == {"front", "side", "wrist"} and all(v.shape == (S, 240, 320, 3) for v in images.values())
+    assert set(images) == {"front", "side", "wrist"} and all(
+        v.shape == (S, 240, 320, 3) for v in images.values()
+    )
     points = np.concatenate([episode.object_pos_world[:, None], episode.fingertips_world], axis=1)
     for name in ("front", "side"):
         c = calib[name]
-        assert c.pose_frame == "world" and c.fx == pytest.approx(c.fy) and c.cx == pytest.approx(160.0)
+        assert (
+            c.pose_frame == "world" and c.fx == pytest.approx(c.fy) and c.cx == pytest.approx(160.0)
+        )
         pos, rot = camera_pose_world(c)
-        _, inside = project(c, points, np.broadcast_to(pos, (S, 3)), np.broadcast_to(rot, (S, 3, 3)))
+        _, inside = project(
+            c, points, np.broadcast_to(pos, (S, 3)), np.broadcast_to(rot, (S, 3, 3))
+        )
         assert inside.all(), name
         assert images[name].std() > 5  # not a blank frame
     wrist = calib["wrist"]
@@ -64,9 +74,14 @@ def test_projection_matches_the_rendered_pixels(rollout):
     scene, episode = rollout
     cam = CameraSettings(name="close", width=160, height=120, fovy_deg=40.0, margin=1.0)
     obj = np.asarray(episode.object_pos_world)[:1]
-    one = dataclasses.replace(episode, object_pos_world=obj, ref_object_pos_world=np.asarray(episode.ref_object_pos_world)[:1],
-                              fingertips_world=obj[:, None],
-                              human_fingertips_world=obj[:, None], sim_qpos=np.asarray(episode.sim_qpos)[:1])
+    one = dataclasses.replace(
+        episode,
+        object_pos_world=obj,
+        ref_object_pos_world=np.asarray(episode.ref_object_pos_world)[:1],
+        fingertips_world=obj[:, None],
+        human_fingertips_world=obj[:, None],
+        sim_qpos=np.asarray(episode.sim_qpos)[:1],
+    )
     images, calib = render_cameras(scene.model, scene.object_body, one, [cam])
     c = calib["close"]
     pos, rot = camera_pose_world(c)

@@ -98,9 +98,7 @@ def test_values_round_trip(two_episode_dataset):
 
     want_state = np.vstack([by_name(ep0, ep0.qpos, ep0.joint_names, HAND_JOINTS), ep1.qpos])
     want_action = np.vstack([by_name(ep0, ep0.ctrl, ep0.actuator_names, ACTUATORS), ep1.ctrl])
-    want_env = np.vstack(
-        [np.hstack([e.object_pos_world, e.object_quat_wxyz]) for e in (ep0, ep1)]
-    )
+    want_env = np.vstack([np.hstack([e.object_pos_world, e.object_quat_wxyz]) for e in (ep0, ep1)])
     np.testing.assert_allclose(state, want_state.astype(np.float32), rtol=0, atol=1e-7)
     np.testing.assert_allclose(action, want_action.astype(np.float32), rtol=0, atol=1e-7)
     np.testing.assert_allclose(env, want_env.astype(np.float32), rtol=0, atol=1e-7)
@@ -169,7 +167,13 @@ def test_bad_episode_is_rejected_and_earlier_ones_kept(tmp_path):
     with _writer(root) as w:
         w.add_episode(make_episode(num_steps=10, fps=FPS), make_verdict(), "t", "e0", True)
         with pytest.raises(ExportError, match="camera 'front'"):
-            w.add_episode(make_episode(num_steps=10, fps=FPS, image_shape=None), make_verdict(), "t", "e1", True)
+            w.add_episode(
+                make_episode(num_steps=10, fps=FPS, image_shape=None),
+                make_verdict(),
+                "t",
+                "e1",
+                True,
+            )
         with pytest.raises(ExportError, match="control rate"):
             w.add_episode(make_episode(num_steps=10, fps=FPS * 2), make_verdict(), "t", "e2", True)
         bad = make_episode(num_steps=10, fps=FPS)
@@ -187,11 +191,15 @@ def test_no_camera_dataset_and_idempotent_finalize(tmp_path):
     root = tmp_path / "nocam"
     w = _writer(root, cameras=())
     assert not any(k.startswith("observation.images.") for k in w.features())
-    w.add_episode(make_episode(num_steps=6, fps=FPS, image_shape=None), make_verdict(), "t", "e0", True)
+    w.add_episode(
+        make_episode(num_steps=6, fps=FPS, image_shape=None), make_verdict(), "t", "e0", True
+    )
     w.finalize()
     w.finalize()
     with pytest.raises(ExportError, match="finalized"):
-        w.add_episode(make_episode(num_steps=6, fps=FPS, image_shape=None), make_verdict(), "t", "e1", True)
+        w.add_episode(
+            make_episode(num_steps=6, fps=FPS, image_shape=None), make_verdict(), "t", "e1", True
+        )
     ds = LeRobotDataset(REPO, root=root)
     assert ds.num_episodes == 1 and ds.num_frames == 6
 
@@ -225,7 +233,9 @@ def test_should_export():
     assert not should_export(pushed, "grasped_tsr")
     diverged = make_verdict(tsr_success=True)
     diverged.diverged = True  # never exported, whatever keep says
-    assert not any(should_export(diverged, keep) for keep in ("successes", "grasped_tsr", "all", "followed"))
+    assert not any(
+        should_export(diverged, keep) for keep in ("successes", "grasped_tsr", "all", "followed")
+    )
     with pytest.raises(ExportError, match="keep"):
         should_export(ok, "some")
 
@@ -245,13 +255,17 @@ def test_failure_while_adding_frames_discards_only_that_episode(tmp_path, monkey
 
         monkeypatch.setattr(w.dataset, "add_frame", flaky)
         with pytest.raises(ExportError, match="disk full"):
-            w.add_episode(make_episode(num_steps=10, fps=FPS, seed=1), make_verdict(), "t", "e1", True)
+            w.add_episode(
+                make_episode(num_steps=10, fps=FPS, seed=1), make_verdict(), "t", "e1", True
+            )
         assert not (root / "images" / f"observation.images.{CAM}" / "episode-000001").exists()
         monkeypatch.setattr(w.dataset, "add_frame", real_add)
         w.add_episode(make_episode(num_steps=7, fps=FPS, seed=2), make_verdict(), "t", "e2", True)
     ds = LeRobotDataset(REPO, root=root)
     assert ds.num_episodes == 2 and ds.num_frames == 17
-    np.testing.assert_array_equal(_column(ds, "frame_index").reshape(-1), list(range(10)) + list(range(7)))
+    np.testing.assert_array_equal(
+        _column(ds, "frame_index").reshape(-1), list(range(10)) + list(range(7))
+    )
     assert tuple(ds[16][f"observation.images.{CAM}"].shape) == (3, 32, 32)
 
 
@@ -271,23 +285,37 @@ def test_contact_rich_features_round_trip_by_name(tmp_path):
     root = tmp_path / "rich"
     ep = make_episode(num_steps=12, fps=FPS, image_shape=None)
     ep.fingertip_contact[4:8, 1] = True
-    declared = list(reversed(FINGERS))        # the dataset's order differs from the episode's
+    declared = list(reversed(FINGERS))  # the dataset's order differs from the episode's
     with _writer(root, cameras=(), finger_names=declared) as w:
         w.add_episode(ep, make_verdict(), "t", "e0", True)
     ds = LeRobotDataset(REPO, root=root)
     feats = ds.meta.features
-    assert feats[TIP_CONTACT_KEY]["names"] == declared and feats[TIPS_KEY]["names"][:3] == [f"{declared[0]}.x",
-                                                                                              f"{declared[0]}.y",
-                                                                                              f"{declared[0]}.z"]
+    assert feats[TIP_CONTACT_KEY]["names"] == declared and feats[TIPS_KEY]["names"][:3] == [
+        f"{declared[0]}.x",
+        f"{declared[0]}.y",
+        f"{declared[0]}.z",
+    ]
     order = [FINGERS.index(f) for f in declared]
-    np.testing.assert_allclose(_column(ds, EE_KEY), np.c_[ep.wrist_pos_world, ep.wrist_quat_wxyz], atol=1e-6)
-    np.testing.assert_allclose(_column(ds, TIPS_KEY), ep.fingertips_world[:, order].reshape(12, -1), atol=1e-6)
-    np.testing.assert_allclose(_column(ds, HUMAN_TIPS_KEY), ep.human_fingertips_world[:, order].reshape(12, -1),
-                               atol=1e-6)
-    np.testing.assert_array_equal(_column(ds, TIP_CONTACT_KEY), ep.fingertip_contact[:, order].astype(np.float32))
-    np.testing.assert_allclose(_column(ds, TIP_FORCE_KEY), ep.fingertip_force_n[:, order], rtol=1e-6)
-    np.testing.assert_allclose(_column(ds, OBJECT_VEL_KEY),
-                               pose_velocity_world(ep.time_s, ep.object_pos_world, ep.object_quat_wxyz), atol=1e-5)
+    np.testing.assert_allclose(
+        _column(ds, EE_KEY), np.c_[ep.wrist_pos_world, ep.wrist_quat_wxyz], atol=1e-6
+    )
+    np.testing.assert_allclose(
+        _column(ds, TIPS_KEY), ep.fingertips_world[:, order].reshape(12, -1), atol=1e-6
+    )
+    np.testing.assert_allclose(
+        _column(ds, HUMAN_TIPS_KEY), ep.human_fingertips_world[:, order].reshape(12, -1), atol=1e-6
+    )
+    np.testing.assert_array_equal(
+        _column(ds, TIP_CONTACT_KEY), ep.fingertip_contact[:, order].astype(np.float32)
+    )
+    np.testing.assert_allclose(
+        _column(ds, TIP_FORCE_KEY), ep.fingertip_force_n[:, order], rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        _column(ds, OBJECT_VEL_KEY),
+        pose_velocity_world(ep.time_s, ep.object_pos_world, ep.object_quat_wxyz),
+        atol=1e-5,
+    )
 
 
 def test_pose_velocity_of_a_known_motion():

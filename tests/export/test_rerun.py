@@ -37,7 +37,9 @@ def recording(tmp_path_factory):
     verdict = make_verdict(tsr_success=False, dtw=0.42)
     path = tmp_path_factory.mktemp("rrd") / "sub" / "entry-1.rrd"
     human_contacts = np.array([[0.1, 0.0, 0.05], [0.11, 0.01, 0.06]])
-    out = write_recording(path, model, episode, verdict, "entry-1", human_contacts_world=human_contacts)
+    out = write_recording(
+        path, model, episode, verdict, "entry-1", human_contacts_world=human_contacts
+    )
     return out, model, episode
 
 
@@ -86,10 +88,20 @@ def test_row_counts_follow_the_episode(recording):
     path, _, episode = recording
     rec = rdf.load_recording(path)
     S = episode.num_steps
-    for ent in ("/world/bodies/palm", "/world/bodies/object", "/world/fingertips/human", "/errors/object_rot_deg"):
+    for ent in (
+        "/world/bodies/palm",
+        "/world/bodies/object",
+        "/world/fingertips/human",
+        "/errors/object_rot_deg",
+    ):
         assert _rows(rec, ent) == S, ent
-    windows, _ = intention_timeline(episode.time_s, episode.object_pos_world, episode.object_quat_wxyz,
-                                    episode.control_rate_hz, MetricsConfig())
+    windows, _ = intention_timeline(
+        episode.time_s,
+        episode.object_pos_world,
+        episode.object_quat_wxyz,
+        episode.control_rate_hz,
+        MetricsConfig(),
+    )
     assert _rows(rec, "/intentions/robot") == len(windows)  # one point per judge window
 
 
@@ -105,8 +117,10 @@ def test_intention_times_are_the_judges_window_times(tmp_path):
     verdict = judge(episode, cfg, tsr_rate_hz=25.0)
     path = write_recording(tmp_path / "i.rrd", model, episode, verdict, "i", metrics=cfg)
     rec = rdf.load_recording(path)
-    for name, pos, quat in (("human", episode.ref_object_pos_world, episode.ref_object_quat_wxyz),
-                            ("robot", episode.object_pos_world, episode.object_quat_wxyz)):
+    for name, pos, quat in (
+        ("human", episode.ref_object_pos_world, episode.ref_object_quat_wxyz),
+        ("robot", episode.object_pos_world, episode.object_quat_wxyz),
+    ):
         want_t, want_labels = intention_timeline(episode.time_s, pos, quat, 25.0, cfg)
         table = rec.view(index="time", contents=f"/intentions/{name}").select().read_all()
         assert _seconds(table.column("time").to_pylist()) == pytest.approx(list(want_t))
@@ -120,8 +134,12 @@ def test_body_transform_matches_kinematics(recording):
     path, model, episode = recording
     rec = rdf.load_recording(path)
     table = rec.view(index="time", contents="/world/bodies/fingertip").select().read_all()
-    trans = np.array(table.column("/world/bodies/fingertip:Transform3D:translation").to_pylist()).reshape(-1, 3)
-    quat = np.array(table.column("/world/bodies/fingertip:Transform3D:quaternion").to_pylist()).reshape(-1, 4)
+    trans = np.array(
+        table.column("/world/bodies/fingertip:Transform3D:translation").to_pylist()
+    ).reshape(-1, 3)
+    quat = np.array(
+        table.column("/world/bodies/fingertip:Transform3D:quaternion").to_pylist()
+    ).reshape(-1, 4)
     data = mujoco.MjData(model)
     bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "fingertip")
     for t in (0, 17, episode.num_steps - 1):
@@ -187,7 +205,9 @@ def test_a_lost_hold_is_marked_on_the_timeline(tmp_path):
     table = rec.view(index="time", contents="/world/drop").select().read_all()
     assert table.num_rows == 1
     times = table.column("time").to_pylist()
-    assert [t.total_seconds() if hasattr(t, "total_seconds") else t / 1e9 for t in times] == [pytest.approx(1.0)]
+    assert [t.total_seconds() if hasattr(t, "total_seconds") else t / 1e9 for t in times] == [
+        pytest.approx(1.0)
+    ]
     forces = rec.view(index="time", contents=f"/contacts/force_n/{FINGERS[0]}").select().read_all()
     assert forces.num_rows == episode.num_steps
 

@@ -24,12 +24,27 @@ import yaml
 from hypothesis import strategies as st
 
 #: What :func:`mutate_array` can do to an array.
-ARRAY_OPS = ("drop", "truncate", "truncate_last", "transpose", "nonfinite", "scale", "as_text", "extra_dim",
-             "scalar", "swap_axes_xyz", "empty")
+ARRAY_OPS = (
+    "drop",
+    "truncate",
+    "truncate_last",
+    "transpose",
+    "nonfinite",
+    "scale",
+    "as_text",
+    "extra_dim",
+    "scalar",
+    "swap_axes_xyz",
+    "empty",
+)
 #: ``(op, n, value)`` for :func:`mutate_array`; ``n`` picks a length or an element, ``value`` a number.
-ARRAY_MUTATION = st.tuples(st.sampled_from(ARRAY_OPS), st.integers(0, 40),
-                           st.one_of(st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -1.0, 1e30]),
-                                     st.floats(-10, 10)))
+ARRAY_MUTATION = st.tuples(
+    st.sampled_from(ARRAY_OPS),
+    st.integers(0, 40),
+    st.one_of(
+        st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -1.0, 1e30]), st.floats(-10, 10)
+    ),
+)
 
 
 def mutate_array(a: np.ndarray, op: str, n: int = 0, value: float = math.nan) -> np.ndarray | None:
@@ -87,7 +102,9 @@ def _read_npy(path: Path) -> Any:
 
 
 def _write_npy(path: Path, obj: Any) -> None:
-    np.save(path, obj if isinstance(obj, np.ndarray) else np.array(obj, dtype=object), allow_pickle=True)
+    np.save(
+        path, obj if isinstance(obj, np.ndarray) else np.array(obj, dtype=object), allow_pickle=True
+    )
 
 
 def _read_npz(path: Path) -> Any:
@@ -133,8 +150,12 @@ def _plain(obj: Any) -> Any:
 
 #: Structured file kinds by suffix: how to read one into Python objects and write it back.
 CODECS: dict[str, tuple[Callable[[Path], Any], Callable[[Path, Any], None]]] = {
-    ".pkl": (_read_pickle, _write_pickle), ".ckpt": (_read_torch, _write_torch), ".npy": (_read_npy, _write_npy),
-    ".npz": (_read_npz, _write_npz), ".yml": (_read_yaml, _write_yaml), ".yaml": (_read_yaml, _write_yaml),
+    ".pkl": (_read_pickle, _write_pickle),
+    ".ckpt": (_read_torch, _write_torch),
+    ".npy": (_read_npy, _write_npy),
+    ".npz": (_read_npz, _write_npz),
+    ".yml": (_read_yaml, _write_yaml),
+    ".yaml": (_read_yaml, _write_yaml),
 }
 
 
@@ -184,19 +205,26 @@ def mutate_value(value: Any, mutation: tuple) -> tuple[bool, Any]:
 
 def leaf_mutations(values: st.SearchStrategy) -> st.SearchStrategy:
     """A leaf mutation: an array op, a deletion, or a replacement drawn from ``values``."""
-    return st.one_of(ARRAY_MUTATION.map(lambda m: ("array", *m)), st.tuples(st.just("delete")),
-                     st.tuples(st.just("replace"), values))
+    return st.one_of(
+        ARRAY_MUTATION.map(lambda m: ("array", *m)),
+        st.tuples(st.just("delete")),
+        st.tuples(st.just("replace"), values),
+    )
 
 
 def tree_mutations(values: st.SearchStrategy, max_size: int = 3) -> st.SearchStrategy:
     """Lists of :class:`FixtureTree` mutations; ``values`` are the replacement values to try."""
     pick = st.integers(0, 10_000)
-    return st.lists(st.one_of(
-        st.tuples(st.just("leaf"), pick, pick, leaf_mutations(values)),
-        st.tuples(st.just("cut"), pick, st.floats(0.0, 1.0)),
-        st.tuples(st.just("flip"), pick, st.floats(0.0, 1.0), st.integers(1, 255)),
-        st.tuples(st.just("remove"), pick),
-    ), min_size=1, max_size=max_size)
+    return st.lists(
+        st.one_of(
+            st.tuples(st.just("leaf"), pick, pick, leaf_mutations(values)),
+            st.tuples(st.just("cut"), pick, st.floats(0.0, 1.0)),
+            st.tuples(st.just("flip"), pick, st.floats(0.0, 1.0), st.integers(1, 255)),
+            st.tuples(st.just("remove"), pick),
+        ),
+        min_size=1,
+        max_size=max_size,
+    )
 
 
 @dataclass
@@ -277,4 +305,3 @@ class FixtureTree:
         for path, data in self.originals.items():
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(data)
-

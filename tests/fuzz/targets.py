@@ -32,8 +32,11 @@ from tests.fuzz.tree_targets import TREE_TARGETS
 
 # ----------------------------------------------------------------------------- values
 SCALARS = st.one_of(
-    st.none(), st.booleans(), st.integers(min_value=-(2**70), max_value=2**70),
-    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=16),
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(2**70), max_value=2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=16),
     st.sampled_from(["", "ü日本", "../../etc", "nan", "-5", "1e400", "\u202e", "x" * 300]),
 )
 
@@ -47,12 +50,17 @@ def _field_names(model, out: set[str]) -> set[str]:
     return out
 
 
-KNOWN_KEYS = sorted(_field_names(EntrySettings, set()) | {"id", "source", "kind", "task", "path", "entries",
-                                                          "defaults", "output"}
-                    | {n for s in SOURCE_KINDS.values() for n in s.input_model.model_fields})
+KNOWN_KEYS = sorted(
+    _field_names(EntrySettings, set())
+    | {"id", "source", "kind", "task", "path", "entries", "defaults", "output"}
+    | {n for s in SOURCE_KINDS.values() for n in s.input_model.model_fields}
+)
 KEYS = st.one_of(st.sampled_from(KNOWN_KEYS), st.text(max_size=10))
-JSON_LIKE = st.recursive(SCALARS, lambda inner: st.one_of(st.lists(inner, max_size=4),
-                                                          st.dictionaries(KEYS, inner, max_size=4)), max_leaves=16)
+JSON_LIKE = st.recursive(
+    SCALARS,
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(KEYS, inner, max_size=4)),
+    max_leaves=16,
+)
 
 
 # ----------------------------------------------------------------------------- manifests
@@ -63,21 +71,41 @@ def _section(name: str):
     return st.dictionaries(st.sampled_from(fields), JSON_LIKE, max_size=3)
 
 
-SECTIONS = [n for n, f in EntrySettings.model_fields.items() if hasattr(f.annotation, "model_fields")]
+SECTIONS = [
+    n for n, f in EntrySettings.model_fields.items() if hasattr(f.annotation, "model_fields")
+]
 ENTRY = st.fixed_dictionaries(
-    {"source": st.one_of(JSON_LIKE, st.fixed_dictionaries(
-        {"kind": st.one_of(st.sampled_from(sorted(SOURCE_KINDS)), st.text(max_size=8))},
-        optional={"task": SCALARS, "path": SCALARS}))},
-    optional={"id": SCALARS, **{s: st.one_of(_section(s), JSON_LIKE) for s in SECTIONS},
-              "hand": st.one_of(st.sampled_from(["adroit", "allegro", "leap", "nohand", "x.yaml"]), SCALARS),
-              "seed": SCALARS, "max_seconds": SCALARS, "pipeline": SCALARS},
+    {
+        "source": st.one_of(
+            JSON_LIKE,
+            st.fixed_dictionaries(
+                {"kind": st.one_of(st.sampled_from(sorted(SOURCE_KINDS)), st.text(max_size=8))},
+                optional={"task": SCALARS, "path": SCALARS},
+            ),
+        )
+    },
+    optional={
+        "id": SCALARS,
+        **{s: st.one_of(_section(s), JSON_LIKE) for s in SECTIONS},
+        "hand": st.one_of(
+            st.sampled_from(["adroit", "allegro", "leap", "nohand", "x.yaml"]), SCALARS
+        ),
+        "seed": SCALARS,
+        "max_seconds": SCALARS,
+        "pipeline": SCALARS,
+    },
 )
 MANIFEST_DOCS = st.one_of(
     JSON_LIKE,
-    st.fixed_dictionaries({"entries": st.one_of(st.lists(st.one_of(ENTRY, JSON_LIKE), max_size=4), JSON_LIKE)},
-                          optional={"defaults": st.one_of(st.fixed_dictionaries(
-                              {}, optional={s: _section(s) for s in SECTIONS}), JSON_LIKE),
-                              "output": SCALARS}),
+    st.fixed_dictionaries(
+        {"entries": st.one_of(st.lists(st.one_of(ENTRY, JSON_LIKE), max_size=4), JSON_LIKE)},
+        optional={
+            "defaults": st.one_of(
+                st.fixed_dictionaries({}, optional={s: _section(s) for s in SECTIONS}), JSON_LIKE
+            ),
+            "output": SCALARS,
+        },
+    ),
 )
 
 
@@ -85,8 +113,11 @@ def _dump(doc: Any) -> bytes:
     return yaml.safe_dump(doc, allow_unicode=True).encode("utf-8")
 
 
-MANIFEST_FILES = st.one_of(MANIFEST_DOCS.map(_dump), st.binary(max_size=200),
-                           st.text(max_size=200).map(lambda t: t.encode("utf-8")))
+MANIFEST_FILES = st.one_of(
+    MANIFEST_DOCS.map(_dump),
+    st.binary(max_size=200),
+    st.text(max_size=200).map(lambda t: t.encode("utf-8")),
+)
 
 
 def check_manifest(data: bytes) -> str:
@@ -100,11 +131,15 @@ def check_manifest(data: bytes) -> str:
             assert str(path) in str(exc), f"error does not name the manifest: {exc}"
             return "error"
         finally:
-            assert sorted(p.name for p in Path(tmp).iterdir()) == ["fuzz.yaml"], "loading wrote files"
+            assert sorted(p.name for p in Path(tmp).iterdir()) == ["fuzz.yaml"], (
+                "loading wrote files"
+            )
         for bad in manifest.invalid:
             assert bad.problems, "an invalid entry without a reason"
             for problem in bad.problems:
-                assert problem.startswith(f"entries[{bad.index}]"), f"problem does not name its entry: {problem}"
+                assert problem.startswith(f"entries[{bad.index}]"), (
+                    f"problem does not name its entry: {problem}"
+                )
         return "invalid entries" if manifest.invalid else "ok"
 
 
@@ -113,12 +148,22 @@ def base_demo() -> Demonstration:
     """A small valid Demonstration in the documented layout (10 frames, one contact per finger)."""
     T = 10
     t = np.linspace(0.0, 1.0, T)[:, None]
-    tips = np.stack([np.array([0.1 + 0.02 * f, 0.0, 0.05]) + t * [0.0, 0.0, 0.1] for f in range(5)], axis=1)
+    tips = np.stack(
+        [np.array([0.1 + 0.02 * f, 0.0, 0.05]) + t * [0.0, 0.0, 0.1] for f in range(5)], axis=1
+    )
     return Demonstration(
-        fps=10.0, fingertips_world=tips, wrist_pos_world=np.c_[np.zeros(T), np.zeros(T), 0.1 + 0.1 * t[:, 0]],
-        palm_rot_world=np.tile(np.eye(3), (T, 1, 1)), object_pos_world=np.c_[np.full(T, 0.15), np.zeros(T), 0.04 + 0.1 * t[:, 0]],
-        object_quat_wxyz=np.tile([1.0, 0.0, 0.0, 0.0], (T, 1)), object_mesh="mug.obj",
-        contacts_obj=np.zeros((5, 3)), contact_fingers=np.arange(5), source_kind="demo", source_id="fuzz", licence="CC0-1.0",
+        fps=10.0,
+        fingertips_world=tips,
+        wrist_pos_world=np.c_[np.zeros(T), np.zeros(T), 0.1 + 0.1 * t[:, 0]],
+        palm_rot_world=np.tile(np.eye(3), (T, 1, 1)),
+        object_pos_world=np.c_[np.full(T, 0.15), np.zeros(T), 0.04 + 0.1 * t[:, 0]],
+        object_quat_wxyz=np.tile([1.0, 0.0, 0.0, 0.0], (T, 1)),
+        object_mesh="mug.obj",
+        contacts_obj=np.zeros((5, 3)),
+        contact_fingers=np.arange(5),
+        source_kind="demo",
+        source_id="fuzz",
+        licence="CC0-1.0",
     )
 
 
@@ -132,17 +177,37 @@ def _base_arrays() -> dict[str, np.ndarray]:
 NPZ_KEYS = sorted(_base_arrays())
 ARRAY_MUTATIONS = st.one_of(
     st.tuples(st.just("array"), st.sampled_from(NPZ_KEYS), ARRAY_MUTATION),
-    st.tuples(st.just("array"), st.sampled_from(["object_quat_wxyz", "object_pos_world", "fingertips_world"]),
-              st.tuples(st.just("swap_axes_xyz"), st.just(0), st.just(0.0))),
+    st.tuples(
+        st.just("array"),
+        st.sampled_from(["object_quat_wxyz", "object_pos_world", "fingertips_world"]),
+        st.tuples(st.just("swap_axes_xyz"), st.just(0), st.just(0.0)),
+    ),
     st.tuples(st.just("meta"), JSON_LIKE),
-    st.tuples(st.just("meta_field"), st.sampled_from(["object_mesh", "object_collision_meshes", "source_kind",
-                                                       "source_id", "licence", "object_name", "task", "extra"]),
-              JSON_LIKE),
+    st.tuples(
+        st.just("meta_field"),
+        st.sampled_from(
+            [
+                "object_mesh",
+                "object_collision_meshes",
+                "source_kind",
+                "source_id",
+                "licence",
+                "object_name",
+                "task",
+                "extra",
+            ]
+        ),
+        JSON_LIKE,
+    ),
     st.tuples(st.just("meta_text"), st.text(max_size=20)),
 )
-BYTE_MUTATIONS = st.one_of(st.tuples(st.just("cut"), st.floats(0.0, 1.0)),
-                           st.tuples(st.just("flip"), st.floats(0.0, 1.0), st.integers(1, 255)))
-DEMO_MUTATIONS = st.tuples(st.lists(ARRAY_MUTATIONS, min_size=1, max_size=3), st.lists(BYTE_MUTATIONS, max_size=1))
+BYTE_MUTATIONS = st.one_of(
+    st.tuples(st.just("cut"), st.floats(0.0, 1.0)),
+    st.tuples(st.just("flip"), st.floats(0.0, 1.0), st.integers(1, 255)),
+)
+DEMO_MUTATIONS = st.tuples(
+    st.lists(ARRAY_MUTATIONS, min_size=1, max_size=3), st.lists(BYTE_MUTATIONS, max_size=1)
+)
 
 
 def _mutate_demo_arrays(arrays: dict[str, np.ndarray], m: tuple) -> None:
@@ -196,7 +261,9 @@ def check_demo_bytes(data: bytes) -> str:
         return "error"
     demo.validate()
     for name in ("object_mesh", "source_kind", "source_id", "licence", "object_name", "task"):
-        assert isinstance(getattr(demo, name), str), f"loaded a demonstration whose {name} is not text"
+        assert isinstance(getattr(demo, name), str), (
+            f"loaded a demonstration whose {name} is not text"
+        )
     assert isinstance(demo.extra, dict), "loaded a demonstration whose extra is not a mapping"
     return "ok"
 
@@ -210,8 +277,15 @@ def hand_doc(name: str) -> dict:
 
 HAND_MUTATIONS = st.tuples(
     st.sampled_from(["adroit", "allegro", "leap"]),
-    st.lists(st.tuples(st.sampled_from(["delete", "replace", "duplicate_name"]), st.integers(0, 10_000), JSON_LIKE),
-             min_size=1, max_size=3),
+    st.lists(
+        st.tuples(
+            st.sampled_from(["delete", "replace", "duplicate_name"]),
+            st.integers(0, 10_000),
+            JSON_LIKE,
+        ),
+        min_size=1,
+        max_size=3,
+    ),
 )
 
 
@@ -232,7 +306,7 @@ def hand_yaml(mutation: tuple) -> str:
         elif op == "replace":
             parent[path[-1]] = value
         elif isinstance(parent, list) and parent:
-            parent.append(parent[0])   # a repeated name (joints, fingers)
+            parent.append(parent[0])  # a repeated name (joints, fingers)
     return yaml.safe_dump(doc, allow_unicode=True)
 
 
@@ -252,13 +326,36 @@ def check_hand_yaml(text: str) -> str:
 
 
 # ----------------------------------------------------------------------------- GRAB sequences
-GRAB_LEAVES = ("framerate", "n_frames", "obj_name", "sbj_id", "gender", "rhand", "rhand.params",
-               "rhand.params.global_orient", "rhand.params.transl", "rhand.params.fullpose", "rhand.vtemp",
-               "object", "object.params.global_orient", "object.params.transl", "object.object_mesh",
-               "table", "table.params.transl", "table.table_mesh")
-GRAB_MUTATIONS = st.lists(st.tuples(
-    st.sampled_from(["replace", *ARRAY_OPS]),
-    st.sampled_from(GRAB_LEAVES), st.integers(0, 30), JSON_LIKE), min_size=1, max_size=3)
+GRAB_LEAVES = (
+    "framerate",
+    "n_frames",
+    "obj_name",
+    "sbj_id",
+    "gender",
+    "rhand",
+    "rhand.params",
+    "rhand.params.global_orient",
+    "rhand.params.transl",
+    "rhand.params.fullpose",
+    "rhand.vtemp",
+    "object",
+    "object.params.global_orient",
+    "object.params.transl",
+    "object.object_mesh",
+    "table",
+    "table.params.transl",
+    "table.table_mesh",
+)
+GRAB_MUTATIONS = st.lists(
+    st.tuples(
+        st.sampled_from(["replace", *ARRAY_OPS]),
+        st.sampled_from(GRAB_LEAVES),
+        st.integers(0, 30),
+        JSON_LIKE,
+    ),
+    min_size=1,
+    max_size=3,
+)
 _GRAB: dict = {}
 
 
@@ -270,7 +367,10 @@ def _grab_fixture() -> dict:
         root = Path(tempfile.mkdtemp(prefix="pkda_fuzz_grab_"))
         fx = write_grab(root)
         with np.load(fx["path"], allow_pickle=True) as z:
-            fx["data"] = {k: (z[k].item() if z[k].dtype == object and z[k].ndim == 0 else z[k]) for k in z.files}
+            fx["data"] = {
+                k: (z[k].item() if z[k].dtype == object and z[k].ndim == 0 else z[k])
+                for k in z.files
+            }
         _GRAB.update(fx)
     return _GRAB
 
@@ -314,9 +414,13 @@ def check_grab(data: dict) -> str:
         np.savez(f, **{k: v if isinstance(v, np.ndarray) else _boxed(v) for k, v in data.items()})
         path = Path(f.name)
     try:
-        demo = load_demonstration(grab.GrabInput(kind="grab", path=path, mano_model=fx["mano"], fps=None), "fuzz_e")
+        demo = load_demonstration(
+            grab.GrabInput(kind="grab", path=path, mano_model=fx["mano"], fps=None), "fuzz_e"
+        )
     except PkdaError as exc:
-        assert "fuzz_e" in str(exc) or path.name in str(exc), f"error names neither entry nor file: {exc}"
+        assert "fuzz_e" in str(exc) or path.name in str(exc), (
+            f"error names neither entry nor file: {exc}"
+        )
         return "error"
     finally:
         path.unlink()
@@ -326,15 +430,33 @@ def check_grab(data: dict) -> str:
 
 # ----------------------------------------------------------------------------- DexYCB sequences
 _DEX: dict = {}
-DEX_MUTATIONS = st.lists(st.one_of(
-    st.tuples(st.just("meta"), st.sampled_from(["serials", "num_frames", "ycb_ids", "ycb_grasp_ind", "mano_sides",
-                                                 "extrinsics"]), st.sampled_from(["delete", "replace"]), JSON_LIKE),
-    st.tuples(st.just("extrinsics"), st.sampled_from(["master", "extrinsics"]), st.sampled_from(["delete", "replace"]),
-              JSON_LIKE),
-    st.tuples(st.just("labels"), st.sampled_from(["pose_y", "joint_3d"]),
-              st.sampled_from(ARRAY_OPS), st.integers(0, 7)),
-    st.tuples(st.just("cut_label"), st.floats(0.0, 1.0), st.just(""), st.integers(0, 7)),
-), min_size=1, max_size=3)
+DEX_MUTATIONS = st.lists(
+    st.one_of(
+        st.tuples(
+            st.just("meta"),
+            st.sampled_from(
+                ["serials", "num_frames", "ycb_ids", "ycb_grasp_ind", "mano_sides", "extrinsics"]
+            ),
+            st.sampled_from(["delete", "replace"]),
+            JSON_LIKE,
+        ),
+        st.tuples(
+            st.just("extrinsics"),
+            st.sampled_from(["master", "extrinsics"]),
+            st.sampled_from(["delete", "replace"]),
+            JSON_LIKE,
+        ),
+        st.tuples(
+            st.just("labels"),
+            st.sampled_from(["pose_y", "joint_3d"]),
+            st.sampled_from(ARRAY_OPS),
+            st.integers(0, 7),
+        ),
+        st.tuples(st.just("cut_label"), st.floats(0.0, 1.0), st.just(""), st.integers(0, 7)),
+    ),
+    min_size=1,
+    max_size=3,
+)
 
 
 def _dex_fixture() -> dict:

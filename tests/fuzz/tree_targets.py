@@ -26,9 +26,14 @@ from pkda_datagen.errors import PkdaError
 from tests.fuzz.mutate import ARRAY_MUTATION, FixtureTree, mutate_array, tree_mutations
 
 REPLACEMENTS = st.one_of(
-    st.none(), st.booleans(), st.integers(-5, 10**6), st.floats(allow_nan=True, allow_infinity=True),
-    st.text(max_size=8), st.lists(st.floats(-10, 10), max_size=4), st.dictionaries(st.text(max_size=4), st.none(),
-                                                                                   max_size=2))
+    st.none(),
+    st.booleans(),
+    st.integers(-5, 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
+    st.lists(st.floats(-10, 10), max_size=4),
+    st.dictionaries(st.text(max_size=4), st.none(), max_size=2),
+)
 TREE_MUTATIONS = tree_mutations(REPLACEMENTS)
 _FIXTURES: dict[str, tuple[FixtureTree, dict]] = {}
 
@@ -52,8 +57,13 @@ def _fixture(name: str, write: Callable[[Path], dict]) -> tuple[FixtureTree, dic
     return _FIXTURES[name]
 
 
-def _run_reader(tree: FixtureTree, mutations: list, source: Callable[[], BaseModel], entry_id: str,
-                private_cache: bool = True) -> str:
+def _run_reader(
+    tree: FixtureTree,
+    mutations: list,
+    source: Callable[[], BaseModel],
+    entry_id: str,
+    private_cache: bool = True,
+) -> str:
     """Break ``tree``, read it, put it back; ``private_cache``: converted meshes go to a throw-away cache."""
     from pkda_datagen.sources import load_demonstration
 
@@ -78,8 +88,12 @@ def check_taco(mutations: list) -> str:
     from tests.sources.test_taco import write_taco
 
     tree, fx = _fixture("taco", write_taco)
-    return _run_reader(tree, mutations, lambda: taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"]),
-                       "fuzz_taco")
+    return _run_reader(
+        tree,
+        mutations,
+        lambda: taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"]),
+        "fuzz_taco",
+    )
 
 
 # ----------------------------------------------------------------------------- HOLD
@@ -89,15 +103,20 @@ def check_hold(mutations: list) -> str:
     from tests.sources.test_hold import write_hold
 
     tree, fx = _fixture("hold", write_hold)
-    return _run_reader(tree, mutations, lambda: hold.HoldInput(kind="hold", path=fx["run"], mano_model=fx["mano"]),
-                       "fuzz_hold")
+    return _run_reader(
+        tree,
+        mutations,
+        lambda: hold.HoldInput(kind="hold", path=fx["run"], mano_model=fx["mano"]),
+        "fuzz_hold",
+    )
 
 
 # ----------------------------------------------------------------------------- video
 #: Broken tracker output too: a mutation of one HandTrack array, applied after the folder's.
 TRACK_FIELDS = ("detected", "landmarks_px", "world_landmarks_m", "score")
-VIDEO_MUTATIONS = st.tuples(TREE_MUTATIONS, st.lists(st.tuples(st.sampled_from(TRACK_FIELDS), ARRAY_MUTATION),
-                                                     max_size=1))
+VIDEO_MUTATIONS = st.tuples(
+    TREE_MUTATIONS, st.lists(st.tuples(st.sampled_from(TRACK_FIELDS), ARRAY_MUTATION), max_size=1)
+)
 
 
 def _write_video(root: Path) -> dict:
@@ -148,8 +167,13 @@ def check_myodm(mutations: list) -> str:
     tree, fx = _fixture("myodm", _write_myodm)
     with mock.patch.object(grab_myodm, "_task_files_cached", lambda root: {MYODM_TASK: fx["path"]}):
         # The shared MyoDM data stays in the user's cache (it is downloaded once); this reader converts no mesh.
-        return _run_reader(tree, mutations, lambda: grab_myodm.GrabMyoDMInput(kind="grab-myodm", task=MYODM_TASK),
-                           "fuzz_myodm", private_cache=False)
+        return _run_reader(
+            tree,
+            mutations,
+            lambda: grab_myodm.GrabMyoDMInput(kind="grab-myodm", task=MYODM_TASK),
+            "fuzz_myodm",
+            private_cache=False,
+        )
 
 
 TREE_TARGETS = {

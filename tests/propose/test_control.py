@@ -5,7 +5,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[3] / "shared" / "menagerie"))
+os.environ.setdefault(
+    "MENAGERIE_ROOT", str(Path(__file__).resolve().parents[3] / "shared" / "menagerie")
+)
 
 import functools
 
@@ -45,8 +47,12 @@ def test_fit_min_jerk_derivatives_match_finite_differences() -> None:
     traj = fit_min_jerk(q, FPS)
     t = np.linspace(0.2, traj.t_end - 0.2, 37)
     h = 1e-5
-    np.testing.assert_allclose(traj.qd(t), (traj.q(t + h) - traj.q(t - h)) / (2 * h), rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(traj.qdd(t), (traj.qd(t + h) - traj.qd(t - h)) / (2 * h), rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(
+        traj.qd(t), (traj.q(t + h) - traj.q(t - h)) / (2 * h), rtol=1e-5, atol=1e-6
+    )
+    np.testing.assert_allclose(
+        traj.qdd(t), (traj.qd(t + h) - traj.qd(t - h)) / (2 * h), rtol=1e-5, atol=1e-4
+    )
 
 
 @functools.lru_cache(maxsize=None)
@@ -93,9 +99,11 @@ def test_primary_control_tracks_the_fit_on_floating_adroit() -> None:
     err = track(model, traj, feedforward=True)
     err_off = track(model, traj, feedforward=False)
     translation, rotation, fingers = err[:, :3].max(), err[:, 3:6].max(), err[:, 6:].max()
-    print(f"feedforward: mount {1000 * translation:.2f} mm, {rotation:.4f} rad, fingers {fingers:.4f} rad; "
-          f"without: {1000 * err_off[:, :3].max():.2f} mm, {err_off[:, 3:6].max():.4f} rad, "
-          f"fingers {err_off[:, 6:].max():.4f} rad")
+    print(
+        f"feedforward: mount {1000 * translation:.2f} mm, {rotation:.4f} rad, fingers {fingers:.4f} rad; "
+        f"without: {1000 * err_off[:, :3].max():.2f} mm, {err_off[:, 3:6].max():.4f} rad, "
+        f"fingers {err_off[:, 6:].max():.4f} rad"
+    )
     assert np.median(err[:, :3]) < 3e-3
     assert translation < 2e-2
     assert rotation < 0.05

@@ -19,7 +19,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-os.environ.setdefault("MENAGERIE_ROOT", str(Path(__file__).resolve().parents[3] / "shared" / "menagerie"))
+os.environ.setdefault(
+    "MENAGERIE_ROOT", str(Path(__file__).resolve().parents[3] / "shared" / "menagerie")
+)
 
 import functools
 
@@ -41,14 +43,18 @@ W_SMOOTH_MOVING = 1e-5
 
 
 @functools.lru_cache(maxsize=None)
-def retargeter(name: str, variant: str = "world_fingertips", w_smooth: float = W_SMOOTH_MOVING) -> Retargeter:
+def retargeter(
+    name: str, variant: str = "world_fingertips", w_smooth: float = W_SMOOTH_MOVING
+) -> Retargeter:
     return Retargeter(load_hand(name), RetargetSettings(variant=variant, w_smooth=w_smooth))
 
 
 def random_trajectory(r: Retargeter, seed: int, keyframes: int = 3) -> np.ndarray:
     rng = np.random.default_rng(seed)
     keys = [random_configuration(r, rng) for _ in range(keyframes)]
-    segments = [np.linspace(a, b, FRAMES_PER_SEGMENT, endpoint=False) for a, b in zip(keys, keys[1:])]
+    segments = [
+        np.linspace(a, b, FRAMES_PER_SEGMENT, endpoint=False) for a, b in zip(keys, keys[1:])
+    ]
     return np.concatenate(segments + [keys[-1][None]])
 
 
@@ -60,8 +66,12 @@ def assert_round_trip(r: Retargeter, seed: int, still: bool = False) -> tuple[fl
     result = r.retarget(demo)
     worst_tip = float(result.fingertip_error_m.max())
     worst_palm = float(result.palm_error_rad.max())
-    assert worst_tip < TIP_TOLERANCE_M, f"worst fingertip error {1000 * worst_tip:.2f} mm (seed {seed})"
-    assert worst_palm < PALM_TOLERANCE_RAD, f"worst palm error {np.degrees(worst_palm):.2f} deg (seed {seed})"
+    assert worst_tip < TIP_TOLERANCE_M, (
+        f"worst fingertip error {1000 * worst_tip:.2f} mm (seed {seed})"
+    )
+    assert worst_palm < PALM_TOLERANCE_RAD, (
+        f"worst palm error {np.degrees(worst_palm):.2f} deg (seed {seed})"
+    )
     assert np.all(result.q >= r.lower - 1e-9) and np.all(result.q <= r.upper + 1e-9)
     return worst_tip, worst_palm
 
@@ -82,11 +92,14 @@ def test_round_trip_still_pose_with_default_settings(hand: str) -> None:
 
 LEAP_VECTORS_XFAIL = pytest.mark.xfail(
     reason="finger_wrist_vectors on LEAP: on extreme random poses the middle finger slides onto "
-           "a rot-joint limit branch (local minimum, 4-45 mm on 6 of 8 seeds); world_fingertips is fine",
-    strict=False)
+    "a rot-joint limit branch (local minimum, 4-45 mm on 6 of 8 seeds); world_fingertips is fine",
+    strict=False,
+)
 
 
-@pytest.mark.parametrize("hand", ["adroit", "allegro", pytest.param("leap", marks=LEAP_VECTORS_XFAIL)])
+@pytest.mark.parametrize(
+    "hand", ["adroit", "allegro", pytest.param("leap", marks=LEAP_VECTORS_XFAIL)]
+)
 def test_round_trip_finger_wrist_vectors(hand: str) -> None:
     r = retargeter(hand, "finger_wrist_vectors")
     assert_round_trip(r, 10)

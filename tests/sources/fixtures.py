@@ -22,14 +22,26 @@ import trimesh
 
 V = 778
 PARENTS = np.array([-1, 0, 1, 2, 0, 4, 5, 0, 7, 8, 0, 10, 11, 0, 13, 14])
-JOINTS = np.array([
-    [0.0, 0.0, 0.0],
-    [0.09, 0.02, 0.0], [0.12, 0.02, 0.0], [0.14, 0.02, 0.0],  # index
-    [0.095, 0.0, 0.0], [0.13, 0.0, 0.0], [0.155, 0.0, 0.0],  # middle
-    [0.08, -0.04, 0.0], [0.10, -0.04, 0.0], [0.115, -0.04, 0.0],  # little
-    [0.09, -0.02, 0.0], [0.12, -0.02, 0.0], [0.14, -0.02, 0.0],  # ring
-    [0.03, 0.04, 0.0], [0.05, 0.06, 0.0], [0.07, 0.075, 0.0],  # thumb
-])
+JOINTS = np.array(
+    [
+        [0.0, 0.0, 0.0],
+        [0.09, 0.02, 0.0],
+        [0.12, 0.02, 0.0],
+        [0.14, 0.02, 0.0],  # index
+        [0.095, 0.0, 0.0],
+        [0.13, 0.0, 0.0],
+        [0.155, 0.0, 0.0],  # middle
+        [0.08, -0.04, 0.0],
+        [0.10, -0.04, 0.0],
+        [0.115, -0.04, 0.0],  # little
+        [0.09, -0.02, 0.0],
+        [0.12, -0.02, 0.0],
+        [0.14, -0.02, 0.0],  # ring
+        [0.03, 0.04, 0.0],
+        [0.05, 0.06, 0.0],
+        [0.07, 0.075, 0.0],  # thumb
+    ]
+)
 #: (vertex id, position, distal joint) of the tips, thumb..little.
 TIPS = (
     (744, [0.09, 0.085, 0.0], 15),
@@ -55,12 +67,16 @@ def toy_mano_arrays(seed: int = 0) -> dict:
     reg = np.zeros((16, V))
     for j in range(16):
         members = np.flatnonzero((owner == j) & body)
-        v[members] -= v[members].mean(axis=0) - JOINTS[j]  # the mean of each group is exactly the joint
+        v[members] -= (
+            v[members].mean(axis=0) - JOINTS[j]
+        )  # the mean of each group is exactly the joint
         reg[j, members] = 1.0 / members.size
     weights = np.zeros((V, 16))
     weights[np.arange(V), owner] = 1.0
     comps, _ = np.linalg.qr(rng.normal(size=(45, 45)))
-    kintree = np.stack([PARENTS, np.arange(16)]).astype(np.uint32)  # root parent -> 4294967295 as in the official file
+    kintree = np.stack([PARENTS, np.arange(16)]).astype(
+        np.uint32
+    )  # root parent -> 4294967295 as in the official file
     return {
         "v_template": v,
         "shapedirs": rng.normal(scale=0.002, size=(V, 3, 10)),
@@ -95,7 +111,9 @@ def write_mano_pkl(path: Path, arrays: dict | None = None, chumpy: bool = True) 
         sys.modules["chumpy"], sys.modules["chumpy.ch"] = fake, ch_mod
         for key in ("shapedirs", "posedirs"):
             obj = Ch()
-            obj.__dict__.update({"x": arrays[key], "_dirty_vars": set(), "_itr": None, "_depends_on_deps": {}})
+            obj.__dict__.update(
+                {"x": arrays[key], "_dirty_vars": set(), "_itr": None, "_depends_on_deps": {}}
+            )
             data[key] = obj
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -121,8 +139,9 @@ def rot_z(a: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def rigid_hand_joints21(arrays: dict, rot: np.ndarray, transl: np.ndarray, template: np.ndarray | None = None
-                        ) -> np.ndarray:
+def rigid_hand_joints21(
+    arrays: dict, rot: np.ndarray, transl: np.ndarray, template: np.ndarray | None = None
+) -> np.ndarray:
     """Expected 21 joints of the toy hand with zero finger pose: R (p - J0) + J0 + transl, OpenPose order."""
     v = arrays["v_template"] if template is None else template
     J = arrays["J_regressor"] @ v

@@ -31,19 +31,36 @@ def write_dexycb(root: Path, *, sides=("right",), no_hand=NO_HAND, bad_shape=Fal
     # Truth in the table (apriltag) frame.
     tag_in_master = _rt(rot_x(2.2) @ rot_z(0.3), [0.1, -0.2, 0.9])
     other_to_master = _rt(rot_z(0.8) @ rot_x(0.1), [0.5, 0.1, -0.05])
-    joints_table = np.stack([rng.uniform(-0.05, 0.05, (21, 3)) + [0.0, 0.0, 0.1 + 0.01 * f] for f in range(F)])
+    joints_table = np.stack(
+        [rng.uniform(-0.05, 0.05, (21, 3)) + [0.0, 0.0, 0.1 + 0.01 * f] for f in range(F)]
+    )
     obj_rot_table = np.stack([rot_z(0.1 * f) for f in range(F)])
     obj_pos_table = np.stack([[0.05, 0.0, 0.05 + 0.005 * f] for f in range(F)])
-    meta = {"serials": [MASTER, OTHER], "num_frames": F, "ycb_ids": [3, 14], "ycb_grasp_ind": 1,
-            "mano_sides": list(sides), "mano_calib": ["20200709-subject-01_right"], "extrinsics": "20200702_151821"}
+    meta = {
+        "serials": [MASTER, OTHER],
+        "num_frames": F,
+        "ycb_ids": [3, 14],
+        "ycb_grasp_ind": 1,
+        "mano_sides": list(sides),
+        "mano_calib": ["20200709-subject-01_right"],
+        "extrinsics": "20200702_151821",
+    }
     seq.mkdir(parents=True)
     (seq / "meta.yml").write_text(yaml.safe_dump(meta))
     ext = root / "calibration" / "extrinsics_20200702_151821"
     ext.mkdir(parents=True)
-    (ext / "extrinsics.yml").write_text(yaml.safe_dump({
-        "extrinsics": {MASTER: np.eye(4)[:3].reshape(-1).tolist(), OTHER: other_to_master[:3].reshape(-1).tolist(),
-                       "apriltag": tag_in_master[:3].reshape(-1).tolist()},
-        "master": MASTER}))
+    (ext / "extrinsics.yml").write_text(
+        yaml.safe_dump(
+            {
+                "extrinsics": {
+                    MASTER: np.eye(4)[:3].reshape(-1).tolist(),
+                    OTHER: other_to_master[:3].reshape(-1).tolist(),
+                    "apriltag": tag_in_master[:3].reshape(-1).tolist(),
+                },
+                "master": MASTER,
+            }
+        )
+    )
     for serial, cam_to_master in ((MASTER, np.eye(4)), (OTHER, other_to_master)):
         table_to_cam = np.linalg.inv(cam_to_master) @ tag_in_master
         (seq / serial).mkdir()
@@ -56,21 +73,35 @@ def write_dexycb(root: Path, *, sides=("right",), no_hand=NO_HAND, bad_shape=Fal
             joint_3d = j_cam[None].astype(np.float32)
             if bad_shape:
                 joint_3d = joint_3d[:, :20]
-            np.savez(seq / serial / f"labels_{f:06d}.npz", seg=np.zeros((4, 4), np.uint8), pose_y=pose_y,
-                     pose_m=np.zeros((1, 51), np.float32), joint_3d=joint_3d,
-                     joint_2d=np.zeros((1, 21, 2), np.float32))
+            np.savez(
+                seq / serial / f"labels_{f:06d}.npz",
+                seg=np.zeros((4, 4), np.uint8),
+                pose_y=pose_y,
+                pose_m=np.zeros((1, 51), np.float32),
+                joint_3d=joint_3d,
+                joint_2d=np.zeros((1, 21, 2), np.float32),
+            )
     mdir = root / "models" / "025_mug"
     mdir.mkdir(parents=True)
     box_mesh((0.08, 0.08, 0.1)).export(mdir / "textured_simple.obj")
-    return {"seq": seq, "joints_table": joints_table, "obj_rot_table": obj_rot_table, "obj_pos_table": obj_pos_table}
+    return {
+        "seq": seq,
+        "joints_table": joints_table,
+        "obj_rot_table": obj_rot_table,
+        "obj_pos_table": obj_pos_table,
+    }
 
 
 @pytest.mark.parametrize("camera", [None, OTHER])
 def test_loads_in_the_table_frame(tmp_path, camera):
     fx = write_dexycb(tmp_path)
-    demo = load_demonstration(dexycb.DexYCBInput(kind="dexycb", path=fx["seq"], camera=camera), "d1")
+    demo = load_demonstration(
+        dexycb.DexYCBInput(kind="dexycb", path=fx["seq"], camera=camera), "d1"
+    )
     assert demo.fps == 25.0 and demo.num_frames == F - 2 and demo.object_name == "025_mug"
-    assert demo.extra["camera"] == (camera or MASTER) and demo.extra["hand_frames_interpolated"] == 1
+    assert (
+        demo.extra["camera"] == (camera or MASTER) and demo.extra["hand_frames_interpolated"] == 1
+    )
     kept = np.arange(2, F)
     truth = fx["joints_table"][kept]
     for i, f in enumerate(kept):
@@ -78,7 +109,9 @@ def test_loads_in_the_table_frame(tmp_path, camera):
             expected = 0.5 * (fx["joints_table"][4] + fx["joints_table"][6])
         else:
             expected = truth[i]
-        np.testing.assert_allclose(demo.fingertips_world[i], expected[[4, 8, 12, 16, 20]], atol=2e-6)
+        np.testing.assert_allclose(
+            demo.fingertips_world[i], expected[[4, 8, 12, 16, 20]], atol=2e-6
+        )
         np.testing.assert_allclose(demo.wrist_pos_world[i], expected[0], atol=2e-6)
     np.testing.assert_allclose(demo.object_pos_world, fx["obj_pos_table"][kept], atol=2e-6)
     got = Rotation.from_quat(demo.object_quat_wxyz[:, [1, 2, 3, 0]]).as_matrix()
@@ -101,7 +134,9 @@ def test_errors(tmp_path):
     with pytest.raises(SourceError, match=r"'e3'.*only right-hand"):
         dexycb.load(dexycb.DexYCBInput(kind="dexycb", path=fx["seq"]), "e3")
     fx = write_dexycb(tmp_path / "c", bad_shape=True)
-    with pytest.raises(SourceError, match=r"'e4'.*labels_000000.npz joint_3d must have shape \(1, 21, 3\)"):
+    with pytest.raises(
+        SourceError, match=r"'e4'.*labels_000000.npz joint_3d must have shape \(1, 21, 3\)"
+    ):
         dexycb.load(dexycb.DexYCBInput(kind="dexycb", path=fx["seq"]), "e4")
     fx = write_dexycb(tmp_path / "d")
     (fx["seq"] / MASTER / "labels_000003.npz").unlink()

@@ -53,7 +53,9 @@ def test_pip_failure_is_a_source_error(tmp_path, monkeypatch):
     monkeypatch.setenv("PKDA_CACHE_DIR", str(tmp_path))
 
     def failing_run(cmd, **kwargs):
-        return subprocess.CompletedProcess(cmd, 1, stdout="", stderr="ERROR: network is unreachable")
+        return subprocess.CompletedProcess(
+            cmd, 1, stdout="", stderr="ERROR: network is unreachable"
+        )
 
     monkeypatch.setattr(myodm_data.subprocess, "run", failing_run)
     with pytest.raises(SourceError) as err:
@@ -124,7 +126,9 @@ def test_rest_pose_lies_on_the_table(task):
 def test_wineglass_scene_is_raised_out_of_the_table():
     """The wineglass files sit 57 mm inside the table; rest_on_table lifts object and hand together."""
     raised = demo_of("wineglass_drink1")
-    sunk = g.load(g.GrabMyoDMInput(kind="grab-myodm", task="wineglass_drink1", rest_on_table=False), "sunk")
+    sunk = g.load(
+        g.GrabMyoDMInput(kind="grab-myodm", task="wineglass_drink1", rest_on_table=False), "sunk"
+    )
     assert lowest_mesh_z(sunk, 0) == pytest.approx(-0.057, abs=0.003)
     assert lowest_mesh_z(raised, 0) == pytest.approx(0.0, abs=1e-6)
     lift = raised.extra["table_lift_m"]
@@ -140,9 +144,15 @@ def test_table_lift_leaves_resting_and_floating_objects():
     mesh = g.load_mesh(demo_of("mug_drink3").object_mesh)
     identity = np.array([1.0, 0.0, 0.0, 0.0])
     low = float(mesh.vertices[:, 2].min())
-    assert g.table_lift_m(mesh, np.array([0, 0, -low - 0.004]), identity, 0.005) == 0.0   # 4 mm in: tolerated
-    assert g.table_lift_m(mesh, np.array([0, 0, -low + 0.015]), identity, 0.005) == 0.0   # floating: left
-    assert g.table_lift_m(mesh, np.array([0, 0, -low - 0.02]), identity, 0.005) == pytest.approx(0.02)
+    assert (
+        g.table_lift_m(mesh, np.array([0, 0, -low - 0.004]), identity, 0.005) == 0.0
+    )  # 4 mm in: tolerated
+    assert (
+        g.table_lift_m(mesh, np.array([0, 0, -low + 0.015]), identity, 0.005) == 0.0
+    )  # floating: left
+    assert g.table_lift_m(mesh, np.array([0, 0, -low - 0.02]), identity, 0.005) == pytest.approx(
+        0.02
+    )
     assert demo_of("mug_drink3").extra["table_lift_m"] == 0.0
 
 
@@ -235,11 +245,21 @@ def test_registry_dispatches_and_rejects_unknown_kinds():
 def test_npz_round_trip(tmp_path):
     demo = demo_of("mug_drink3")
     back = Demonstration.load(demo.save(tmp_path / "mug.npz"))
-    for name in ("fingertips_world", "wrist_pos_world", "palm_rot_world", "object_pos_world",
-                 "object_quat_wxyz", "contacts_obj", "contact_fingers"):
+    for name in (
+        "fingertips_world",
+        "wrist_pos_world",
+        "palm_rot_world",
+        "object_pos_world",
+        "object_quat_wxyz",
+        "contacts_obj",
+        "contact_fingers",
+    ):
         # Demonstration.validate renormalises quaternions on every construction: ULP-level changes
         assert np.allclose(getattr(back, name), getattr(demo, name), rtol=0, atol=1e-12), name
     assert back.fps == demo.fps and back.extra == demo.extra
-    assert back.object_mesh == demo.object_mesh and back.object_collision_meshes == demo.object_collision_meshes
+    assert (
+        back.object_mesh == demo.object_mesh
+        and back.object_collision_meshes == demo.object_collision_meshes
+    )
     assert back.licence == demo.licence and back.task == demo.task
     assert np.allclose(g.palm_normal_to_object_deg(back), g.palm_normal_to_object_deg(demo))

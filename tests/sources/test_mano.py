@@ -51,7 +51,9 @@ def test_rest_pose_and_global_rotation_are_rigid_about_the_wrist(toy):
     out = mano.forward(model, go, np.zeros((2, 45)), transl=transl)
     np.testing.assert_allclose(out.vertices[0], arrays["v_template"], atol=1e-12)
     np.testing.assert_allclose(out.joints16[0], JOINTS, atol=1e-12)
-    np.testing.assert_allclose(out.joints21[1], rigid_hand_joints21(arrays, rot, transl[1]), atol=1e-12)
+    np.testing.assert_allclose(
+        out.joints21[1], rigid_hand_joints21(arrays, rot, transl[1]), atol=1e-12
+    )
     # OpenPose order: tips at 4, 8, 12, 16, 20 are the tip vertices, thumb..little.
     np.testing.assert_allclose(out.fingertips[0], [t[1] for t in TIPS], atol=1e-12)
     np.testing.assert_allclose(out.joints21[0, [5, 9, 13, 17]], JOINTS[[1, 4, 10, 7]], atol=1e-12)
@@ -68,7 +70,9 @@ def test_one_finger_joint_bends_only_its_chain(toy):
     expected_tip = j1 + rot_z(np.pi / 2) @ (tip - j1)
     # posedirs add a small pose-dependent offset; the rigid part dominates.
     np.testing.assert_allclose(out.fingertips[0, 1], expected_tip, atol=2e-3)
-    np.testing.assert_allclose(out.fingertips[0, [0, 2, 3, 4]], [TIPS[i][1] for i in (0, 2, 3, 4)], atol=2e-3)
+    np.testing.assert_allclose(
+        out.fingertips[0, [0, 2, 3, 4]], [TIPS[i][1] for i in (0, 2, 3, 4)], atol=2e-3
+    )
     np.testing.assert_allclose(out.joints16[0, 1], j1, atol=1e-12)
 
 
@@ -100,7 +104,12 @@ def test_missing_model_names_entry_url_and_setting(tmp_path, monkeypatch):
     with pytest.raises(SourceError) as err:
         mano.load_mano(None, "right", "my-entry")
     msg = str(err.value)
-    assert "'my-entry'" in msg and mano.MANO_URL in msg and "mano_model" in msg and mano.MANO_ENV in msg
+    assert (
+        "'my-entry'" in msg
+        and mano.MANO_URL in msg
+        and "mano_model" in msg
+        and mano.MANO_ENV in msg
+    )
     with pytest.raises(SourceError, match=r"MANO_RIGHT.pkl.*does not exist"):
         mano.load_mano(tmp_path, "right", "my-entry")
     monkeypatch.setenv(mano.MANO_ENV, str(tmp_path / "nowhere"))

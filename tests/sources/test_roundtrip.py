@@ -24,15 +24,23 @@ def test_roundtrip_all(tmp_path):
     fx = test_dexycb.write_dexycb(tmp_path / "d")
     _check(dexycb.load(dexycb.DexYCBInput(kind="dexycb", path=fx["seq"]), "d"), tmp_path)
     fx = test_taco.write_taco(tmp_path / "t")
-    _check(taco.load(taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"]), "t"), tmp_path)
+    _check(
+        taco.load(taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"]), "t"), tmp_path
+    )
     fx = test_hold.write_hold(tmp_path / "h")
-    _check(hold.load(hold.HoldInput(kind="hold", path=fx["run"], mano_model=fx["mano"]), "h"), tmp_path)
+    _check(
+        hold.load(hold.HoldInput(kind="hold", path=fx["run"], mano_model=fx["mano"]), "h"), tmp_path
+    )
 
 
 def test_quality_reports_an_object_that_does_not_rest_on_the_table():
     from pkda_datagen.sources import grab_myodm
 
     demo = grab_myodm.load(grab_myodm.GrabMyoDMInput(kind="grab-myodm", task="mug_drink3"), "m")
-    demo.object_pos_world = demo.object_pos_world + [0.0, 0.0, 0.10]   # e.g. a wrong table plane
+    demo.object_pos_world = demo.object_pos_world + [0.0, 0.0, 0.10]  # e.g. a wrong table plane
     q = quality(demo)
-    assert not q.ok and "cm above the table, not resting on it" in q.reason and "quaternion order" in q.reason
+    assert (
+        not q.ok
+        and "cm above the table, not resting on it" in q.reason
+        and "quaternion order" in q.reason
+    )

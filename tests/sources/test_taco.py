@@ -38,10 +38,15 @@ def write_taco(root: Path, *, n_obj: int = T, pose_len: int = 48, extra_pickle=N
     hand_dir.mkdir(parents=True)
     hand_aa = np.stack([[0.1 * k, 0.2, -0.1] for k in range(T)])
     wrist_table = np.stack([[-0.1 + 0.005 * k, 0.0, 0.08] for k in range(T)])
-    frames = {f"{k + 1:05d}": {"hand_pose": torch.tensor(np.concatenate([hand_aa[k], np.zeros(pose_len - 3)]),
-                                                         dtype=torch.float32),
-                               "hand_trans": torch.tensor(to_world(wrist_table[k]), dtype=torch.float32)}
-              for k in range(T)}
+    frames = {
+        f"{k + 1:05d}": {
+            "hand_pose": torch.tensor(
+                np.concatenate([hand_aa[k], np.zeros(pose_len - 3)]), dtype=torch.float32
+            ),
+            "hand_trans": torch.tensor(to_world(wrist_table[k]), dtype=torch.float32),
+        }
+        for k in range(T)
+    }
     if extra_pickle is not None:
         frames["00001"]["extra"] = extra_pickle
     with open(hand_dir / "right_hand.pkl", "wb") as f:
@@ -51,7 +56,9 @@ def write_taco(root: Path, *, n_obj: int = T, pose_len: int = 48, extra_pickle=N
     # The tool: a 4 x 4 x 20 cm bar lying on its side on the table, then lifted.
     rest = rot_z(0.5) @ rot_x(np.pi / 2)
     obj_rot_table = np.stack([rest] * T)
-    obj_pos_table = np.stack([[0.0, 0.02, 0.02 + (0.01 * (k - 5) if k > 5 else 0.0)] for k in range(T)])
+    obj_pos_table = np.stack(
+        [[0.0, 0.02, 0.02 + (0.01 * (k - 5) if k > 5 else 0.0)] for k in range(T)]
+    )
     poses = np.tile(np.eye(4), (n_obj, 1, 1))
     for k in range(n_obj):
         poses[k, :3, :3] = Q @ obj_rot_table[min(k, T - 1)]
@@ -66,24 +73,40 @@ def write_taco(root: Path, *, n_obj: int = T, pose_len: int = 48, extra_pickle=N
     write_mano_pkl(root / "mano" / "MANO_RIGHT.pkl", arrays)
     shaped = arrays["v_template"] + arrays["shapedirs"] @ betas
     j0 = arrays["J_regressor"][0] @ shaped
-    joints_table = np.stack([
-        rigid_hand_joints21(arrays, Q.T @ Rotation.from_rotvec(hand_aa[k]).as_matrix(), np.zeros(3), shaped)
-        for k in range(T)])
+    joints_table = np.stack(
+        [
+            rigid_hand_joints21(
+                arrays, Q.T @ Rotation.from_rotvec(hand_aa[k]).as_matrix(), np.zeros(3), shaped
+            )
+            for k in range(T)
+        ]
+    )
     # joints in world = R (p - J0) + hand_trans; in the table frame: Q^T R (p - J0) + wrist_table.
     joints_table = joints_table - j0 + wrist_table[:, None]
-    return {"seq": hand_dir, "mano": root / "mano", "joints_table": joints_table, "obj_pos_table": obj_pos_table,
-            "obj_rot_table": obj_rot_table}
+    return {
+        "seq": hand_dir,
+        "mano": root / "mano",
+        "joints_table": joints_table,
+        "obj_pos_table": obj_pos_table,
+        "obj_rot_table": obj_rot_table,
+    }
 
 
 def test_hand_trans_is_the_wrist_and_table_is_estimated(tmp_path):
     fx = write_taco(tmp_path)
-    demo = load_demonstration(taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"],
-                                             up_hint=tuple(Q @ [0.1, 0.1, 1.0])), "t1")
+    demo = load_demonstration(
+        taco.TacoInput(
+            kind="taco", path=fx["seq"], mano_model=fx["mano"], up_hint=tuple(Q @ [0.1, 0.1, 1.0])
+        ),
+        "t1",
+    )
     assert demo.fps == 30.0 and demo.num_frames == T and demo.object_name == "tool_037"
     assert demo.extra["table_from"] == "object_rest"
     # Heights above the table are frame-independent (the estimate fixes yaw and xy only by convention).
     np.testing.assert_allclose(demo.wrist_pos_world[:, 2], fx["joints_table"][:, 0, 2], atol=1e-5)
-    np.testing.assert_allclose(demo.fingertips_world[..., 2], fx["joints_table"][:, [4, 8, 12, 16, 20], 2], atol=1e-5)
+    np.testing.assert_allclose(
+        demo.fingertips_world[..., 2], fx["joints_table"][:, [4, 8, 12, 16, 20], 2], atol=1e-5
+    )
     np.testing.assert_allclose(demo.object_pos_world[:, 2], fx["obj_pos_table"][:, 2], atol=1e-5)
     # Rigid: wrist-object distances survive.
     d_demo = np.linalg.norm(demo.wrist_pos_world - demo.object_pos_world, axis=1)
@@ -100,11 +123,17 @@ def test_given_table_plane(tmp_path):
     fx = write_taco(tmp_path)
     n = Q @ [0, 0, 1.0]
     plane = (*n, -float(n @ Q_T))
-    demo = taco.load(taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"], table_plane=plane), "t")
+    demo = taco.load(
+        taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"], table_plane=plane), "t"
+    )
     np.testing.assert_allclose(demo.wrist_pos_world[:, 2], fx["joints_table"][:, 0, 2], atol=1e-5)
     assert demo.extra["table_from"] == "table_plane"
-    demo_t = taco.load(taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"], table_plane=plane,
-                                      object="target"), "t")
+    demo_t = taco.load(
+        taco.TacoInput(
+            kind="taco", path=fx["seq"], mano_model=fx["mano"], table_plane=plane, object="target"
+        ),
+        "t",
+    )
     assert demo_t.object_name == "target_012"
 
 
@@ -124,7 +153,9 @@ def test_errors(tmp_path, monkeypatch):
     fx = write_taco(tmp_path / "b", pose_len=45)
     with pytest.raises(SourceError, match=r"'e3'.*hand_pose must have shape \(12, 48\)"):
         taco.load(taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"]), "e3")
-    fx = write_taco(tmp_path / "c", extra_pickle=Path("x"))  # a pathlib global: refused by the restricted unpickler
+    fx = write_taco(
+        tmp_path / "c", extra_pickle=Path("x")
+    )  # a pathlib global: refused by the restricted unpickler
     with pytest.raises(SourceError, match=r"'e4'.*right_hand.pkl could not be read.*not allowed"):
         taco.load(taco.TacoInput(kind="taco", path=fx["seq"], mano_model=fx["mano"]), "e4")
     fx = write_taco(tmp_path / "d")

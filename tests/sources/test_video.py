@@ -28,21 +28,40 @@ SAMPLE = Path(__file__).resolve().parents[3] / "shared" / "data" / "video" / "hu
 
 def truth_joints_cam() -> np.ndarray:
     arrays = toy_mano_arrays()
-    j = np.stack([rigid_hand_joints21(arrays, rot_z(0.02 * k) @ rot_x(np.pi), np.zeros(3)) for k in range(N)])
+    j = np.stack(
+        [rigid_hand_joints21(arrays, rot_z(0.02 * k) @ rot_x(np.pi), np.zeros(3)) for k in range(N)]
+    )
     wrist_table = np.stack([[-0.12 + 0.002 * k, 0.0, 0.07] for k in range(N)])
     j_table = j - j[:, :1] + wrist_table[:, None]
     return j_table @ R_CT.T + T_CT, j_table
 
 
 def fake_track(path: Path, joints_cam: np.ndarray, missing=(), scale_noise=1.3) -> HandTrack:
-    px = np.stack([K.fx * joints_cam[..., 0] / joints_cam[..., 2] + K.cx,
-                   K.fy * joints_cam[..., 1] / joints_cam[..., 2] + K.cy], axis=-1)
-    world = (joints_cam - joints_cam.mean(axis=1, keepdims=True)) * scale_noise  # hand-centred, wrong scale
+    px = np.stack(
+        [
+            K.fx * joints_cam[..., 0] / joints_cam[..., 2] + K.cx,
+            K.fy * joints_cam[..., 1] / joints_cam[..., 2] + K.cy,
+        ],
+        axis=-1,
+    )
+    world = (
+        joints_cam - joints_cam.mean(axis=1, keepdims=True)
+    ) * scale_noise  # hand-centred, wrong scale
     det = np.ones(N, bool)
     det[list(missing)] = False
     px[~det], world[~det] = np.nan, np.nan
-    return HandTrack(video=path, fps=30.0, width=1280, height=720, detected=det, landmarks_px=px,
-                     world_landmarks_m=world, score=det.astype(float), other_hand_frames=0, seconds=0.1)
+    return HandTrack(
+        video=path,
+        fps=30.0,
+        width=1280,
+        height=720,
+        detected=det,
+        landmarks_px=px,
+        world_landmarks_m=world,
+        score=det.astype(float),
+        other_hand_frames=0,
+        seconds=0.1,
+    )
 
 
 def test_lift_recovers_metric_camera_points():
@@ -84,25 +103,39 @@ def write_inputs(tmp_path: Path, *, quat: bool = False, stride: int = 1) -> dict
 
 def make_input(fx, **kw) -> video.VideoInput:
     n = R_CT @ [0, 0, 1.0]
-    return video.VideoInput(kind="video", path=fx["video"], intrinsics=(K.fx, K.fy, K.cx, K.cy),
-                            object_track="track.npz", object_mesh="mug_cm.obj", object_mesh_scale=0.01,
-                            table_plane=(*n, -float(n @ T_CT)), smoothing_sigma_frames=0.0, **kw)
+    return video.VideoInput(
+        kind="video",
+        path=fx["video"],
+        intrinsics=(K.fx, K.fy, K.cx, K.cy),
+        object_track="track.npz",
+        object_mesh="mug_cm.obj",
+        object_mesh_scale=0.01,
+        table_plane=(*n, -float(n @ T_CT)),
+        smoothing_sigma_frames=0.0,
+        **kw,
+    )
 
 
 @pytest.mark.parametrize("quat,stride", [(False, 1), (True, 2)])
 def test_loads_with_object_track(tmp_path, monkeypatch, quat, stride):
     j_cam, j_table = truth_joints_cam()
     palm = float(np.linalg.norm(j_cam[0, 9] - j_cam[0, 0]))
-    monkeypatch.setattr(video_tracking, "track_video", lambda path, **kw: fake_track(path, j_cam, missing=(7,)))
+    monkeypatch.setattr(
+        video_tracking, "track_video", lambda path, **kw: fake_track(path, j_cam, missing=(7,))
+    )
     fx = write_inputs(tmp_path, quat=quat, stride=stride)
     demo = load_demonstration(make_input(fx, hand_size_m=palm), "v1")
     frames = fx["frames"]
     assert demo.fps == 30.0 / stride and demo.num_frames == len(frames)
     np.testing.assert_allclose(demo.wrist_pos_world[:, 2], j_table[frames, 0, 2], atol=1e-6)
-    np.testing.assert_allclose(demo.fingertips_world[..., 2], j_table[frames][:, [4, 8, 12, 16, 20], 2], atol=1e-6)
+    np.testing.assert_allclose(
+        demo.fingertips_world[..., 2], j_table[frames][:, [4, 8, 12, 16, 20], 2], atol=1e-6
+    )
     np.testing.assert_allclose(demo.object_pos_world[:, 2], fx["pos_t"][:, 2], atol=1e-9)
     d = np.linalg.norm(demo.wrist_pos_world - demo.object_pos_world, axis=1)
-    np.testing.assert_allclose(d, np.linalg.norm(j_table[frames, 0] - fx["pos_t"], axis=1), atol=1e-6)
+    np.testing.assert_allclose(
+        d, np.linalg.norm(j_table[frames, 0] - fx["pos_t"], axis=1), atol=1e-6
+    )
     assert demo.extra["lower_com_m_hint"] == pytest.approx(0.025, abs=1e-4)
 
 
@@ -113,8 +146,12 @@ def test_errors(tmp_path, monkeypatch):
         video.VideoInput(kind="video", path="v.mp4", object_track="t.npz")
     fx = write_inputs(tmp_path)
     j_cam, _ = truth_joints_cam()
-    monkeypatch.setattr(video_tracking, "track_video", lambda path, **kw: fake_track(path, j_cam, missing=range(N)))
-    with pytest.raises(SourceError, match=r"'e1'.*no right hand was detected in any of its 40 frames"):
+    monkeypatch.setattr(
+        video_tracking, "track_video", lambda path, **kw: fake_track(path, j_cam, missing=range(N))
+    )
+    with pytest.raises(
+        SourceError, match=r"'e1'.*no right hand was detected in any of its 40 frames"
+    ):
         video.load(make_input(fx), "e1")
     with pytest.raises(SourceError, match=r"'e2'.*video file .* does not exist"):
         video.load(make_input({"video": tmp_path / "none.mp4"}), "e2")

@@ -47,4 +47,10 @@ from pkda_datagen.export.rerun.geometry import geom_mesh, visible_geoms_by_body,
 from pkda_datagen.export.rerun.recording import write_recording
 from pkda_datagen.export.rerun.verdict import intention_series
 
-__all__ = ["write_recording", "intention_series", "geom_mesh", "visible_geoms_by_body", "wxyz_to_xyzw"]
+__all__ = [
+    "write_recording",
+    "intention_series",
+    "geom_mesh",
+    "visible_geoms_by_body",
+    "wxyz_to_xyzw",
+]

@@ -17,12 +17,16 @@ CONTACT_COLOR = (220, 20, 60, 255)
 HUMAN_CONTACT_COLOR = (255, 215, 0, 255)
 
 
-def find_object_body(model: mujoco.MjModel, episode: Episode, object_body: int | str | None) -> int | None:
+def find_object_body(
+    model: mujoco.MjModel, episode: Episode, object_body: int | str | None
+) -> int | None:
     """The object's body id: ``object_body`` (an id or a name) when given, else the free body whose
     position follows ``episode.object_pos_world`` (for models built outside a Scene)."""
     if isinstance(object_body, (int, np.integer)):
         if not 0 < int(object_body) < model.nbody:
-            raise ExportError(f"Rerun export: object body id {object_body} is not a body of the model")
+            raise ExportError(
+                f"Rerun export: object body id {object_body} is not a body of the model"
+            )
         return int(object_body)
     if object_body is not None:
         bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, object_body)
@@ -34,15 +38,26 @@ def find_object_body(model: mujoco.MjModel, episode: Episode, object_body: int |
         if int(model.jnt_type[jid]) != int(mujoco.mjtJoint.mjJNT_FREE):
             continue
         adr = int(model.jnt_qposadr[jid])
-        err = float(np.mean(np.linalg.norm(episode.sim_qpos[:, adr : adr + 3] - episode.object_pos_world, axis=1)))
+        err = float(
+            np.mean(
+                np.linalg.norm(
+                    episode.sim_qpos[:, adr : adr + 3] - episode.object_pos_world, axis=1
+                )
+            )
+        )
         if err < best_err:
             best, best_err = int(model.jnt_bodyid[jid]), err
     return best
 
 
-
-def log_object(rec, times, model: mujoco.MjModel, episode: Episode, body_geoms: dict[int, list[int]],
-               object_body: int | None) -> None:
+def log_object(
+    rec,
+    times,
+    model: mujoco.MjModel,
+    episode: Episode,
+    body_geoms: dict[int, list[int]],
+    object_body: int | None,
+) -> None:
     """``world/object_sim`` and ``world/object_ref`` (axes), a ghost of the object's geoms on the reference,
     the offset line between them, and ``errors/object_pos_m`` / ``errors/object_rot_deg``."""
     import rerun as rr
@@ -53,24 +68,46 @@ def log_object(rec, times, model: mujoco.MjModel, episode: Episode, body_geoms: 
     ref_pos = np.asarray(episode.ref_object_pos_world, dtype=np.float64)
     ref_q = np.asarray(episode.ref_object_quat_wxyz, dtype=np.float64)
     for name, pos, quat in (("object_sim", obj_pos, obj_q), ("object_ref", ref_pos, ref_q)):
-        rec.send_columns(f"world/{name}", indexes=[times], columns=rr.Transform3D.columns(
-            translation=pos.astype(np.float32), quaternion=wxyz_to_xyzw(quat).astype(np.float32),
-            axis_length=np.full(S, 0.08, dtype=np.float32)))
+        rec.send_columns(
+            f"world/{name}",
+            indexes=[times],
+            columns=rr.Transform3D.columns(
+                translation=pos.astype(np.float32),
+                quaternion=wxyz_to_xyzw(quat).astype(np.float32),
+                axis_length=np.full(S, 0.08, dtype=np.float32),
+            ),
+        )
     if object_body is not None:
         for gid in body_geoms.get(object_body, []):
             arch = geom_archetype(model, gid, alpha_scale=0.35)
             if arch is not None:
                 rec.log(f"world/object_ref/{part(geom_name(model, gid))}", arch, static=True)
-    rec.log("world/object_offset", rr.LineStrips3D.from_fields(colors=[(200, 200, 200, 255)], radii=0.002),
-            static=True)
-    rec.send_columns("world/object_offset", indexes=[times], columns=rr.LineStrips3D.columns(
-        strips=np.stack([ref_pos, obj_pos], axis=1).astype(np.float32)))
+    rec.log(
+        "world/object_offset",
+        rr.LineStrips3D.from_fields(colors=[(200, 200, 200, 255)], radii=0.002),
+        static=True,
+    )
+    rec.send_columns(
+        "world/object_offset",
+        indexes=[times],
+        columns=rr.LineStrips3D.columns(
+            strips=np.stack([ref_pos, obj_pos], axis=1).astype(np.float32)
+        ),
+    )
     rec.log("errors/object_pos_m", rr.SeriesLines(names=["object position error (m)"]), static=True)
-    rec.send_columns("errors/object_pos_m", indexes=[times],
-                     columns=rr.Scalars.columns(scalars=np.linalg.norm(obj_pos - ref_pos, axis=1)))
-    rec.log("errors/object_rot_deg", rr.SeriesLines(names=["object rotation error (deg)"]), static=True)
-    rec.send_columns("errors/object_rot_deg", indexes=[times],
-                     columns=rr.Scalars.columns(scalars=np.degrees(quat_geodesic_rad(obj_q, ref_q))))
+    rec.send_columns(
+        "errors/object_pos_m",
+        indexes=[times],
+        columns=rr.Scalars.columns(scalars=np.linalg.norm(obj_pos - ref_pos, axis=1)),
+    )
+    rec.log(
+        "errors/object_rot_deg", rr.SeriesLines(names=["object rotation error (deg)"]), static=True
+    )
+    rec.send_columns(
+        "errors/object_rot_deg",
+        indexes=[times],
+        columns=rr.Scalars.columns(scalars=np.degrees(quat_geodesic_rad(obj_q, ref_q))),
+    )
 
 
 def log_fingertips(rec, times, episode: Episode, entry_id: str) -> None:
@@ -84,17 +121,34 @@ def log_fingertips(rec, times, episode: Episode, entry_id: str) -> None:
         return
     if human.shape != (S, K, 3) or robot.shape != (S, K, 3):
         raise ExportError(
-            f"entry '{entry_id}': fingertip arrays have shapes {human.shape} / {robot.shape}, expected ({S}, {K}, 3)")
+            f"entry '{entry_id}': fingertip arrays have shapes {human.shape} / {robot.shape}, expected ({S}, {K}, 3)"
+        )
     for name, pts, color in (("human", human, HUMAN_COLOR), ("robot", robot, ROBOT_COLOR)):
         ent = f"world/fingertips/{name}"
-        rec.log(ent, rr.Points3D.from_fields(colors=[color], radii=0.006, labels=list(episode.finger_names)),
-                static=True)
-        rec.send_columns(ent, indexes=[times], columns=rr.Points3D.columns(
-            positions=pts.reshape(-1, 3).astype(np.float32)).partition([K] * S))
-    rec.log("world/fingertips/error", rr.LineStrips3D.from_fields(colors=[(255, 255, 255, 255)], radii=0.0015),
-            static=True)
-    rec.send_columns("world/fingertips/error", indexes=[times], columns=rr.LineStrips3D.columns(
-        strips=np.stack([robot, human], axis=2).reshape(-1, 2, 3).astype(np.float32)).partition([K] * S))
+        rec.log(
+            ent,
+            rr.Points3D.from_fields(colors=[color], radii=0.006, labels=list(episode.finger_names)),
+            static=True,
+        )
+        rec.send_columns(
+            ent,
+            indexes=[times],
+            columns=rr.Points3D.columns(positions=pts.reshape(-1, 3).astype(np.float32)).partition(
+                [K] * S
+            ),
+        )
+    rec.log(
+        "world/fingertips/error",
+        rr.LineStrips3D.from_fields(colors=[(255, 255, 255, 255)], radii=0.0015),
+        static=True,
+    )
+    rec.send_columns(
+        "world/fingertips/error",
+        indexes=[times],
+        columns=rr.LineStrips3D.columns(
+            strips=np.stack([robot, human], axis=2).reshape(-1, 2, 3).astype(np.float32)
+        ).partition([K] * S),
+    )
     err_mm = np.linalg.norm(robot - human, axis=2) * 1000.0
     for k, finger in enumerate(episode.finger_names):
         ent = f"errors/fingertip_mm/{part(finger)}"
@@ -102,19 +156,34 @@ def log_fingertips(rec, times, episode: Episode, entry_id: str) -> None:
         rec.send_columns(ent, indexes=[times], columns=rr.Scalars.columns(scalars=err_mm[:, k]))
 
 
-def log_contacts(rec, times, episode: Episode, human_contacts_world: np.ndarray | None, entry_id: str) -> None:
+def log_contacts(
+    rec, times, episode: Episode, human_contacts_world: np.ndarray | None, entry_id: str
+) -> None:
     """``world/contacts`` (the simulated hand-object contacts per step) and ``world/human_contacts``."""
     import rerun as rr
 
     S = episode.num_steps
     if episode.contact_points_world:
         if len(episode.contact_points_world) != S:
-            raise ExportError(f"entry '{entry_id}': 'contact_points_world' holds {len(episode.contact_points_world)} "
-                              f"steps, expected {S}")
-        per_step = [np.asarray(c, dtype=np.float32).reshape(-1, 3) for c in episode.contact_points_world]
-        rec.log("world/contacts", rr.Points3D.from_fields(colors=[CONTACT_COLOR], radii=0.004), static=True)
-        rec.send_columns("world/contacts", indexes=[times], columns=rr.Points3D.columns(
-            positions=np.concatenate(per_step, axis=0)).partition([len(c) for c in per_step]))
+            raise ExportError(
+                f"entry '{entry_id}': 'contact_points_world' holds {len(episode.contact_points_world)} "
+                f"steps, expected {S}"
+            )
+        per_step = [
+            np.asarray(c, dtype=np.float32).reshape(-1, 3) for c in episode.contact_points_world
+        ]
+        rec.log(
+            "world/contacts",
+            rr.Points3D.from_fields(colors=[CONTACT_COLOR], radii=0.004),
+            static=True,
+        )
+        rec.send_columns(
+            "world/contacts",
+            indexes=[times],
+            columns=rr.Points3D.columns(positions=np.concatenate(per_step, axis=0)).partition(
+                [len(c) for c in per_step]
+            ),
+        )
     if human_contacts_world is None:
         return
     hc = np.asarray(human_contacts_world, dtype=np.float32)
@@ -122,11 +191,18 @@ def log_contacts(rec, times, episode: Episode, human_contacts_world: np.ndarray 
     if hc.ndim == 2 and hc.shape[1] == 3:
         rec.log(ent, rr.Points3D(hc, colors=[HUMAN_CONTACT_COLOR], radii=0.004), static=True)
     elif hc.ndim == 3 and hc.shape[0] == S and hc.shape[2] == 3:
-        rec.log(ent, rr.Points3D.from_fields(colors=[HUMAN_CONTACT_COLOR], radii=0.004), static=True)
-        rec.send_columns(ent, indexes=[times], columns=rr.Points3D.columns(
-            positions=hc.reshape(-1, 3)).partition([hc.shape[1]] * S))
+        rec.log(
+            ent, rr.Points3D.from_fields(colors=[HUMAN_CONTACT_COLOR], radii=0.004), static=True
+        )
+        rec.send_columns(
+            ent,
+            indexes=[times],
+            columns=rr.Points3D.columns(positions=hc.reshape(-1, 3)).partition([hc.shape[1]] * S),
+        )
     else:
-        raise ExportError(f"entry '{entry_id}': 'human_contacts_world' must be (N, 3) or ({S}, N, 3), got {hc.shape}")
+        raise ExportError(
+            f"entry '{entry_id}': 'human_contacts_world' must be (N, 3) or ({S}, N, 3), got {hc.shape}"
+        )
 
 
 def log_hold(rec, times, episode: Episode, verdict: Verdict, obj_pos: np.ndarray) -> None:
@@ -135,23 +211,48 @@ def log_hold(rec, times, episode: Episode, verdict: Verdict, obj_pos: np.ndarray
     and at ``Verdict.drop_time_s`` a red marker on the object (``world/drop``) with a warning."""
     import rerun as rr
 
-    rec.log("hold/held", rr.SeriesLines(names=["held (judge: hand contact, no table contact)"]), static=True)
-    rec.send_columns("hold/held", indexes=[times], columns=rr.Scalars.columns(
-        scalars=held_mask(episode).astype(np.float64)))
+    rec.log(
+        "hold/held",
+        rr.SeriesLines(names=["held (judge: hand contact, no table contact)"]),
+        static=True,
+    )
+    rec.send_columns(
+        "hold/held",
+        indexes=[times],
+        columns=rr.Scalars.columns(scalars=held_mask(episode).astype(np.float64)),
+    )
     counts = np.array([len(c) for c in episode.contact_points_world], dtype=np.float64)
     if counts.shape[0] == episode.num_steps:
-        rec.log("hold/contact_points", rr.SeriesLines(names=["hand-object contact points"]), static=True)
-        rec.send_columns("hold/contact_points", indexes=[times], columns=rr.Scalars.columns(scalars=counts))
+        rec.log(
+            "hold/contact_points", rr.SeriesLines(names=["hand-object contact points"]), static=True
+        )
+        rec.send_columns(
+            "hold/contact_points", indexes=[times], columns=rr.Scalars.columns(scalars=counts)
+        )
     forces = np.asarray(episode.fingertip_force_n, dtype=np.float64)
     if forces.shape == (episode.num_steps, len(episode.finger_names)):
         for k, finger in enumerate(episode.finger_names):
             ent = f"contacts/force_n/{finger}"
-            rec.log(ent, rr.SeriesLines(names=[f"{finger} normal force on the object (N)"]), static=True)
+            rec.log(
+                ent, rr.SeriesLines(names=[f"{finger} normal force on the object (N)"]), static=True
+            )
             rec.send_columns(ent, indexes=[times], columns=rr.Scalars.columns(scalars=forces[:, k]))
     if np.isfinite(verdict.drop_time_s):
         step = episode.step_at(verdict.drop_time_s)
         rec.set_time(TIMELINE, duration=float(episode.time_s[step]))
-        rec.log("world/drop", rr.Points3D([obj_pos[step]], colors=[(255, 40, 40, 255)], radii=0.02,
-                                          labels=[f"hold lost: {verdict.drop_cause}"]))
-        rec.log("log", rr.TextLog(f"hold lost at t={verdict.drop_time_s:.2f} s: {verdict.drop_cause}",
-                                  level=rr.TextLogLevel.WARN))
+        rec.log(
+            "world/drop",
+            rr.Points3D(
+                [obj_pos[step]],
+                colors=[(255, 40, 40, 255)],
+                radii=0.02,
+                labels=[f"hold lost: {verdict.drop_cause}"],
+            ),
+        )
+        rec.log(
+            "log",
+            rr.TextLog(
+                f"hold lost at t={verdict.drop_time_s:.2f} s: {verdict.drop_cause}",
+                level=rr.TextLogLevel.WARN,
+            ),
+        )

@@ -45,11 +45,15 @@ def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return normals / np.where(norm > 1e-12, norm, 1.0)
 
 
-def _uv_sphere(radii: Sequence[float], n_lat: int = 12, n_lon: int = 18) -> tuple[np.ndarray, np.ndarray]:
+def _uv_sphere(
+    radii: Sequence[float], n_lat: int = 12, n_lon: int = 18
+) -> tuple[np.ndarray, np.ndarray]:
     theta = np.linspace(0.0, np.pi, n_lat + 1)
     phi = np.linspace(0.0, 2 * np.pi, n_lon, endpoint=False)
     th, ph = np.meshgrid(theta, phi, indexing="ij")
-    unit = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1).reshape(-1, 3)
+    unit = np.stack(
+        [np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1
+    ).reshape(-1, 3)
     verts = unit * np.asarray(radii, dtype=np.float64)
     faces = []
     for i in range(n_lat):
@@ -62,7 +66,9 @@ def _uv_sphere(radii: Sequence[float], n_lat: int = 12, n_lon: int = 18) -> tupl
     return verts, np.asarray(faces, dtype=np.uint32)
 
 
-def _capsule(radius: float, half_len: float, n_lat: int = 6, n_lon: int = 18) -> tuple[np.ndarray, np.ndarray]:
+def _capsule(
+    radius: float, half_len: float, n_lat: int = 6, n_lon: int = 18
+) -> tuple[np.ndarray, np.ndarray]:
     """Capsule along z: two hemispheres joined by a cylinder (rings share vertices)."""
     rings = []
     for i in range(n_lat + 1):  # top hemisphere, pole to equator
@@ -72,7 +78,9 @@ def _capsule(radius: float, half_len: float, n_lat: int = 6, n_lon: int = 18) ->
         th = 0.5 * np.pi + 0.5 * np.pi * i / n_lat
         rings.append((np.sin(th), np.cos(th) * radius - half_len))
     phi = np.linspace(0.0, 2 * np.pi, n_lon, endpoint=False)
-    verts = np.array([(radius * s * np.cos(p), radius * s * np.sin(p), z) for s, z in rings for p in phi])
+    verts = np.array(
+        [(radius * s * np.cos(p), radius * s * np.sin(p), z) for s, z in rings for p in phi]
+    )
     faces = []
     for i in range(len(rings) - 1):
         for j in range(n_lon):
@@ -153,14 +161,15 @@ def geom_mesh(model: mujoco.MjModel, gid: int) -> tuple[np.ndarray, np.ndarray] 
     return None
 
 
-
 def geom_rgba(model: mujoco.MjModel, gid: int) -> np.ndarray:
     matid = int(model.geom_matid[gid])
     rgba = model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[gid]
     return np.clip(np.asarray(rgba, dtype=np.float64), 0.0, 1.0)
 
 
-def visible_geoms_by_body(model: mujoco.MjModel, geom_groups: Sequence[int] = (0, 1, 2)) -> dict[int, list[int]]:
+def visible_geoms_by_body(
+    model: mujoco.MjModel, geom_groups: Sequence[int] = (0, 1, 2)
+) -> dict[int, list[int]]:
     """Geoms to draw, per body id.
 
     A geom is a candidate when its alpha is > 0 and its group is in
@@ -190,7 +199,6 @@ def body_name(model: mujoco.MjModel, bid: int) -> str:
 def geom_name(model: mujoco.MjModel, gid: int) -> str:
     name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, gid)
     return f"geom_{gid}_{name}" if name else f"geom_{gid}"
-
 
 
 def kinematics(model: mujoco.MjModel, sim_qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -237,7 +245,9 @@ def body_paths(model: mujoco.MjModel) -> dict[int, str]:
     return paths
 
 
-def log_scene(rec, times, model: mujoco.MjModel, sim_qpos: np.ndarray, body_geoms: dict[int, list[int]]) -> None:
+def log_scene(
+    rec, times, model: mujoco.MjModel, sim_qpos: np.ndarray, body_geoms: dict[int, list[int]]
+) -> None:
     """Every drawn geom once, statically, under its body's path, and each moving body's pose per step."""
     import rerun as rr
 
@@ -250,5 +260,11 @@ def log_scene(rec, times, model: mujoco.MjModel, sim_qpos: np.ndarray, body_geom
                 rec.log(f"{paths[bid]}/{part(geom_name(model, gid))}", arch, static=True)
         if bid == 0:
             continue  # world body: identity, nothing moves
-        rec.send_columns(paths[bid], indexes=[times], columns=rr.Transform3D.columns(
-            translation=xpos[:, bid].astype(np.float32), quaternion=wxyz_to_xyzw(xquat[:, bid]).astype(np.float32)))
+        rec.send_columns(
+            paths[bid],
+            indexes=[times],
+            columns=rr.Transform3D.columns(
+                translation=xpos[:, bid].astype(np.float32),
+                quaternion=wxyz_to_xyzw(xquat[:, bid]).astype(np.float32),
+            ),
+        )

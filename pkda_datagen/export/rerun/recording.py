@@ -57,8 +57,10 @@ def write_recording(
         raise ExportError(f"entry '{entry_id}': cannot record an episode with no steps")
     sim_qpos = np.asarray(episode.sim_qpos, dtype=np.float64)
     if sim_qpos.shape != (S, model.nq):
-        raise ExportError(f"entry '{entry_id}': episode field 'sim_qpos' has shape {sim_qpos.shape}, "
-                          f"the model needs ({S}, {model.nq})")
+        raise ExportError(
+            f"entry '{entry_id}': episode field 'sim_qpos' has shape {sim_qpos.shape}, "
+            f"the model needs ({S}, {model.nq})"
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     body_geoms = visible_geoms_by_body(model, geom_groups)
 
@@ -68,18 +70,24 @@ def write_recording(
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         times = rr.TimeColumn(TIMELINE, duration=np.asarray(episode.time_s, dtype=np.float64))
         log_scene(rec, times, model, sim_qpos, body_geoms)
-        log_object(rec, times, model, episode, body_geoms, find_object_body(model, episode, object_body))
+        log_object(
+            rec, times, model, episode, body_geoms, find_object_body(model, episode, object_body)
+        )
         log_fingertips(rec, times, episode, entry_id)
         log_contacts(rec, times, episode, human_contacts_world, entry_id)
         log_intentions(rec, episode, verdict, metrics)
-        log_hold(rec, times, episode, verdict, np.asarray(episode.object_pos_world, dtype=np.float64))
+        log_hold(
+            rec, times, episode, verdict, np.asarray(episode.object_pos_world, dtype=np.float64)
+        )
         log_verdict(rec, episode, verdict, entry_id)
     except Exception as exc:
         rec.disconnect()
         path.unlink(missing_ok=True)  # no half-written recording left behind
         if isinstance(exc, ExportError):
             raise
-        raise ExportError(f"entry '{entry_id}': writing Rerun recording {path} failed: {exc}") from exc
+        raise ExportError(
+            f"entry '{entry_id}': writing Rerun recording {path} failed: {exc}"
+        ) from exc
     rec.flush()
     rec.disconnect()
     return path

@@ -11,10 +11,19 @@ from pkda_datagen.export.rerun.frames import HUMAN_COLOR, ROBOT_COLOR, TIMELINE
 from pkda_datagen.metrics import MetricsConfig, intention_timeline
 from pkda_datagen.records import Episode, Verdict
 
-INTENTION_LABELS = {0: "motionless", 1: "lift", 2: "fall", 3: "translation", 4: "tilt", 5: "rotation"}
+INTENTION_LABELS = {
+    0: "motionless",
+    1: "lift",
+    2: "fall",
+    3: "translation",
+    4: "tilt",
+    5: "rotation",
+}
 
 
-def intention_series(episode: Episode, verdict: Verdict, metrics: MetricsConfig) -> dict[str, tuple]:
+def intention_series(
+    episode: Episode, verdict: Verdict, metrics: MetricsConfig
+) -> dict[str, tuple]:
     """Per-window intention labels and their times, as the judge windowed them.
 
     ``{"human": (times_s, labels), "robot": (times_s, labels)}``, from
@@ -30,18 +39,26 @@ def intention_series(episode: Episode, verdict: Verdict, metrics: MetricsConfig)
     finite = np.all(np.isfinite(pos), axis=1) & np.all(np.isfinite(quat), axis=1)
     n_ok = int(np.argmin(finite)) if not finite.all() else len(t)
     return {
-        "human": intention_timeline(t, episode.ref_object_pos_world, episode.ref_object_quat_wxyz, rate, metrics),
+        "human": intention_timeline(
+            t, episode.ref_object_pos_world, episode.ref_object_quat_wxyz, rate, metrics
+        ),
         "robot": intention_timeline(t[:n_ok], pos[:n_ok], quat[:n_ok], rate, metrics),
     }
 
 
-
 def verdict_markdown(entry_id: str, verdict: Verdict) -> str:
     def seq(labels: Sequence[int]) -> str:
-        return " ".join(f"{int(a)}:{INTENTION_LABELS.get(int(a), '?')}" for a in labels) or "(empty)"
+        return (
+            " ".join(f"{int(a)}:{INTENTION_LABELS.get(int(a), '?')}" for a in labels) or "(empty)"
+        )
 
-    hold = ("held through the demonstration" if verdict.sr_follow else
-            f"lost at t={verdict.drop_time_s:.2f} s ({verdict.drop_cause})" if verdict.drop_cause else "not grasped")
+    hold = (
+        "held through the demonstration"
+        if verdict.sr_follow
+        else f"lost at t={verdict.drop_time_s:.2f} s ({verdict.drop_cause})"
+        if verdict.drop_cause
+        else "not grasped"
+    )
     lines = [
         f"# {entry_id}",
         "",
@@ -59,11 +76,13 @@ def verdict_markdown(entry_id: str, verdict: Verdict) -> str:
         f"robot intentions: {seq(verdict.intentions_robot)}",
     ]
     if verdict.stage_seconds:
-        lines += ["", "stage seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in verdict.stage_seconds.items())]
+        lines += [
+            "",
+            "stage seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in verdict.stage_seconds.items()),
+        ]
     if verdict.failure_reasons:
         lines += ["", "## failure reasons", *[f"- {r}" for r in verdict.failure_reasons]]
     return "\n".join(lines)
-
 
 
 def log_intentions(rec, episode: Episode, verdict: Verdict, metrics: MetricsConfig) -> None:
@@ -77,24 +96,38 @@ def log_intentions(rec, episode: Episode, verdict: Verdict, metrics: MetricsConf
         if labels.size == 0:
             continue
         ent = f"intentions/{name}"
-        rec.log(ent, rr.SeriesPoints(names=[f"{name} intention (0 still,1 lift,2 fall,3 transl,4 tilt,5 rot)"],
-                                     colors=[color]), static=True)
-        rec.send_columns(ent, indexes=[rr.TimeColumn(TIMELINE, duration=window_times)],
-                         columns=rr.Scalars.columns(scalars=labels))
+        rec.log(
+            ent,
+            rr.SeriesPoints(
+                names=[f"{name} intention (0 still,1 lift,2 fall,3 transl,4 tilt,5 rot)"],
+                colors=[color],
+            ),
+            static=True,
+        )
+        rec.send_columns(
+            ent,
+            indexes=[rr.TimeColumn(TIMELINE, duration=window_times)],
+            columns=rr.Scalars.columns(scalars=labels),
+        )
 
 
 def log_verdict(rec, episode: Episode, verdict: Verdict, entry_id: str) -> None:
     """``verdict`` (Markdown) and, at the last step, a ``log`` line with the outcome and the failure reasons."""
     import rerun as rr
 
-    rec.log("verdict", rr.TextDocument(verdict_markdown(entry_id, verdict), media_type=rr.MediaType.MARKDOWN),
-            static=True)
+    rec.log(
+        "verdict",
+        rr.TextDocument(verdict_markdown(entry_id, verdict), media_type=rr.MediaType.MARKDOWN),
+        static=True,
+    )
     rec.set_time(TIMELINE, duration=float(episode.time_s[-1]))
     outcome = "TSR success" if verdict.tsr_success else "TSR failure"
     reasons = "; ".join(verdict.failure_reasons)
-    rec.log("log", rr.TextLog(
-        f"{entry_id}: {outcome}, DTW {verdict.dtw_distance:.3f}, Ep {verdict.ep_m:.3f} m, "
-        f"Er {verdict.er_deg:.1f} deg" + (f"; {reasons}" if reasons else ""),
-        level=rr.TextLogLevel.INFO if verdict.tsr_success else rr.TextLogLevel.WARN))
-
-
+    rec.log(
+        "log",
+        rr.TextLog(
+            f"{entry_id}: {outcome}, DTW {verdict.dtw_distance:.3f}, Ep {verdict.ep_m:.3f} m, "
+            f"Er {verdict.er_deg:.1f} deg" + (f"; {reasons}" if reasons else ""),
+            level=rr.TextLogLevel.INFO if verdict.tsr_success else rr.TextLogLevel.WARN,
+        ),
+    )
