@@ -24,7 +24,7 @@ from typing import NamedTuple, Sequence, cast
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from pkda_datagen.poses import object_to_world, world_to_object
+from pkda_datagen.poses import object_to_world, quat_wxyz_multiply, world_to_object
 from pkda_datagen.records import Episode, Verdict
 
 # --------------------------------------------------------------------------- config
@@ -110,23 +110,6 @@ def _quat_conjugate(q_wxyz: np.ndarray) -> np.ndarray:
     return np.asarray(q_wxyz, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
 
 
-def _quat_multiply(a_wxyz: np.ndarray, b_wxyz: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a * b`` (rotation ``b`` first, then ``a``), broadcasting."""
-    a = np.asarray(a_wxyz, dtype=float)
-    b = np.asarray(b_wxyz, dtype=float)
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
 def quat_geodesic_rad(q1_wxyz: np.ndarray, q2_wxyz: np.ndarray) -> np.ndarray:
     """Geodesic distance G between two orientations, in radians, in [0, pi].
 
@@ -152,7 +135,7 @@ def tilt_rotation_rad(q_first_wxyz: np.ndarray, q_last_wxyz: np.ndarray) -> tupl
     undefined (a swing of exactly pi) it is reported as 0.
     """
     q_first = _normalise_quat(q_first_wxyz)
-    q_rel = _quat_multiply(_normalise_quat(q_last_wxyz), _quat_conjugate(q_first))
+    q_rel = quat_wxyz_multiply(_normalise_quat(q_last_wxyz), _quat_conjugate(q_first))
     w, z = float(q_rel[0]), float(q_rel[3])
     wz_norm = math.hypot(w, z)
     tilt = 2.0 * math.acos(min(1.0, wz_norm))

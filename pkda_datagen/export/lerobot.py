@@ -107,12 +107,9 @@ def _quiet_libraries() -> None:
     warnings.filterwarnings(
         "ignore", message="Converting input from bool to", category=RuntimeWarning
     )
-    try:
-        import av.logging
+    import av.logging  # PyAV: LeRobot's video backend, and ours (export.videos)
 
-        av.logging.set_level(av.logging.ERROR)
-    except (ImportError, AttributeError):
-        pass
+    av.logging.set_level(av.logging.ERROR)
 
 
 def should_export(verdict: Verdict, keep: str) -> bool:
