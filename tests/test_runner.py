@@ -330,3 +330,31 @@ def test_videos_encoded_in_two_workers_give_the_dataset_of_an_inline_run(tmp_pat
     assert dataset_content(roots["inline"])[0][0] == dataset_content(roots["pool"])[0][0]
     stats = {k: json.loads((r / "meta" / "stats.json").read_text()) for k, r in roots.items()}
     assert stats["inline"] == stats["pool"]
+
+
+def test_depth_is_written_beside_the_dataset(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    export = (
+        "{keep: all, cameras: [{name: front, width: 40, height: 32, depth: true}, "
+        "{name: side, width: 40, height: 32, azimuth_deg: 30}]}"
+    )
+    write_manifest(tmp_path, TASKS[:2], export=export)
+    report = run_manifest(load_manifest(tmp_path / "m.yaml"), RunOptions(progress=False))
+    assert all(r["exported"] for r in report.rows)
+    root = tmp_path / "out" / "datasets" / "adroit_25hz"
+    info = json.loads((root / "meta" / "info.json").read_text())
+    assert info["pkda"]["depth"]["cameras"] == ["front"]
+    lines = [
+        json.loads(x) for x in (root / "meta" / "pkda_episodes.jsonl").read_text().splitlines()
+    ]
+    ds = LeRobotDataset("pkda/m_adroit_25hz", root=root)  # LeRobot ignores the extra folder
+    for line in lines:
+        with np.load(root / line["depth"]) as z:
+            assert z.files == ["front"]  # only the camera that asked for it
+            depth = z["front"]
+        assert depth.dtype == np.float16 and depth.shape == (line["num_frames"], 32, 40)
+        # the camera is aimed at the workspace, so the hand and object lie 0.1-3 m away in the middle
+        middle = depth[:, 12:20, 16:24].astype(np.float32)
+        assert np.all(np.isfinite(middle)) and 0.1 < float(np.median(middle)) < 3.0
+    assert ds.num_episodes == 2

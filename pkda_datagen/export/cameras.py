@@ -55,6 +55,9 @@ class CameraSettings(BaseModel):
     )  # fixed: where it looks from, about world z
     elevation_deg: float = Field(default=-25.0, ge=-89, le=89)  # fixed: negative looks down
     margin: float = Field(default=1.15, ge=1, le=5)  # fixed: workspace sphere grown by this
+    #: Also write the camera's depth (metres along the optical axis, float16), one ``.npz`` per
+    #: episode beside the dataset: LeRobot 0.4.4 stores only 8-bit colour videos and images.
+    depth: bool = False
 
 
 DEFAULT_CAMERAS: tuple[CameraSettings, ...] = (
@@ -240,10 +243,13 @@ def render_cameras(
     episode,
     cameras: tuple[CameraSettings, ...] | list,
     views: dict[str, FreeView | None] | None = None,
+    depth_out: dict[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, CameraCalibration]]:
     """``(S, H, W, 3)`` uint8 frames and the calibration of every camera, rendered from ``sim_qpos``.
 
     ``views``: the fixed cameras' views (default: :func:`plan_views` of ``episode``).
+    ``depth_out``: when given, receives the ``(S, H, W)`` float32 depth (metres, MuJoCo's
+    linearised depth buffer) of every camera whose ``depth`` is set, from the same view.
 
     Headless via ``MUJOCO_GL=egl``; shadows, reflections, skybox and multisampling
     are off (the difference between ~20 and ~1400 frames per second on a CPU).  Cameras
@@ -280,6 +286,18 @@ def render_cameras(
                     mujoco.mj_kinematics(model, data)
                     mujoco.mj_camlight(model, data)
                     frames[i] = render_frame(renderer, data, mjv)
+                    if cam.depth and depth_out is not None:
+                        if i == 0:
+                            depth_out[cam.name] = np.zeros(
+                                (len(sim_qpos), cam.height, cam.width), np.float32
+                            )
+                        renderer.enable_depth_rendering()
+                        try:
+                            depth_out[cam.name][i] = (
+                                renderer.render()
+                            )  # the scene render_frame updated
+                        finally:
+                            renderer.disable_depth_rendering()
                     if i == 0:  # the camera MuJoCo rendered with, still in the renderer's scene
                         calibrations[cam.name] = _calibration(
                             cam, renderer.scene.camera[0], data, model

@@ -39,12 +39,16 @@ Features (per frame, at the control rate ``fps``):
   produce valid ``stats.json`` entries).
 - ``task``: LeRobot's per-frame task string.
 
-Sidecars, both under ``<root>/meta/``:
+Sidecars (``depth/`` at the root, the others under ``<root>/meta/``):
 
 - ``info.json`` gains a ``"license"`` key (the HF dataset-card spelling) and a
   ``"pkda"`` block with the licence and the writer's version tag. LeRobot
   rewrites ``info.json`` from its in-memory copy at every ``save_episode()``, so
   the keys are put in that copy and survive ``finalize()``.
+- ``depth/episode_<index>.npz`` (a camera with ``depth: true``): per camera ``(S, H, W)``
+  float16 depth in metres; LeRobot 0.4.4 stores only 8-bit colour, so depth lives beside
+  the dataset, named in the episode's sidecar line and described in ``info.json``
+  (``pkda.depth``).
 - ``pkda_episodes.jsonl``: one JSON line per saved episode with ``entry_id``,
   ``episode_index``, the Verdict as a dict, ``success`` and ``licence``. NaN and
   infinite floats are written as ``null`` so the file is strict JSON.
@@ -83,6 +87,7 @@ logger = logging.getLogger(__name__)
 
 ENV_STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "qw", "qx", "qy", "qz")
 EPISODES_SIDECAR = "meta/pkda_episodes.jsonl"
+DEPTH_DIR = "depth"
 KEEP_CHOICES: tuple[str, ...] = ("successes", "grasped_tsr", "all", "followed")
 STATE_KEY = "observation.state"
 ACTION_KEY = "action"
@@ -508,6 +513,13 @@ class LeRobotEpisodeWriter:
             "licence": self.licence,
             "cameras": cameras or {},
         }
+        depth = (
+            {}
+            if videos is None
+            else {c: v.depth_m for c, v in videos.videos.items() if v.depth_m is not None}
+        )
+        if depth:
+            record["depth"] = self._write_depth(episode_index, depth)
         if cameras and "cameras" not in self.dataset.meta.info["pkda"]:
             info = self.dataset.meta.info
             info["pkda"]["cameras"] = {
@@ -522,6 +534,31 @@ class LeRobotEpisodeWriter:
             f.write(json.dumps(json_safe(record), allow_nan=False) + "\n")
         self._num_saved += 1
         return episode_index
+
+    def _write_depth(self, episode_index: int, depth: dict[str, np.ndarray]) -> str:
+        """``depth/episode_<index>.npz`` beside the dataset's data: per camera ``(S, H, W)`` float16
+        metres; its path (relative to the root) goes into the episode's sidecar line and ``info.json``
+        says how to read it (``pkda.depth``)."""
+        rel = f"{DEPTH_DIR}/episode_{episode_index:06d}.npz"
+        path = self.root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".partial.npz")
+        with open(tmp, "wb") as f:
+            arrays: dict[str, np.ndarray] = {
+                name: np.asarray(d, dtype=np.float16) for name, d in depth.items()
+            }
+            np.savez_compressed(f, allow_pickle=False, **arrays)
+        tmp.replace(path)
+        info = self.dataset.meta.info
+        if "depth" not in info["pkda"]:
+            info["pkda"]["depth"] = {
+                "path": f"{DEPTH_DIR}/episode_{{episode_index:06d}}.npz",
+                "cameras": sorted(depth),
+                "layout": "one array per camera, (frames, height, width) float16, metres from the camera "
+                "along its optical axis, the frames of the episode's video",
+            }
+            self._write_info(info, self.root)
+        return rel
 
     def _discard_buffer(self, episode_index: int) -> None:
         """Drop a half-written episode: LeRobot's buffer and its temporary frame images."""

@@ -45,6 +45,9 @@ class CameraVideo:
     shape: tuple[int, int, int]
     num_frames: int
     calibration: dict = field(default_factory=dict)
+    depth_m: np.ndarray | None = (
+        None  # (S, H, W) float16, metres, when the camera's ``depth`` is set
+    )
 
 
 @dataclass
@@ -65,6 +68,8 @@ class PreparedVideos:
             arrays[f"{name}.mp4"] = np.frombuffer(v.mp4, dtype=np.uint8)
             for stat, value in v.stats.items():
                 arrays[f"{name}.stats.{stat}"] = np.asarray(value)
+            if v.depth_m is not None:
+                arrays[f"{name}.depth_m"] = v.depth_m
             meta[name] = {
                 "shape": list(v.shape),
                 "num_frames": v.num_frames,
@@ -87,6 +92,7 @@ class PreparedVideos:
                     shape=(int(m["shape"][0]), int(m["shape"][1]), int(m["shape"][2])),
                     num_frames=int(m["num_frames"]),
                     calibration=m["calibration"],
+                    depth_m=z[f"{name}.depth_m"] if f"{name}.depth_m" in z.files else None,
                 )
                 for name, m in meta.items()
             }
@@ -182,8 +188,14 @@ def prepare_videos(scene, episode, cameras, fps: int) -> PreparedVideos:
     and encode the frames (:func:`encode_videos`)."""
     from pkda_datagen.export.cameras import render_cameras
 
-    images, calib = render_cameras(scene.model, scene.object_body, episode, cameras)
-    return encode_videos(images, fps, {name: c.to_dict() for name, c in calib.items()})
+    depth: dict[str, np.ndarray] = {}
+    images, calib = render_cameras(
+        scene.model, scene.object_body, episode, cameras, depth_out=depth
+    )
+    videos = encode_videos(images, fps, {name: c.to_dict() for name, c in calib.items()})
+    for name, d in depth.items():
+        videos.videos[name].depth_m = d.astype(np.float16)
+    return videos
 
 
 class ReplayEncoder:
