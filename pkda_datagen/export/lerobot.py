@@ -601,20 +601,24 @@ class LeRobotEpisodeWriter:
     def abandon(self) -> None:
         """Stop writing and delete the dataset root: it is never finalised or published.
 
-        Used after a failed write, when the caller rebuilds the dataset elsewhere;
-        LeRobot's image writer threads are stopped first so none writes into the
-        deleted folder.
+        Used after a failed write, when the caller rebuilds the dataset elsewhere.
+        LeRobot's image writer threads are stopped and its parquet writers closed first:
+        LeRobot flushes its buffered episode metadata when a dataset object is garbage
+        collected, which would otherwise re-create the deleted folder at some later
+        moment (seen as a stray ``<name>.partial`` next to the published dataset).
         """
         if not self._finalized:
             self._finalized = True
-            try:
-                self.dataset.stop_image_writer()
-            except Exception as exc:  # the root is deleted next; nothing of it is kept
-                logger.warning(
-                    "dataset %s: stopping the image writer of an abandoned dataset failed: %s",
-                    self.repo_id,
-                    exc,
-                )
+            for what, close in (
+                ("stopping the image writer", self.dataset.stop_image_writer),
+                ("closing the parquet writers", self.dataset.finalize),
+            ):
+                try:
+                    close()
+                except Exception as exc:  # the root is deleted next; nothing of it is kept
+                    logger.warning(
+                        "dataset %s: %s of an abandoned dataset failed: %s", self.repo_id, what, exc
+                    )
         shutil.rmtree(self.root, ignore_errors=True)
 
     @property

@@ -329,3 +329,18 @@ def test_pose_velocity_of_a_known_motion():
     pos = np.c_[0.5 * t, -t, np.zeros_like(t)]
     v = pose_velocity_world(t, pos, quat)
     np.testing.assert_allclose(v, np.tile([0.5, -1.0, 0.0, *w], (20, 1)), atol=1e-9)
+
+
+def test_an_abandoned_dataset_stays_deleted_after_garbage_collection(tmp_path):
+    # LeRobot flushes buffered episode metadata when a dataset object is collected; an abandoned
+    # writer closes it first, or the deleted root came back later as a stray ".partial" folder.
+    import gc
+
+    root = tmp_path / "abandoned"
+    w = _writer(root)
+    w.add_episode(make_episode(num_steps=6, fps=FPS), make_verdict(), "t", "e0", True)
+    w.abandon()
+    assert not root.exists()
+    del w
+    gc.collect()
+    assert not root.exists()
