@@ -24,7 +24,15 @@ from typing import NamedTuple, Sequence, cast
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from pkda_datagen.poses import object_to_world, quat_wxyz_multiply, world_to_object
+from pkda_datagen.poses import (
+    normalise_quat_wxyz,
+    object_to_world,
+    quat_geodesic_rad,
+    quat_wxyz_conjugate,
+    quat_wxyz_multiply,
+    resample_pose,
+    world_to_object,
+)
 from pkda_datagen.records import Episode, Verdict
 
 # --------------------------------------------------------------------------- config
@@ -98,32 +106,6 @@ class Intention(IntEnum):
     ROTATION = 5
 
 
-# ----------------------------------------------------------------------- quaternions
-
-
-def _normalise_quat(q_wxyz: np.ndarray) -> np.ndarray:
-    q = np.asarray(q_wxyz, dtype=float)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def _quat_conjugate(q_wxyz: np.ndarray) -> np.ndarray:
-    return np.asarray(q_wxyz, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def quat_geodesic_rad(q1_wxyz: np.ndarray, q2_wxyz: np.ndarray) -> np.ndarray:
-    """Geodesic distance G between two orientations, in radians, in [0, pi].
-
-    ``G = 2 arccos(|<q1, q2>|)`` with the inner product clipped to [0, 1]; the
-    absolute value makes q and -q the same rotation. Inputs broadcast over
-    leading axes (last axis 4, wxyz) and are normalised first, so slightly
-    non-unit quaternions are accepted.
-    """
-    q1 = _normalise_quat(q1_wxyz)
-    q2 = _normalise_quat(q2_wxyz)
-    dot = np.abs(np.sum(q1 * q2, axis=-1))
-    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
-
-
 def tilt_rotation_rad(q_first_wxyz: np.ndarray, q_last_wxyz: np.ndarray) -> tuple[float, float]:
     """Tilt and rotation angle (radians) of the change from ``q_first`` to ``q_last``.
 
@@ -134,8 +116,8 @@ def tilt_rotation_rad(q_first_wxyz: np.ndarray, q_last_wxyz: np.ndarray) -> tupl
     angle by which world z is tipped); both are in [0, pi]. When the twist is
     undefined (a swing of exactly pi) it is reported as 0.
     """
-    q_first = _normalise_quat(q_first_wxyz)
-    q_rel = quat_wxyz_multiply(_normalise_quat(q_last_wxyz), _quat_conjugate(q_first))
+    q_first = normalise_quat_wxyz(q_first_wxyz)
+    q_rel = quat_wxyz_multiply(normalise_quat_wxyz(q_last_wxyz), quat_wxyz_conjugate(q_first))
     w, z = float(q_rel[0]), float(q_rel[3])
     wz_norm = math.hypot(w, z)
     tilt = 2.0 * math.acos(min(1.0, wz_norm))
@@ -377,68 +359,6 @@ def normalised_dtw(seq_a: Sequence[int], seq_b: Sequence[int]) -> float:
             best[i][j] = (prev[0] + local, prev[1] + 1)
     cost, length = best[n][m]
     return float(cost / length)
-
-
-# -------------------------------------------------------------------------- resample
-
-
-class PoseTrajectory(NamedTuple):
-    """A pose trajectory: ``time_s (N,)``, ``pos_world (N, 3)``, ``quat_wxyz (N, 4)``."""
-
-    time_s: np.ndarray
-    pos_world: np.ndarray
-    quat_wxyz: np.ndarray
-
-
-def _slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Row-wise slerp from ``q0 (N, 4)`` to ``q1 (N, 4)`` at ``u (N,)``, shortest arc."""
-    dot = np.sum(q0 * q1, axis=-1)
-    q1 = np.where(dot[:, None] < 0.0, -q1, q1)
-    dot = np.abs(dot)
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))
-    sin_theta = np.sin(theta)
-    small = sin_theta < 1e-9
-    safe = np.where(small, 1.0, sin_theta)
-    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
-    w1 = np.where(small, u, np.sin(u * theta) / safe)
-    return _normalise_quat(w0[:, None] * q0 + w1[:, None] * q1)
-
-
-def resample_pose(
-    time_s: np.ndarray, pos: np.ndarray, quat: np.ndarray, rate_hz: float
-) -> PoseTrajectory:
-    """Resample a pose trajectory onto a uniform grid at ``rate_hz``.
-
-    The grid is ``t_0 + k / rate_hz`` for every k that stays within
-    ``[t_0, t_end]`` (the last sample is not extrapolated, so the grid may end up
-    to one period before ``t_end``). Positions are interpolated linearly,
-    orientations by slerp along the shortest arc (q and -q are the same rotation,
-    sign flips between samples are handled); output quaternions are unit.
-    ``time_s`` must be strictly increasing.
-    """
-    t = np.asarray(time_s, dtype=float)
-    p = np.asarray(pos, dtype=float)
-    q = np.asarray(quat, dtype=float)
-    if not (rate_hz > 0 and math.isfinite(rate_hz)):
-        raise ValueError(f"rate_hz must be a positive number, got {rate_hz}")
-    if t.ndim != 1 or t.shape[0] == 0:
-        raise ValueError(f"time_s must have shape (T>0,), got {t.shape}")
-    if p.shape != (t.shape[0], 3) or q.shape != (t.shape[0], 4):
-        raise ValueError(
-            f"pos must be ({t.shape[0]}, 3) and quat ({t.shape[0]}, 4), got {p.shape} and {q.shape}"
-        )
-    if np.any(np.diff(t) <= 0):
-        raise ValueError("time_s must be strictly increasing")
-    q = _normalise_quat(q)
-    count = int(math.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
-    grid = t[0] + np.arange(count) / rate_hz
-    if t.shape[0] == 1:
-        return PoseTrajectory(grid, p.copy(), q.copy())
-    idx = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.shape[0] - 2)
-    u = np.clip((grid - t[idx]) / (t[idx + 1] - t[idx]), 0.0, 1.0)
-    pos_out = p[idx] + u[:, None] * (p[idx + 1] - p[idx])
-    quat_out = _slerp(q[idx], q[idx + 1], u)
-    return PoseTrajectory(grid, pos_out, quat_out)
 
 
 # ----------------------------------------------------------------------------- judge

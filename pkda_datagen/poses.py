@@ -7,7 +7,9 @@ given in the object's mesh frame to the world, ``world_to_object`` back.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -166,3 +168,87 @@ def pose_velocity_world(
     )  # small angles: axis/2 is the vector
     out[:, 3:] = axis * scale[:, None] / dt
     return out
+
+
+# ----------------------------------------------------------------------- quaternions
+def normalise_quat_wxyz(q_wxyz: np.ndarray) -> np.ndarray:
+    q = np.asarray(q_wxyz, dtype=float)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quat_wxyz_conjugate(q_wxyz: np.ndarray) -> np.ndarray:
+    return np.asarray(q_wxyz, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def quat_geodesic_rad(q1_wxyz: np.ndarray, q2_wxyz: np.ndarray) -> np.ndarray:
+    """Geodesic distance G between two orientations, in radians, in [0, pi].
+
+    ``G = 2 arccos(|<q1, q2>|)`` with the inner product clipped to [0, 1]; the
+    absolute value makes q and -q the same rotation. Inputs broadcast over
+    leading axes (last axis 4, wxyz) and are normalised first, so slightly
+    non-unit quaternions are accepted.
+    """
+    q1 = normalise_quat_wxyz(q1_wxyz)
+    q2 = normalise_quat_wxyz(q2_wxyz)
+    dot = np.abs(np.sum(q1 * q2, axis=-1))
+    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+
+
+# -------------------------------------------------------------------------- resample
+class PoseTrajectory(NamedTuple):
+    """A pose trajectory: ``time_s (N,)``, ``pos_world (N, 3)``, ``quat_wxyz (N, 4)``."""
+
+    time_s: np.ndarray
+    pos_world: np.ndarray
+    quat_wxyz: np.ndarray
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Row-wise slerp from ``q0 (N, 4)`` to ``q1 (N, 4)`` at ``u (N,)``, shortest arc."""
+    dot = np.sum(q0 * q1, axis=-1)
+    q1 = np.where(dot[:, None] < 0.0, -q1, q1)
+    dot = np.abs(dot)
+    theta = np.arccos(np.clip(dot, -1.0, 1.0))
+    sin_theta = np.sin(theta)
+    small = sin_theta < 1e-9
+    safe = np.where(small, 1.0, sin_theta)
+    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
+    w1 = np.where(small, u, np.sin(u * theta) / safe)
+    return normalise_quat_wxyz(w0[:, None] * q0 + w1[:, None] * q1)
+
+
+def resample_pose(
+    time_s: np.ndarray, pos: np.ndarray, quat: np.ndarray, rate_hz: float
+) -> PoseTrajectory:
+    """Resample a pose trajectory onto a uniform grid at ``rate_hz``.
+
+    The grid is ``t_0 + k / rate_hz`` for every k that stays within
+    ``[t_0, t_end]`` (the last sample is not extrapolated, so the grid may end up
+    to one period before ``t_end``). Positions are interpolated linearly,
+    orientations by slerp along the shortest arc (q and -q are the same rotation,
+    sign flips between samples are handled); output quaternions are unit.
+    ``time_s`` must be strictly increasing.
+    """
+    t = np.asarray(time_s, dtype=float)
+    p = np.asarray(pos, dtype=float)
+    q = np.asarray(quat, dtype=float)
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
+        raise ValueError(f"rate_hz must be a positive number, got {rate_hz}")
+    if t.ndim != 1 or t.shape[0] == 0:
+        raise ValueError(f"time_s must have shape (T>0,), got {t.shape}")
+    if p.shape != (t.shape[0], 3) or q.shape != (t.shape[0], 4):
+        raise ValueError(
+            f"pos must be ({t.shape[0]}, 3) and quat ({t.shape[0]}, 4), got {p.shape} and {q.shape}"
+        )
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("time_s must be strictly increasing")
+    q = normalise_quat_wxyz(q)
+    count = int(math.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
+    grid = t[0] + np.arange(count) / rate_hz
+    if t.shape[0] == 1:
+        return PoseTrajectory(grid, p.copy(), q.copy())
+    idx = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.shape[0] - 2)
+    u = np.clip((grid - t[idx]) / (t[idx + 1] - t[idx]), 0.0, 1.0)
+    pos_out = p[idx] + u[:, None] * (p[idx + 1] - p[idx])
+    quat_out = _slerp(q[idx], q[idx + 1], u)
+    return PoseTrajectory(grid, pos_out, quat_out)

@@ -46,8 +46,8 @@ from pkda_datagen.adapt.reward import (
 )
 from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.contacts import hand_and_table_contact
-from pkda_datagen.metrics import held_from_contacts, quat_geodesic_rad
-from pkda_datagen.poses import object_to_world
+from pkda_datagen.metrics import held_from_contacts
+from pkda_datagen.poses import object_to_world, quat_geodesic_rad
 from pkda_datagen.rollout import step_control, substeps_for
 from pkda_datagen.scene import Scene, SimSettings
 

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pkda_datagen.metrics import quat_geodesic_rad
+from pkda_datagen.poses import quat_geodesic_rad
 
 
 @dataclass(frozen=True)

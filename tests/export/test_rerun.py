@@ -14,7 +14,8 @@ from pkda_datagen.export.rerun import (
     write_recording,
     wxyz_to_xyzw,
 )
-from pkda_datagen.metrics import MetricsConfig, intention_timeline, judge, quat_geodesic_rad
+from pkda_datagen.metrics import MetricsConfig, intention_timeline, judge
+from pkda_datagen.poses import quat_geodesic_rad
 
 from . import FINGERS, make_episode, make_model, make_verdict
 

@@ -7,7 +7,8 @@ import numpy as np
 
 from pkda_datagen.errors import ExportError
 from pkda_datagen.export.rerun.geometry import geom_archetype, geom_name, part, wxyz_to_xyzw
-from pkda_datagen.metrics import held_mask, quat_geodesic_rad
+from pkda_datagen.metrics import held_mask
+from pkda_datagen.poses import quat_geodesic_rad
 from pkda_datagen.records import Episode, Verdict
 
 TIMELINE = "time"
