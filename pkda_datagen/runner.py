@@ -170,6 +170,10 @@ def select_entries(manifest: Manifest, only: list[str] | None, limit: int | None
 
 
 # --- rows ------------------------------------------------------------------------------------------
+#: The stages whose seconds every summary row carries (``s_<stage>``), in pipeline order.
+TIMED_STAGES = ("source", "propose", "transfer", "judge", "render", "export")
+
+
 def make_row(
     entry: Entry,
     outcome: EntryOutcome,
@@ -209,10 +213,7 @@ def make_row(
         "success": art.verdict_from_dict(v).success if v else False,
         "exported": exported,
         "minutes": sum(finite) / 60.0 if finite else None,
-        **{
-            f"s_{k}": seconds.get(k)
-            for k in ("source", "propose", "transfer", "judge", "render", "export")
-        },
+        **{f"s_{k}": seconds.get(k) for k in TIMED_STAGES},
         "demo_ok": outcome.demo_ok,
         "demo_quality": outcome.demo_quality,
         "reason": reason,
@@ -239,11 +240,7 @@ def invalid_row(index: int, entry_id: str, problems: list[str]) -> dict:
         "success": False,
         "exported": False,
         "minutes": None,
-        "s_source": None,
-        "s_propose": None,
-        "s_transfer": None,
-        "s_judge": None,
-        "s_export": None,
+        **{f"s_{k}": None for k in TIMED_STAGES},
         "demo_ok": None,
         "demo_quality": "",
         "reason": " | ".join(problems),

@@ -9,6 +9,7 @@ the driver does (see :mod:`pkda_datagen.runner`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import logging
 import os
@@ -60,28 +61,25 @@ def _needs_videos(entry: Entry, verdict_dict: dict) -> bool:
     )
 
 
-def _prepare_videos(entry: Entry, demo, episode, timed) -> bytes | None:
+def _prepare_videos(entry: Entry, scene, episode, timed) -> bytes | None:
     """The episode's camera videos, rendered and encoded here (export.videos); None when that failed,
-    noted in the entry's log: the driver then renders them itself."""
-    from pkda_datagen import pipeline
+    noted in the entry's log: the driver then renders them itself.  ``scene()`` gives the entry's
+    Scene (built once per entry, shared with the transfer stage)."""
     from pkda_datagen.export.videos import prepare_videos
 
     settings = entry.settings
     try:
-        scene = pipeline.scene_for(entry, demo)
         videos = timed(
             "render",
             lambda: prepare_videos(
-                scene,
+                scene(),
                 episode,
                 settings.export.camera_list(settings.sim),
                 int(round(episode.control_rate_hz)),
             ),
         )
         return videos.to_bytes()
-    except (
-        Exception
-    ) as exc:  # the machine's fault (GL, encoder): the export renders again, and reports it
+    except Exception as exc:  # the machine's fault (GL, encoder): the export renders again
         logging.getLogger("pkda_datagen").warning(
             "entry %s: rendering the camera videos in the worker failed "
             "(%s: %s); the export renders them",
@@ -144,6 +142,11 @@ def execute_entry(
                 demo = timed("source", lambda: pipeline.source_stage(entry))
                 out.bundle.items["source"] = (keys["source"], art.demo_to_bytes(demo))
             out.licence, out.task = demo.licence, demo.task or demo.source_id
+
+            @functools.cache
+            def scene():  # the entry's Scene, built once for the transfer and the render
+                return pipeline.scene_for(entry, demo)
+
             quality = demonstration_quality(entry.source, demo)
             if quality is not None:
                 out.demo_ok, out.demo_quality = bool(quality.ok), quality.line()
@@ -168,9 +171,8 @@ def execute_entry(
             else:
 
                 def transfer():
-                    scene = pipeline.scene_for(entry, demo)
                     return pipeline.transfer_stage_with_grasp(
-                        _for_transfer(entry), demo, proposal, scene, cpus=cpus
+                        _for_transfer(entry), demo, proposal, scene(), cpus=cpus
                     )
 
                 episode, grasp = timed("transfer", transfer)
@@ -190,7 +192,7 @@ def execute_entry(
                 out.status, out.stage = "failed", "transfer"
                 out.reason = "transfer: simulation diverged (NaN or exploding velocities)"
             elif "videos" in keys and _needs_videos(entry, verdict_dict):
-                videos = _prepare_videos(entry, demo, episode, timed)
+                videos = _prepare_videos(entry, scene, episode, timed)
                 if videos is not None:
                     out.bundle.items["videos"] = (keys["videos"], videos)
         except KeyboardInterrupt:

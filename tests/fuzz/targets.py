@@ -27,7 +27,7 @@ from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import DemonstrationError, HandError, ManifestError, PkdaError
 from pkda_datagen.manifest import EntrySettings, load_manifest
 from pkda_datagen.sources import SOURCE_KINDS
-from tests.fuzz.mutate import ARRAY_MUTATION, ARRAY_OPS, leaf_paths, mutate_array
+from tests.fuzz.mutate import ARRAY_MUTATION, ARRAY_OPS, FixtureTree, leaf_paths, mutate_array
 from tests.fuzz.tree_targets import TREE_TARGETS
 
 # ----------------------------------------------------------------------------- values
@@ -460,14 +460,13 @@ DEX_MUTATIONS = st.lists(
 
 
 def _dex_fixture() -> dict:
-    """One synthetic DexYCB tree (tests/sources/test_dexycb.py's layout) and the bytes of its files."""
+    """One synthetic DexYCB tree (tests/sources/test_dexycb.py's layout), snapshotted for restoring."""
     if not _DEX:
         from tests.sources.test_dexycb import write_dexycb
 
         root = Path(tempfile.mkdtemp(prefix="pkda_fuzz_dexycb_"))
         fx = write_dexycb(root)
-        files = [p for p in root.rglob("*") if p.is_file() and p.suffix in (".yml", ".npz")]
-        _DEX.update(fx, root=root, originals={p: p.read_bytes() for p in files})
+        _DEX.update(fx, root=root, tree=FixtureTree.snapshot(root))
     return _DEX
 
 
@@ -477,8 +476,8 @@ def check_dexycb(mutations: list) -> str:
 
     fx = _dex_fixture()
     seq = fx["seq"]
-    ext_file = next(p for p in fx["originals"] if p.name == "extrinsics.yml")
-    labels = sorted(p for p in fx["originals"] if p.name.startswith("labels_"))
+    ext_file = next(p for p in fx["tree"].files if p.name == "extrinsics.yml")
+    labels = sorted(p for p in fx["tree"].files if p.name.startswith("labels_"))
     try:
         for kind, key, op, value in mutations:
             if kind in ("meta", "extrinsics"):
@@ -517,8 +516,7 @@ def check_dexycb(mutations: list) -> str:
         demo.validate()
         return "ok"
     finally:
-        for path, data in fx["originals"].items():
-            path.write_bytes(data)
+        fx["tree"].restore()
 
 
 TARGETS = {

@@ -18,6 +18,14 @@ CONTACT_COLOR = (220, 20, 60, 255)
 HUMAN_CONTACT_COLOR = (255, 215, 0, 255)
 
 
+def log_series(rec, times, entity: str, label: str, values: np.ndarray) -> None:
+    """One plotted line: ``values`` per step of ``times`` at ``entity``, named ``label``."""
+    import rerun as rr
+
+    rec.log(entity, rr.SeriesLines(names=[label]), static=True)
+    rec.send_columns(entity, indexes=[times], columns=rr.Scalars.columns(scalars=values))
+
+
 def find_object_body(
     model: mujoco.MjModel, episode: Episode, object_body: int | str | None
 ) -> int | None:
@@ -95,19 +103,19 @@ def log_object(
             strips=np.stack([ref_pos, obj_pos], axis=1).astype(np.float32)
         ),
     )
-    rec.log("errors/object_pos_m", rr.SeriesLines(names=["object position error (m)"]), static=True)
-    rec.send_columns(
+    log_series(
+        rec,
+        times,
         "errors/object_pos_m",
-        indexes=[times],
-        columns=rr.Scalars.columns(scalars=np.linalg.norm(obj_pos - ref_pos, axis=1)),
+        "object position error (m)",
+        np.linalg.norm(obj_pos - ref_pos, axis=1),
     )
-    rec.log(
-        "errors/object_rot_deg", rr.SeriesLines(names=["object rotation error (deg)"]), static=True
-    )
-    rec.send_columns(
+    log_series(
+        rec,
+        times,
         "errors/object_rot_deg",
-        indexes=[times],
-        columns=rr.Scalars.columns(scalars=np.degrees(quat_geodesic_rad(obj_q, ref_q))),
+        "object rotation error (deg)",
+        np.degrees(quat_geodesic_rad(obj_q, ref_q)),
     )
 
 
@@ -152,9 +160,13 @@ def log_fingertips(rec, times, episode: Episode, entry_id: str) -> None:
     )
     err_mm = np.linalg.norm(robot - human, axis=2) * 1000.0
     for k, finger in enumerate(episode.finger_names):
-        ent = f"errors/fingertip_mm/{part(finger)}"
-        rec.log(ent, rr.SeriesLines(names=[f"{finger} fingertip error (mm)"]), static=True)
-        rec.send_columns(ent, indexes=[times], columns=rr.Scalars.columns(scalars=err_mm[:, k]))
+        log_series(
+            rec,
+            times,
+            f"errors/fingertip_mm/{part(finger)}",
+            f"{finger} fingertip error (mm)",
+            err_mm[:, k],
+        )
 
 
 def log_contacts(
@@ -212,32 +224,26 @@ def log_hold(rec, times, episode: Episode, verdict: Verdict, obj_pos: np.ndarray
     and at ``Verdict.drop_time_s`` a red marker on the object (``world/drop``) with a warning."""
     import rerun as rr
 
-    rec.log(
+    log_series(
+        rec,
+        times,
         "hold/held",
-        rr.SeriesLines(names=["held (judge: hand contact, no table contact)"]),
-        static=True,
-    )
-    rec.send_columns(
-        "hold/held",
-        indexes=[times],
-        columns=rr.Scalars.columns(scalars=held_mask(episode).astype(np.float64)),
+        "held (judge: hand contact, no table contact)",
+        held_mask(episode).astype(np.float64),
     )
     counts = np.array([len(c) for c in episode.contact_points_world], dtype=np.float64)
     if counts.shape[0] == episode.num_steps:
-        rec.log(
-            "hold/contact_points", rr.SeriesLines(names=["hand-object contact points"]), static=True
-        )
-        rec.send_columns(
-            "hold/contact_points", indexes=[times], columns=rr.Scalars.columns(scalars=counts)
-        )
+        log_series(rec, times, "hold/contact_points", "hand-object contact points", counts)
     forces = np.asarray(episode.fingertip_force_n, dtype=np.float64)
     if forces.shape == (episode.num_steps, len(episode.finger_names)):
         for k, finger in enumerate(episode.finger_names):
-            ent = f"contacts/force_n/{finger}"
-            rec.log(
-                ent, rr.SeriesLines(names=[f"{finger} normal force on the object (N)"]), static=True
+            log_series(
+                rec,
+                times,
+                f"contacts/force_n/{finger}",
+                f"{finger} normal force on the object (N)",
+                forces[:, k],
             )
-            rec.send_columns(ent, indexes=[times], columns=rr.Scalars.columns(scalars=forces[:, k]))
     if np.isfinite(verdict.drop_time_s):
         step = episode.step_at(verdict.drop_time_s)
         rec.set_time(TIMELINE, duration=float(episode.time_s[step]))
