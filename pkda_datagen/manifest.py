@@ -46,6 +46,12 @@ from pkda_datagen.propose.control import ControlSettings
 from pkda_datagen.propose.retarget import RetargetSettings
 from pkda_datagen.scene import SimSettings
 from pkda_datagen.sources import SOURCE_KINDS
+from pkda_datagen.variants.settings import (
+    VariantParams,
+    VariantSettings,
+    sample_variants,
+    variant_id,
+)
 
 
 class _Strict(BaseModel):
@@ -117,14 +123,21 @@ class EntrySettings(_Strict):
     metrics: MetricsConfig = Field(default_factory=MetricsConfig)
     export: ExportSettings = Field(default_factory=ExportSettings)
     quality: QualitySettings = Field(default_factory=QualitySettings)
+    # more episodes from this demonstration (pkda_datagen.variants); 0 by default
+    variants: VariantSettings = Field(default_factory=VariantSettings)
 
 
 @dataclass
 class Entry:
+    """One demonstration to transfer; a *variant* entry (``variant`` set) is made from the entry
+    ``parent_id`` of the same manifest, whose artifacts it reuses (:mod:`pkda_datagen.variants`)."""
+
     index: int
     id: str
     source: BaseModel
     settings: EntrySettings
+    variant: VariantParams | None = None
+    parent_id: str | None = None
 
     @property
     def where(self) -> str:
@@ -305,6 +318,28 @@ def _validate_entry(index: int, raw: Any, defaults: dict, base_dir: Path) -> Ent
     return Entry(index=index, id=entry_id, source=source, settings=settings)
 
 
+def expand_variants(entries: list[Entry], invalid: list[InvalidEntry]) -> list[Entry]:
+    """Each entry followed by its ``variants.count`` variant entries (ids ``<id>.v000``, ...); a
+    variant whose id another entry already has is reported in ``invalid`` instead."""
+    taken = {e.id for e in entries}
+    out: list[Entry] = []
+    for e in entries:
+        out.append(e)
+        for params in sample_variants(e.settings.variants, e.id):
+            vid = variant_id(e.id, params.index)
+            if vid in taken:
+                invalid.append(
+                    InvalidEntry(
+                        e.index,
+                        vid,
+                        [f"{e.where}: field 'variants': variant id {vid!r} is another entry's id"],
+                    )
+                )
+                continue
+            out.append(Entry(e.index, vid, e.source, e.settings, variant=params, parent_id=e.id))
+    return out
+
+
 def load_manifest(path: str | Path, output: str | Path | None = None) -> Manifest:
     """Parse and validate a manifest; see the module docstring for the format."""
     path = Path(path)
@@ -365,7 +400,7 @@ def load_manifest(path: str | Path, output: str | Path | None = None) -> Manifes
             )
         seen.setdefault(e.id, e.index)
     dup = {x.index for x in invalid}
-    entries = [e for e in entries if e.index not in dup]
+    entries = expand_variants([e for e in entries if e.index not in dup], invalid)
     out = Path(output) if output else Path(raw.get("output") or f"pkda_out/{path.stem}")
     if not out.is_absolute():
         out = (base_dir / out).resolve() if output is None else out.resolve()

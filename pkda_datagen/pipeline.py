@@ -60,29 +60,53 @@ def source_stage(entry: Entry) -> Demonstration:
 
 def propose_stage(entry: Entry, demo: Demonstration) -> Proposal:
     """Retarget (paper eq. 1-4), then fit, inverse dynamics and sample A_primary (A.2)."""
-    settings = entry.settings
-    retargeter = retargeter_for(settings)
-    result = retargeter.retarget(demo)
-    ctl = settings.control
-    traj = fit_min_jerk(result.q, demo.fps, ctl.spline_degree, ctl.jerk_penalty)
-    times = control_times(demo.duration_s, ctl.control_rate_hz)
-    a_primary, q_control = primary_control(
-        retargeter.model, traj, times, ctl.feedforward, lead_s=ctl.zoh_lead / ctl.control_rate_hz
-    )
-    actuator_names = [retargeter.model.actuator(a).name for a in range(retargeter.model.nu)]
-    return Proposal(
-        joint_names=result.joint_names,
-        q=result.q,
-        demo_fps=demo.fps,
+    result = retargeter_for(entry.settings).retarget(demo)
+    return primary_proposal(
+        entry.settings,
+        result.joint_names,
+        result.q,
+        demo,
         fingertip_error_m=result.fingertip_error_m,
         palm_error_rad=result.palm_error_rad,
+        retarget_seconds=result.seconds,
+        frames_per_second=result.frames_per_second,
+    )
+
+
+def primary_proposal(
+    settings: EntrySettings,
+    joint_names: list[str],
+    q: np.ndarray,
+    demo: Demonstration,
+    fingertip_error_m: np.ndarray,
+    palm_error_rad: np.ndarray,
+    retarget_seconds: float = 0.0,
+    frames_per_second: float = float("nan"),
+) -> Proposal:
+    """The Trajectory Proposer's primary control for a retargeted joint trajectory ``q`` (F, J) at the
+    demonstration's frame rate: the minimum-jerk fit, inverse dynamics and A_primary sampled at the
+    control rate (paper A.2).  A variant re-proposes its moved trajectory with this."""
+    model = retargeter_for(settings).model
+    ctl = settings.control
+    traj = fit_min_jerk(q, demo.fps, ctl.spline_degree, ctl.jerk_penalty)
+    times = control_times(demo.duration_s, ctl.control_rate_hz)
+    a_primary, q_control = primary_control(
+        model, traj, times, ctl.feedforward, lead_s=ctl.zoh_lead / ctl.control_rate_hz
+    )
+    actuator_names = [model.actuator(a).name for a in range(model.nu)]
+    return Proposal(
+        joint_names=list(joint_names),
+        q=q,
+        demo_fps=demo.fps,
+        fingertip_error_m=fingertip_error_m,
+        palm_error_rad=palm_error_rad,
         actuator_names=actuator_names,
         a_primary=a_primary,
         q_control=q_control,
         qd_control=traj.qd(times),
         control_rate_hz=float(ctl.control_rate_hz),
-        retarget_seconds=result.seconds,
-        frames_per_second=result.frames_per_second,
+        retarget_seconds=retarget_seconds,
+        frames_per_second=frames_per_second,
     )
 
 

@@ -29,6 +29,7 @@ Output folder::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -89,6 +90,22 @@ def _hand_fingerprint(hand: str) -> str:
 
 
 def stage_keys(entry: Entry) -> dict[str, str]:
+    """Each pipeline stage's artifact key: a hash of everything its artifact depends on.  A variant's
+    keys derive from its source entry's (whose transfer made the grasp it replays) and its
+    parameters."""
+    if entry.variant is not None:
+        parent = stage_keys(dataclasses.replace(entry, variant=None, parent_id=None))
+        params = entry.variant.to_dict()
+        propose = art.stable_hash("variant-propose", parent["propose"], parent["transfer"], params)
+        transfer = art.stable_hash("variant-transfer", propose, parent["transfer"])
+        return {
+            "source": art.stable_hash("variant-source", parent["source"], params),
+            "propose": propose,
+            "transfer": transfer,
+            "judge": art.stable_hash(
+                "judge", transfer, entry.settings.metrics.model_dump(mode="json")
+            ),
+        }
     s = entry.settings
     source = art.stable_hash(
         "source", _input_fingerprint(entry.source), s.max_seconds, s.time_scale
@@ -101,7 +118,9 @@ def stage_keys(entry: Entry) -> dict[str, str]:
         s.control.model_dump(mode="json"),
     )
     transfer = art.stable_hash(
-        "transfer", propose, s.model_dump(mode="json", exclude={"export", "metrics", "quality"})
+        "transfer",
+        propose,
+        s.model_dump(mode="json", exclude={"export", "metrics", "quality", "variants"}),
     )
     judge = art.stable_hash("judge", transfer, s.metrics.model_dump(mode="json"))
     return {"source": source, "propose": propose, "transfer": transfer, "judge": judge}
@@ -163,7 +182,8 @@ def select_entries(manifest: Manifest, only: list[str] | None, limit: int | None
                 f"--only names unknown entry id(s) {unknown}; ids in the manifest: "
                 f"{', '.join(sorted(known))}"
             )
-        entries = [e for e in entries if e.id in set(only)]
+        wanted = set(only)
+        entries = [e for e in entries if e.id in wanted or e.parent_id in wanted]
     if limit is not None:
         entries = entries[:limit]
     return entries
@@ -326,7 +346,8 @@ class Exporter:
         rrd = self.out / "rerun" / f"{entry.id}.rrd"
         rrd_key = export_key(entry, keys["judge"])
         status = store.status() or {}
-        need_rrd = export.rerun and not (rrd.is_file() and status.get("rerun_key") == rrd_key)
+        wants_rrd = export.rerun and (entry.variant is None or entry.settings.variants.rerun)
+        need_rrd = wants_rrd and not (rrd.is_file() and status.get("rerun_key") == rrd_key)
         if not (exportable and write_dataset) and not need_rrd:
             return exportable, time.perf_counter() - start
         stored = _StoredEntry(self.out, entry)
@@ -421,6 +442,7 @@ class Exporter:
             success=verdict.success,
             cameras=calibration,
             videos=videos,
+            variant=None if entry.variant is None else entry.variant.to_dict(),
         )
         return CardEpisode(
             entry_id=entry.id,
@@ -619,7 +641,8 @@ def dry_run(manifest: Manifest, entries: list[Entry], out: Path, retry_failed: b
         problem = ""
         try:
             pipeline.cached_hand(entry.settings.hand)
-            pipeline.source_stage(entry)
+            if entry.variant is None:  # a variant reads its source entry's demonstration
+                pipeline.source_stage(entry)
         except PkdaError as exc:
             problem = str(exc)
         plan = plan_entry(entry, out, retry_failed)
@@ -763,9 +786,14 @@ def _run_locked(
             pending or executor.running()
         ):  # no executor: nothing to run
             while pending and len(executor.running()) < executor.capacity:
-                plan = pending.pop(0)
+                # a variant waits for its source entry, whose artifacts it is made from
+                plan = next((p for p in pending if _parent_settled(p, outcomes, by_id)), None)
+                if plan is None:
+                    break
+                pending.remove(plan)
                 keys = {**plan.keys, "videos": export_key(plan.entry, plan.keys["judge"])}
-                executor.submit(Task(plan.entry, keys, _cached_bytes(out, plan)))
+                cached = {**_cached_bytes(out, plan), **_parent_bytes(out, plan, by_id)}
+                executor.submit(Task(plan.entry, keys, cached))
             for outcome in executor.wait(timeout=0.5):
                 collect(outcome)
             for item in executor.drain_progress():
@@ -795,6 +823,33 @@ def _run_locked(
         plans=plans,
         problems=list(exporter.problems),
     )
+
+
+def _parent_settled(plan: EntryPlan, outcomes: dict, by_id: dict[str, EntryPlan]) -> bool:
+    """Whether ``plan`` can start: it is no variant, or its source entry has finished (or is not run
+    in this run, its stored artifacts then serve)."""
+    parent = plan.entry.parent_id
+    return parent is None or parent in outcomes or by_id[parent].action == "skip"
+
+
+def _parent_bytes(out: Path, plan: EntryPlan, by_id: dict[str, EntryPlan]) -> dict[str, bytes]:
+    """A variant's inputs: its source entry's source, propose and grasp artifacts, those stored
+    under the source entry's current keys (:data:`pkda_datagen.variants.stages.PARENT_ARTIFACTS`)."""
+    parent = plan.entry.parent_id
+    if parent is None:
+        return {}
+    from pkda_datagen.variants.stages import PARENT_ARTIFACTS
+
+    store, keys = art.EntryStore(out, parent), by_id[parent].keys
+    wanted = {"source": keys["source"], "propose": keys["propose"], "grasp": keys["transfer"]}
+    found: dict[str, bytes] = {}
+    for stage, key in wanted.items():
+        if store.has(stage, key):
+            try:
+                found[PARENT_ARTIFACTS[stage]] = store.read(stage)
+            except (art.ArtifactCorrupt, OSError) as exc:
+                store.append_log(f"{exc}; variant {plan.entry.id} runs without it")
+    return found
 
 
 def _cached_bytes(out: Path, plan: EntryPlan) -> dict[str, bytes]:

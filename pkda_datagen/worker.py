@@ -90,6 +90,48 @@ def _prepare_videos(entry: Entry, scene, episode, timed) -> bytes | None:
         return None
 
 
+class _VariantInputs:
+    """A variant entry's stages on its source entry's artifacts (``cached["parent_*"]``), each read
+    once (:mod:`pkda_datagen.variants.stages`)."""
+
+    def __init__(self, entry: Entry, cached: dict[str, bytes]) -> None:
+        self.entry, self.cached = entry, cached
+
+    @functools.cached_property
+    def parent_demo(self):
+        from pkda_datagen.variants.stages import parent_bytes
+
+        return art.demo_from_bytes(parent_bytes(self.entry, self.cached, "source"))
+
+    @functools.cached_property
+    def grasp(self):
+        from pkda_datagen.variants.stages import PARENT_ARTIFACTS
+
+        data = self.cached.get(PARENT_ARTIFACTS["grasp"])
+        return None if data is None else art.grasp_from_bytes(data)
+
+    def source(self):
+        from pkda_datagen.variants.stages import variant_source_stage
+
+        return variant_source_stage(self.entry, self.parent_demo)
+
+    def proposal(self, demo):
+        from pkda_datagen.variants.stages import parent_bytes, variant_propose_stage
+
+        parent = art.proposal_from_bytes(parent_bytes(self.entry, self.cached, "propose"))
+        return variant_propose_stage(self.entry, self.parent_demo, parent, self.grasp, demo)
+
+    def scene(self, demo):
+        from pkda_datagen.variants.stages import variant_scene
+
+        return variant_scene(self.entry, demo)
+
+    def transfer(self, demo, proposal, scene):
+        from pkda_datagen.variants.stages import variant_transfer_stage
+
+        return variant_transfer_stage(_for_transfer(self.entry), demo, proposal, scene, self.grasp)
+
+
 def execute_entry(
     entry: Entry,
     keys: dict[str, str],
@@ -136,15 +178,21 @@ def execute_entry(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")
         try:
+            variant = _VariantInputs(entry, cached) if entry.variant is not None else None
             if "source" in cached:
                 demo = art.demo_from_bytes(cached["source"])
             else:
-                demo = timed("source", lambda: pipeline.source_stage(entry))
+                demo = timed(
+                    "source",
+                    lambda: pipeline.source_stage(entry) if variant is None else variant.source(),
+                )
                 out.bundle.items["source"] = (keys["source"], art.demo_to_bytes(demo))
             out.licence, out.task = demo.licence, demo.task or demo.source_id
 
             @functools.cache
             def scene():  # the entry's Scene, built once for the transfer and the render
+                if variant is not None:
+                    return variant.scene(demo)
                 return pipeline.scene_for(entry, demo)
 
             quality = demonstration_quality(entry.source, demo)
@@ -162,7 +210,14 @@ def execute_entry(
             if "propose" in cached:
                 proposal = art.proposal_from_bytes(cached["propose"])
             else:
-                proposal = timed("propose", lambda: pipeline.propose_stage(entry, demo))
+                proposal = timed(
+                    "propose",
+                    lambda: (
+                        pipeline.propose_stage(entry, demo)
+                        if variant is None
+                        else variant.proposal(demo)
+                    ),
+                )
                 out.bundle.items["propose"] = (keys["propose"], art.proposal_to_bytes(proposal))
             out.retarget_tip_error_mm = float(1000 * proposal.fingertip_error_m.mean())
             out.retarget_fps = float(proposal.frames_per_second)
@@ -171,6 +226,8 @@ def execute_entry(
             else:
 
                 def transfer():
+                    if variant is not None:
+                        return variant.transfer(demo, proposal, scene()), None
                     return pipeline.transfer_stage_with_grasp(
                         _for_transfer(entry), demo, proposal, scene(), cpus=cpus
                     )

@@ -469,6 +469,39 @@ def pkda_transfer(
     )
 
 
+def replay_grasp(
+    settings,
+    demo: Demonstration,
+    proposal: Proposal,
+    scene: Scene,
+    a_primary: np.ndarray,
+    grasp: Grasp,
+) -> Episode:
+    """A stored grasp played on a (moved, perturbed) demonstration without training: the approach on
+    its A_primary to its own pre-grasp (the RL-Configurator runs again, it is cheap), ``grasp.model``
+    (None: the zero residual) closed loop from the observations of this scene up to the stored
+    hand-over step, then the Wrist Trajectory Planner along this demonstration's object trajectory
+    in the stored planner mode.  The variants of an entry are made this way
+    (:mod:`pkda_datagen.variants`)."""
+    player = EpisodePlayer.build(settings, demo, proposal, scene, a_primary)
+    notes = list(player.cfg.notes)
+    if player.task is None:
+        episode = player.play_primary()
+        episode.failure_hints = notes or ["no pre-grasp found"]
+        return episode
+    mode = grasp.rotation_offset or rotation_offset_modes(settings.plan)[0]
+    h = None if grasp.pregrasp_step is None else int(grasp.grasp_end_step)
+    episode = player.play(grasp.model, h, mode)
+    g = int(player.cfg.end_step)
+    handover = g if h is None else int(np.clip(h, player.task.pregrasp_step, g))
+    if handover < player.num_steps - 1:
+        drop = _planning_drop(episode, handover, settings.metrics.lifted_height_m)
+        if drop:
+            notes.append(drop)
+    episode.failure_hints = notes
+    return episode
+
+
 def rotation_offset_modes(plan) -> list[str]:
     """The planner modes a candidate policy is played with: both for ``judged``, else the one set."""
     return ["keep", "blend"] if plan.rotation_offset == "judged" else [plan.rotation_offset]

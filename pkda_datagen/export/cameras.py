@@ -237,6 +237,59 @@ def plan_views(
     return {c.name: aim_fixed(points, radius, c) if c.kind == "fixed" else None for c in cameras}
 
 
+class CameraRig:
+    """Renders every camera of ``cameras`` in a live simulation state, one frame at a time (the
+    gymnasium environment's ``pixels``); the fixed cameras aimed once at ``points_world``
+    (:func:`aim_fixed`).  Cameras of one size share one renderer; :meth:`close` frees them."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        object_body: int,
+        cameras: tuple[CameraSettings, ...] | list,
+        points_world: np.ndarray,
+    ) -> None:
+        self.model, self.cameras = model, tuple(cameras)
+        model.vis.quality.offsamples = 0
+        model.vis.global_.offwidth = max(
+            int(model.vis.global_.offwidth), *(c.width for c in cameras)
+        )
+        model.vis.global_.offheight = max(
+            int(model.vis.global_.offheight), *(c.height for c in cameras)
+        )
+        radius = object_radius_m(model, object_body)
+        self.mjv = {
+            c.name: _mjv_camera(
+                model, c, aim_fixed(points_world, radius, c) if c.kind == "fixed" else None
+            )
+            for c in self.cameras
+        }
+        self.renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+
+    def render(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
+        """An ``(H, W, 3)`` uint8 frame per camera of the state in ``data`` (kinematics computed)."""
+        model, frames = self.model, {}
+        saved_fovy = float(model.vis.global_.fovy)
+        try:
+            for cam in self.cameras:
+                if cam.kind == "wrist":
+                    model.cam_fovy[model.camera(WRIST_CAMERA).id] = cam.fovy_deg
+                else:
+                    model.vis.global_.fovy = cam.fovy_deg
+                size = (cam.height, cam.width)
+                if size not in self.renderers:
+                    self.renderers[size] = mujoco.Renderer(model, cam.height, cam.width)
+                frames[cam.name] = render_frame(self.renderers[size], data, self.mjv[cam.name])
+        finally:
+            model.vis.global_.fovy = saved_fovy
+        return frames
+
+    def close(self) -> None:
+        for renderer in self.renderers.values():
+            renderer.close()
+        self.renderers.clear()
+
+
 def render_cameras(
     model: mujoco.MjModel,
     object_body: int,

@@ -424,6 +424,7 @@ class LeRobotEpisodeWriter:
         success: bool,
         cameras: dict | None = None,
         videos: PreparedVideos | None = None,
+        variant: dict | None = None,
     ) -> int:
         """Write every step of ``episode`` as one LeRobot episode; return its index.
 
@@ -434,6 +435,9 @@ class LeRobotEpisodeWriter:
         (:class:`~pkda_datagen.export.cameras.CameraCalibration` as a dict), recorded in the
         episode's sidecar line (``cameras``); the first episode's intrinsics also go into
         ``meta/info.json`` (``pkda.cameras``).
+
+        ``variant``: a variant episode's parameters
+        (:meth:`~pkda_datagen.variants.settings.VariantParams.to_dict`), recorded in its sidecar line.
 
         ``success`` is the caller's overall PKDA success flag (``pkda_success``
         column); ``verdict.tsr_success`` and ``verdict.dtw_distance`` fill their
@@ -513,6 +517,8 @@ class LeRobotEpisodeWriter:
             "licence": self.licence,
             "cameras": cameras or {},
         }
+        if variant is not None:  # the drawn parameters of a variant episode (pkda_datagen.variants)
+            record["variant"] = variant
         depth = (
             {}
             if videos is None

@@ -1,0 +1,246 @@
+"""A gymnasium environment of one manifest entry, for evaluating policies trained on our datasets.
+
+    import gymnasium as gym
+    import pkda_datagen.envs  # registers gym_pkda/Entry-v0
+    env = gym.make("gym_pkda/Entry-v0", manifest="manifests/quickstart.yaml", entry="mug_drink3")
+    obs, info = env.reset(seed=1000)
+
+Each ``reset(seed)`` draws a scene from the entry's ``variants:`` ranges (object start pose, mass,
+friction, hand start, gains: :func:`pkda_datagen.variants.settings.draw_variant` with the env's
+generator), moves the entry's demonstration with it and re-proposes the approach, as a variant
+entry is made (:mod:`pkda_datagen.variants.stages`).  ``reset(options={"variant": {...}})`` plays
+given parameters instead (``{}``: the source scene itself).
+
+- observation: ``agent_pos`` the hand's joint positions (the dataset's ``observation.state``),
+  ``environment_state`` the object pose ``[x, y, z, qw, qx, qy, qz]``
+  (``observation.environment_state``), and with ``obs_type="pixels_agent_pos"`` ``pixels``: a frame
+  per camera of the entry's ``export.cameras`` (``observation.images.<camera>``), the fixed ones
+  aimed at the moved demonstration's workspace;
+- action: the absolute actuator targets (the dataset's ``action``), held for one control period;
+- the episode lasts the demonstration (truncated), or ends early when the simulation diverges or
+  the object falls off the table (terminated);
+- ``info["is_success"]``: at the last step, the entry's judge (SR Grasp, SR Follow and TSR) on the
+  played episode against the moved reference; False before.
+
+The entry's ``source`` and ``propose`` artifacts (and ``grasp``, for when the hand offset fades out)
+must be in the manifest's output: run ``pkda-datagen MANIFEST --only ENTRY`` first.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from pkda_datagen import artifacts as art
+from pkda_datagen.errors import PkdaError
+from pkda_datagen.export.cameras import CameraRig
+from pkda_datagen.manifest import Entry, load_manifest
+from pkda_datagen.metrics import judge
+from pkda_datagen.records import Verdict
+from pkda_datagen.rollout import (
+    EpisodeRecorder,
+    fell_off_table,
+    start_data,
+    step_control,
+    substeps_for,
+)
+from pkda_datagen.variants.settings import VariantParams, draw_variant
+
+OBS_TYPES = ("state", "pixels_agent_pos")
+
+
+class EnvError(PkdaError):
+    """The environment cannot be built: unknown entry, or its artifacts are not stored."""
+
+
+def find_entry(manifest_path: str | Path, entry_id: str, output: str | Path | None = None):
+    """The manifest and its (non-variant) entry ``entry_id``; an :class:`EnvError` lists the ids."""
+    manifest = load_manifest(manifest_path, output)
+    entries = {e.id: e for e in manifest.entries if e.parent_id is None}
+    if entry_id not in entries:
+        raise EnvError(
+            f"manifest {manifest_path} has no entry {entry_id!r}; entries: {', '.join(entries)}"
+        )
+    return manifest, entries[entry_id]
+
+
+class PkdaEnv(gym.Env):
+    """One manifest entry as a gymnasium environment (see the module docstring)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        manifest: str,
+        entry: str,
+        obs_type: str = "state",
+        output: str | None = None,
+        render_mode: str | None = "rgb_array",
+    ) -> None:
+        from pkda_datagen.runner import stage_keys
+
+        if obs_type not in OBS_TYPES:
+            raise EnvError(f"obs_type {obs_type!r} is not one of {', '.join(OBS_TYPES)}")
+        self.obs_type, self.render_mode = obs_type, render_mode
+        self.manifest, self.entry = find_entry(manifest, entry, output)
+        store, keys = art.EntryStore(self.manifest.output, entry), stage_keys(self.entry)
+        missing = [s for s in ("source", "propose") if not store.has(s, keys[s])]
+        if missing:
+            raise EnvError(
+                f"entry {entry!r} has no stored {' and '.join(missing)} artifact in "
+                f"{self.manifest.output} for its current settings; run "
+                f"`pkda-datagen {manifest} --only {entry}` first"
+            )
+        self.demo = art.demo_from_bytes(store.read("source"))
+        self.proposal = art.proposal_from_bytes(store.read("propose"))
+        self.grasp = (
+            art.grasp_from_bytes(store.read("grasp"), load_policy=False)
+            if store.has("grasp", keys["transfer"])
+            else None
+        )
+        settings = self.entry.settings
+        self.cameras = settings.export.camera_list(settings.sim) if obs_type != "state" else ()
+        self._reset_scene(VariantParams(index=-1))
+        model = self.scene.model
+        self.metadata = {**self.metadata, "render_fps": int(round(self.rate_hz))}
+        low, high = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
+        self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32))
+        spaces: dict[str, gym.Space] = {
+            "agent_pos": gym.spaces.Box(
+                -np.inf, np.inf, (len(self.scene.joint_names),), np.float32
+            ),
+            "environment_state": gym.spaces.Box(-np.inf, np.inf, (7,), np.float32),
+        }
+        if self.cameras:
+            spaces["pixels"] = gym.spaces.Dict(
+                {
+                    c.name: gym.spaces.Box(0, 255, (c.height, c.width, 3), np.uint8)
+                    for c in self.cameras
+                }
+            )
+        self.observation_space = gym.spaces.Dict(spaces)
+
+    # --- the scene of one episode ------------------------------------------------------------
+    def _reset_scene(self, params: VariantParams) -> None:
+        from pkda_datagen.pipeline import primary_in_scene_order
+        from pkda_datagen.variants.stages import (
+            variant_propose_stage,
+            variant_scene,
+            variant_source_stage,
+        )
+
+        entry: Entry = dataclasses.replace(self.entry, variant=params, parent_id=self.entry.id)
+        demo = variant_source_stage(entry, self.demo)
+        proposal = variant_propose_stage(entry, self.demo, self.proposal, self.grasp, demo)
+        self.scene = variant_scene(entry, demo)
+        self.variant, self.variant_demo = params, demo
+        self.rate_hz = proposal.control_rate_hz
+        self.num_steps = int(proposal.a_primary.shape[0])
+        self._max_episode_steps = self.num_steps  # lerobot-eval reads it for its rollout length
+        a0 = primary_in_scene_order(proposal, self.scene)[0]
+        self.data = start_data(
+            self.scene,
+            demo,
+            proposal.q_control[0],
+            proposal.qd_control[0],
+            a0,
+            proposal.joint_names,
+        )
+        sim = self.entry.settings.sim
+        self.recorder = EpisodeRecorder(self.scene, demo, self.num_steps, self.rate_hz, sim)
+        self.substeps = substeps_for(self.scene, self.rate_hz)
+        self.step_index = 0
+        self.verdict: Verdict | None = None
+        self.recorder.record(self.data, 0)
+        self._views: CameraRig | None = None
+
+    def _observe(self) -> dict[str, Any]:
+        scene, data = self.scene, self.data
+        oq = scene.object_qpos_adr
+        obs: dict[str, Any] = {
+            "agent_pos": data.qpos[scene.hand_qpos_adr].astype(np.float32),
+            "environment_state": data.qpos[oq : oq + 7].astype(np.float32),
+        }
+        if self.cameras:
+            obs["pixels"] = self._render_cameras()
+        return obs
+
+    def _render_cameras(self) -> dict[str, np.ndarray]:
+        if self._views is None:
+            demo = self.variant_demo
+            points = np.concatenate([demo.object_pos_world, demo.fingertips_world.reshape(-1, 3)])
+            self._views = CameraRig(self.scene.model, self.scene.object_body, self.cameras, points)
+        return self._views.render(self.data)
+
+    def _info(self) -> dict[str, Any]:
+        v = self.verdict
+        return {
+            "is_success": bool(v is not None and v.success),
+            "sr_grasp": bool(v is not None and v.sr_grasp),
+            "sr_follow": bool(v is not None and v.sr_follow),
+            "tsr": bool(v is not None and v.tsr_success),
+        }
+
+    # --- gymnasium ---------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if options and "variant" in options:
+            params = VariantParams(index=-1, **dict(options["variant"]))
+        else:
+            params = draw_variant(self.entry.settings.variants, self.np_random, -1)
+        self.close()
+        self._reset_scene(params)
+        return self._observe(), self._info()
+
+    def step(self, action):
+        if self.verdict is not None:
+            raise RuntimeError("the episode has ended: call reset()")
+        s = self.step_index
+        ctrl = np.asarray(action, dtype=float).reshape(-1)
+        if ctrl.shape != (self.scene.model.nu,):
+            raise ValueError(f"action must have {self.scene.model.nu} values, got {ctrl.shape}")
+        self.recorder.set_ctrl(s, ctrl)
+        sim = self.entry.settings.sim
+        reason = step_control(self.scene.model, self.data, ctrl, self.substeps, sim)
+        diverged = reason is not None
+        reason = reason or fell_off_table(self.scene, self.data, sim)
+        self.step_index = s + 1
+        terminated = reason is not None
+        truncated = not terminated and self.step_index >= self.num_steps
+        if self.step_index < self.num_steps and not diverged:
+            self.recorder.record(self.data, self.step_index)
+            if terminated:
+                self.recorder.set_ctrl(self.step_index, ctrl)
+        if terminated or truncated:
+            if terminated:
+                self.recorder.rec["ctrl"][self.recorder.last + 1 :] = ctrl
+            self.episode = self.recorder.finish(diverged, stop_reason=reason or "")
+            metrics = self.entry.settings.metrics
+            self.verdict = judge(
+                self.episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(self.variant_demo.fps)
+            )
+        return self._observe(), 0.0, terminated, truncated, self._info()
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self.cameras:
+            return next(iter(self._render_cameras().values()))
+        from pkda_datagen.manifest import ExportSettings
+
+        if self._views is None:
+            cams = ExportSettings().camera_list(self.entry.settings.sim)[:1]
+            demo = self.variant_demo
+            points = np.concatenate([demo.object_pos_world, demo.fingertips_world.reshape(-1, 3)])
+            self._views = CameraRig(self.scene.model, self.scene.object_body, cams, points)
+        return next(iter(self._views.render(self.data).values()))
+
+    def close(self) -> None:
+        views = getattr(self, "_views", None)
+        if views is not None:
+            views.close()
+            self._views = None

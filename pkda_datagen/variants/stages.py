@@ -1,0 +1,127 @@
+"""A variant entry's pipeline stages, made from its source entry's artifacts (never retrained).
+
+    source   the source demonstration moved rigidly           (variants.make)
+    propose  the source's joint trajectory moved, re-proposed (pipeline.primary_proposal)
+    transfer pkda: the stored residual policy closed loop, then the Wrist Trajectory Planner
+             along the moved object trajectory (adapt.transfer.replay_grasp);
+             retarget_only: A_primary open loop
+    judge    the entry's judge, against the moved reference (pipeline.judge_stage)
+
+The worker calls these for an entry with ``Entry.variant`` set; the driver hands it the source
+entry's ``source``, ``propose`` and ``grasp`` artifacts (:data:`PARENT_ARTIFACTS`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from pkda_datagen.adapt.configure import demo_grasp_frame
+from pkda_datagen.demo import Demonstration
+from pkda_datagen.errors import PkdaError
+from pkda_datagen.manifest import Entry
+from pkda_datagen.records import Episode, Grasp, Proposal
+from pkda_datagen.scene import Scene
+from pkda_datagen.variants.make import moved_joint_trajectory, perturb_scene, variant_demonstration
+from pkda_datagen.variants.settings import VariantParams
+
+#: The source entry's artifacts a variant is made from, as the worker's ``cached`` keys.
+PARENT_ARTIFACTS = {"source": "parent_source", "propose": "parent_propose", "grasp": "parent_grasp"}
+
+
+class VariantError(PkdaError):
+    """A variant cannot be made: its source entry's artifacts are missing."""
+
+
+def params_of(entry: Entry) -> VariantParams:
+    if entry.variant is None:
+        raise ValueError(f"entry {entry.id!r} is not a variant")
+    return entry.variant
+
+
+def parent_bytes(entry: Entry, cached: Mapping[str, bytes], stage: str) -> bytes:
+    """The source entry's ``stage`` artifact, or a :class:`VariantError` saying why there is none."""
+    key = PARENT_ARTIFACTS[stage]
+    if key not in cached:
+        raise VariantError(
+            f"variant {entry.id!r}: its source entry {entry.parent_id!r} has no {stage} artifact "
+            "(it failed before that stage or has not run); run the source entry first"
+        )
+    return cached[key]
+
+
+def variant_source_stage(entry: Entry, parent_demo: Demonstration) -> Demonstration:
+    return variant_demonstration(parent_demo, params_of(entry))
+
+
+def approach_end_s(
+    parent_demo: Demonstration, grasp: Grasp | None, control_rate_hz: float
+) -> float:
+    """When the hand's start offset has faded out: the source's pre-grasp, else the demonstration's
+    grasp frame (no pre-grasp, or the retarget-only pipeline)."""
+    if grasp is not None and grasp.pregrasp_step is not None:
+        return float(grasp.pregrasp_step) / control_rate_hz
+    return demo_grasp_frame(parent_demo) / parent_demo.fps
+
+
+def variant_propose_stage(
+    entry: Entry,
+    parent_demo: Demonstration,
+    parent_proposal: Proposal,
+    grasp: Grasp | None,
+    demo: Demonstration,
+) -> Proposal:
+    """The source's retargeting moved with the variant (see :mod:`pkda_datagen.variants.make`)."""
+    from pkda_datagen.pipeline import cached_hand, primary_proposal
+
+    params = params_of(entry)
+    if not params.moves_object and not params.moves_hand:
+        return parent_proposal
+    q = moved_joint_trajectory(
+        parent_proposal.q,
+        parent_proposal.joint_names,
+        cached_hand(entry.settings.hand).mount_joints,
+        params.object_motion(parent_demo.object_pos_world[0]),
+        np.asarray(params.hand_offset_m),
+        parent_demo.fps,
+        approach_end_s(parent_demo, grasp, parent_proposal.control_rate_hz),
+    )
+    return primary_proposal(
+        entry.settings,
+        parent_proposal.joint_names,
+        q,
+        demo,
+        fingertip_error_m=parent_proposal.fingertip_error_m,
+        palm_error_rad=parent_proposal.palm_error_rad,
+    )
+
+
+def variant_scene(entry: Entry, demo: Demonstration) -> Scene:
+    """The entry's scene around the moved object, with the variant's mass, friction and gains."""
+    from pkda_datagen.pipeline import scene_for
+
+    scene = scene_for(entry, demo)
+    perturb_scene(scene, params_of(entry))
+    return scene
+
+
+def variant_transfer_stage(
+    entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene, grasp: Grasp | None
+) -> Episode:
+    """The variant's episode: the stored grasp replayed closed loop (``pkda``; ``grasp`` from the
+    source entry), or A_primary open loop (``retarget_only``)."""
+    from pkda_datagen.pipeline import primary_in_scene_order, rollout_stage
+
+    if entry.settings.pipeline == "retarget_only":
+        return rollout_stage(entry, demo, proposal, scene)
+    if grasp is None:
+        raise VariantError(
+            f"variant {entry.id!r}: its source entry {entry.parent_id!r} kept no learned grasp "
+            "(grasp artifact); run the source entry with the pkda pipeline first"
+        )
+    from pkda_datagen.adapt.transfer import replay_grasp
+
+    return replay_grasp(
+        entry.settings, demo, proposal, scene, primary_in_scene_order(proposal, scene), grasp
+    )
