@@ -93,7 +93,8 @@ def _spread(params: list) -> dict:
     }
 
 
-def _variant_settings(entry, override: dict) -> VariantSettings:
+def variant_settings(entry, override: dict) -> VariantSettings:
+    """The entry's variants: section, DEFAULT_RANGES where it sets no range, ``override`` on top."""
     own = entry.settings.variants.model_dump()
     nominal = VariantSettings().model_dump()
     ranges = {k: v for k, v in DEFAULT_RANGES.items() if tuple(own[k]) == tuple(nominal[k])}
@@ -145,7 +146,7 @@ def main() -> int:
             rows.append(done[parent.id])
             _print(rows[-1], resumed=True)
             continue
-        settings = _variant_settings(parent, override)
+        settings = variant_settings(parent, override)
         export = parent.settings.export.model_copy(update={"lerobot": False, "rerun": False})
         parent = dataclasses.replace(
             parent,

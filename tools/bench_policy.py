@@ -1,0 +1,215 @@
+"""Closed-loop proof of the variants: a policy trained on them against one trained on the source.
+
+    .venv/bin/python tools/bench_policy.py manifests/tcdm40_pkda.yaml --tasks a,b,c \\
+        [--out out/bench_variants] [--count 100] [--steps 3000] [--episodes 50] [--rows rows.jsonl]
+
+For each task (three tasks with different objects is the intended use):
+
+1. the entry and its ``--count`` variants run (cached when ``tools/bench_variants.py`` ran them on
+   the same ``--out``), and two state-only LeRobot datasets are written as ``pkda-datagen`` writes
+   them (``keep: successes``): (a) the single source episode, (b) the source episode and the
+   successful variants;
+2. ``lerobot-train`` trains an ACT policy on each (``--steps``, CPU, unmodified LeRobot), with the
+   same settings for both;
+3. ``lerobot-eval`` evaluates each checkpoint on ``--episodes`` randomized scenes of our environment
+   (``--env.type=pkda``, the entry's ``variants:`` ranges, seeds from 1000: a random stream other
+   than the variants'), and the success rates are printed side by side.
+
+Every command is printed before it runs; its log is in ``<out>/policy/<task>/``.  ``--rows`` appends
+a JSON line per finished (task, condition) and skips those there, so the run resumes in parts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault(
+    "MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie")
+)
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import yaml  # noqa: E402
+from bench_variants import variant_settings  # noqa: E402
+
+from pkda_datagen.manifest import load_manifest  # noqa: E402
+
+BIN = Path(sys.executable).parent
+
+
+def _run(cmd: list[str], log: Path) -> float:
+    """Run ``cmd`` with its output in ``log``; its wall seconds.  A failing command stops the bench."""
+    print("  $ " + " ".join(cmd), flush=True)
+    start = time.perf_counter()
+    # the package next to this tool, also in lerobot-eval (which imports pkda_datagen.envs): its
+    # artifact keys hold the code's digest, so another checkout would not find the stored ones
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    with open(log, "w") as f:
+        code = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
+    if code != 0:
+        tail = log.read_text()[-2000:]
+        raise SystemExit(f"command failed (rc {code}), log {log}:\n{tail}")
+    return time.perf_counter() - start
+
+
+def _task_manifest(entry, out: Path, variants: dict, path: Path) -> None:
+    """A one-entry manifest: the entry's own settings, the variant ranges, state-only export."""
+    settings = entry.settings.model_dump(mode="json", exclude={"variants", "export"})
+    settings["export"] = {"camera": False, "rerun": False, "keep": "successes"}
+    settings["variants"] = variants
+    source = entry.source.model_dump(mode="json")
+    doc = {
+        "output": str(out),
+        "defaults": settings,
+        "entries": [{"id": entry.id, "source": source}],
+    }
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+def _dataset(out: Path) -> Path:
+    (found,) = [p for p in (out / "datasets").iterdir() if p.is_dir() and "." not in p.name]
+    return found
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("manifest")
+    parser.add_argument("--tasks", required=True, help="comma-separated entry ids")
+    parser.add_argument("--out", default="out/bench_variants")
+    parser.add_argument("--count", type=int, default=100)
+    parser.add_argument("--steps", type=int, default=3000, help="lerobot-train steps per policy")
+    parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--episodes", type=int, default=50, help="lerobot-eval scenes per policy")
+    parser.add_argument("--rows", default="")
+    args = parser.parse_args()
+
+    manifest = load_manifest(args.manifest, output=args.out)
+    entries = {e.id: e for e in manifest.entries if e.parent_id is None}
+    tasks = args.tasks.split(",")
+    unknown = [t for t in tasks if t not in entries]
+    if unknown:
+        parser.error(f"unknown tasks {unknown}")
+    rows_path = Path(args.rows) if args.rows else None
+    done = {}
+    if rows_path and rows_path.exists():
+        for line in rows_path.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            done[(r["task"], r["condition"])] = r
+    results = []
+    out = Path(args.out).resolve()
+    for task in tasks:
+        entry = entries[task]
+        work = out / "policy" / task
+        work.mkdir(parents=True, exist_ok=True)
+        variants = variant_settings(entry, {"count": args.count}).model_dump(mode="json")
+        m_path = work / "m.yaml"  # the variants' ranges: the environment's scenes too
+        _task_manifest(entry, out, variants, m_path)
+        datasets = {}
+        for condition, count in (("source", 0), ("variants", args.count)):
+            if (task, condition) in done:
+                continue
+            ds = work / f"dataset_{condition}"
+            if not ds.exists():
+                built_manifest = work / f"m_{condition}.yaml"
+                _task_manifest(entry, out, {**variants, "count": count}, built_manifest)
+                _run(
+                    [str(BIN / "pkda-datagen"), str(built_manifest), "--no-progress"],
+                    work / f"datagen_{condition}.log",
+                )
+                shutil.copytree(_dataset(out), ds)
+            datasets[condition] = ds
+        for condition, ds in datasets.items():
+            info = json.loads((ds / "meta" / "info.json").read_text())
+            episodes = int(info["total_episodes"])
+            train_dir = work / f"train_{condition}"
+            shutil.rmtree(train_dir, ignore_errors=True)
+            train_s = _run(
+                [
+                    str(BIN / "lerobot-train"),
+                    f"--dataset.repo_id=pkda/{task}_{condition}",
+                    f"--dataset.root={ds}",
+                    "--policy.type=act",
+                    "--policy.device=cpu",
+                    "--policy.push_to_hub=false",
+                    "--policy.chunk_size=10",
+                    "--policy.n_action_steps=10",
+                    "--wandb.enable=false",
+                    f"--steps={args.steps}",
+                    f"--batch_size={args.batch_size}",
+                    "--num_workers=0",
+                    "--log_freq=500",
+                    f"--save_freq={args.steps}",
+                    f"--output_dir={train_dir}",
+                    "--seed=0",
+                ],
+                work / f"train_{condition}.log",
+            )
+            eval_dir = work / f"eval_{condition}"
+            shutil.rmtree(eval_dir, ignore_errors=True)
+            eval_s = _run(
+                [
+                    str(BIN / "lerobot-eval"),
+                    f"--policy.path={train_dir}/checkpoints/last/pretrained_model",
+                    "--policy.device=cpu",
+                    "--env.type=pkda",
+                    f"--env.task={task}",
+                    f"--env.manifest={m_path}",
+                    "--env.obs_type=state",
+                    "--env.discover_packages_path=pkda_datagen.envs",
+                    f"--eval.n_episodes={args.episodes}",
+                    f"--eval.batch_size={min(10, args.episodes)}",
+                    "--seed=1000",
+                    f"--output_dir={eval_dir}",
+                ],
+                work / f"eval_{condition}.log",
+            )
+            overall = json.loads((eval_dir / "eval_info.json").read_text())["overall"]
+            row = {
+                "task": task,
+                "condition": condition,
+                "train_episodes": episodes,
+                "steps": args.steps,
+                "eval_episodes": int(overall["n_episodes"]),
+                "success_pct": float(overall["pc_success"]),
+                "train_s": train_s,
+                "eval_s": eval_s,
+            }
+            print(json.dumps(row), flush=True)
+            if rows_path:
+                with open(rows_path, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+            done[(task, condition)] = row
+    print()
+    print(f"{'task':<22} {'(a) source':>18} {'(b) variants':>18} {'b - a':>7}")
+    for task in tasks:
+        a, b = done.get((task, "source")), done.get((task, "variants"))
+        if a is None or b is None:
+            print(f"{task:<22} incomplete")
+            continue
+        results.append((a["success_pct"], b["success_pct"]))
+        print(
+            f"{task:<22} {a['success_pct']:6.1f}% of {a['eval_episodes']:<3} ({a['train_episodes']:>3} ep) "
+            f"{b['success_pct']:6.1f}% of {b['eval_episodes']:<3} ({b['train_episodes']:>3} ep) "
+            f"{b['success_pct'] - a['success_pct']:+6.1f}"
+        )
+    if results:
+        mean_a = sum(r[0] for r in results) / len(results)
+        mean_b = sum(r[1] for r in results) / len(results)
+        print(f"{'mean':<22} {mean_a:17.1f}% {mean_b:17.1f}% {mean_b - mean_a:+6.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
