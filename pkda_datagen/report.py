@@ -67,7 +67,8 @@ def entry_table(rows: list[dict]) -> str:
 
 
 def group_rows(rows: list[dict]) -> list[dict]:
-    """Totals per (source kind, hand): rates in percent over the entries that ran.
+    """Totals per (source kind, hand): rates in percent over the entries that ran; the variant
+    entries (``variant_of`` set) in a group of their own per source kind (``<kind> variants``).
 
     ``success`` is the product's (SR Grasp, SR Follow and TSR, the default export gate);
     ``tsr`` the paper's metric alone.  Ep and Er are given as mean and median over the
@@ -75,7 +76,12 @@ def group_rows(rows: list[dict]) -> list[dict]:
     """
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
-        groups.setdefault((r.get("source", ""), r["hand"]), []).append(r)
+        source = r.get("source", "")
+        if r.get(
+            "variant_of"
+        ):  # variants are totalled apart from the demonstrations they come from
+            source = f"{source} variants"
+        groups.setdefault((source, r["hand"]), []).append(r)
     out = []
     for (source, hand), members in sorted(groups.items()):
         judged = [m for m in members if m["sr_grasp"] is not None]

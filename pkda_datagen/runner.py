@@ -217,6 +217,7 @@ def make_row(
     return {
         "index": entry.index,
         "entry": entry.id,
+        "variant_of": entry.parent_id or "",
         "source": outcome.source_kind,
         "hand": Path(entry.settings.hand).stem,
         "pipeline": getattr(entry.settings, "pipeline", "retarget_only"),
@@ -244,6 +245,7 @@ def invalid_row(index: int, entry_id: str, problems: list[str]) -> dict:
     return {
         "index": index,
         "entry": entry_id,
+        "variant_of": "",
         "source": "",
         "hand": "",
         "pipeline": "",

@@ -116,6 +116,16 @@ def test_variants_are_episodes_of_the_dataset_with_their_parameters(ran):
     ]
 
 
+def test_the_summary_totals_variants_apart_from_their_sources(ran):
+    from pkda_datagen.report import group_rows
+
+    _, report = ran
+    groups = {g["source"]: g for g in group_rows(report.rows)}
+    assert groups["grab-myodm"]["entries"] == 2
+    assert groups["grab-myodm variants"]["entries"] == 4
+    assert {r["variant_of"] for r in report.rows} == {"", "mug", "moved"}
+
+
 def test_a_second_run_is_cached_and_a_lone_variant_needs_its_source(ran, tmp_path):
     manifest, first = ran
     again = run_manifest(manifest, RunOptions(progress=False, only=["mug"]))
