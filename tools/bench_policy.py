@@ -1,7 +1,7 @@
 """Closed-loop proof of the variants: a policy trained on them against one trained on the source.
 
     .venv/bin/python tools/bench_policy.py manifests/tcdm40_pkda.yaml --tasks a,b,c \\
-        [--out out/bench_variants] [--count 100] [--steps 3000] [--episodes 50] [--rows rows.jsonl]
+        [--out out/bench_variants] [--count 100] [--steps 2000] [--episodes 50] [--rows rows.jsonl]
 
 For each task (three tasks with different objects is the intended use):
 
@@ -9,8 +9,8 @@ For each task (three tasks with different objects is the intended use):
    the same ``--out``), and two state-only LeRobot datasets are written as ``pkda-datagen`` writes
    them (``keep: successes``): (a) the single source episode, (b) the source episode and the
    successful variants;
-2. ``lerobot-train`` trains an ACT policy on each (``--steps``, CPU, unmodified LeRobot), with the
-   same settings for both;
+2. ``lerobot-train`` trains an ACT policy on each (``--steps``, CPU, unmodified LeRobot; a small
+   ACT, :data:`SMALL_ACT`), with the same settings for both;
 3. ``lerobot-eval`` evaluates each checkpoint on ``--episodes`` randomized scenes of our environment
    (``--env.type=pkda``, the entry's ``variants:`` ranges, seeds from 1000: a random stream other
    than the variants'), and the success rates are printed side by side.
@@ -44,6 +44,14 @@ from bench_variants import variant_settings  # noqa: E402
 from pkda_datagen.manifest import load_manifest  # noqa: E402
 
 BIN = Path(sys.executable).parent
+#: A small ACT for the CPU (4.3 M parameters instead of 40 M: about 0.13 s per batch of 32 here
+#: instead of 1.5 s), the same for both conditions.
+SMALL_ACT = (
+    "--policy.dim_model=256",
+    "--policy.dim_feedforward=1024",
+    "--policy.n_encoder_layers=2",
+    "--policy.n_vae_encoder_layers=2",
+)
 
 
 def _run(cmd: list[str], log: Path) -> float:
@@ -86,7 +94,7 @@ def main() -> int:
     parser.add_argument("--tasks", required=True, help="comma-separated entry ids")
     parser.add_argument("--out", default="out/bench_variants")
     parser.add_argument("--count", type=int, default=100)
-    parser.add_argument("--steps", type=int, default=3000, help="lerobot-train steps per policy")
+    parser.add_argument("--steps", type=int, default=2000, help="lerobot-train steps per policy")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--episodes", type=int, default=50, help="lerobot-eval scenes per policy")
     parser.add_argument("--rows", default="")
@@ -114,8 +122,16 @@ def main() -> int:
         work = out / "policy" / task
         work.mkdir(parents=True, exist_ok=True)
         variants = variant_settings(entry, {"count": args.count}).model_dump(mode="json")
+        # Its own output, seeded with the task's artifacts from --out (bench_variants may hold
+        # --out's lock meanwhile): the stages are cached, only the export runs.
+        run_out = work / "run"
+        for stored in (out / "work").glob(f"{task}*"):
+            if stored.name == task or stored.name.startswith(f"{task}.v"):
+                target = run_out / "work" / stored.name
+                if not target.exists():
+                    shutil.copytree(stored, target)
         m_path = work / "m.yaml"  # the variants' ranges: the environment's scenes too
-        _task_manifest(entry, out, variants, m_path)
+        _task_manifest(entry, run_out, variants, m_path)
         datasets = {}
         for condition, count in (("source", 0), ("variants", args.count)):
             if (task, condition) in done:
@@ -123,12 +139,12 @@ def main() -> int:
             ds = work / f"dataset_{condition}"
             if not ds.exists():
                 built_manifest = work / f"m_{condition}.yaml"
-                _task_manifest(entry, out, {**variants, "count": count}, built_manifest)
+                _task_manifest(entry, run_out, {**variants, "count": count}, built_manifest)
                 _run(
                     [str(BIN / "pkda-datagen"), str(built_manifest), "--no-progress"],
                     work / f"datagen_{condition}.log",
                 )
-                shutil.copytree(_dataset(out), ds)
+                shutil.copytree(_dataset(run_out), ds)
             datasets[condition] = ds
         for condition, ds in datasets.items():
             info = json.loads((ds / "meta" / "info.json").read_text())
@@ -145,6 +161,7 @@ def main() -> int:
                     "--policy.push_to_hub=false",
                     "--policy.chunk_size=10",
                     "--policy.n_action_steps=10",
+                    *SMALL_ACT,
                     "--wandb.enable=false",
                     f"--steps={args.steps}",
                     f"--batch_size={args.batch_size}",

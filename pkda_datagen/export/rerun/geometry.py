@@ -45,6 +45,20 @@ def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return normals / np.where(norm > 1e-12, norm, 1.0)
 
 
+def _ring_faces(n_rings: int, n_lon: int) -> np.ndarray:
+    """Triangles joining ``n_rings`` consecutive rings of ``n_lon`` vertices each (vertex
+    ``i * n_lon + j`` is vertex ``j`` of ring ``i``), two per quad, wrapping around each ring."""
+    faces = []
+    for i in range(n_rings - 1):
+        for j in range(n_lon):
+            a = i * n_lon + j
+            b = i * n_lon + (j + 1) % n_lon
+            c = (i + 1) * n_lon + j
+            d = (i + 1) * n_lon + (j + 1) % n_lon
+            faces += [(a, c, b), (b, c, d)]
+    return np.asarray(faces, dtype=np.uint32)
+
+
 def _uv_sphere(
     radii: Sequence[float], n_lat: int = 12, n_lon: int = 18
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -55,15 +69,7 @@ def _uv_sphere(
         [np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1
     ).reshape(-1, 3)
     verts = unit * np.asarray(radii, dtype=np.float64)
-    faces = []
-    for i in range(n_lat):
-        for j in range(n_lon):
-            a = i * n_lon + j
-            b = i * n_lon + (j + 1) % n_lon
-            c = (i + 1) * n_lon + j
-            d = (i + 1) * n_lon + (j + 1) % n_lon
-            faces += [(a, c, b), (b, c, d)]
-    return verts, np.asarray(faces, dtype=np.uint32)
+    return verts, _ring_faces(n_lat + 1, n_lon)
 
 
 def _capsule(
@@ -81,15 +87,7 @@ def _capsule(
     verts = np.array(
         [(radius * s * np.cos(p), radius * s * np.sin(p), z) for s, z in rings for p in phi]
     )
-    faces = []
-    for i in range(len(rings) - 1):
-        for j in range(n_lon):
-            a = i * n_lon + j
-            b = i * n_lon + (j + 1) % n_lon
-            c = (i + 1) * n_lon + j
-            d = (i + 1) * n_lon + (j + 1) % n_lon
-            faces += [(a, c, b), (b, c, d)]
-    return verts, np.asarray(faces, dtype=np.uint32)
+    return verts, _ring_faces(len(rings), n_lon)
 
 
 def _cylinder(radius: float, half_len: float, n: int = 24) -> tuple[np.ndarray, np.ndarray]:
