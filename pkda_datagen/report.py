@@ -111,7 +111,7 @@ def group_rows(rows: list[dict]) -> list[dict]:
 def group_table(groups: list[dict]) -> str:
     """Totals per group; Ep/Er as mean / median over the grasped entries; OK% the product's success."""
     head = (
-        f"{'source':<12} {'hand':<8} {'n':>4} {'failed':>6} {'Grasp%':>6} {'Follow%':>7} {'TSR%':>5} "
+        f"{'source':<20} {'hand':<8} {'n':>5} {'failed':>6} {'Grasp%':>6} {'Follow%':>7} {'TSR%':>5} "
         f"{'OK%':>5} {'Ep m mean/med':>13} {'Er deg mean/med':>15} {'min/task':>8} {'exported':>8}"
     )
     lines = [head, "-" * len(head)]
@@ -119,7 +119,7 @@ def group_table(groups: list[dict]) -> str:
         ep = f"{_num(g['ep_m'], '.3f')}/{_num(g.get('ep_m_median'), '.3f')}"
         er = f"{_num(g['er_deg'], '.1f')}/{_num(g.get('er_deg_median'), '.1f')}"
         lines.append(
-            f"{g['source'][:12]:<12} {g['hand'][:8]:<8} {g['entries']:>4} {g['failed']:>6} "
+            f"{g['source'][:20]:<20} {g['hand'][:8]:<8} {g['entries']:>5} {g['failed']:>6} "
             f"{_num(g['sr_grasp'], '6.1f'):>6} {_num(g['sr_follow'], '7.1f'):>7} {_num(g['tsr'], '5.1f'):>5} "
             f"{_num(g.get('success'), '5.1f'):>5} {ep:>13} {er:>15} {_num(g['minutes_per_task'], '8.2f'):>8} "
             f"{g['exported']:>8}"
@@ -166,12 +166,46 @@ def rows_from_artifacts(out: Path) -> list[dict]:
     return rows
 
 
+def variant_table(rows: list[dict]) -> str:
+    """One line per entry that has variants: how many ran, failed, are successes and were exported,
+    and the median seconds per variant ("" when no row is a variant's)."""
+    by_parent: dict[str, list[dict]] = {}
+    for r in rows:
+        if r.get("variant_of"):
+            by_parent.setdefault(r["variant_of"], []).append(r)
+    if not by_parent:
+        return ""
+    head = (
+        f"{'variants of':<24} {'n':>5} {'failed':>6} {'OK':>5} {'OK%':>6} {'exported':>8} "
+        f"{'s/variant':>9}"
+    )
+    lines = [head, "-" * len(head)]
+    for parent, members in by_parent.items():
+        ok = sum(bool(m["success"]) for m in members)
+        seconds = _median(60.0 * m["minutes"] for m in members if m.get("minutes") is not None)
+        lines.append(
+            f"{parent[:24]:<24} {len(members):>5} {sum(m['status'] != 'ok' for m in members):>6} "
+            f"{ok:>5} {_num(100.0 * ok / len(members), '6.1f'):>6} "
+            f"{sum(bool(m['exported']) for m in members):>8} {_num(seconds, '9.2f'):>9}"
+        )
+    return "\n".join(lines)
+
+
+def report_text(rows: list[dict]) -> str:
+    """The run's report: a row per entry (a variant's row only in the summary files; the variants
+    are one line per source entry), then the totals per source kind and hand."""
+    parts = [entry_table([r for r in rows if not r.get("variant_of")])]
+    variants = variant_table(rows)
+    if variants:
+        parts.append(variants)
+    parts.append(group_table(group_rows(rows)))
+    return "\n\n".join(parts)
+
+
 def print_report(out: Path) -> int:
     rows = rows_from_artifacts(out)
     if not rows:
         print(f"pkda-datagen report: no entry results under {out / 'work'}")
         return 1
-    print(entry_table(rows))
-    print()
-    print(group_table(group_rows(rows)))
+    print(report_text(rows))
     return 0

@@ -50,7 +50,7 @@ from pkda_datagen.executors import Task, make_executor
 from pkda_datagen.export.card import CardEpisode, CardFacts, dataset_card
 from pkda_datagen.manifest import Entry, Manifest
 from pkda_datagen.output_lock import OutputLock
-from pkda_datagen.report import entry_table, group_rows, group_table, write_summary
+from pkda_datagen.report import report_text, write_summary
 from pkda_datagen.worker import EntryOutcome
 
 if TYPE_CHECKING:
@@ -893,4 +893,4 @@ def _datasets_need_writing(plans: list[EntryPlan], out: Path, exporter: Exporter
 
 
 def format_report(report: RunReport) -> str:
-    return entry_table(report.rows) + "\n\n" + group_table(group_rows(report.rows))
+    return report_text(report.rows)

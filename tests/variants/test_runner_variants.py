@@ -124,6 +124,12 @@ def test_the_summary_totals_variants_apart_from_their_sources(ran):
     assert groups["grab-myodm"]["entries"] == 2
     assert groups["grab-myodm variants"]["entries"] == 4
     assert {r["variant_of"] for r in report.rows} == {"", "mug", "moved"}
+    from pkda_datagen.runner import format_report
+
+    text = format_report(report)  # a line per source entry's variants, not a row per variant
+    assert "mug.v000" not in text and "variants of" in text
+    (line,) = [x for x in text.splitlines() if x.startswith("moved ")][-1:]
+    assert line.split()[1:3] == ["2", "0"]  # 2 variants, 0 failed
 
 
 def test_a_second_run_is_cached_and_a_lone_variant_needs_its_source(ran, tmp_path):
