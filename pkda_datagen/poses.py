@@ -217,6 +217,34 @@ def _slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     return normalise_quat_wxyz(w0[:, None] * q0 + w1[:, None] * q1)
 
 
+def interpolate_points(time_s: np.ndarray, points: np.ndarray, at_s: np.ndarray) -> np.ndarray:
+    """Points ``(T, ...)`` sampled at ``time_s`` (increasing), linearly interpolated at ``at_s``;
+    held at the first and last sample outside their span."""
+    t = np.asarray(time_s, dtype=float)
+    values = np.asarray(points, dtype=float)
+    flat = values.reshape(t.shape[0], -1)
+    at = np.asarray(at_s, dtype=float)
+    out = np.stack([np.interp(at, t, flat[:, k]) for k in range(flat.shape[1])], axis=-1)
+    return out.reshape(at.shape[0], *values.shape[1:])
+
+
+def interpolate_pose(
+    time_s: np.ndarray, pos: np.ndarray, quat_wxyz: np.ndarray, at_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """A pose trajectory sampled at ``time_s`` (strictly increasing) at the times ``at_s``, held at
+    its ends outside their span: positions linearly, orientations by slerp along the shortest arc
+    (unit quaternions wxyz; q and -q between samples handled)."""
+    t = np.asarray(time_s, dtype=float)
+    q = normalise_quat_wxyz(np.asarray(quat_wxyz, dtype=float))
+    at = np.clip(np.asarray(at_s, dtype=float), t[0], t[-1])
+    pos_out = interpolate_points(t, pos, at)
+    if t.shape[0] == 1:
+        return pos_out, np.repeat(q, at.shape[0], axis=0)
+    idx = np.clip(np.searchsorted(t, at, side="right") - 1, 0, t.shape[0] - 2)
+    u = np.clip((at - t[idx]) / (t[idx + 1] - t[idx]), 0.0, 1.0)
+    return pos_out, _slerp(q[idx], q[idx + 1], u)
+
+
 def resample_pose(
     time_s: np.ndarray, pos: np.ndarray, quat: np.ndarray, rate_hz: float
 ) -> PoseTrajectory:
@@ -242,13 +270,7 @@ def resample_pose(
         )
     if np.any(np.diff(t) <= 0):
         raise ValueError("time_s must be strictly increasing")
-    q = normalise_quat_wxyz(q)
     count = int(math.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
     grid = t[0] + np.arange(count) / rate_hz
-    if t.shape[0] == 1:
-        return PoseTrajectory(grid, p.copy(), q.copy())
-    idx = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.shape[0] - 2)
-    u = np.clip((grid - t[idx]) / (t[idx + 1] - t[idx]), 0.0, 1.0)
-    pos_out = p[idx] + u[:, None] * (p[idx + 1] - p[idx])
-    quat_out = _slerp(q[idx], q[idx + 1], u)
+    pos_out, quat_out = interpolate_pose(t, p, q, grid)
     return PoseTrajectory(grid, pos_out, quat_out)

@@ -32,10 +32,10 @@ from typing import Callable
 
 import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from pkda_datagen.contacts import object_contacts
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
+from pkda_datagen.poses import interpolate_points, interpolate_pose
 from pkda_datagen.records import FELL_OFF_TABLE, Episode
 from pkda_datagen.scene import Scene, SimSettings
 
@@ -85,26 +85,13 @@ def reference_at(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Demonstration object pose and fingertips interpolated at ``times`` (clamped to its span).
 
-    Positions linearly, orientations by slerp (quaternions wxyz).
+    Positions linearly, orientations by slerp (quaternions wxyz, w >= 0):
+    :func:`pkda_datagen.poses.interpolate_pose`.
     """
     t_demo = np.arange(demo.num_frames) / demo.fps
-    times_c = np.clip(times, 0.0, t_demo[-1])
-    pos = np.stack(
-        [np.interp(times_c, t_demo, demo.object_pos_world[:, c]) for c in range(3)], axis=-1
-    )
-    slerp = Slerp(t_demo, Rotation.from_quat(demo.object_quat_wxyz[:, [1, 2, 3, 0]]))
-    quat = slerp(times_c).as_quat()[:, [3, 0, 1, 2]]
+    pos, quat = interpolate_pose(t_demo, demo.object_pos_world, demo.object_quat_wxyz, times)
     quat *= np.sign(quat[:, :1] + 1e-12)
-    tips = np.stack(
-        [
-            np.stack(
-                [np.interp(times, t_demo, demo.fingertips_world[:, f, c]) for c in range(3)],
-                axis=-1,
-            )
-            for f in range(5)
-        ],
-        axis=1,
-    )
+    tips = interpolate_points(t_demo, demo.fingertips_world, times)
     return pos, quat, tips
 
 

@@ -62,3 +62,25 @@ def test_rigid_motion_on_table_turns_about_the_pivot_and_inverts():
     np.testing.assert_allclose(m.inverse().points(m.points(pts)), pts, atol=1e-12)
     with pytest.raises(ValueError, match="proper 3x3 rotation"):
         RigidMotion(np.diag([1.0, 1.0, -1.0]), np.zeros(3))  # a mirror
+
+
+def test_interpolate_pose_matches_scipy_slerp_and_holds_its_ends():
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from pkda_datagen.poses import interpolate_points, interpolate_pose
+
+    rng = np.random.default_rng(5)
+    t = np.cumsum(rng.uniform(0.02, 0.1, 12))
+    pos = rng.normal(size=(12, 3))
+    rot = Rotation.random(12, random_state=6)
+    quat = rot.as_quat()[:, [3, 0, 1, 2]] * rng.choice([-1.0, 1.0], size=(12, 1))  # sign flips
+    at = np.concatenate([[t[0] - 1.0], np.linspace(t[0], t[-1], 40), [t[-1] + 1.0]])
+    p, q = interpolate_pose(t, pos, quat, at)
+    expected = Slerp(t, rot)(np.clip(at, t[0], t[-1]))
+    got = Rotation.from_quat(q[:, [1, 2, 3, 0]])
+    assert np.allclose((expected.inv() * got).magnitude(), 0.0, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(p[0], pos[0]) and np.testing.assert_allclose(p[-1], pos[-1])
+    np.testing.assert_allclose(p[1:-1, 0], np.interp(at[1:-1], t, pos[:, 0]))
+    tips = rng.normal(size=(12, 5, 3))
+    assert interpolate_points(t, tips, at).shape == (42, 5, 3)

@@ -35,13 +35,13 @@ from typing import Callable, Sequence, TypeVar, overload
 
 import numpy as np
 import trimesh
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import DemonstrationError, SourceError
 from pkda_datagen.objects import cache_dir
 from pkda_datagen.palm import palm_frame
-from pkda_datagen.poses import quat_wxyz_to_mat
+from pkda_datagen.poses import interpolate_points, interpolate_pose, quat_wxyz_to_mat
 from pkda_datagen.sources.quality import CONTACT_THRESHOLD_M, moving_mask
 from pkda_datagen.sources.quality import grasp_contacts as grasp_contacts_when_moving
 
@@ -330,17 +330,13 @@ def resample(
     obj_pos: np.ndarray,
     obj_quat_wxyz: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Resample (T, K, 3) points and the object pose from ``fps_in`` to ``fps_out`` over the same span."""
-    T = points.shape[0]
-    t_in = np.arange(T) / fps_in
+    """Resample (T, K, 3) points and the object pose from ``fps_in`` to ``fps_out`` over the same span
+    (:func:`pkda_datagen.poses.interpolate_pose`)."""
+    t_in = np.arange(points.shape[0]) / fps_in
     n_out = int(np.floor(t_in[-1] * fps_out + 1e-9)) + 1
     t_out = np.arange(n_out) / fps_out
-    flat = points.reshape(T, -1)
-    pts = np.stack([np.interp(t_out, t_in, flat[:, k]) for k in range(flat.shape[1])], axis=1)
-    pos = np.stack([np.interp(t_out, t_in, obj_pos[:, k]) for k in range(3)], axis=1)
-    slerp = Slerp(t_in, Rotation.from_quat(obj_quat_wxyz[:, [1, 2, 3, 0]]))
-    quat = slerp(t_out).as_quat()[:, [3, 0, 1, 2]]
-    return pts.reshape(n_out, *points.shape[1:]), pos, matrix_to_quat_wxyz(quat_wxyz_to_mat(quat))
+    pos, quat = interpolate_pose(t_in, obj_pos, obj_quat_wxyz, t_out)
+    return interpolate_points(t_in, points, t_out), pos, matrix_to_quat_wxyz(quat_wxyz_to_mat(quat))
 
 
 def fill_gaps(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
