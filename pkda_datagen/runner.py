@@ -37,6 +37,7 @@ import shutil
 import sys
 import time
 import traceback
+from collections import Counter
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -639,6 +640,7 @@ def dry_run(manifest: Manifest, entries: list[Entry], out: Path, retry_failed: b
     for bad in manifest.invalid:
         rows.append(invalid_row(bad.index, bad.id, bad.problems))
         print(f"  {bad.id:<24} INVALID  " + " | ".join(bad.problems))
+    variants: dict[str, list[str]] = {}  # source entry -> what each of its variants does
     for entry in entries:
         problem = ""
         try:
@@ -649,6 +651,9 @@ def dry_run(manifest: Manifest, entries: list[Entry], out: Path, retry_failed: b
             problem = str(exc)
         plan = plan_entry(entry, out, retry_failed)
         plans.append(plan)
+        if entry.parent_id is not None:  # summed up per source entry below
+            variants.setdefault(entry.parent_id, []).append(plan.action)
+            continue
         todo = [s for s in art.PIPELINE_STAGES if s not in plan.cached_stages]
         what = (
             "cached"
@@ -663,6 +668,9 @@ def dry_run(manifest: Manifest, entries: list[Entry], out: Path, retry_failed: b
             f"  {entry.id:<24} {getattr(entry.source, 'kind', '?'):<12} {Path(entry.settings.hand).stem:<8} "
             f"{what}" + (f"  ERROR: {problem}" if problem else "")
         )
+    for parent, actions in variants.items():
+        counts = ", ".join(f"{n} {a}" for a, n in sorted(Counter(actions).items()))
+        print(f"  {parent + '.v*':<24} {len(actions)} variants of {parent}: {counts}")
     return RunReport(
         rows=rows, datasets=[], summary_path=out / "summary.json", dry_run=True, plans=plans
     )

@@ -140,3 +140,11 @@ def test_a_second_run_is_cached_and_a_lone_variant_needs_its_source(ran, tmp_pat
     report = run_manifest(elsewhere, RunOptions(progress=False, only=["mug.v000"]))
     (row,) = [r for r in report.rows if r["entry"] == "mug.v000"]
     assert row["status"] == "failed" and "run the source entry first" in row["reason"]
+
+
+def test_dry_run_sums_up_the_variants_per_source_entry(ran, capsys):
+    manifest, _ = ran
+    run_manifest(manifest, RunOptions(progress=False, dry_run=True))
+    lines = capsys.readouterr().out.splitlines()
+    assert any(x.split()[:2] == ["mug.v*", "2"] and x.endswith("2 cached") for x in lines), lines
+    assert not any("mug.v000" in x for x in lines)
