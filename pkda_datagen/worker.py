@@ -13,6 +13,7 @@ import functools
 import io
 import logging
 import os
+import sys
 import time
 import traceback
 import warnings
@@ -271,8 +272,12 @@ def execute_entry(
 
 def init_worker() -> None:
     """Process initializer of a simulation worker: one torch and OpenMP thread (the entry's
-    parallelism is its PPO env processes, whose number the executor passes to each entry)."""
-    import torch  # a dependency (stable-baselines3, lerobot)
+    parallelism is its PPO env processes, whose number the executor passes to each entry).
 
+    torch is not imported here (it costs about a second per worker, and a retarget-only entry
+    never needs it): ``OMP_NUM_THREADS=1`` makes a later ``import torch`` start with one thread;
+    a torch already imported (the inline executor runs in the driver) is set directly."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    torch.set_num_threads(1)
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)

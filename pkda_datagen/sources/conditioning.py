@@ -31,7 +31,6 @@ from typing import cast
 import numpy as np
 import trimesh
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.signal import butter, filtfilt
 from scipy.spatial.transform import Rotation, Slerp
 
 from pkda_datagen.sources.quality import surface_distance
@@ -114,6 +113,8 @@ def _object_outliers(pos: np.ndarray, rot: Rotation, s: ConditioningSettings) ->
 
 
 def _lowpass(values: np.ndarray, fps: float, cutoff_hz: float) -> np.ndarray:
+    from scipy.signal import butter, filtfilt  # here: scipy.signal takes 0.3 s to import
+
     b, a = butter(2, min(0.99, cutoff_hz / (0.5 * fps)))
     if len(values) <= 3 * max(len(a), len(b)):
         return values
