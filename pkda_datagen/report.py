@@ -12,10 +12,93 @@ import json
 import math
 import statistics
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from pkda_datagen import artifacts as art
 from pkda_datagen.artifacts import atomic_write, to_json_bytes
 
-TIMED_STAGES = ("source", "propose", "transfer", "judge", "export")
+if TYPE_CHECKING:
+    from pkda_datagen.manifest import Entry
+    from pkda_datagen.worker import EntryOutcome
+
+
+#: The stages whose seconds every summary row carries (``s_<stage>``), in pipeline order.
+TIMED_STAGES = ("source", "propose", "transfer", "judge", "render", "export")
+
+
+def make_row(
+    entry: Entry,
+    outcome: EntryOutcome,
+    verdict: dict | None,
+    exported: bool,
+    export_seconds: float | None,
+) -> dict:
+    v = verdict or {}
+    seconds = dict(outcome.seconds)
+    if export_seconds is not None:
+        seconds["export"] = export_seconds
+    reason = outcome.reason or "; ".join(v.get("failure_reasons", []) or [])
+    if outcome.demo_ok is False and "demo flagged bad" not in reason:
+        flag = (
+            f"demo flagged bad: {outcome.demo_reason}"
+            if outcome.demo_reason
+            else "demo flagged bad"
+        )
+        reason = "; ".join(filter(None, [reason, flag]))
+    finite = [x for x in seconds.values() if isinstance(x, (int, float)) and math.isfinite(x)]
+    return {
+        "index": entry.index,
+        "entry": entry.id,
+        "variant_of": entry.parent_id or "",
+        "source": outcome.source_kind,
+        "hand": Path(entry.settings.hand).stem,
+        "pipeline": getattr(entry.settings, "pipeline", "retarget_only"),
+        "status": outcome.status,
+        "stage": outcome.stage,
+        "retarget_tip_mm": outcome.retarget_tip_error_mm,
+        "sim_tip_mm": v.get("fingertip_error_mm"),
+        "sr_grasp": v.get("sr_grasp"),
+        "sr_follow": v.get("sr_follow"),
+        "ep_m": v.get("ep_m"),
+        "er_deg": v.get("er_deg"),
+        "tsr": v.get("tsr_success"),
+        "dtw": v.get("dtw_distance"),
+        "success": art.verdict_from_dict(v).success if v else False,
+        "exported": exported,
+        "minutes": sum(finite) / 60.0 if finite else None,
+        **{f"s_{k}": seconds.get(k) for k in TIMED_STAGES},
+        "demo_ok": outcome.demo_ok,
+        "demo_quality": outcome.demo_quality,
+        "reason": reason,
+    }
+
+
+def invalid_row(index: int, entry_id: str, problems: list[str]) -> dict:
+    return {
+        "index": index,
+        "entry": entry_id,
+        "variant_of": "",
+        "source": "",
+        "hand": "",
+        "pipeline": "",
+        "status": "invalid",
+        "stage": "manifest",
+        "retarget_tip_mm": None,
+        "sim_tip_mm": None,
+        "sr_grasp": None,
+        "sr_follow": None,
+        "ep_m": None,
+        "er_deg": None,
+        "tsr": None,
+        "dtw": None,
+        "success": False,
+        "exported": False,
+        "minutes": None,
+        **{f"s_{k}": None for k in TIMED_STAGES},
+        "demo_ok": None,
+        "demo_quality": "",
+        "reason": " | ".join(problems),
+    }
 
 
 def _num(v, fmt: str) -> str:

@@ -14,7 +14,7 @@ from pkda_datagen import artifacts
 KEYS = """
 import json, sys
 from pkda_datagen.manifest import load_manifest
-from pkda_datagen.runner import stage_keys
+from pkda_datagen.stage_keys import stage_keys
 print(json.dumps(stage_keys(load_manifest(sys.argv[1]).entries[0])))
 """
 

@@ -81,7 +81,7 @@ class PkdaEnv(gym.Env):
         output: str | None = None,
         render_mode: str | None = "rgb_array",
     ) -> None:
-        from pkda_datagen.runner import stage_keys
+        from pkda_datagen.stage_keys import stage_keys
 
         if obs_type not in OBS_TYPES:
             raise EnvError(f"obs_type {obs_type!r} is not one of {', '.join(OBS_TYPES)}")

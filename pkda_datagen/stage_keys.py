@@ -1,0 +1,85 @@
+"""The keys of an entry's stored artifacts: a hash of everything each stage's result depends on.
+
+A stage whose stored artifact has the key computed now is not run again
+(:mod:`pkda_datagen.runner`).  Every key also hashes the package version and a digest of the
+package's code (:func:`pkda_datagen.artifacts.stable_hash`), so a changed algorithm recomputes.
+
+- ``source``: the source input and the files it names, ``max_seconds``, ``time_scale``;
+- ``propose``: the source key, the hand file, the retargeting and control settings;
+- ``transfer``: the propose key and every pipeline setting (not ``export``, ``metrics``,
+  ``quality`` or ``variants``, which do not change the episode);
+- ``judge``: the transfer key and the metrics settings;
+- a variant's keys derive from its source entry's and its drawn parameters;
+- :func:`export_key`: the judge key with the export and simulation settings (what the dataset
+  episode, its videos and the recording are made from).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from pkda_datagen import artifacts as art
+from pkda_datagen.manifest import Entry
+
+
+def _input_fingerprint(source) -> dict:
+    """The source input plus a digest of every file it names (so an edited file re-runs)."""
+    dump = source.model_dump(mode="json")
+    digests = {}
+    for name, value in source:
+        if isinstance(value, Path) and value.is_file():
+            digests[name] = art.file_digest(value)
+    return {"input": dump, "files": digests}
+
+
+def _hand_fingerprint(hand: str) -> str:
+    from pkda_datagen.hands import resolve_hand_path
+
+    return art.file_digest(resolve_hand_path(hand))
+
+
+def stage_keys(entry: Entry) -> dict[str, str]:
+    """Each pipeline stage's artifact key: a hash of everything its artifact depends on.  A variant's
+    keys derive from its source entry's (whose transfer made the grasp it replays) and its
+    parameters."""
+    if entry.variant is not None:
+        parent = stage_keys(dataclasses.replace(entry, variant=None, parent_id=None))
+        params = entry.variant.to_dict()
+        propose = art.stable_hash("variant-propose", parent["propose"], parent["transfer"], params)
+        transfer = art.stable_hash("variant-transfer", propose, parent["transfer"])
+        return {
+            "source": art.stable_hash("variant-source", parent["source"], params),
+            "propose": propose,
+            "transfer": transfer,
+            "judge": art.stable_hash(
+                "judge", transfer, entry.settings.metrics.model_dump(mode="json")
+            ),
+        }
+    s = entry.settings
+    source = art.stable_hash(
+        "source", _input_fingerprint(entry.source), s.max_seconds, s.time_scale
+    )
+    propose = art.stable_hash(
+        "propose",
+        source,
+        _hand_fingerprint(s.hand),
+        s.retarget.model_dump(mode="json"),
+        s.control.model_dump(mode="json"),
+    )
+    transfer = art.stable_hash(
+        "transfer",
+        propose,
+        s.model_dump(mode="json", exclude={"export", "metrics", "quality", "variants"}),
+    )
+    judge = art.stable_hash("judge", transfer, s.metrics.model_dump(mode="json"))
+    return {"source": source, "propose": propose, "transfer": transfer, "judge": judge}
+
+
+def export_key(entry: Entry, judge_key: str) -> str:
+    return art.stable_hash(
+        "export",
+        judge_key,
+        entry.settings.export.model_dump(mode="json"),
+        entry.settings.sim.model_dump(mode="json"),
+    )
