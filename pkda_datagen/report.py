@@ -260,16 +260,20 @@ def variant_table(rows: list[dict]) -> str:
         return ""
     head = (
         f"{'variants of':<24} {'n':>5} {'failed':>6} {'OK':>5} {'OK%':>6} {'exported':>8} "
-        f"{'s/variant':>9}"
+        f"{'s/variant':>9} {'not needed':>10}"
     )
     lines = [head, "-" * len(head)]
-    for parent, members in by_parent.items():
+    for parent, every in by_parent.items():
+        members = [m for m in every if m["status"] != "skipped"]  # skipped: variants.successes met
+        if not members:
+            continue
         ok = sum(bool(m["success"]) for m in members)
         seconds = _median(60.0 * m["minutes"] for m in members if m.get("minutes") is not None)
         lines.append(
             f"{parent[:24]:<24} {len(members):>5} {sum(m['status'] != 'ok' for m in members):>6} "
             f"{ok:>5} {_num(100.0 * ok / len(members), '6.1f'):>6} "
-            f"{sum(bool(m['exported']) for m in members):>8} {_num(seconds, '9.2f'):>9}"
+            f"{sum(bool(m['exported']) for m in members):>8} {_num(seconds, '9.2f'):>9} "
+            f"{len(every) - len(members):>10}"
         )
     return "\n".join(lines)
 

@@ -259,6 +259,8 @@ def _run_locked(
         file=sys.stderr,
     )
 
+    quota = SuccessQuota()
+
     def export_ready() -> None:
         """Export, in manifest order, every entry whose predecessors are all settled."""
         nonlocal next_export
@@ -273,6 +275,9 @@ def _run_locked(
             if plan.entry.id not in outcomes:
                 return
             outcome, verdict = outcomes[plan.entry.id]
+            if not quota.needed(plan.entry):
+                outcome, verdict = quota.skipped(plan.entry), None
+            quota.record(plan.entry, verdict)
             exported, seconds = False, None
             if outcome.status == "ok" and verdict is not None:
                 try:
@@ -330,6 +335,10 @@ def _run_locked(
                 if plan is None:
                     break
                 pending.remove(plan)
+                if not _still_needed(plan, plans, outcomes):  # variants.successes reached
+                    outcomes[plan.entry.id] = (quota.skipped(plan.entry), None)
+                    bar.update(1)
+                    continue
                 keys = {**plan.keys, "videos": export_key(plan.entry, plan.keys["judge"])}
                 cached = {**_cached_bytes(out, plan), **_parent_bytes(out, plan, by_id)}
                 executor.submit(Task(plan.entry, keys, cached))
@@ -362,6 +371,54 @@ def _run_locked(
         plans=plans,
         problems=list(exporter.problems),
     )
+
+
+class SuccessQuota:
+    """``variants.successes``: once an entry has that many successful variants, in variant order,
+    its later variants are not needed (not exported; :func:`_still_needed` does not run them)."""
+
+    def __init__(self) -> None:
+        self.successes: Counter[str] = Counter()
+
+    def needed(self, entry: Entry) -> bool:
+        target = entry.settings.variants.successes
+        parent = entry.parent_id
+        return parent is None or target is None or self.successes[parent] < target
+
+    def record(self, entry: Entry, verdict: dict | None) -> None:
+        """Count ``entry``'s verdict (taken in manifest order)."""
+        if entry.parent_id is not None and verdict is not None:
+            self.successes[entry.parent_id] += art.verdict_from_dict(verdict).success
+
+    @staticmethod
+    def skipped(entry: Entry) -> EntryOutcome:
+        target = entry.settings.variants.successes
+        return EntryOutcome(
+            entry_id=entry.id,
+            status="skipped",
+            stage="variants",
+            reason=f"not needed: {entry.parent_id} has its {target} successful variants "
+            "(variants.successes)",
+        )
+
+
+def _still_needed(plan: EntryPlan, plans: list[EntryPlan], outcomes: dict) -> bool:
+    """False for a variant whose earlier siblings already hold ``variants.successes`` successes
+    among those settled (the export applies the same rule in order, so no more is written)."""
+    entry = plan.entry
+    target = entry.settings.variants.successes
+    if entry.parent_id is None or target is None or entry.variant is None:
+        return True
+    found = 0
+    for other in plans:
+        sibling = other.entry
+        if sibling.parent_id != entry.parent_id or sibling.variant is None:
+            continue
+        if sibling.variant.index >= entry.variant.index:
+            break
+        verdict = outcomes.get(sibling.id, (None, None))[1]
+        found += verdict is not None and art.verdict_from_dict(verdict).success
+    return found < target
 
 
 def _parent_settled(plan: EntryPlan, outcomes: dict, by_id: dict[str, EntryPlan]) -> bool:
@@ -413,11 +470,13 @@ def _datasets_need_writing(plans: list[EntryPlan], out: Path, exporter: Exporter
     if any((out / "datasets").glob("*.partial")):
         return True
     wanted: dict[str, list] = {}
+    quota = SuccessQuota()
     for p in plans:
         status = art.EntryStore(out, p.entry.id).status() or {}
         verdict = status.get("verdict")
-        if p.action != "cached" or verdict is None:
+        if p.action != "cached" or verdict is None or not quota.needed(p.entry):
             continue
+        quota.record(p.entry, verdict)
         export = p.entry.settings.export
         if export.lerobot and should_export(art.verdict_from_dict(verdict), export.keep):
             wanted.setdefault(Exporter.dataset_name(p.entry), []).append(

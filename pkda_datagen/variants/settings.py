@@ -18,7 +18,9 @@ the same seed make the same variants.  Example::
         hand_offset_m: [-0.02, 0.02]  # the hand's start, each of x, y, z
         gain_scale: [1.0, 1.0]        # the hand's actuator gains (optional)
 
-A range ``[a, a]`` holds that quantity at ``a``; with every range at its
+``successes: N`` stops at the N-th successful variant: the later ones are not run (or, when they
+ran already, not exported), so "100 successful episodes" is ``{count: 300, successes: 100}``
+whatever the success rate (up to ``count``).  A range ``[a, a]`` holds that quantity at ``a``; with every range at its
 default each variant replays the source episode exactly (a test checks this).
 """
 
@@ -53,6 +55,9 @@ class VariantSettings(BaseModel):
     friction_scale: tuple[_Scale, _Scale] = (1.0, 1.0)
     hand_offset_m: tuple[_Shift, _Shift] = (0.0, 0.0)
     gain_scale: tuple[_Scale, _Scale] = (1.0, 1.0)
+    # stop once this many variants of the entry are successes (in variant order): count is then the
+    # most that are made; None makes all of them
+    successes: int | None = Field(default=None, ge=1, le=100_000)
     # a Rerun recording per variant (the source entry always has its own)
     rerun: bool = False
 

@@ -148,3 +148,26 @@ def test_dry_run_sums_up_the_variants_per_source_entry(ran, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert any(x.split()[:2] == ["mug.v*", "2"] and x.endswith("2 cached") for x in lines), lines
     assert not any("mug.v000" in x for x in lines)
+
+
+def test_a_success_target_stops_the_variants(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text("""
+output: out
+defaults:
+  pipeline: retarget_only            # open loop: a nominal variant is the source episode again
+  control: {control_rate_hz: 25}
+  export: {keep: successes, camera: false, rerun: false}
+entries:
+  - id: duck
+    source: {kind: grab-myodm, task: duck_lift}
+    variants: {count: 4, successes: 2}
+""")
+    report = run_manifest(load_manifest(path), RunOptions(progress=False))
+    rows = {r["entry"]: r for r in report.rows}
+    assert rows["duck"]["success"], rows["duck"]["reason"]  # duck_lift succeeds retarget-only
+    assert [rows[f"duck.v00{k}"]["status"] for k in range(4)] == ["ok", "ok", "skipped", "skipped"]
+    assert "variants.successes" in rows["duck.v002"]["reason"]
+    (dataset,) = report.datasets
+    lines = (dataset / "meta" / "pkda_episodes.jsonl").read_text().splitlines()
+    assert [json.loads(x)["entry_id"] for x in lines] == ["duck", "duck.v000", "duck.v001"]
