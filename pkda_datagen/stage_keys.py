@@ -47,7 +47,12 @@ def stage_keys(entry: Entry) -> dict[str, str]:
         parent = stage_keys(dataclasses.replace(entry, variant=None, parent_id=None))
         params = entry.variant.to_dict()
         propose = art.stable_hash("variant-propose", parent["propose"], parent["transfer"], params)
-        transfer = art.stable_hash("variant-transfer", propose, parent["transfer"])
+        transfer = art.stable_hash(
+            "variant-transfer",
+            propose,
+            parent["transfer"],
+            entry.settings.variants.fine_tune_env_steps,
+        )
         return {
             "source": art.stable_hash("variant-source", parent["source"], params),
             "propose": propose,

@@ -476,13 +476,19 @@ def replay_grasp(
     scene: Scene,
     a_primary: np.ndarray,
     grasp: Grasp,
+    fine_tune_env_steps: int = 0,
 ) -> Episode:
     """A stored grasp played on a (moved, perturbed) demonstration without training: the approach on
     its A_primary to its own pre-grasp (the RL-Configurator runs again, it is cheap), ``grasp.model``
     (None: the zero residual) closed loop from the observations of this scene up to the stored
     hand-over step, then the Wrist Trajectory Planner along this demonstration's object trajectory
     in the stored planner mode.  The variants of an entry are made this way
-    (:mod:`pkda_datagen.variants`)."""
+    (:mod:`pkda_datagen.variants`).
+
+    ``fine_tune_env_steps > 0``: when that episode is no success, the policy is trained on from
+    the stored one in this scene for that many PPO env steps (:func:`fine_tune_residual`) and the
+    episode played again; the better judged of the two is returned.
+    """
     player = EpisodePlayer.build(settings, demo, proposal, scene, a_primary)
     notes = list(player.cfg.notes)
     if player.task is None:
@@ -490,8 +496,22 @@ def replay_grasp(
         episode.failure_hints = notes or ["no pre-grasp found"]
         return episode
     mode = grasp.rotation_offset or rotation_offset_modes(settings.plan)[0]
+    plan = settings.plan.model_copy(update={"rotation_offset": mode})
     h = None if grasp.pregrasp_step is None else int(grasp.grasp_end_step)
-    episode = player.play(grasp.model, h, mode)
+    outcome, verdict, episode = player.judged_episode(grasp.model, h, plan)
+    if fine_tune_env_steps > 0 and grasp.model is not None and not verdict.success:
+        tuned = fine_tune_residual(
+            player.task, grasp.model, settings.adapt, fine_tune_env_steps, settings.seed
+        )
+        tuned_outcome, tuned_verdict, tuned_episode = player.judged_episode(tuned, h, plan)
+        better = _judged_key(tuned_outcome, tuned_verdict) > _judged_key(outcome, verdict)
+        notes.append(
+            f"fine-tuned the residual for {fine_tune_env_steps} env steps in this scene: "
+            + ("kept, " if better else "not kept, ")
+            + ("a success" if tuned_verdict.success else "no success")
+        )
+        if better:
+            episode = tuned_episode
     g = int(player.cfg.end_step)
     handover = g if h is None else int(np.clip(h, player.task.pregrasp_step, g))
     if handover < player.num_steps - 1:
@@ -500,6 +520,39 @@ def replay_grasp(
             notes.append(drop)
     episode.failure_hints = notes
     return episode
+
+
+def _judged_key(outcome: FinalOutcome, verdict: Verdict) -> tuple:
+    """How judged whole episodes rank: the outcome, then the smaller Er (as :meth:`judged`)."""
+    er = float(verdict.er_deg) if np.isfinite(verdict.er_deg) else np.inf
+    return (outcome.rank(), -er)
+
+
+def fine_tune_residual(task: GraspTask, model, adapt, env_steps: int, seed: int):
+    """A copy of ``model`` (an SB3 PPO residual policy) trained on in ``task``'s residual env for
+    ``env_steps`` (at least one rollout of ``adapt.n_steps``), one env in this process, rewards
+    normalised as in training (:mod:`pkda_datagen.adapt.train`).  ``model`` is left as it was."""
+    import io
+
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from pkda_datagen.adapt.train import _make_env
+
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    env = VecNormalize(
+        DummyVecEnv([_make_env(task, seed)]), norm_obs=False, norm_reward=True, gamma=adapt.gamma
+    )
+    saved = io.BytesIO()
+    model.save(saved)
+    saved.seek(0)
+    tuned = PPO.load(saved, env=env, device="cpu")  # load, not set_env: the env count may differ
+    tuned.set_logger(Logger(folder=None, output_formats=[]))  # no log folder left in /tmp
+    tuned.learn(total_timesteps=int(env_steps), reset_num_timesteps=False)
+    return tuned
 
 
 def rotation_offset_modes(plan) -> list[str]:

@@ -58,6 +58,9 @@ class VariantSettings(BaseModel):
     # stop once this many variants of the entry are successes (in variant order): count is then the
     # most that are made; None makes all of them
     successes: int | None = Field(default=None, ge=1, le=100_000)
+    # a failing variant's residual policy trained on for this many PPO env steps in its own scene,
+    # from the stored one (at least one PPO rollout, adapt.n_steps); 0: off (the default)
+    fine_tune_env_steps: int = Field(default=0, ge=0, le=10_000_000)
     # a Rerun recording per variant (the source entry always has its own)
     rerun: bool = False
 

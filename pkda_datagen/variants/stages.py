@@ -123,5 +123,11 @@ def variant_transfer_stage(
     from pkda_datagen.adapt.transfer import replay_grasp
 
     return replay_grasp(
-        entry.settings, demo, proposal, scene, primary_in_scene_order(proposal, scene), grasp
+        entry.settings,
+        demo,
+        proposal,
+        scene,
+        primary_in_scene_order(proposal, scene),
+        grasp,
+        fine_tune_env_steps=entry.settings.variants.fine_tune_env_steps,
     )

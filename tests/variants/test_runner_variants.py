@@ -171,3 +171,24 @@ entries:
     (dataset,) = report.datasets
     lines = (dataset / "meta" / "pkda_episodes.jsonl").read_text().splitlines()
     assert [json.loads(x)["entry_id"] for x in lines] == ["duck", "duck.v000", "duck.v001"]
+
+
+def test_fine_tune_trains_a_failing_variant_on_and_never_the_stored_grasp(ran, tmp_path):
+    import shutil
+
+    manifest, _ = ran
+    out = tmp_path / "out"
+    shutil.copytree(manifest.output / "work" / "mug", out / "work" / "mug")
+    path = tmp_path / "m.yaml"
+    text = manifest.path.read_text().replace(
+        "variants: {count: 2}", "variants: {count: 1, fine_tune_env_steps: 64}"
+    )
+    path.write_text(text.replace("output: out", f"output: {out}"))
+    m = load_manifest(path)
+    before = art.EntryStore(out, "mug").read("grasp")
+    report = run_manifest(m, RunOptions(progress=False, only=["mug"]))
+    rows = {r["entry"]: r for r in report.rows}
+    assert [p.action for p in report.plans][:2] == ["cached", "run"]  # the source is not retrained
+    assert rows["mug.v000"]["status"] == "ok"
+    assert "fine-tuned the residual for 64 env steps" in rows["mug.v000"]["reason"]
+    assert art.EntryStore(out, "mug").read("grasp") == before
