@@ -98,6 +98,16 @@ class RigidMotion:
     def quat_wxyz(self) -> np.ndarray:
         return mat_to_quat_wxyz(self.rot_world)
 
+    @property
+    def is_identity(self) -> bool:
+        return bool(np.array_equal(self.rot_world, np.eye(3)) and not self.trans_world_m.any())
+
+    def matrix(self) -> np.ndarray:
+        """The 4x4 homogeneous transform."""
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = self.rot_world, self.trans_world_m
+        return T
+
     def inverse(self) -> "RigidMotion":
         return RigidMotion(self.rot_world.T, -self.rot_world.T @ self.trans_world_m)
 

@@ -77,6 +77,7 @@ from pkda_datagen.plan import (
     mount_pose,
     object_pose_matrix,
 )
+from pkda_datagen.poses import RigidMotion
 from pkda_datagen.records import Episode, Grasp, Proposal, Verdict
 from pkda_datagen.rollout import run_controlled, start_data
 from pkda_datagen.scene import Scene
@@ -477,6 +478,7 @@ def replay_grasp(
     a_primary: np.ndarray,
     grasp: Grasp,
     fine_tune_env_steps: int = 0,
+    source_motion: RigidMotion | None = None,
 ) -> Episode:
     """A stored grasp played on a (moved, perturbed) demonstration without training: the approach on
     its A_primary to its own pre-grasp (the RL-Configurator runs again, it is cheap), ``grasp.model``
@@ -484,6 +486,10 @@ def replay_grasp(
     hand-over step, then the Wrist Trajectory Planner along this demonstration's object trajectory
     in the stored planner mode.  The variants of an entry are made this way
     (:mod:`pkda_datagen.variants`).
+
+    ``source_motion``: the rigid motion that moved the source scene into this one; the policy then
+    acts through :class:`~pkda_datagen.adapt.frame.SourceFrame` (it observes and acts as in the
+    scene it was trained in).
 
     ``fine_tune_env_steps > 0``: when that episode is no success, the policy is trained on from
     the stored one in this scene for that many PPO env steps (:func:`fine_tune_residual`) and the
@@ -498,12 +504,19 @@ def replay_grasp(
     mode = grasp.rotation_offset or rotation_offset_modes(settings.plan)[0]
     plan = settings.plan.model_copy(update={"rotation_offset": mode})
     h = None if grasp.pregrasp_step is None else int(grasp.grasp_end_step)
-    outcome, verdict, episode = player.judged_episode(grasp.model, h, plan)
+    frame = None
+    if source_motion is not None and not source_motion.is_identity:
+        from pkda_datagen.adapt.frame import SourceFrame
+
+        frame = SourceFrame(player.task, source_motion)
+    outcome, verdict, episode = player.judged_episode(_through(grasp.model, frame), h, plan)
     if fine_tune_env_steps > 0 and grasp.model is not None and not verdict.success:
         tuned = fine_tune_residual(
-            player.task, grasp.model, settings.adapt, fine_tune_env_steps, settings.seed
+            player.task, grasp.model, settings.adapt, fine_tune_env_steps, settings.seed, frame
         )
-        tuned_outcome, tuned_verdict, tuned_episode = player.judged_episode(tuned, h, plan)
+        tuned_outcome, tuned_verdict, tuned_episode = player.judged_episode(
+            _through(tuned, frame), h, plan
+        )
         better = _judged_key(tuned_outcome, tuned_verdict) > _judged_key(outcome, verdict)
         notes.append(
             f"fine-tuned the residual for {fine_tune_env_steps} env steps in this scene: "
@@ -522,16 +535,26 @@ def replay_grasp(
     return episode
 
 
+def _through(policy, frame):
+    """``policy`` acting through ``frame`` (None: as it is; a None policy stays the zero residual)."""
+    if policy is None or frame is None:
+        return policy
+    from pkda_datagen.adapt.frame import SourceFramePolicy
+
+    return SourceFramePolicy(policy, frame)
+
+
 def _judged_key(outcome: FinalOutcome, verdict: Verdict) -> tuple:
     """How judged whole episodes rank: the outcome, then the smaller Er (as :meth:`judged`)."""
     er = float(verdict.er_deg) if np.isfinite(verdict.er_deg) else np.inf
     return (outcome.rank(), -er)
 
 
-def fine_tune_residual(task: GraspTask, model, adapt, env_steps: int, seed: int):
+def fine_tune_residual(task: GraspTask, model, adapt, env_steps: int, seed: int, frame=None):
     """A copy of ``model`` (an SB3 PPO residual policy) trained on in ``task``'s residual env for
     ``env_steps`` (at least one rollout of ``adapt.n_steps``), one env in this process, rewards
-    normalised as in training (:mod:`pkda_datagen.adapt.train`).  ``model`` is left as it was."""
+    normalised as in training (:mod:`pkda_datagen.adapt.train`), seen through ``frame`` (a
+    :class:`~pkda_datagen.adapt.frame.SourceFrame`, or None).  ``model`` is left as it was."""
     import io
 
     import torch
@@ -543,9 +566,13 @@ def fine_tune_residual(task: GraspTask, model, adapt, env_steps: int, seed: int)
 
     torch.set_num_threads(1)
     torch.manual_seed(seed)
-    env = VecNormalize(
-        DummyVecEnv([_make_env(task, seed)]), norm_obs=False, norm_reward=True, gamma=adapt.gamma
-    )
+    make = _make_env(task, seed)
+    if frame is not None:
+        from pkda_datagen.adapt.frame import SourceFrameEnv
+
+        plain = make
+        make = lambda: SourceFrameEnv(plain(), frame)  # noqa: E731
+    env = VecNormalize(DummyVecEnv([make]), norm_obs=False, norm_reward=True, gamma=adapt.gamma)
     saved = io.BytesIO()
     model.save(saved)
     saved.seek(0)

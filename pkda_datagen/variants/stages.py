@@ -21,6 +21,7 @@ from pkda_datagen.adapt.configure import demo_grasp_frame
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import PkdaError
 from pkda_datagen.manifest import Entry
+from pkda_datagen.poses import RigidMotion
 from pkda_datagen.records import Episode, Grasp, Proposal
 from pkda_datagen.scene import Scene
 from pkda_datagen.variants.make import moved_joint_trajectory, perturb_scene, variant_demonstration
@@ -130,4 +131,14 @@ def variant_transfer_stage(
         primary_in_scene_order(proposal, scene),
         grasp,
         fine_tune_env_steps=entry.settings.variants.fine_tune_env_steps,
+        source_motion=moved_by(demo),
     )
+
+
+def moved_by(demo: Demonstration) -> RigidMotion | None:
+    """The motion that moved the source demonstration into ``demo`` (its ``extra["moved_by"]``),
+    None for an unmoved one."""
+    moved = demo.extra.get("moved_by")
+    if moved is None:
+        return None
+    return RigidMotion(np.asarray(moved["rot_world"]), np.asarray(moved["trans_world_m"]))

@@ -1,0 +1,94 @@
+"""A residual policy acting in a moved scene as in the scene it was trained in (the variants).
+
+A variant moves the whole interaction rigidly along the table (:mod:`pkda_datagen.variants`).
+The physics of hand and object do not change under such a motion (gravity is vertical, the
+table is flat), but the residual policy's observation (:meth:`GraspTask.observe`) is in world
+coordinates, so a policy trained in the source scene sees inputs it never saw.
+:class:`SourceFrame` maps the observation back into the source scene's frame (the inverse
+motion applied to every position and orientation in it, the mount joints through the mount's
+pose) and the policy's action out to the world (the wrist translation residual turned with the
+motion; the others are joint-space and left as they are), so the stored policy acts as it did
+in training.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from pkda_datagen.adapt.env import GraspTask
+from pkda_datagen.plan import mount_joints, mount_pose
+from pkda_datagen.poses import RigidMotion
+
+
+class SourceFrame:
+    """Observation to the source frame and action to the world, for ``task``'s layout."""
+
+    def __init__(self, task: GraspTask, motion: RigidMotion) -> None:
+        scene = task.scene
+        self.motion, self.back = motion, motion.inverse()
+        n_joints = len(scene.hand_qpos_adr)
+        n_tips = len(scene.tip_site_ids)
+        mount = scene.hand.mount_joints
+        self.mount_qpos = np.array([scene.joint_names.index(n) for n in mount])
+        self.mount_qvel = n_joints + self.mount_qpos[:3]  # the slides' velocities (x, y, z)
+        points = 2 * n_joints
+        tips = points + 3 * n_tips
+        pos = tips + 3 * n_tips
+        self.point_blocks = [(points, n_tips), (tips, n_tips), (pos, 1), (pos + 7, 1)]
+        self.quat_at = [pos + 3, pos + 10]
+        self.size = pos + 14 + n_tips + 2
+        model = scene.model
+        self.mount_translation_act = np.array([model.actuator(f"act_{n}").id for n in mount[:3]])
+
+    def observation_to_source(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.shape != (self.size,):
+            raise ValueError(f"observation of {obs.shape} values, the task's has ({self.size},)")
+        out = obs.copy()
+        q_world = obs[self.mount_qpos]
+        T = self.back.matrix() @ mount_pose(q_world)
+        out[self.mount_qpos] = mount_joints(T, q_world)
+        out[self.mount_qvel] = obs[self.mount_qvel] @ self.back.rot_world.T
+        for start, count in self.point_blocks:
+            block = obs[start : start + 3 * count].reshape(count, 3)
+            out[start : start + 3 * count] = self.back.points(block).ravel()
+        for at in self.quat_at:
+            out[at : at + 4] = self.back.quats_wxyz(obs[at : at + 4])
+        return out.astype(np.float32)
+
+    def action_to_world(self, delta: np.ndarray) -> np.ndarray:
+        out = np.array(delta, dtype=np.float64, copy=True)
+        idx = self.mount_translation_act
+        out[idx] = self.motion.rot_world @ out[idx]
+        return out.astype(np.float32)
+
+
+class SourceFramePolicy:
+    """``policy`` (with an SB3 ``predict``) acting through a :class:`SourceFrame`."""
+
+    def __init__(self, policy, frame: SourceFrame) -> None:
+        self.policy, self.frame = policy, frame
+
+    def predict(self, obs, deterministic: bool = True):
+        action, state = self.policy.predict(
+            self.frame.observation_to_source(obs), deterministic=deterministic
+        )
+        return self.frame.action_to_world(action), state
+
+
+class SourceFrameEnv(gym.Wrapper):
+    """A residual env seen through a :class:`SourceFrame` (to train a stored policy on in a
+    moved scene)."""
+
+    def __init__(self, env: gym.Env, frame: SourceFrame) -> None:
+        super().__init__(env)
+        self.frame = frame
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self.frame.observation_to_source(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(self.frame.action_to_world(action))
+        return self.frame.observation_to_source(obs), reward, terminated, truncated, info
