@@ -60,7 +60,9 @@ def _run(cmd: list[str], log: Path) -> float:
     start = time.perf_counter()
     # the package next to this tool, also in lerobot-eval (which imports pkda_datagen.envs): its
     # artifact keys hold the code's digest, so another checkout would not find the stored ones
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    # OpenBLAS on one thread: with torch's threads on the same two cores, its thread pool was seen
+    # to livelock in lerobot-eval (pkda_datagen.envs limits it too, from this checkout on)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OPENBLAS_NUM_THREADS": "1"}
     with open(log, "w") as f:
         code = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
     if code != 0:

@@ -68,6 +68,15 @@ def find_entry(manifest_path: str | Path, entry_id: str, output: str | Path | No
     return manifest, entries[entry_id]
 
 
+def _one_blas_thread():
+    """A context in which numpy's BLAS runs on one thread.  The scene of a reset and the judge do
+    small matrix products; in a process whose cores torch's threads also spin on (lerobot-eval),
+    OpenBLAS's thread pool was seen to livelock in one of them for half an hour."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 class PkdaEnv(gym.Env):
     """One manifest entry as a gymnasium environment (see the module docstring)."""
 
@@ -193,7 +202,8 @@ class PkdaEnv(gym.Env):
         else:
             params = draw_variant(self.entry.settings.variants, self.np_random, -1)
         self.close()
-        self._reset_scene(params)
+        with _one_blas_thread():
+            self._reset_scene(params)
         return self._observe(), self._info()
 
     def step(self, action):
@@ -220,9 +230,10 @@ class PkdaEnv(gym.Env):
                 self.recorder.rec["ctrl"][self.recorder.last + 1 :] = ctrl
             self.episode = self.recorder.finish(diverged, stop_reason=reason or "")
             metrics = self.entry.settings.metrics
-            self.verdict = judge(
-                self.episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(self.variant_demo.fps)
-            )
+            with _one_blas_thread():
+                self.verdict = judge(
+                    self.episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(self.variant_demo.fps)
+                )
         return self._observe(), 0.0, terminated, truncated, self._info()
 
     def render(self):

@@ -1,0 +1,123 @@
+"""Replays variants of transferred entries from their stored artifacts, with this checkout's code.
+
+    .venv/bin/python tools/replay_variants.py manifests/tcdm40_pkda.yaml --out OUT --tasks a,b
+        [--count 100] [--variants '{object_yaw_deg: [0, 0]}'] [--world] [--hand allegro]
+        [--fine-tune ENV_STEPS]
+
+``pkda-datagen`` keys every artifact with a digest of the package code, so after a change to how
+variants are made, the runner would train every source entry again before making a variant.
+This tool measures the variant method alone: it reads each source entry's stored ``source``,
+``propose`` and ``grasp`` artifacts from ``OUT/work/<entry>`` (written by ``pkda-datagen`` or
+``tools/bench_variants.py``, with any code version), makes ``--count`` variants exactly as a
+variant entry does (:mod:`pkda_datagen.variants.stages`, the same draws as the runner's for the
+same ranges and seed), plays and judges them, and prints the successes per entry.  ``--world``
+also plays each variant with the policy observing in world coordinates (no
+:class:`~pkda_datagen.adapt.frame.SourceFrame`), for comparison.  The ranges are those of
+``tools/bench_variants.py`` (its ``DEFAULT_RANGES`` under the manifest's, ``--variants`` on top).
+CPU seconds are ``time.process_time`` of this process per variant and mode.  Nothing is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault(
+    "MENAGERIE_ROOT", str(Path(__file__).resolve().parents[2] / "shared" / "menagerie")
+)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import yaml  # noqa: E402
+from bench_variants import variant_settings  # noqa: E402
+
+from pkda_datagen import artifacts as art  # noqa: E402
+from pkda_datagen.adapt.transfer import replay_grasp  # noqa: E402
+from pkda_datagen.manifest import expand_variants, load_manifest  # noqa: E402
+from pkda_datagen.pipeline import judge_stage, primary_in_scene_order  # noqa: E402
+from pkda_datagen.variants import stages  # noqa: E402
+
+
+def replay(entry, out: Path, modes: tuple[str, ...], fine_tune_env_steps: int = 0) -> dict:
+    """Successes per mode over the entry's variants, and CPU seconds per variant and mode."""
+    store = art.EntryStore(out, entry.id)
+    missing = [s for s in ("source", "propose", "grasp") if not (store.dir / art.FILES[s]).exists()]
+    if missing:
+        raise SystemExit(f"{store.dir}: no stored {', '.join(missing)}; run the entry first")
+    demo = art.demo_from_bytes(store.read("source"))
+    proposal = art.proposal_from_bytes(store.read("propose"))
+    grasp = art.grasp_from_bytes(store.read("grasp"))
+    successes = dict.fromkeys(modes, 0)
+    variants = expand_variants([entry], [])[1:]
+    start = time.process_time()
+    for variant in variants:
+        moved = stages.variant_source_stage(variant, demo)
+        moved_proposal = stages.variant_propose_stage(variant, demo, proposal, grasp, moved)
+        for mode in modes:
+            scene = stages.variant_scene(variant, moved)
+            episode = replay_grasp(
+                variant.settings,
+                moved,
+                moved_proposal,
+                scene,
+                primary_in_scene_order(moved_proposal, scene),
+                grasp,
+                source_motion=stages.moved_by(moved) if mode == "source frame" else None,
+                fine_tune_env_steps=fine_tune_env_steps,
+            )
+            successes[mode] += judge_stage(variant, moved, episode).success
+    cpu = (time.process_time() - start) / max(1, len(variants) * len(modes))
+    return {"variants": len(variants), "successes": successes, "cpu_s": cpu}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("manifest")
+    parser.add_argument("--out", required=True, help="output folder holding work/<entry>")
+    parser.add_argument("--tasks", required=True, help="comma-separated entry ids")
+    parser.add_argument("--count", type=int, default=100)
+    parser.add_argument("--variants", default="", help="YAML mapping of variants: settings")
+    parser.add_argument("--world", action="store_true", help="also play without the source frame")
+    parser.add_argument(
+        "--hand", default="", help="override every entry's hand (as bench_variants)"
+    )
+    parser.add_argument(
+        "--fine-tune", type=int, default=0, help="variants.fine_tune_env_steps for failing variants"
+    )
+    args = parser.parse_args()
+    manifest = load_manifest(args.manifest)
+    entries = {e.id: e for e in manifest.entries if e.parent_id is None}
+    override = {**(yaml.safe_load(args.variants) if args.variants else {}), "count": args.count}
+    modes = ("world", "source frame") if args.world else ("source frame",)
+    print(f"{'entry':<22} {'variants':>8} " + " ".join(f"{m:>13}" for m in modes) + " cpu s/var")
+    totals = dict.fromkeys(modes, 0)
+    made = 0
+    for task in args.tasks.split(","):
+        if task not in entries:
+            parser.error(f"unknown entry {task!r}")
+        entry = entries[task]
+        settings = variant_settings(entry, override)
+        update: dict = {"variants": settings, **({"hand": args.hand} if args.hand else {})}
+        entry = dataclasses.replace(entry, settings=entry.settings.model_copy(update=update))
+        result = replay(entry, Path(args.out), modes, args.fine_tune)
+        made += result["variants"]
+        cells = []
+        for mode in modes:
+            totals[mode] += result["successes"][mode]
+            cells.append(f"{result['successes'][mode]:>13}")
+        print(
+            f"{task:<22} {result['variants']:>8} " + " ".join(cells) + f" {result['cpu_s']:9.2f}",
+            flush=True,
+        )
+    rates = " ".join(f"{100 * totals[m] / max(1, made):12.1f}%" for m in modes)
+    print(f"{'total':<22} {made:>8} {rates}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
