@@ -406,19 +406,17 @@ def _still_needed(plan: EntryPlan, plans: list[EntryPlan], outcomes: dict) -> bo
     """False for a variant whose earlier siblings already hold ``variants.successes`` successes
     among those settled (the export applies the same rule in order, so no more is written)."""
     entry = plan.entry
-    target = entry.settings.variants.successes
-    if entry.parent_id is None or target is None or entry.variant is None:
+    if entry.settings.variants.successes is None or entry.variant is None:
         return True
-    found = 0
+    quota = SuccessQuota()
     for other in plans:
         sibling = other.entry
         if sibling.parent_id != entry.parent_id or sibling.variant is None:
             continue
         if sibling.variant.index >= entry.variant.index:
             break
-        verdict = outcomes.get(sibling.id, (None, None))[1]
-        found += verdict is not None and art.verdict_from_dict(verdict).success
-    return found < target
+        quota.record(sibling, outcomes.get(sibling.id, (None, None))[1])
+    return quota.needed(entry)
 
 
 def _parent_settled(plan: EntryPlan, outcomes: dict, by_id: dict[str, EntryPlan]) -> bool:

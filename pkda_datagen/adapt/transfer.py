@@ -86,6 +86,13 @@ if TYPE_CHECKING:
     from pkda_datagen.manifest import EntrySettings
 
 
+def clipped_handover(task: GraspTask, handover_step: int | None) -> int:
+    """The first step on the planner: ``handover_step`` kept within the grasp phase
+    ``[pregrasp, end_step]``, the end of the grasp phase when None."""
+    g = int(task.config.end_step)
+    return g if handover_step is None else int(np.clip(handover_step, task.pregrasp_step, g))
+
+
 class PhaseController:
     """Approach on A_primary, grasp with the policy, then the planner (see the module docstring)."""
 
@@ -101,10 +108,7 @@ class PhaseController:
         self.task = task
         self.policy = policy
         self.planner_settings = planner_settings
-        g = int(task.config.end_step)
-        self.handover = (
-            g if handover_step is None else int(np.clip(handover_step, task.pregrasp_step, g))
-        )
+        self.handover = clipped_handover(task, handover_step)
         self.ref_pos, self.ref_quat = ref_pos, ref_quat
         model = task.scene.model
         mount = task.scene.hand.mount_joints
@@ -525,8 +529,7 @@ def replay_grasp(
         )
         if better:
             episode = tuned_episode
-    g = int(player.cfg.end_step)
-    handover = g if h is None else int(np.clip(h, player.task.pregrasp_step, g))
+    handover = clipped_handover(player.task, h)
     if handover < player.num_steps - 1:
         drop = _planning_drop(episode, handover, settings.metrics.lifted_height_m)
         if drop:

@@ -179,10 +179,15 @@ class PkdaEnv(gym.Env):
         return obs
 
     def _render_cameras(self) -> dict[str, np.ndarray]:
+        """A frame per camera: the entry's cameras with ``pixels``, else the default first view
+        (for ``render()``); the fixed ones aimed at the moved demonstration's workspace."""
         if self._views is None:
+            from pkda_datagen.manifest import ExportSettings
+
+            cams = self.cameras or ExportSettings().camera_list(self.entry.settings.sim)[:1]
             demo = self.variant_demo
             points = np.concatenate([demo.object_pos_world, demo.fingertips_world.reshape(-1, 3)])
-            self._views = CameraRig(self.scene.model, self.scene.object_body, self.cameras, points)
+            self._views = CameraRig(self.scene.model, self.scene.object_body, cams, points)
         return self._views.render(self.data)
 
     def _info(self) -> dict[str, Any]:
@@ -239,16 +244,7 @@ class PkdaEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        if self.cameras:
-            return next(iter(self._render_cameras().values()))
-        from pkda_datagen.manifest import ExportSettings
-
-        if self._views is None:
-            cams = ExportSettings().camera_list(self.entry.settings.sim)[:1]
-            demo = self.variant_demo
-            points = np.concatenate([demo.object_pos_world, demo.fingertips_world.reshape(-1, 3)])
-            self._views = CameraRig(self.scene.model, self.scene.object_body, cams, points)
-        return next(iter(self._views.render(self.data).values()))
+        return next(iter(self._render_cameras().values()))
 
     def close(self) -> None:
         views = getattr(self, "_views", None)
