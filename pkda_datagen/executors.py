@@ -84,22 +84,41 @@ class InlineExecutor:
         self._tasks.clear()
 
 
+_pool_progress = None  # in a pool process: the driver's progress queue (set by _init_pool_worker)
+
+
+def _init_pool_worker(progress) -> None:
+    """Initializer of a pool process: :func:`~pkda_datagen.worker.init_worker`, and the progress
+    queue, which a process can only receive when it starts (not as a task's argument)."""
+    global _pool_progress
+    _pool_progress = progress
+    init_worker()
+
+
+def _pool_execute(entry: Entry, keys: dict, cached: dict, cpus: int) -> EntryOutcome:
+    return execute_entry(entry, keys, cached, _pool_progress, cpus)
+
+
 class PoolExecutor:
+    """``workers`` spawned processes.  Progress comes back on a plain ``multiprocessing`` queue
+    handed to each process at its start: a ``Manager`` queue would cost a server process, about
+    a second to start on two cores (``tools/bench_runner.py``)."""
+
     def __init__(self, workers: int, cpus_per_entry: int) -> None:
         ctx = mp.get_context("spawn")
         self.capacity = workers
-        self._manager = ctx.Manager()
-        self.progress = self._manager.Queue()
+        self.progress = ctx.Queue()
         self._pool = ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=init_worker
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=_init_pool_worker,
+            initargs=(self.progress,),
         )
         self._cpus = cpus_per_entry
         self._futures: dict = {}
 
     def submit(self, task: Task) -> None:
-        fut = self._pool.submit(
-            execute_entry, task.entry, task.keys, task.cached, self.progress, self._cpus
-        )
+        fut = self._pool.submit(_pool_execute, task.entry, task.keys, task.cached, self._cpus)
         self._futures[fut] = task.entry.id
 
     def running(self) -> list[str]:
@@ -136,8 +155,10 @@ class PoolExecutor:
     def close(self) -> None:
         for fut in self._futures:
             fut.cancel()
-        self._pool.shutdown(wait=True, cancel_futures=True)
-        self._manager.shutdown()
+        # idle processes exit on their own while the driver finalises the datasets (about 0.3 s
+        # saved); an interrupted run waits until the running entries have stopped
+        self._pool.shutdown(wait=bool(self._futures), cancel_futures=True)
+        self.progress.close()
 
 
 class RayExecutor:

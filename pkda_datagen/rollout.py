@@ -35,6 +35,7 @@ import numpy as np
 
 from pkda_datagen.contacts import object_contacts
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
+from pkda_datagen.offscreen import OffscreenRenderer, render_frame
 from pkda_datagen.poses import interpolate_points, interpolate_pose
 from pkda_datagen.records import FELL_OFF_TABLE, Episode
 from pkda_datagen.scene import Scene, SimSettings
@@ -59,25 +60,8 @@ def _on_mujoco_warning(message: str) -> None:
 mujoco.set_mju_user_warning(_on_mujoco_warning)
 
 
-def _renderer(scene: Scene, sim: SimSettings) -> mujoco.Renderer:
-    scene.model.vis.quality.offsamples = 0
-    renderer = mujoco.Renderer(scene.model, sim.image_height, sim.image_width)
-    return renderer
-
-
-def render_frame(
-    renderer: mujoco.Renderer, data: mujoco.MjData, camera: str | mujoco.MjvCamera
-) -> np.ndarray:
-    """One ``(H, W, 3)`` uint8 frame of ``camera`` in the state ``data``, with shadows, reflections and
-    the skybox off (the difference between ~20 and ~1400 frames per second on a CPU)."""
-    renderer.update_scene(data, camera=camera)
-    for flag in (
-        mujoco.mjtRndFlag.mjRND_SHADOW,
-        mujoco.mjtRndFlag.mjRND_REFLECTION,
-        mujoco.mjtRndFlag.mjRND_SKYBOX,
-    ):
-        renderer.scene.flags[flag] = 0
-    return renderer.render().copy()
+def _renderer(scene: Scene, sim: SimSettings) -> OffscreenRenderer:
+    return OffscreenRenderer(scene.model, sim.image_height, sim.image_width)
 
 
 def reference_at(

@@ -324,26 +324,33 @@ def _run_locked(
 
     if executor is not None and hasattr(executor, "set_listener"):
         executor.set_listener(show)
+    pending = list(to_run)
+
+    def submit_ready() -> None:
+        """Fill the executor's free places; a variant waits for its source entry, whose artifacts
+        it is made from."""
+        assert executor is not None
+        while pending and len(executor.running()) < executor.capacity:
+            plan = next((p for p in pending if _parent_settled(p, outcomes, by_id)), None)
+            if plan is None:
+                return
+            pending.remove(plan)
+            if not _still_needed(plan, plans, outcomes):  # variants.successes reached
+                outcomes[plan.entry.id] = (quota.skipped(plan.entry), None)
+                bar.update(1)
+                continue
+            keys = {**plan.keys, "videos": export_key(plan.entry, plan.keys["judge"])}
+            cached = {**_cached_bytes(out, plan), **_parent_bytes(out, plan, by_id)}
+            executor.submit(Task(plan.entry, keys, cached))
+
     try:
-        pending = list(to_run)
         while executor is not None and (
             pending or executor.running()
         ):  # no executor: nothing to run
-            while pending and len(executor.running()) < executor.capacity:
-                # a variant waits for its source entry, whose artifacts it is made from
-                plan = next((p for p in pending if _parent_settled(p, outcomes, by_id)), None)
-                if plan is None:
-                    break
-                pending.remove(plan)
-                if not _still_needed(plan, plans, outcomes):  # variants.successes reached
-                    outcomes[plan.entry.id] = (quota.skipped(plan.entry), None)
-                    bar.update(1)
-                    continue
-                keys = {**plan.keys, "videos": export_key(plan.entry, plan.keys["judge"])}
-                cached = {**_cached_bytes(out, plan), **_parent_bytes(out, plan, by_id)}
-                executor.submit(Task(plan.entry, keys, cached))
+            submit_ready()
             for outcome in executor.wait(timeout=0.5):
                 collect(outcome)
+            submit_ready()  # a freed worker gets its next entry before the driver exports
             for item in executor.drain_progress():
                 show(item)
             export_ready()

@@ -4,7 +4,12 @@ The workers render and encode each exportable episode's videos (``render``); the
 only appends them (``export``).
 
 Runs the retarget-only pipeline on 8 TCDM tasks (GRAB/MyoDM) in fresh output folders,
-``--repeats`` times per worker count, and prints medians.
+``--repeats`` times per worker count, and prints medians, measured two ways:
+
+- in this process (``run_manifest``), after a warm-up run: the driver has every module
+  imported and its caches filled, while each pool starts new worker processes;
+- as a user runs it: a new ``pkda-datagen`` process per run (``python -m pkda_datagen.cli``),
+  whose wall time includes its imports, 1 worker or 2.
 
     .venv/bin/python tools/bench_runner.py [--repeats 3] [--max-seconds 2.0]
 """
@@ -14,6 +19,8 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -64,6 +71,21 @@ def one_run(workers: int, max_seconds: float) -> tuple[float, float, int, float]
     return wall, stage_total, failed, export_total, render_total
 
 
+def one_cli_run(workers: int, max_seconds: float) -> float:
+    """Wall time of one ``pkda-datagen bench.yaml --workers N`` in a new process."""
+    with tempfile.TemporaryDirectory() as tmp:
+        manifest = write_manifest(Path(tmp), max_seconds)
+        command = [sys.executable, "-m", "pkda_datagen.cli", str(manifest), "--no-progress"]
+        start = time.perf_counter()
+        done = subprocess.run(
+            [*command, "--workers", str(workers)], cwd=tmp, capture_output=True, text=True
+        )
+        wall = time.perf_counter() - start
+        if done.returncode != 0:
+            raise SystemExit(f"pkda-datagen failed (rc {done.returncode}):\n{done.stderr[-2000:]}")
+    return wall
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -103,6 +125,15 @@ def main() -> None:
         "stages: summed seconds inside the stages; render (workers: the cameras rendered and encoded), "
         "export (the driver, serial: appending each episode to its dataset, the recording)"
     )
+    print(f"\nas a user runs it: a new pkda-datagen process per run, median of {args.repeats}")
+    print(f"{'workers':>7} {'wall s':>8}")
+    cli = {}
+    for workers in (1, 2):
+        cli[workers] = statistics.median(
+            one_cli_run(workers, args.max_seconds) for _ in range(args.repeats)
+        )
+        print(f"{workers:>7} {cli[workers]:>8.1f}")
+    print(f"2 workers / 1 worker wall time: {cli[2] / cli[1]:.2f}")
 
 
 if __name__ == "__main__":

@@ -35,8 +35,8 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from pkda_datagen.offscreen import OffscreenRenderer, render_frame
 from pkda_datagen.poses import quat_wxyz_to_mat
-from pkda_datagen.rollout import render_frame
 from pkda_datagen.scene import WRIST_CAMERA
 
 
@@ -264,7 +264,7 @@ class CameraRig:
             )
             for c in self.cameras
         }
-        self.renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self.renderers: dict[tuple[int, int], OffscreenRenderer] = {}
 
     def render(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
         """An ``(H, W, 3)`` uint8 frame per camera of the state in ``data`` (kinematics computed)."""
@@ -278,7 +278,7 @@ class CameraRig:
                     model.vis.global_.fovy = cam.fovy_deg
                 size = (cam.height, cam.width)
                 if size not in self.renderers:
-                    self.renderers[size] = mujoco.Renderer(model, cam.height, cam.width)
+                    self.renderers[size] = OffscreenRenderer(model, cam.height, cam.width)
                 frames[cam.name] = render_frame(self.renderers[size], data, self.mjv[cam.name])
         finally:
             model.vis.global_.fovy = saved_fovy
@@ -320,7 +320,7 @@ def render_cameras(
     model.vis.global_.offheight = max(
         int(model.vis.global_.offheight), *(c.height for c in cameras)
     )
-    renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+    renderers: dict[tuple[int, int], OffscreenRenderer] = {}
     try:
         for cam in cameras:
             frames = np.zeros((len(sim_qpos), cam.height, cam.width, 3), dtype=np.uint8)
@@ -330,7 +330,7 @@ def render_cameras(
                 model.vis.global_.fovy = cam.fovy_deg
             size = (cam.height, cam.width)
             if size not in renderers:
-                renderers[size] = mujoco.Renderer(model, cam.height, cam.width)
+                renderers[size] = OffscreenRenderer(model, cam.height, cam.width)
             renderer = renderers[size]
             mjv = _mjv_camera(model, cam, views[cam.name])
             try:

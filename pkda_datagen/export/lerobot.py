@@ -115,6 +115,10 @@ def _quiet_libraries() -> None:
     import av.logging  # PyAV: LeRobot's video backend, and ours (export.videos)
 
     av.logging.set_level(av.logging.ERROR)
+    # LeRobot puts libav's own stderr logger back after each video operation
+    # (restore_default_callback), which prints an INFO line ("moving the moov atom") per
+    # appended episode: libav's own threshold keeps warnings and errors only
+    av.logging.set_libav_level(av.logging.WARNING)
 
 
 def should_export(verdict: Verdict, keep: str) -> bool:

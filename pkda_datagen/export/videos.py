@@ -114,19 +114,36 @@ def _downsampled(frame_hwc: np.ndarray) -> np.ndarray:
 
 
 def frame_statistics(frames: np.ndarray) -> dict[str, np.ndarray]:
-    """Per-channel statistics of ``(S, H, W, 3)`` uint8 frames, in LeRobot's streaming-encoder form."""
-    pixels = np.concatenate([_downsampled(f).reshape(-1, f.shape[-1]) for f in frames]).astype(
-        np.float64
-    )
-    stats = {
-        "min": pixels.min(axis=0),
-        "max": pixels.max(axis=0),
-        "mean": pixels.mean(axis=0),
-        "std": pixels.std(axis=0),
-        "count": np.array([pixels.shape[0]]),
-    }
-    for q, value in zip(QUANTILES, np.quantile(pixels, QUANTILES, axis=0)):
-        stats[f"q{int(round(q * 100)):02d}"] = value
+    """Per-channel statistics of ``(S, H, W, 3)`` uint8 frames, in LeRobot's streaming-encoder form.
+
+    Computed from each channel's 256-bin histogram, which gives the same minimum, maximum, mean
+    and linearly interpolated quantiles as sorting every pixel (``numpy.quantile``), and the
+    standard deviation to within rounding, twenty times faster (``tests/export/test_videos.py``)."""
+    pixels = np.concatenate([_downsampled(f).reshape(-1, f.shape[-1]) for f in frames])
+    n = int(pixels.shape[0])
+    values = np.arange(256, dtype=np.float64)
+    columns: dict[str, list[float]] = {k: [] for k in ("min", "max", "mean", "std")}
+    quantiles: list[list[float]] = [[] for _ in QUANTILES]
+    for c in range(pixels.shape[1]):
+        counts = np.bincount(pixels[:, c], minlength=256)
+        present = np.flatnonzero(counts)
+        mean = float(counts @ values) / n
+        columns["min"].append(float(present[0]))
+        columns["max"].append(float(present[-1]))
+        columns["mean"].append(mean)
+        columns["std"].append(float(np.sqrt(float(counts @ (values - mean) ** 2) / n)))
+        cumulative = np.cumsum(counts)
+        for column, q in zip(quantiles, QUANTILES):
+            position = q * (n - 1)  # numpy's "linear" method: between two neighbours in order
+            below = int(np.floor(position))
+            above = min(below + 1, n - 1)
+            low = float(np.searchsorted(cumulative, below, side="right"))
+            high = float(np.searchsorted(cumulative, above, side="right"))
+            column.append(low + (high - low) * (position - below))
+    stats = {k: np.array(v) for k, v in columns.items()}
+    stats["count"] = np.array([n])
+    for q, column in zip(QUANTILES, quantiles):
+        stats[f"q{int(round(q * 100)):02d}"] = np.array(column)
     return stats
 
 
