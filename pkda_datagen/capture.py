@@ -31,6 +31,7 @@ import numpy as np
 
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import DemonstrationError, SourceError
+from pkda_datagen.poses import mats_to_quat_wxyz
 
 
 def read_array_file(path: Path, what: str) -> np.ndarray:
@@ -63,14 +64,12 @@ def object_poses_from_array(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Object positions ``(T, 3)`` and unit quaternions ``(T, 4)`` wxyz from ``(T, 7)`` rows (position,
     then a quaternion in ``quat_order``) or ``(T, 4, 4)`` object-to-frame matrices."""
-    from scipy.spatial.transform import Rotation
-
     poses = np.asarray(arr, dtype=float)
     if poses.ndim == 3 and poses.shape[1:] == (4, 4):
         pos, rot = poses[:, :3, 3], poses[:, :3, :3]
         if not np.allclose(np.einsum("tij,tkj->tik", rot, rot), np.eye(3), atol=1e-3):
             raise DemonstrationError("object poses: the 3x3 blocks are not rotations")
-        quat = Rotation.from_matrix(rot).as_quat()[:, [3, 0, 1, 2]]
+        quat = mats_to_quat_wxyz(rot)
     elif poses.ndim == 2 and poses.shape[1] == 7:
         if quat_order not in ("wxyz", "xyzw"):
             raise DemonstrationError(

@@ -38,7 +38,7 @@ from pydantic_core import ErrorDetails
 from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.errors import ManifestError
 from pkda_datagen.export.cameras import DEFAULT_CAMERAS, CameraSettings
-from pkda_datagen.hands import available_hands
+from pkda_datagen.hand_config import available_hands
 from pkda_datagen.metrics import MetricsConfig
 from pkda_datagen.objects import ObjectSettings
 from pkda_datagen.plan import PlannerSettings

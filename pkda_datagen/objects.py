@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, cast
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from pkda_datagen.bounded import FrictionCoefficient
@@ -93,15 +92,3 @@ def object_geometry(
     if settings.hulls == "coacd" or not hulls:
         hulls = convex_decomposition(visual, settings.coacd_threshold)
     return ObjectGeometry(visual, hulls)
-
-
-def mesh_lowest_z(mesh_path: Path, pos_world: np.ndarray, quat_wxyz: np.ndarray) -> float:
-    """Lowest world z of a mesh placed at a pose (used to check rest poses)."""
-    import trimesh
-    from scipy.spatial.transform import Rotation
-
-    mesh = cast(
-        trimesh.Trimesh, trimesh.load(mesh_path, force="mesh")
-    )  # force="mesh" always gives a Trimesh
-    rot = Rotation.from_quat(np.asarray(quat_wxyz)[[1, 2, 3, 0]]).as_matrix()
-    return float((mesh.vertices @ rot.T + pos_world)[:, 2].min())

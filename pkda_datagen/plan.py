@@ -69,6 +69,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial.transform import Rotation, Slerp
 
+from pkda_datagen.poses import euler_xyz_to_mat, mat_to_euler_xyz
+
 
 class PlannerSettings(BaseModel):
     """Settings of the Wrist Trajectory Planner (manifest ``plan:``)."""
@@ -108,7 +110,7 @@ def object_pose_matrix(pos_world: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarr
 def mount_pose(q_mount: np.ndarray) -> np.ndarray:
     """World pose of the mount frame from its 6 joints (tx, ty, tz, rx, ry, rz): R = Rx Ry Rz."""
     q = np.asarray(q_mount, dtype=float)
-    return pose_matrix(q[:3], Rotation.from_euler("XYZ", q[3:6]).as_matrix())
+    return pose_matrix(q[:3], euler_xyz_to_mat(q[3:6]))
 
 
 def _nearest_branch(angles: np.ndarray, previous: np.ndarray) -> np.ndarray:
@@ -117,7 +119,7 @@ def _nearest_branch(angles: np.ndarray, previous: np.ndarray) -> np.ndarray:
 
 def mount_joints(T: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
     """The 6 mount joint values of world pose ``T``; hinge angles on the Euler branch nearest ``previous``."""
-    e = Rotation.from_matrix(T[:3, :3]).as_euler("XYZ")
+    e = mat_to_euler_xyz(T[:3, :3])
     if previous is None:
         return np.concatenate([T[:3, 3], e])
     prev = np.asarray(previous, dtype=float)[3:6]

@@ -53,6 +53,49 @@ def mat_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
     return q if q[0] >= 0 else -q
 
 
+def rotvec_to_mat(aa: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of rotation vectors (axis-angle, radians) (..., 3)."""
+    aa = np.asarray(aa, dtype=np.float64)
+    return _Rotation().from_rotvec(aa.reshape(-1, 3)).as_matrix().reshape(*aa.shape[:-1], 3, 3)
+
+
+def mats_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
+    """Unit quaternions wxyz (..., 4) of rotation matrices (..., 3, 3), flattened in order, each of the
+    same sign as the one before it (a trajectory: keeps slerp and finite differences sane)."""
+    rot = np.asarray(rot, dtype=np.float64)
+    xyzw = _Rotation().from_matrix(rot.reshape(-1, 3, 3)).as_quat()
+    q = xyzw[:, [3, 0, 1, 2]]
+    for i in range(
+        1, q.shape[0]
+    ):  # no sign flips between frames (keeps slerp and finite differences sane)
+        if q[i] @ q[i - 1] < 0.0:
+            q[i] = -q[i]
+    return q.reshape(*rot.shape[:-2], 4)
+
+
+def euler_xyz_to_mat(angles_rad: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of intrinsic X-Y-Z Euler angles (..., 3), radians (the hands'
+    wrist mount: three hinges about the body's x, then y, then z axis)."""
+    angles = np.asarray(angles_rad, dtype=np.float64)
+    mats = _Rotation().from_euler("XYZ", angles.reshape(-1, 3)).as_matrix()
+    return mats.reshape(*angles.shape[:-1], 3, 3)
+
+
+def mat_to_euler_xyz(rot: np.ndarray) -> np.ndarray:
+    """Intrinsic X-Y-Z Euler angles (..., 3), radians, of rotation matrices (..., 3, 3)."""
+    rot = np.asarray(rot, dtype=np.float64)
+    return (
+        _Rotation().from_matrix(rot.reshape(-1, 3, 3)).as_euler("XYZ").reshape(*rot.shape[:-2], 3)
+    )
+
+
+def _Rotation():
+    """scipy's Rotation, imported on first use (scipy.spatial costs 0.2 s to import)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
+
+
 @dataclass(frozen=True)
 class RigidMotion:
     """A world motion ``p -> rot_world @ p + trans_world_m`` (a proper rotation: no mirror, no scale).

@@ -1,7 +1,9 @@
 """Runs a manifest: plans, dispatches entries to an executor, writes artifacts, exports.
 
-The artifact keys are :mod:`pkda_datagen.stage_keys`; the rows and the report
-:mod:`pkda_datagen.report`; the datasets and recordings :mod:`pkda_datagen.export.datasets`.
+The artifact keys are :mod:`pkda_datagen.stage_keys`; what to do with each entry
+:mod:`pkda_datagen.run_plan`; when a variant starts :mod:`pkda_datagen.variants.quota`; the rows
+and the report :mod:`pkda_datagen.report`; the datasets and recordings
+:mod:`pkda_datagen.export.datasets`.
 
 Output folder::
 
@@ -41,13 +43,21 @@ from pathlib import Path
 from tqdm import tqdm
 
 from pkda_datagen import artifacts as art
-from pkda_datagen.errors import ManifestError, PkdaError
+from pkda_datagen.errors import PkdaError
 from pkda_datagen.executors import Task, make_executor
 from pkda_datagen.export.datasets import Exporter
 from pkda_datagen.manifest import Entry, Manifest
 from pkda_datagen.output_lock import OutputLock
 from pkda_datagen.report import invalid_row, make_row, report_text, write_summary
-from pkda_datagen.stage_keys import export_key, stage_keys
+from pkda_datagen.run_plan import (
+    EntryPlan,
+    cached_bytes,
+    cached_outcome,
+    plan_entry,
+    select_entries,
+)
+from pkda_datagen.stage_keys import export_key
+from pkda_datagen.variants.quota import SuccessQuota, parent_bytes, parent_settled, still_needed
 from pkda_datagen.worker import EntryOutcome
 
 
@@ -62,60 +72,6 @@ class RunOptions:
     retry_failed: bool = False
     progress: bool = True
     wait_for_lock: bool = False  # another run holds the output: wait for it instead of stopping
-
-
-# --- planning --------------------------------------------------------------------------------------
-@dataclass
-class EntryPlan:
-    entry: Entry
-    keys: dict[str, str]
-    cached_stages: list[str]
-    action: str  # "cached" | "cached-failure" | "run" | "skip" (not selected this run)
-
-
-def _failed_in_export(row: dict) -> bool:
-    """A stored row whose pipeline finished but whose export failed: the machine's fault, exported again."""
-    return row.get("status") == "failed" and row.get("stage") == "export"
-
-
-def plan_entry(entry: Entry, out: Path, retry_failed: bool) -> EntryPlan:
-    store = art.EntryStore(out, entry.id)
-    keys = stage_keys(entry)
-    cached = []
-    for stage in art.PIPELINE_STAGES:
-        if not store.has(stage, keys[stage]):
-            break
-        cached.append(stage)
-    status = store.status() or {}
-    row = status.get("row", {})
-    same_keys = status.get("keys") == keys
-    export_failed = _failed_in_export(row)
-    if (
-        len(cached) == len(art.PIPELINE_STAGES)
-        and same_keys
-        and (row.get("status") == "ok" or export_failed)
-    ):
-        return EntryPlan(entry, keys, cached, "cached")
-    if same_keys and row.get("status") == "failed" and not retry_failed:
-        return EntryPlan(entry, keys, cached, "cached-failure")
-    return EntryPlan(entry, keys, cached, "run")
-
-
-def select_entries(manifest: Manifest, only: list[str] | None, limit: int | None) -> list[Entry]:
-    entries = manifest.entries
-    if only:
-        known = {e.id for e in entries} | {b.id for b in manifest.invalid}
-        unknown = [i for i in only if i not in known]
-        if unknown:
-            raise ManifestError(
-                f"--only names unknown entry id(s) {unknown}; ids in the manifest: "
-                f"{', '.join(sorted(known))}"
-            )
-        wanted = set(only)
-        entries = [e for e in entries if e.id in wanted or e.parent_id in wanted]
-    if limit is not None:
-        entries = entries[:limit]
-    return entries
 
 
 # --- the run ---------------------------------------------------------------------------------------
@@ -135,74 +91,6 @@ class RunReport:
         return [
             r for r in self.rows if r["status"] not in ("ok", "skipped")
         ]  # skipped: by quality.gate
-
-
-def _cached_outcome(entry: Entry, out: Path) -> tuple[EntryOutcome, dict | None]:
-    status = art.EntryStore(out, entry.id).status() or {}
-    row = status.get("row", {})
-    export_failed = _failed_in_export(row)  # retried: the pipeline was fine
-    ok = row.get("status") == "ok" or export_failed
-    outcome = EntryOutcome(
-        entry_id=entry.id,
-        status="ok" if export_failed else row.get("status", "failed"),
-        stage="" if export_failed else row.get("stage", ""),
-        reason="" if ok else row.get("reason", ""),
-        seconds={
-            k[2:]: v
-            for k, v in row.items()
-            if k.startswith("s_") and v is not None and k != "s_export"
-        },
-        retarget_tip_error_mm=row.get("retarget_tip_mm") or float("nan"),
-        demo_ok=row.get("demo_ok"),
-        demo_quality=row.get("demo_quality", ""),
-        source_kind=row.get("source", ""),
-    )
-    verdict = status.get("verdict")
-    return outcome, verdict
-
-
-def dry_run(manifest: Manifest, entries: list[Entry], out: Path, retry_failed: bool) -> RunReport:
-    from pkda_datagen import pipeline
-
-    rows, plans = [], []
-    print(f"plan for {manifest.path} -> {out}")
-    for bad in manifest.invalid:
-        rows.append(invalid_row(bad.index, bad.id, bad.problems))
-        print(f"  {bad.id:<24} INVALID  " + " | ".join(bad.problems))
-    variants: dict[str, list[str]] = {}  # source entry -> what each of its variants does
-    for entry in entries:
-        problem = ""
-        try:
-            pipeline.cached_hand(entry.settings.hand)
-            if entry.variant is None:  # a variant reads its source entry's demonstration
-                pipeline.source_stage(entry)
-        except PkdaError as exc:
-            problem = str(exc)
-        plan = plan_entry(entry, out, retry_failed)
-        plans.append(plan)
-        if entry.parent_id is not None:  # summed up per source entry below
-            variants.setdefault(entry.parent_id, []).append(plan.action)
-            continue
-        todo = [s for s in art.PIPELINE_STAGES if s not in plan.cached_stages]
-        what = (
-            "cached"
-            if plan.action == "cached"
-            else (
-                "failed before (use --retry-failed)"
-                if plan.action == "cached-failure"
-                else f"run {', '.join(todo)}"
-            )
-        )
-        print(
-            f"  {entry.id:<24} {getattr(entry.source, 'kind', '?'):<12} {Path(entry.settings.hand).stem:<8} "
-            f"{what}" + (f"  ERROR: {problem}" if problem else "")
-        )
-    for parent, actions in variants.items():
-        counts = ", ".join(f"{n} {a}" for a, n in sorted(Counter(actions).items()))
-        print(f"  {parent + '.v*':<24} {len(actions)} variants of {parent}: {counts}")
-    return RunReport(
-        rows=rows, datasets=[], summary_path=out / "summary.json", dry_run=True, plans=plans
-    )
 
 
 def run_manifest(manifest: Manifest, options: RunOptions | None = None) -> RunReport:
@@ -241,7 +129,7 @@ def _run_locked(
     write_datasets = _datasets_need_writing(plans, out, exporter)
     rows: dict[str, dict] = {b.id: invalid_row(b.index, b.id, b.problems) for b in manifest.invalid}
     outcomes: dict[str, tuple[EntryOutcome, dict | None]] = {
-        p.entry.id: _cached_outcome(p.entry, out)
+        p.entry.id: cached_outcome(p.entry, out)
         for p in plans
         if p.action in ("cached", "cached-failure")
     }
@@ -331,16 +219,16 @@ def _run_locked(
         it is made from."""
         assert executor is not None
         while pending and len(executor.running()) < executor.capacity:
-            plan = next((p for p in pending if _parent_settled(p, outcomes, by_id)), None)
+            plan = next((p for p in pending if parent_settled(p, outcomes, by_id)), None)
             if plan is None:
                 return
             pending.remove(plan)
-            if not _still_needed(plan, plans, outcomes):  # variants.successes reached
+            if not still_needed(plan, plans, outcomes):  # variants.successes reached
                 outcomes[plan.entry.id] = (quota.skipped(plan.entry), None)
                 bar.update(1)
                 continue
             keys = {**plan.keys, "videos": export_key(plan.entry, plan.keys["judge"])}
-            cached = {**_cached_bytes(out, plan), **_parent_bytes(out, plan, by_id)}
+            cached = {**cached_bytes(out, plan), **parent_bytes(out, plan, by_id)}
             executor.submit(Task(plan.entry, keys, cached))
 
     try:
@@ -380,95 +268,9 @@ def _run_locked(
     )
 
 
-class SuccessQuota:
-    """``variants.successes``: once an entry has that many successful variants, in variant order,
-    its later variants are not needed (not exported; :func:`_still_needed` does not run them)."""
-
-    def __init__(self) -> None:
-        self.successes: Counter[str] = Counter()
-
-    def needed(self, entry: Entry) -> bool:
-        target = entry.settings.variants.successes
-        parent = entry.parent_id
-        return parent is None or target is None or self.successes[parent] < target
-
-    def record(self, entry: Entry, verdict: dict | None) -> None:
-        """Count ``entry``'s verdict (taken in manifest order)."""
-        if entry.parent_id is not None and verdict is not None:
-            self.successes[entry.parent_id] += art.verdict_from_dict(verdict).success
-
-    @staticmethod
-    def skipped(entry: Entry) -> EntryOutcome:
-        target = entry.settings.variants.successes
-        return EntryOutcome(
-            entry_id=entry.id,
-            status="skipped",
-            stage="variants",
-            reason=f"not needed: {entry.parent_id} has its {target} successful variants "
-            "(variants.successes)",
-        )
-
-
-def _still_needed(plan: EntryPlan, plans: list[EntryPlan], outcomes: dict) -> bool:
-    """False for a variant whose earlier siblings already hold ``variants.successes`` successes
-    among those settled (the export applies the same rule in order, so no more is written)."""
-    entry = plan.entry
-    if entry.settings.variants.successes is None or entry.variant is None:
-        return True
-    quota = SuccessQuota()
-    for other in plans:
-        sibling = other.entry
-        if sibling.parent_id != entry.parent_id or sibling.variant is None:
-            continue
-        if sibling.variant.index >= entry.variant.index:
-            break
-        quota.record(sibling, outcomes.get(sibling.id, (None, None))[1])
-    return quota.needed(entry)
-
-
-def _parent_settled(plan: EntryPlan, outcomes: dict, by_id: dict[str, EntryPlan]) -> bool:
-    """Whether ``plan`` can start: it is no variant, or its source entry has finished (or is not run
-    in this run, its stored artifacts then serve)."""
-    parent = plan.entry.parent_id
-    return parent is None or parent in outcomes or by_id[parent].action == "skip"
-
-
-def _parent_bytes(out: Path, plan: EntryPlan, by_id: dict[str, EntryPlan]) -> dict[str, bytes]:
-    """A variant's inputs: its source entry's source, propose and grasp artifacts, those stored
-    under the source entry's current keys (:data:`pkda_datagen.variants.stages.PARENT_ARTIFACTS`)."""
-    parent = plan.entry.parent_id
-    if parent is None:
-        return {}
-    from pkda_datagen.variants.stages import PARENT_ARTIFACTS
-
-    store, keys = art.EntryStore(out, parent), by_id[parent].keys
-    wanted = {"source": keys["source"], "propose": keys["propose"], "grasp": keys["transfer"]}
-    found: dict[str, bytes] = {}
-    for stage, key in wanted.items():
-        if store.has(stage, key):
-            try:
-                found[PARENT_ARTIFACTS[stage]] = store.read(stage)
-            except (art.ArtifactCorrupt, OSError) as exc:
-                store.append_log(f"{exc}; variant {plan.entry.id} runs without it")
-    return found
-
-
-def _cached_bytes(out: Path, plan: EntryPlan) -> dict[str, bytes]:
-    """The bytes of the plan's cached stages, up to the first that no longer matches its digest."""
-    store = art.EntryStore(out, plan.entry.id)
-    cached: dict[str, bytes] = {}
-    for stage in plan.cached_stages:
-        try:
-            cached[stage] = store.read(stage)
-        except (art.ArtifactCorrupt, OSError) as exc:
-            store.append_log(f"{exc}; recomputing from the {stage} stage on")
-            break
-    return cached
-
-
 def _datasets_need_writing(plans: list[EntryPlan], out: Path, exporter: Exporter) -> bool:
     """False only when nothing will run and every dataset already holds exactly the wanted episodes."""
-    from pkda_datagen.export.lerobot import should_export
+    from pkda_datagen.export.gate import should_export
 
     if any(p.action == "run" for p in plans):
         return True
@@ -495,3 +297,47 @@ def _datasets_need_writing(plans: list[EntryPlan], out: Path, exporter: Exporter
 
 def format_report(report: RunReport) -> str:
     return report_text(report.rows)
+
+
+def dry_run(manifest: Manifest, entries: list[Entry], out: Path, retry_failed: bool) -> RunReport:
+    from pkda_datagen import pipeline
+
+    rows, plans = [], []
+    print(f"plan for {manifest.path} -> {out}")
+    for bad in manifest.invalid:
+        rows.append(invalid_row(bad.index, bad.id, bad.problems))
+        print(f"  {bad.id:<24} INVALID  " + " | ".join(bad.problems))
+    variants: dict[str, list[str]] = {}  # source entry -> what each of its variants does
+    for entry in entries:
+        problem = ""
+        try:
+            pipeline.cached_hand(entry.settings.hand)
+            if entry.variant is None:  # a variant reads its source entry's demonstration
+                pipeline.source_stage(entry)
+        except PkdaError as exc:
+            problem = str(exc)
+        plan = plan_entry(entry, out, retry_failed)
+        plans.append(plan)
+        if entry.parent_id is not None:  # summed up per source entry below
+            variants.setdefault(entry.parent_id, []).append(plan.action)
+            continue
+        todo = [s for s in art.PIPELINE_STAGES if s not in plan.cached_stages]
+        what = (
+            "cached"
+            if plan.action == "cached"
+            else (
+                "failed before (use --retry-failed)"
+                if plan.action == "cached-failure"
+                else f"run {', '.join(todo)}"
+            )
+        )
+        print(
+            f"  {entry.id:<24} {getattr(entry.source, 'kind', '?'):<12} {Path(entry.settings.hand).stem:<8} "
+            f"{what}" + (f"  ERROR: {problem}" if problem else "")
+        )
+    for parent, actions in variants.items():
+        counts = ", ".join(f"{n} {a}" for a, n in sorted(Counter(actions).items()))
+        print(f"  {parent + '.v*':<24} {len(actions)} variants of {parent}: {counts}")
+    return RunReport(
+        rows=rows, datasets=[], summary_path=out / "summary.json", dry_run=True, plans=plans
+    )

@@ -34,7 +34,7 @@ def _input_fingerprint(source) -> dict:
 
 
 def _hand_fingerprint(hand: str) -> str:
-    from pkda_datagen.hands import resolve_hand_path
+    from pkda_datagen.hand_config import resolve_hand_path
 
     return art.file_digest(resolve_hand_path(hand))
 

@@ -51,7 +51,7 @@ def _for_transfer(entry: Entry) -> Entry:
 
 def _needs_videos(entry: Entry, verdict_dict: dict) -> bool:
     """Whether the driver will write this entry's episode with camera videos."""
-    from pkda_datagen.export.lerobot import should_export
+    from pkda_datagen.export.gate import should_export
 
     export = entry.settings.export
     return bool(

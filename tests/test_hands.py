@@ -15,12 +15,8 @@ import pytest
 import yaml
 
 from pkda_datagen.errors import HandError
-from pkda_datagen.hands import (
-    HANDS_DIR,
-    PALM_FRAME_AT_MOUNT_ZERO,
-    available_hands,
-    load_hand,
-)
+from pkda_datagen.hand_config import HANDS_DIR, available_hands
+from pkda_datagen.hands import PALM_FRAME_AT_MOUNT_ZERO, load_hand
 from pkda_datagen.palm import palm_frame
 
 HANDS = ("adroit", "allegro", "leap")

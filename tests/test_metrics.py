@@ -16,15 +16,14 @@ from pkda_datagen.metrics import (
     code_intentions,
     judge,
     normalised_dtw,
-    quat_geodesic_rad,
     remove_noise_segments,
-    resample_pose,
     summarise,
     target_frame,
     tilt_rotation_rad,
     window_features,
     window_starts,
 )
+from pkda_datagen.poses import quat_geodesic_rad, resample_pose
 from pkda_datagen.records import Episode, Verdict
 
 CFG = MetricsConfig()

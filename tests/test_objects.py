@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 import trimesh
 
@@ -6,7 +5,6 @@ from pkda_datagen.errors import SourceError
 from pkda_datagen.objects import (
     ObjectSettings,
     convex_decomposition,
-    mesh_lowest_z,
     object_geometry,
 )
 
@@ -47,9 +45,3 @@ def test_object_geometry_prefers_shipped_hulls(l_shape):
 def test_missing_mesh_names_entry(tmp_path):
     with pytest.raises(SourceError, match="entry 'e7'.*does not exist"):
         object_geometry(tmp_path / "none.stl", [], ObjectSettings(), "e7")
-
-
-def test_mesh_lowest_z(l_shape):
-    assert mesh_lowest_z(l_shape, np.array([0, 0, 0.5]), np.array([1.0, 0, 0, 0])) == pytest.approx(
-        0.49
-    )

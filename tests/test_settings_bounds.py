@@ -63,7 +63,7 @@ def _walk(model: type[BaseModel], prefix: str = "") -> list[str]:
 
 def test_every_numeric_setting_has_a_range():
     from pkda_datagen.export.cameras import CameraSettings
-    from pkda_datagen.hands import HandConfig
+    from pkda_datagen.hand_config import HandConfig
 
     missing = _walk(EntrySettings) + _walk(HandConfig, "hand.") + _walk(CameraSettings, "camera.")
     for kind, source in SOURCE_KINDS.items():

@@ -71,9 +71,10 @@ from pkda_datagen.metrics import summarise  # noqa: E402
 from pkda_datagen.palm import palm_frame  # noqa: E402
 from pkda_datagen.records import Verdict  # noqa: E402
 from pkda_datagen.sources import demonstration_quality  # noqa: E402
-from pkda_datagen.sources.common import TIPS_21, RigidTransform  # noqa: E402
+from pkda_datagen.sources.common import TIPS_21
 from pkda_datagen.sources.mano import INDEX_MCP_21, RING_MCP_21, WRIST_21  # noqa: E402
 from pkda_datagen.sources.quality import moving_mask  # noqa: E402
+from pkda_datagen.sources.table_frame import RigidTransform
 
 VARIANTS = ("clean", "kp", "kp_noisy")
 QUALITY_KEYS = ("num_moving", "frac_thumb_plus_one", "frac_three_tips", "median_dist_cm", "ok")

@@ -55,8 +55,8 @@ import torch  # noqa: E402
 from entry_overrides import OverrideError, override_entry, parse_pairs  # noqa: E402
 
 from pkda_datagen import pipeline  # noqa: E402
-from pkda_datagen.adapt.train import FinalOutcome  # noqa: E402
-from pkda_datagen.adapt.transfer import EpisodePlayer  # noqa: E402
+from pkda_datagen.adapt.candidate import FinalOutcome  # noqa: E402
+from pkda_datagen.adapt.player import EpisodePlayer  # noqa: E402
 from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
 
 

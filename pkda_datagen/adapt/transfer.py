@@ -8,13 +8,13 @@
    steps ``[0, p)`` apply A_primary, ``[p, h)`` the deterministic policy
    (A_primary + residual), ``[h, S)`` the Wrist Trajectory Planner with the
    fingers holding the last grasp targets plus a squeeze (:mod:`pkda_datagen.plan`).
-   :class:`EpisodePlayer` plays (and judges) such whole episodes for any
-   policy and hand-over; the judge during training, the final rollout and
-   ``tools/candidates.py`` all use it.
+   :class:`~pkda_datagen.adapt.player.EpisodePlayer` plays (and judges) such whole
+   episodes for any policy and hand-over; the judge during training, the final rollout
+   and ``tools/candidates.py`` all use it.
 
 Hand-over step ``h`` (ours; the paper hands over at the end of the grasp phase
 ``g``): the one the returned policy's evaluation chose
-(:func:`pkda_datagen.adapt.train.handover_step`): the latest state of the grasp
+(:func:`pkda_datagen.adapt.candidate.handover_step`): the latest state of the grasp
 phase held with thumb + another finger, lifted, and held so for 0.1 s; ``g``
 when there is none (the note then says the object was not held).  The
 returned policy is the zero residual (``policy`` None, i.e. A_primary) when no
@@ -32,20 +32,8 @@ and blended out, and the better (on a tie: the smaller Er) is its outcome; the f
 episode is played with the mode of the returned evaluation
 (``Grasp.rotation_offset``).
 
-Squeeze (ours; the paper only says the hand holds the object without sliding):
-at the hand-over the finger targets are the last ones applied, pushed further
-along their own servo error, ``c + squeeze_gain * (c - q)`` with ``q`` the
-measured joint position, each change capped at ``squeeze_max_rad`` and clipped
-to the control range, ramped in over ``squeeze_ramp_s``.  A finger pressing on
-the object (its target beyond the contact pose) closes harder; a free finger
-(target reached, ``c = q``) does not move.  The fingers' position servos have
-no force range here, so the cap bounds the extra grip force (``kp`` x cap).
-Measurements: ``docs/contactadapt.md``.
-
-``T_grasp`` for the planner is the wrist pose *commanded* at the last RL step
-(the servo target, not the sagging measured pose), so the commanded signal is
-continuous at the hand-over and keeps the servo's static offset against gravity
-and grip forces; ``o_grasp`` is the simulated object pose at step ``g``.
+The whole-episode controller (approach, grasp, planner, the squeeze and ``T_grasp``):
+:mod:`.phases`; playing and judging whole episodes: :mod:`.player`.
 
 Stage failures go into ``Episode.failure_hints`` (and ``Grasp.failure_notes``):
 no pre-grasp, never CE, never HT, target not reached, dropped during planning.
@@ -55,144 +43,24 @@ Without a pre-grasp the Episode is the primary rollout (retarget-only).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
 
-from pkda_datagen.adapt.configure import RLConfig, configure
+from pkda_datagen.adapt.candidate import Evaluation, FinalOutcome
+from pkda_datagen.adapt.configure import RLConfig
 from pkda_datagen.adapt.env import GraspTask
-from pkda_datagen.adapt.train import (
-    Evaluation,
-    FinalOutcome,
-    TrainResult,
-    train_residual,
-)
+from pkda_datagen.adapt.phases import clipped_handover
+from pkda_datagen.adapt.player import EpisodePlayer, judged_rank, rotation_offset_modes
+from pkda_datagen.adapt.train import TrainResult, train_residual
 from pkda_datagen.demo import Demonstration
-from pkda_datagen.metrics import held_mask, judge
-from pkda_datagen.plan import (
-    WristTrajectoryPlanner,
-    accel_limited_step,
-    mount_pose,
-    object_pose_matrix,
-)
+from pkda_datagen.metrics import held_mask
 from pkda_datagen.poses import RigidMotion
-from pkda_datagen.records import Episode, Grasp, Proposal, Verdict
-from pkda_datagen.rollout import run_controlled, start_data
+from pkda_datagen.records import Episode, Grasp, Proposal
 from pkda_datagen.scene import Scene
 
 if TYPE_CHECKING:
-    from pkda_datagen.manifest import EntrySettings
-
-
-def clipped_handover(task: GraspTask, handover_step: int | None) -> int:
-    """The first step on the planner: ``handover_step`` kept within the grasp phase
-    ``[pregrasp, end_step]``, the end of the grasp phase when None."""
-    g = int(task.config.end_step)
-    return g if handover_step is None else int(np.clip(handover_step, task.pregrasp_step, g))
-
-
-class PhaseController:
-    """Approach on A_primary, grasp with the policy, then the planner (see the module docstring)."""
-
-    def __init__(
-        self,
-        task: GraspTask,
-        policy,
-        planner_settings,
-        ref_pos: np.ndarray,
-        ref_quat: np.ndarray,
-        handover_step: int | None = None,
-    ) -> None:
-        self.task = task
-        self.policy = policy
-        self.planner_settings = planner_settings
-        self.handover = clipped_handover(task, handover_step)
-        self.ref_pos, self.ref_quat = ref_pos, ref_quat
-        model = task.scene.model
-        mount = task.scene.hand.mount_joints
-        self.mount_act = np.array([model.actuator(f"act_{n}").id for n in mount])
-        # finger position servos on joints and their joint's qpos address (the squeeze)
-        self.finger_act = np.array(task.scene.hand.finger_servo_ids(model), int)
-        self.finger_qpos = model.jnt_qposadr[model.actuator_trnid[self.finger_act, 0]]
-        self.squeeze = np.zeros(len(self.finger_act))
-        self.planner: WristTrajectoryPlanner | None = None
-        self.last_ctrl: np.ndarray | None = None
-        self.ctrl_before_last: np.ndarray | None = None
-        self.mount_prev: np.ndarray | None = None
-        self.slide_vel = np.zeros(
-            3
-        )  # commanded wrist translation velocity (m/s), for max_wrist_accel_m_s2
-
-    @property
-    def pregrasp_step(self) -> int:
-        return self.task.pregrasp_step
-
-    @property
-    def grasp_end_step(self) -> int:
-        """The first step on the planner (the hand-over)."""
-        return self.handover
-
-    def _squeeze(self, commanded: np.ndarray, data: mujoco.MjData) -> np.ndarray:
-        ps = self.planner_settings
-        c = commanded[self.finger_act]
-        err = c - data.qpos[self.finger_qpos]
-        extra = np.clip(ps.squeeze_gain * err, -ps.squeeze_max_rad, ps.squeeze_max_rad)
-        low, high = self.task.ctrl_low[self.finger_act], self.task.ctrl_high[self.finger_act]
-        return np.clip(c + extra, low, high) - c
-
-    def __call__(self, s: int, data: mujoco.MjData) -> np.ndarray:
-        task = self.task
-        if s < self.pregrasp_step:
-            ctrl = task.primary_at(s).copy()
-        elif s < self.grasp_end_step:
-            mujoco.mj_forward(task.scene.model, data)
-            if self.policy is None:
-                delta = np.zeros(task.num_actuators)
-            else:
-                delta, _ = self.policy.predict(task.observe(data, s), deterministic=True)
-            ctrl = task.compose_ctrl(s, delta)
-        else:
-            if self.planner is None:
-                commanded = self.last_ctrl if self.last_ctrl is not None else task.primary_at(s)
-                self.mount_prev = commanded[self.mount_act].copy()
-                pos, quat = task.object_pose(data)
-                self.planner = WristTrajectoryPlanner(
-                    ref_pos_world=self.ref_pos,
-                    ref_quat_wxyz=self.ref_quat,
-                    control_rate_hz=task.control_rate_hz,
-                    grasp_step=s,
-                    wrist_grasp=mount_pose(self.mount_prev),
-                    object_grasp=object_pose_matrix(pos, quat),
-                    settings=self.planner_settings,
-                )
-                self.held_ctrl = commanded.copy()
-                self.squeeze = self._squeeze(commanded, data)
-                if self.ctrl_before_last is not None and self.last_ctrl is not None:
-                    self.slide_vel = (self.last_ctrl - self.ctrl_before_last)[
-                        self.mount_act[:3]
-                    ] * task.control_rate_hz
-            ctrl = self.held_ctrl.copy()
-            ramp = self.planner_settings.squeeze_ramp_s * task.control_rate_hz
-            u = 1.0 if ramp <= 0 else min(1.0, (s - self.handover + 1) / ramp)
-            ctrl[self.finger_act] += u * self.squeeze
-            mount_prev = self.mount_prev
-            if mount_prev is None:  # set together with the planner, above
-                raise RuntimeError("the wrist planner runs without a previous mount target")
-            target = self.planner.mount_targets(s, mount_prev)
-            a_max = self.planner_settings.max_wrist_accel_m_s2
-            if a_max is not None:
-                dt = 1.0 / task.control_rate_hz
-                target_vel = (target[:3] - self.planner.mount_targets(s - 1, mount_prev)[:3]) / dt
-                target[:3], self.slide_vel = accel_limited_step(
-                    mount_prev[:3], self.slide_vel, target[:3], target_vel, a_max, dt
-                )
-            self.mount_prev = target
-            ctrl[self.mount_act] = self.mount_prev
-            ctrl = np.clip(ctrl, task.ctrl_low, task.ctrl_high)
-        self.ctrl_before_last, self.last_ctrl = self.last_ctrl, ctrl
-        return ctrl
+    pass
 
 
 def _grasp_record(
@@ -271,143 +139,6 @@ def _planning_drop(episode: Episode, start: int, lifted_height_m: float) -> str 
 
 
 OnJudged = Callable[[object | None, Evaluation, FinalOutcome], None]
-
-
-@dataclass
-class EpisodePlayer:
-    """Plays one entry's whole episodes from the start: A_primary up to the pre-grasp, a grasp policy
-    (None: the zero residual) up to the hand-over, then the Wrist Trajectory Planner; and judges them.
-
-    Built once per entry by :meth:`build` (the RL-Configurator and the grasp task); ``task`` is None when
-    no pre-grasp was found, and only :meth:`play_primary` applies then.
-    """
-
-    settings: EntrySettings
-    demo: Demonstration
-    scene: Scene
-    cfg: RLConfig
-    task: GraspTask | None
-    a_primary: np.ndarray
-    joint_names: list[str]
-    q0: np.ndarray
-    qd0: np.ndarray
-    rate_hz: float
-
-    @classmethod
-    def build(
-        cls, settings, demo: Demonstration, proposal: Proposal, scene: Scene, a_primary: np.ndarray
-    ) -> EpisodePlayer:
-        rate, names = proposal.control_rate_hz, proposal.joint_names
-        q0, qd0 = proposal.q_control[0], proposal.qd_control[0]
-        cfg = configure(
-            scene,
-            demo,
-            a_primary,
-            q0,
-            qd0,
-            names,
-            rate,
-            settings.adapt,
-            settings.metrics,
-            settings.sim,
-        )
-        task = None
-        if cfg.pregrasp_step is not None and cfg.pregrasp_state is not None:
-            task = GraspTask.build(
-                scene,
-                cfg,
-                a_primary,
-                proposal.q_control,
-                names,
-                settings.adapt,
-                rate,
-                settings.sim,
-                object_start_z=float(demo.object_pos_world[0, 2]),
-            )
-        return cls(settings, demo, scene, cfg, task, a_primary, names, q0, qd0, rate)
-
-    @property
-    def num_steps(self) -> int:
-        return int(self.a_primary.shape[0])
-
-    def _start(self) -> mujoco.MjData:
-        return start_data(
-            self.scene, self.demo, self.q0, self.qd0, self.a_primary[0], self.joint_names
-        )
-
-    def play_primary(self, with_camera: bool = False) -> Episode:
-        """A_primary alone, open loop (the retarget-only rollout)."""
-        a = self.a_primary
-        return run_controlled(
-            self.scene,
-            self.demo,
-            self._start(),
-            self.num_steps,
-            lambda s, _d: a[s],
-            self.rate_hz,
-            self.settings.sim,
-            with_camera,
-        )[0]
-
-    def play(
-        self, policy, handover: int | None, mode: str, with_camera: bool = False, plan=None
-    ) -> Episode:
-        """The whole episode with ``policy``, handing over at step ``handover`` (None: at the end of the
-        grasp phase), the planner's rotation offset in ``mode``; ``plan`` overrides the entry's
-        PlannerSettings (e.g. a planner variant)."""
-        if self.task is None:
-            raise ValueError("no pre-grasp was found for this entry: only play_primary applies")
-        plan = (plan or self.settings.plan).model_copy(update={"rotation_offset": mode})
-        controller = PhaseController(
-            self.task,
-            policy,
-            plan,
-            self.cfg.primary.ref_object_pos_world,
-            self.cfg.primary.ref_object_quat_wxyz,
-            handover_step=handover,
-        )
-        return run_controlled(
-            self.scene,
-            self.demo,
-            self._start(),
-            self.num_steps,
-            controller,
-            self.rate_hz,
-            self.settings.sim,
-            with_camera,
-        )[0]
-
-    def judged(self, policy, handover: int | None, plan=None) -> FinalOutcome:
-        """Play every rotation-offset mode of the plan and judge each with the paper's metrics; the better
-        wins (rank, then the smaller Er, then the first mode)."""
-        return self.judged_with_verdict(policy, handover, plan)[0]
-
-    def judged_with_verdict(
-        self, policy, handover: int | None, plan=None
-    ) -> tuple[FinalOutcome, Verdict]:
-        """:meth:`judged` and the Verdict of the winning mode's episode."""
-        outcome, verdict, _ = self.judged_episode(policy, handover, plan)
-        return outcome, verdict
-
-    def judged_episode(
-        self, policy, handover: int | None, plan=None
-    ) -> tuple[FinalOutcome, Verdict, Episode]:
-        """:meth:`judged`, the Verdict and the Episode of the winning mode."""
-        metrics = self.settings.metrics
-        best, best_key = None, None
-        for mode in rotation_offset_modes(plan or self.settings.plan):
-            episode = self.play(policy, handover, mode, plan=plan)
-            v = judge(episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(self.demo.fps))
-            out = FinalOutcome.of(v, rotation_offset=mode)
-            er = float(v.er_deg) if np.isfinite(v.er_deg) else np.inf
-            key = (out.rank(), -er)
-            if best_key is None or key > best_key:
-                best, best_key = (out, v, episode), key
-        if best is None:
-            raise ValueError(
-                f"the plan has no rotation-offset mode to play (rotation_offset={plan!r})"
-            )
-        return best
 
 
 def pkda_transfer(
@@ -521,7 +252,7 @@ def replay_grasp(
         tuned_outcome, tuned_verdict, tuned_episode = player.judged_episode(
             _through(tuned, frame), h, plan
         )
-        better = _judged_key(tuned_outcome, tuned_verdict) > _judged_key(outcome, verdict)
+        better = judged_rank(tuned_outcome, tuned_verdict) > judged_rank(outcome, verdict)
         notes.append(
             f"fine-tuned the residual for {fine_tune_env_steps} env steps in this scene: "
             + ("kept, " if better else "not kept, ")
@@ -547,12 +278,6 @@ def _through(policy, frame):
     return SourceFramePolicy(policy, frame)
 
 
-def _judged_key(outcome: FinalOutcome, verdict: Verdict) -> tuple:
-    """How judged whole episodes rank: the outcome, then the smaller Er (as :meth:`judged`)."""
-    er = float(verdict.er_deg) if np.isfinite(verdict.er_deg) else np.inf
-    return (outcome.rank(), -er)
-
-
 def fine_tune_residual(task: GraspTask, model, adapt, env_steps: int, seed: int, frame=None):
     """A copy of ``model`` (an SB3 PPO residual policy) trained on in ``task``'s residual env for
     ``env_steps`` (at least one rollout of ``adapt.n_steps``), one env in this process, rewards
@@ -565,11 +290,11 @@ def fine_tune_residual(task: GraspTask, model, adapt, env_steps: int, seed: int,
     from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from pkda_datagen.adapt.train import _make_env
+    from pkda_datagen.adapt.train import make_env
 
     torch.set_num_threads(1)
     torch.manual_seed(seed)
-    make = _make_env(task, seed)
+    make = make_env(task, seed)
     if frame is not None:
         from pkda_datagen.adapt.frame import SourceFrameEnv
 
@@ -583,8 +308,3 @@ def fine_tune_residual(task: GraspTask, model, adapt, env_steps: int, seed: int,
     tuned.set_logger(Logger(folder=None, output_formats=[]))  # no log folder left in /tmp
     tuned.learn(total_timesteps=int(env_steps), reset_num_timesteps=False)
     return tuned
-
-
-def rotation_offset_modes(plan) -> list[str]:
-    """The planner modes a candidate policy is played with: both for ``judged``, else the one set."""
-    return ["keep", "blend"] if plan.rotation_offset == "judged" else [plan.rotation_offset]

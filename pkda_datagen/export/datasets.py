@@ -102,7 +102,7 @@ class Exporter:
         start = time.perf_counter()
         export = entry.settings.export
         verdict = art.verdict_from_dict(verdict_dict)
-        from pkda_datagen.export.lerobot import should_export
+        from pkda_datagen.export.gate import should_export
 
         exportable = export.lerobot and should_export(verdict, export.keep)
         store = art.EntryStore(self.out, entry.id)

@@ -6,38 +6,7 @@ video file is written by hand. One :class:`LeRobotEpisodeWriter` owns one
 dataset root; each simulated :class:`~pkda_datagen.records.Episode` becomes one
 LeRobot episode.
 
-Features (per frame, at the control rate ``fps``):
-
-- ``observation.state`` ``(D,) float32``: hand joint positions, ``names`` = the
-  writer's joint names (mapped from the Episode by name, never by position).
-- ``action`` ``(U,) float32``: the absolute actuator targets actually applied
-  (``Episode.ctrl``), ``names`` = actuator names.
-- ``observation.environment_state`` ``(7,) float32``: simulated object pose
-  ``[x, y, z, qw, qx, qy, qz]`` (world metres, quaternion wxyz as everywhere in
-  this project).
-- ``observation.images.<camera>``: one video per camera, ``(H, W, 3)`` uint8
-  frames (absent when no camera is configured).
-- With ``finger_names`` (the runner passes the hand's mapped fingers), the
-  contact-rich state, each its own feature with ``names`` so a training config
-  can pick it:
-  ``observation.ee_pose (7,)`` the wrist mount's pose ``[x, y, z, qw, qx, qy, qz]``
-  (world); ``observation.fingertips_pos (3K,)`` the robot fingertips in the world
-  (``<finger>.x`` ...); ``observation.fingertip_contact (K,)`` 1.0 where the
-  finger's distal link touches the object (the tactile proxy);
-  ``observation.fingertip_force_n (K,)`` its summed normal contact force (N);
-  ``observation.object_velocity (6,)`` the object's linear (m/s) and angular
-  (rad/s) velocity in the world (:func:`pkda_datagen.poses.pose_velocity_world`);
-  ``reference.human_fingertips_pos (3K,)`` the human fingertips the hand was
-  retargeted to at the same step (a label, not an observation: no
-  ``observation.`` prefix, so policies do not take it as input).
-- ``tsr_success`` ``(1,) bool``, ``dtw_distance`` ``(1,) float32``,
-  ``pkda_success`` ``(1,) bool``: episode-level verdict flags repeated on every
-  frame so a training script can filter with plain dataset columns. They carry
-  no ``observation.``/``action`` prefix, so LeRobot policies do not treat them
-  as inputs. LeRobot 0.4.4 accepts any numpy dtype string for shape ``(1,)``
-  features (bool, int64 and float32 were all checked to round-trip and to
-  produce valid ``stats.json`` entries).
-- ``task``: LeRobot's per-frame task string.
+Features: :mod:`pkda_datagen.export.features` (what each column holds, and its ``names``).
 
 Sidecars (``depth/`` at the root, the others under ``<root>/meta/``):
 
@@ -79,27 +48,23 @@ import numpy as np
 
 from pkda_datagen.artifacts import json_safe
 from pkda_datagen.errors import ExportError
+from pkda_datagen.export.features import (
+    ACTION_KEY,
+    ENV_KEY,
+    STATE_KEY,
+    contact_state,
+    dataset_features,
+    index_by_name,
+    require_finite,
+    require_shapes,
+)
 from pkda_datagen.export.videos import IMAGE_PREFIX, PreparedVideos, ReplayEncoder, encode_videos
-from pkda_datagen.poses import pose_velocity_world
 from pkda_datagen.records import Episode, Verdict
 
 logger = logging.getLogger(__name__)
 
-ENV_STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "qw", "qx", "qy", "qz")
 EPISODES_SIDECAR = "meta/pkda_episodes.jsonl"
 DEPTH_DIR = "depth"
-KEEP_CHOICES: tuple[str, ...] = ("successes", "grasped_tsr", "all", "followed")
-STATE_KEY = "observation.state"
-ACTION_KEY = "action"
-ENV_KEY = "observation.environment_state"
-FLAG_KEYS: tuple[str, ...] = ("tsr_success", "dtw_distance", "pkda_success")
-EE_KEY = "observation.ee_pose"
-TIPS_KEY = "observation.fingertips_pos"
-TIP_CONTACT_KEY = "observation.fingertip_contact"
-TIP_FORCE_KEY = "observation.fingertip_force_n"
-OBJECT_VEL_KEY = "observation.object_velocity"
-HUMAN_TIPS_KEY = "reference.human_fingertips_pos"
-VELOCITY_NAMES: tuple[str, ...] = ("vx", "vy", "vz", "wx", "wy", "wz")
 
 
 def _quiet_libraries() -> None:
@@ -119,58 +84,6 @@ def _quiet_libraries() -> None:
     # (restore_default_callback), which prints an INFO line ("moving the moov atom") per
     # appended episode: libav's own threshold keeps warnings and errors only
     av.logging.set_libav_level(av.logging.WARNING)
-
-
-def should_export(verdict: Verdict, keep: str) -> bool:
-    """Whether an episode with this verdict goes into the dataset.
-
-    ``keep="successes"`` (the default) exports only successes
-    (:attr:`Verdict.success`: grasped, held through the demonstration and TSR);
-    ``"followed"`` is the same gate under its earlier name; ``"grasped_tsr"`` the
-    looser SR Grasp and TSR, which keeps episodes that dropped the object after the
-    grasp (TSR reads a drop as "put down"); ``"all"`` every episode (the
-    ``pkda_success`` / ``tsr_success`` columns then tell them apart).  A diverged
-    simulation is never exported, whatever ``keep`` says: its states are not physics.
-    """
-    if keep not in KEEP_CHOICES:
-        raise ExportError(f"export 'keep' must be one of {list(KEEP_CHOICES)}, got {keep!r}")
-    if verdict.diverged:
-        return False
-    if keep in ("successes", "followed"):
-        return verdict.success
-    if keep == "grasped_tsr":
-        return verdict.grasped_tsr
-    return True
-
-
-def _require_shapes(arrays: Mapping[str, tuple[Any, tuple]], entry_id: str) -> None:
-    """ExportError naming the first episode field whose shape is not the expected one."""
-    for name, (arr, want) in arrays.items():
-        if np.shape(arr) != want:
-            raise ExportError(
-                f"entry '{entry_id}': episode field '{name}' has shape {np.shape(arr)}, expected {want}"
-            )
-
-
-def _require_finite(arrays: Mapping[str, np.ndarray], entry_id: str) -> None:
-    """ExportError naming the first array that holds NaN or infinite values."""
-    for name, arr in arrays.items():
-        if not np.all(np.isfinite(arr)):
-            raise ExportError(f"entry '{entry_id}': episode {name} holds non-finite values")
-
-
-def _index_by_name(
-    have: Sequence[str], want: Sequence[str], what: str, entry_id: str
-) -> np.ndarray:
-    """Column indices of ``want`` inside ``have``; ExportError naming the missing ones."""
-    position = {name: i for i, name in enumerate(have)}
-    missing = [n for n in want if n not in position]
-    if missing:
-        raise ExportError(
-            f"entry '{entry_id}': episode lacks {what} {missing} that the dataset declares; "
-            f"episode has {list(have)}"
-        )
-    return np.array([position[n] for n in want], dtype=np.int64)
 
 
 class LeRobotEpisodeWriter:
@@ -293,54 +206,9 @@ class LeRobotEpisodeWriter:
 
     def features(self) -> dict[str, dict]:
         """The LeRobot feature dictionary this writer declares."""
-        feats: dict[str, dict] = {
-            STATE_KEY: {
-                "dtype": "float32",
-                "shape": (len(self.joint_names),),
-                "names": list(self.joint_names),
-            },
-            ACTION_KEY: {
-                "dtype": "float32",
-                "shape": (len(self.actuator_names),),
-                "names": list(self.actuator_names),
-            },
-            ENV_KEY: {"dtype": "float32", "shape": (7,), "names": list(ENV_STATE_NAMES)},
-            "tsr_success": {"dtype": "bool", "shape": (1,), "names": None},
-            "dtw_distance": {"dtype": "float32", "shape": (1,), "names": None},
-            "pkda_success": {"dtype": "bool", "shape": (1,), "names": None},
-        }
-        if self.finger_names:
-            fingers = self.finger_names
-            tip_names = [f"{f}.{a}" for f in fingers for a in "xyz"]
-            feats[EE_KEY] = {"dtype": "float32", "shape": (7,), "names": list(ENV_STATE_NAMES)}
-            feats[TIPS_KEY] = {"dtype": "float32", "shape": (3 * len(fingers),), "names": tip_names}
-            feats[TIP_CONTACT_KEY] = {
-                "dtype": "float32",
-                "shape": (len(fingers),),
-                "names": list(fingers),
-            }
-            feats[TIP_FORCE_KEY] = {
-                "dtype": "float32",
-                "shape": (len(fingers),),
-                "names": list(fingers),
-            }
-            feats[OBJECT_VEL_KEY] = {
-                "dtype": "float32",
-                "shape": (6,),
-                "names": list(VELOCITY_NAMES),
-            }
-            feats[HUMAN_TIPS_KEY] = {
-                "dtype": "float32",
-                "shape": (3 * len(fingers),),
-                "names": tip_names,
-            }
-        for cam, shape in self.cameras.items():
-            feats[IMAGE_PREFIX + cam] = {
-                "dtype": "video" if self.use_videos else "image",
-                "shape": shape,
-                "names": ["height", "width", "channels"],
-            }
-        return feats
+        return dataset_features(
+            self.joint_names, self.actuator_names, self.finger_names, self.cameras, self.use_videos
+        )
 
     # ------------------------------------------------------------------ writing
     @property
@@ -364,7 +232,7 @@ class LeRobotEpisodeWriter:
             "object_pos_world": (episode.object_pos_world, (S, 3)),
             "object_quat_wxyz": (episode.object_quat_wxyz, (S, 4)),
         }
-        _require_shapes(shapes, entry_id)
+        require_shapes(shapes, entry_id)
         for cam, shape in self.cameras.items():
             if videos is not None:
                 v = videos.videos.get(cam)
@@ -389,35 +257,6 @@ class LeRobotEpisodeWriter:
                     f"entry '{entry_id}': camera '{cam}' frames are {frames.dtype}{frames.shape}, "
                     f"expected uint8{(S, *shape)}"
                 )
-
-    def _contact_state(self, episode: Episode, entry_id: str) -> dict[str, np.ndarray]:
-        """The per-step contact-rich features (see the module docstring), float32, by name."""
-        S = episode.num_steps
-        order = _index_by_name(episode.finger_names, self.finger_names, "fingers", entry_id)
-        arrays = {
-            "wrist_pos_world": (episode.wrist_pos_world, (S, 3)),
-            "wrist_quat_wxyz": (episode.wrist_quat_wxyz, (S, 4)),
-            "fingertips_world": (episode.fingertips_world, (S, len(episode.finger_names), 3)),
-            "human_fingertips_world": (
-                episode.human_fingertips_world,
-                (S, len(episode.finger_names), 3),
-            ),
-            "fingertip_contact": (episode.fingertip_contact, (S, len(episode.finger_names))),
-            "fingertip_force_n": (episode.fingertip_force_n, (S, len(episode.finger_names))),
-        }
-        _require_shapes(arrays, entry_id)
-        out = {
-            EE_KEY: np.concatenate([episode.wrist_pos_world, episode.wrist_quat_wxyz], axis=1),
-            TIPS_KEY: np.asarray(episode.fingertips_world)[:, order].reshape(S, -1),
-            TIP_CONTACT_KEY: np.asarray(episode.fingertip_contact, dtype=float)[:, order],
-            TIP_FORCE_KEY: np.asarray(episode.fingertip_force_n, dtype=float)[:, order],
-            OBJECT_VEL_KEY: pose_velocity_world(
-                episode.time_s, episode.object_pos_world, episode.object_quat_wxyz
-            ),
-            HUMAN_TIPS_KEY: np.asarray(episode.human_fingertips_world)[:, order].reshape(S, -1),
-        }
-        _require_finite({f"feature {key}": arr for key, arr in out.items()}, entry_id)
-        return {key: arr.astype(np.float32) for key, arr in out.items()}
 
     def add_episode(
         self,
@@ -445,7 +284,7 @@ class LeRobotEpisodeWriter:
 
         ``success`` is the caller's overall PKDA success flag (``pkda_success``
         column); ``verdict.tsr_success`` and ``verdict.dtw_distance`` fill their
-        own columns. Gating is the caller's job (see :func:`should_export`).
+        own columns. Gating is the caller's job (see :func:`~pkda_datagen.export.gate.should_export`).
         """
         if self._finalized:
             raise ExportError(
@@ -459,16 +298,16 @@ class LeRobotEpisodeWriter:
             self._check_episode(episode, entry_id)  # the frames, as without prepared videos
             videos = encode_videos({c: episode.images[c] for c in self.cameras}, self.fps, cameras)
         self._check_episode(episode, entry_id, videos if self._replay is not None else None)
-        jidx = _index_by_name(episode.joint_names, self.joint_names, "joints", entry_id)
-        aidx = _index_by_name(episode.actuator_names, self.actuator_names, "actuators", entry_id)
+        jidx = index_by_name(episode.joint_names, self.joint_names, "joints", entry_id)
+        aidx = index_by_name(episode.actuator_names, self.actuator_names, "actuators", entry_id)
 
         state = np.asarray(episode.qpos, dtype=np.float64)[:, jidx].astype(np.float32)
         action = np.asarray(episode.ctrl, dtype=np.float64)[:, aidx].astype(np.float32)
         env = np.concatenate(
             [np.asarray(episode.object_pos_world), np.asarray(episode.object_quat_wxyz)], axis=1
         ).astype(np.float32)
-        _require_finite({"qpos": state, "ctrl": action, "object pose": env}, entry_id)
-        extra = self._contact_state(episode, entry_id) if self.finger_names else {}
+        require_finite({"qpos": state, "ctrl": action, "object pose": env}, entry_id)
+        extra = contact_state(episode, self.finger_names, entry_id) if self.finger_names else {}
         tsr = np.array([bool(verdict.tsr_success)], dtype=bool)
         dtw = np.array([verdict.dtw_distance], dtype=np.float32)
         ok = np.array([bool(success)], dtype=bool)

@@ -40,12 +40,12 @@ from typing import Literal
 import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.spatial.transform import Rotation
 
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
 from pkda_datagen.errors import HandError
 from pkda_datagen.hands import HandSpec
 from pkda_datagen.palm import palm_angular_map, palm_frame, so3_log
+from pkda_datagen.poses import mat_to_euler_xyz
 
 
 class RetargetSettings(BaseModel):
@@ -336,7 +336,7 @@ class Retargeter:
         frame0 = self.robot_palm_frame()
         rot = demo.palm_rot_world[0] @ frame0.T
         # Mount hinges x, y, z in a chain: R = Rx Ry Rz, i.e. intrinsic XYZ Euler angles.
-        q[self.mount_dofs[3:]] = Rotation.from_matrix(rot).as_euler("XYZ")
+        q[self.mount_dofs[3:]] = mat_to_euler_xyz(rot)
         wrist_local = self.data.site_xpos[self.palm_sites[0]].copy()
         q[self.mount_dofs[:3]] = demo.wrist_pos_world[0] - rot @ wrist_local
         return np.clip(q, self.lower, self.upper)

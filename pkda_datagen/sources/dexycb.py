@@ -43,20 +43,19 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
+from pkda_datagen.poses import mats_to_quat_wxyz
 from pkda_datagen.sources.common import (
-    RigidTransform,
     build_demonstration,
     check_shape,
     fill_gaps,
-    is_rotation,
     load_mesh_checked,
-    matrix_to_quat_wxyz,
     numeric_array,
     read_checked,
     require_dir,
     require_file,
     resolve_aux,
 )
+from pkda_datagen.sources.table_frame import RigidTransform, is_rotation
 
 SOURCE_KIND = "dexycb"
 FPS_DEXYCB = 25.0
@@ -253,7 +252,7 @@ def load(source: DexYCBInput, entry_id: str) -> Demonstration:
         fps=FPS_DEXYCB,
         joints21_world=cam_to_table.points(joints),
         obj_pos_world=cam_to_table.points(obj_pos_cam[sl]),
-        obj_quat_wxyz=matrix_to_quat_wxyz(cam_to_table.rotations(obj_rot_cam[sl])),
+        obj_quat_wxyz=mats_to_quat_wxyz(cam_to_table.rotations(obj_rot_cam[sl])),
         mesh_path=mesh_path,
         mesh=mesh,
         source_kind=SOURCE_KIND,

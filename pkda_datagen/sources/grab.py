@@ -50,12 +50,11 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
+from pkda_datagen.poses import mats_to_quat_wxyz, rotvec_to_mat
 from pkda_datagen.sources import mano
 from pkda_datagen.sources.common import (
-    axis_angle_to_matrix,
     build_demonstration,
     load_mesh_checked,
-    matrix_to_quat_wxyz,
     numeric_array,
     resolve_aux,
 )
@@ -141,7 +140,7 @@ def grab_object_pose(
     global_orient: np.ndarray, transl: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """World rotation (T, 3, 3) and position (T, 3) of a GRAB object's mesh frame: Rᵀ and transl."""
-    rot = axis_angle_to_matrix(global_orient)
+    rot = rotvec_to_mat(global_orient)
     return np.swapaxes(rot, -1, -2), np.asarray(transl, dtype=np.float64)
 
 
@@ -266,7 +265,7 @@ def load(source: GrabInput, entry_id: str) -> Demonstration:
         fps=fps,
         joints21_world=hand.joints21 + shift,
         obj_pos_world=o_pos + shift,
-        obj_quat_wxyz=matrix_to_quat_wxyz(o_rot),
+        obj_quat_wxyz=mats_to_quat_wxyz(o_rot),
         mesh_path=mesh_path,
         mesh=mesh,
         source_kind=SOURCE_KIND,

@@ -54,20 +54,21 @@ from pydantic import BaseModel, ConfigDict, Field
 from pkda_datagen.bounded import PlaneCoefficient, UpComponent
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
+from pkda_datagen.poses import mats_to_quat_wxyz, rotvec_to_mat
 from pkda_datagen.sources import mano
 from pkda_datagen.sources.common import (
-    RigidTransform,
-    axis_angle_to_matrix,
     build_demonstration,
     cached_mesh,
     check_shape,
     load_mesh_checked,
-    matrix_to_quat_wxyz,
     numeric_array,
     read_checked,
     require_dir,
     require_file,
     resolve_aux,
+)
+from pkda_datagen.sources.table_frame import (
+    RigidTransform,
     table_frame_from_object_rest,
     table_frame_from_plane,
 )
@@ -311,7 +312,7 @@ def read_hold(source: HoldInput, entry_id: str, with_hand: bool = True) -> HoldR
     )[:3, :3]
     return HoldResult(
         joints21_cam=joints_cam,
-        obj_rot_cam=np.einsum("ij,tjk->tik", C_FLIP, axis_angle_to_matrix(o_go)),
+        obj_rot_cam=np.einsum("ij,tjk->tik", C_FLIP, rotvec_to_mat(o_go)),
         obj_pos_cam=o_t @ C_FLIP.T + shift,
         mesh_vertices=verts,
         mesh_faces=faces,
@@ -361,7 +362,7 @@ def load(source: HoldInput, entry_id: str) -> Demonstration:
         fps=source.source_fps,
         joints21_world=to_table.points(res.joints21_cam),
         obj_pos_world=to_table.points(res.obj_pos_cam),
-        obj_quat_wxyz=matrix_to_quat_wxyz(rot_table),
+        obj_quat_wxyz=mats_to_quat_wxyz(rot_table),
         mesh_path=mesh_path,
         mesh=mesh,
         source_kind=SOURCE_KIND,

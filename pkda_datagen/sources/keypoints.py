@@ -33,22 +33,20 @@ from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.spatial.transform import Rotation
 
 from pkda_datagen.bounded import Offset, PlaneCoefficient, UpComponent
 from pkda_datagen.capture import keypoints_from_array, object_poses_from_array, read_array_file
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import DemonstrationError, SourceError
-from pkda_datagen.sources.common import (
+from pkda_datagen.poses import mats_to_quat_wxyz, quat_wxyz_to_mat
+from pkda_datagen.sources.common import build_demonstration, load_mesh_checked
+from pkda_datagen.sources.conditioning import ConditioningSettings, condition_tracks
+from pkda_datagen.sources.mano import KEYPOINT_ORDERS
+from pkda_datagen.sources.table_frame import (
     RigidTransform,
-    build_demonstration,
-    load_mesh_checked,
-    matrix_to_quat_wxyz,
     table_frame_from_object_rest,
     table_frame_from_plane,
 )
-from pkda_datagen.sources.conditioning import ConditioningSettings, condition_tracks
-from pkda_datagen.sources.mano import KEYPOINT_ORDERS
 
 SOURCE_KIND = "keypoints"
 logger = logging.getLogger(__name__)
@@ -103,7 +101,7 @@ def read_tracks(source: KeypointsInput, entry_id: str) -> tuple[np.ndarray, np.n
         raise SourceError(
             f"entry {entry_id!r}: {len(kp)} keypoint frames but {len(pos)} object poses"
         )
-    return kp, pos, Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_matrix()
+    return kp, pos, quat_wxyz_to_mat(quat)
 
 
 def load(source: KeypointsInput, entry_id: str) -> Demonstration:
@@ -135,7 +133,7 @@ def load(source: KeypointsInput, entry_id: str) -> Demonstration:
         fps=source.fps,
         joints21_world=to_table.points(kp_cam),
         obj_pos_world=to_table.points(pos_cam),
-        obj_quat_wxyz=matrix_to_quat_wxyz(to_table.rotations(rot_cam)),
+        obj_quat_wxyz=mats_to_quat_wxyz(to_table.rotations(rot_cam)),
         mesh_path=source.object_mesh,
         mesh=mesh,
         source_kind=SOURCE_KIND,

@@ -51,9 +51,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from pkda_datagen.errors import SourceError
+from pkda_datagen.poses import rotvec_to_mat
 
 MANO_URL = "https://mano.is.tue.mpg.de"
 MANO_ENV = "PKDA_MANO_DIR"
@@ -347,7 +347,7 @@ def forward(
     joints = np.einsum("jv,tvc->tjc", model.j_regressor, v_shaped)  # (T, 16, 3)
 
     pose = np.concatenate([go, fp], axis=1).reshape(T * NUM_JOINTS, 3)
-    rots = Rotation.from_rotvec(pose).as_matrix().reshape(T, NUM_JOINTS, 3, 3)
+    rots = rotvec_to_mat(pose).reshape(T, NUM_JOINTS, 3, 3)
     pose_feature = (rots[:, 1:] - np.eye(3)).reshape(T, -1)  # (T, 135)
     v_posed = v_shaped + np.einsum("vck,tk->tvc", model.posedirs, pose_feature)
 

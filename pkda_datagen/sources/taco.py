@@ -28,7 +28,7 @@ Conventions:
 - **World.** TACO's world axes are not documented as gravity-aligned, so the
   table frame comes from ``table_plane`` (``[a, b, c, d]`` in TACO world, normal
   up) or, by default, from the object's rest pose at frame 0
-  (:func:`~pkda_datagen.sources.common.table_frame_from_object_rest`, up hint
+  (:func:`~pkda_datagen.sources.table_frame.table_frame_from_object_rest`, up hint
   ``up_hint``, default +z).
 - **Rate.** 30 fps (README's ffmpeg ``fps=30``); ``fps`` resamples.
 """
@@ -47,19 +47,21 @@ from pydantic import BaseModel, ConfigDict, Field
 from pkda_datagen.bounded import PlaneCoefficient, UpComponent
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
+from pkda_datagen.poses import mats_to_quat_wxyz
 from pkda_datagen.sources import mano
 from pkda_datagen.sources.common import (
     build_demonstration,
     cached_mesh,
     check_shape,
-    is_rotation,
     load_mesh_checked,
-    matrix_to_quat_wxyz,
     numeric_array,
     read_checked,
     require_dir,
     require_file,
     resolve_aux,
+)
+from pkda_datagen.sources.table_frame import (
+    is_rotation,
     table_frame_from_object_rest,
     table_frame_from_plane,
 )
@@ -239,7 +241,7 @@ def load(source: TacoInput, entry_id: str) -> Demonstration:
         fps=FPS_TACO,
         joints21_world=to_table.points(hand.joints21),
         obj_pos_world=to_table.points(o_pos),
-        obj_quat_wxyz=matrix_to_quat_wxyz(to_table.rotations(o_rot)),
+        obj_quat_wxyz=mats_to_quat_wxyz(to_table.rotations(o_rot)),
         mesh_path=mesh_path,
         mesh=mesh,
         source_kind=SOURCE_KIND,

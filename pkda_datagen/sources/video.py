@@ -43,14 +43,12 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from pkda_datagen.bounded import PixelsOrFocal, PlaneCoefficient, UpComponent
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
-from pkda_datagen.poses import quat_wxyz_to_mat
+from pkda_datagen.poses import mats_to_quat_wxyz, quat_wxyz_to_mat
 from pkda_datagen.sources import video_tracking
 from pkda_datagen.sources.common import (
     build_demonstration,
     cached_mesh,
-    is_rotation,
     load_mesh_checked,
-    matrix_to_quat_wxyz,
     numeric_array,
     read_checked,
     resolve_aux,
@@ -61,6 +59,7 @@ from pkda_datagen.sources.hold import (
     read_hold,
     to_table_frame,
 )
+from pkda_datagen.sources.table_frame import is_rotation
 
 SOURCE_KIND = "video"
 LICENCE = "the user's own video (hand tracked with MediaPipe Hands, Apache-2.0)"
@@ -262,7 +261,7 @@ def load(source: VideoInput, entry_id: str) -> Demonstration:
         fps=track.fps / stride,
         joints21_world=to_table.points(joints_cam[frames]),
         obj_pos_world=to_table.points(o_pos),
-        obj_quat_wxyz=matrix_to_quat_wxyz(rot_table),
+        obj_quat_wxyz=mats_to_quat_wxyz(rot_table),
         mesh_path=mesh_path,
         mesh=mesh,
         source_kind=SOURCE_KIND,

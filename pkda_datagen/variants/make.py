@@ -18,11 +18,10 @@ so its episode is the source's, bit for bit.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.plan import mount_joints, pose_matrix
-from pkda_datagen.poses import RigidMotion
+from pkda_datagen.poses import RigidMotion, euler_xyz_to_mat
 from pkda_datagen.scene import Scene
 from pkda_datagen.variants.settings import VariantParams
 
@@ -63,7 +62,7 @@ def moved_joint_trajectory(
     out = np.array(q, dtype=float, copy=True)
     mount = out[:, cols]
     if not np.array_equal(motion.rot_world, np.eye(3)) or np.any(motion.trans_world_m != 0):
-        rot = motion.rot_world @ Rotation.from_euler("XYZ", mount[:, 3:6]).as_matrix()
+        rot = motion.rot_world @ euler_xyz_to_mat(mount[:, 3:6])
         pos = motion.points(mount[:, :3])
         moved = np.empty_like(mount)
         previous = mount[0]

@@ -5,7 +5,7 @@ import pytest
 
 from pkda_datagen import pipeline
 from pkda_datagen.adapt.frame import SourceFrame, SourceFramePolicy
-from pkda_datagen.adapt.transfer import EpisodePlayer
+from pkda_datagen.adapt.player import EpisodePlayer
 from pkda_datagen.manifest import load_manifest
 from pkda_datagen.poses import RigidMotion, quat_geodesic_rad
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from pkda_datagen.adapt.train import Evaluation, FinalOutcome, handover_step
+from pkda_datagen.adapt.candidate import Evaluation, FinalOutcome, handover_step
 from pkda_datagen.metrics import sustained
 
 

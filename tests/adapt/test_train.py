@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from pkda_datagen import pipeline
+from pkda_datagen.adapt.candidate import FinalOutcome, evaluate
 from pkda_datagen.adapt.configure import configure
 from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv
 from pkda_datagen.adapt.settings import AdaptSettings
-from pkda_datagen.adapt.train import FinalOutcome, evaluate, train_residual
+from pkda_datagen.adapt.train import train_residual
 from pkda_datagen.manifest import load_manifest
 from pkda_datagen.records import Grasp, Verdict
 
@@ -156,7 +157,7 @@ def test_pkda_pipeline_produces_one_episode_and_a_verdict(setup):
 def test_squeeze_pushes_pressing_fingers_only(task):
     import mujoco
 
-    from pkda_datagen.adapt.transfer import PhaseController
+    from pkda_datagen.adapt.phases import PhaseController
     from pkda_datagen.plan import PlannerSettings
 
     cfg = task.config
@@ -340,7 +341,7 @@ def test_judged_rotation_offset_plays_both_modes_and_keeps_the_better(
 ):
     from types import SimpleNamespace
 
-    from pkda_datagen.adapt import transfer
+    from pkda_datagen.adapt import player
 
     entry, demo, proposal, scene = judged_duck
     played = []
@@ -350,7 +351,7 @@ def test_judged_rotation_offset_plays_both_modes_and_keeps_the_better(
         played.append(episode)
         return SimpleNamespace(sr_grasp=ok, tsr_success=ok, sr_follow=ok, er_deg=er)
 
-    monkeypatch.setattr(transfer, "judge", fake_judge)
+    monkeypatch.setattr(player, "judge", fake_judge)
     episode, grasp = pipeline.transfer_stage_with_grasp(entry, demo, proposal, scene)
     assert len(played) == 2  # duck_lift's zero residual has a hand-over: judged once per mode
     assert grasp.rotation_offset == chosen
@@ -364,7 +365,7 @@ def test_judged_rotation_offset_plays_both_modes_and_keeps_the_better(
 
 
 def test_on_judged_sees_each_judged_candidate_and_the_player_replays_it(judged_duck):
-    from pkda_datagen.adapt.transfer import EpisodePlayer
+    from pkda_datagen.adapt.player import EpisodePlayer
 
     entry, demo, proposal, scene = judged_duck
     seen = []

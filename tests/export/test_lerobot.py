@@ -13,11 +13,9 @@ import numpy as np
 import pytest
 
 from pkda_datagen.errors import ExportError
-from pkda_datagen.export.lerobot import (
-    ENV_STATE_NAMES,
-    LeRobotEpisodeWriter,
-    should_export,
-)
+from pkda_datagen.export.features import ENV_STATE_NAMES
+from pkda_datagen.export.gate import should_export
+from pkda_datagen.export.lerobot import LeRobotEpisodeWriter
 
 from . import ACTUATORS, HAND_JOINTS, make_episode, make_verdict
 
@@ -270,7 +268,7 @@ def test_failure_while_adding_frames_discards_only_that_episode(tmp_path, monkey
 
 
 def test_contact_rich_features_round_trip_by_name(tmp_path):
-    from pkda_datagen.export.lerobot import (
+    from pkda_datagen.export.features import (
         EE_KEY,
         HUMAN_TIPS_KEY,
         OBJECT_VEL_KEY,

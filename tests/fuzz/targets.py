@@ -270,7 +270,7 @@ def check_demo_bytes(data: bytes) -> str:
 
 # ----------------------------------------------------------------------------- hand YAMLs
 def hand_doc(name: str) -> dict:
-    from pkda_datagen.hands import resolve_hand_path
+    from pkda_datagen.hand_config import resolve_hand_path
 
     return yaml.safe_load(resolve_hand_path(name).read_text())
 

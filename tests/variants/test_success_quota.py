@@ -2,7 +2,8 @@
 
 from pkda_datagen.manifest import load_manifest
 from pkda_datagen.records import Verdict
-from pkda_datagen.runner import EntryPlan, SuccessQuota, _still_needed
+from pkda_datagen.run_plan import EntryPlan
+from pkda_datagen.variants.quota import SuccessQuota, still_needed
 
 
 def _verdict(success: bool) -> dict:
@@ -49,10 +50,10 @@ def test_a_variant_is_not_run_once_earlier_siblings_hold_the_target(tmp_path):
     plans = _plans(tmp_path)
     by_id = {p.entry.id: p for p in plans}
     outcomes = {"mug.v000": (None, _verdict(True))}
-    assert _still_needed(by_id["mug.v003"], plans, outcomes)  # one success known so far
+    assert still_needed(by_id["mug.v003"], plans, outcomes)  # one success known so far
     outcomes["mug.v002"] = (None, _verdict(True))
-    assert _still_needed(by_id["mug.v002"], plans, outcomes)  # only earlier siblings count
-    assert not _still_needed(by_id["mug.v003"], plans, outcomes)
-    assert _still_needed(by_id["cup.v001"], plans, outcomes) and _still_needed(
+    assert still_needed(by_id["mug.v002"], plans, outcomes)  # only earlier siblings count
+    assert not still_needed(by_id["mug.v003"], plans, outcomes)
+    assert still_needed(by_id["cup.v001"], plans, outcomes) and still_needed(
         by_id["mug"], plans, outcomes
     )
