@@ -84,3 +84,35 @@ def test_interpolate_pose_matches_scipy_slerp_and_holds_its_ends():
     np.testing.assert_allclose(p[1:-1, 0], np.interp(at[1:-1], t, pos[:, 0]))
     tips = rng.normal(size=(12, 5, 3))
     assert interpolate_points(t, tips, at).shape == (42, 5, 3)
+
+
+def test_rotation_vectors_and_euler_angles_round_trip_with_the_hinge_chain():
+    from pkda_datagen.poses import euler_xyz_to_mat, mat_to_euler_xyz, rotvec_to_mat
+
+    rng = np.random.default_rng(3)
+    angles = rng.uniform(-1.2, 1.2, size=(2, 5, 3))  # away from the singular ry = +-90 deg
+    mats = euler_xyz_to_mat(angles)
+    assert mats.shape == (2, 5, 3, 3)
+    a, b, c = angles[1, 2]
+    rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    rz = np.array([[np.cos(c), -np.sin(c), 0], [np.sin(c), np.cos(c), 0], [0, 0, 1]])
+    np.testing.assert_allclose(mats[1, 2], rx @ ry @ rz, atol=1e-12)  # the mount's hinges x, y, z
+    np.testing.assert_allclose(mat_to_euler_xyz(mats), angles, atol=1e-12)
+    rotvec = rng.normal(size=(4, 3))
+    rot = rotvec_to_mat(rotvec)
+    angle = np.linalg.norm(rotvec[0])
+    np.testing.assert_allclose(rot[0] @ rotvec[0], rotvec[0], atol=1e-12)  # the axis stays
+    np.testing.assert_allclose(
+        np.arccos((np.trace(rot[0]) - 1) / 2), angle % (2 * np.pi), atol=1e-9
+    )
+
+
+def test_matrices_to_quaternions_keep_the_sign_of_the_frame_before():
+    from pkda_datagen.poses import mats_to_quat_wxyz
+
+    turns = np.linspace(0, 3 * np.pi, 40)  # past 2 pi: a naive conversion flips the sign
+    quat_z = np.stack([np.cos(turns / 2), 0 * turns, 0 * turns, np.sin(turns / 2)], axis=1)
+    quats = mats_to_quat_wxyz(quat_wxyz_to_mat(quat_z))
+    assert np.all(np.sum(quats[1:] * quats[:-1], axis=1) > 0)
+    np.testing.assert_allclose(quat_wxyz_to_mat(quats), quat_wxyz_to_mat(quat_z), atol=1e-12)
