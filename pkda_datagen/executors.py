@@ -155,7 +155,7 @@ class PoolExecutor:
     def close(self) -> None:
         for fut in self._futures:
             fut.cancel()
-        # idle processes exit on their own while the driver finalises the datasets (about 0.3 s
+        # idle processes exit on their own while the driver finalises the datasets (about 0.1 s
         # saved); an interrupted run waits until the running entries have stopped
         self._pool.shutdown(wait=bool(self._futures), cancel_futures=True)
         self.progress.close()

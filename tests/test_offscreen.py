@@ -33,8 +33,8 @@ def _free_camera(model) -> mujoco.MjvCamera:
     return cam
 
 
-def _reference(model, data, camera, depth: bool) -> np.ndarray:
-    with mujoco.Renderer(model, 96, 128) as renderer:
+def _reference(model, data, camera, depth: bool, size=(96, 128)) -> np.ndarray:
+    with mujoco.Renderer(model, *size) as renderer:
         renderer.update_scene(data, camera=camera)
         for flag in _OFF_FLAGS:
             renderer.scene.flags[flag] = 0
@@ -85,6 +85,44 @@ def test_renderers_share_one_context_and_close_cleanly(model_data):
     assert shared_gl_context() is shared_gl_context()
     with pytest.raises(RuntimeError, match="after close"):
         first.render()
+
+
+def test_renderers_of_two_sizes_used_in_turn_each_draw_their_own_frame(model_data):
+    model, data = model_data
+    near, far = _free_camera(model), _free_camera(model)
+    far.distance = 1.5
+    small, large = OffscreenRenderer(model, 48, 64), OffscreenRenderer(model, 96, 128)
+    try:
+        for _ in range(2):  # the second round would read the other renderer's buffer if shared
+            np.testing.assert_array_equal(
+                render_frame(small, data, near), _reference(model, data, near, False, (48, 64))
+            )
+            np.testing.assert_array_equal(
+                render_frame(large, data, far), _reference(model, data, far, False, (96, 128))
+            )
+    finally:
+        small.close()
+        large.close()
+
+
+def test_a_renderer_refuses_another_thread(model_data):
+    import threading
+
+    model, data = model_data
+    renderer = OffscreenRenderer(model, 48, 64)
+    errors: list[Exception] = []
+
+    def other() -> None:
+        try:
+            render_frame(renderer, data, _free_camera(model))
+        except RuntimeError as exc:
+            errors.append(exc)
+
+    thread = threading.Thread(target=other)
+    thread.start()
+    thread.join()
+    renderer.close()
+    assert errors and "thread that made it" in str(errors[0])
 
 
 def test_unknown_camera_lists_the_models_cameras(model_data):

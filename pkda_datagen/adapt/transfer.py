@@ -43,7 +43,6 @@ Without a pre-grasp the Episode is the primary rollout (retarget-only).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -58,9 +57,6 @@ from pkda_datagen.metrics import held_mask
 from pkda_datagen.poses import RigidMotion
 from pkda_datagen.records import Episode, Grasp, Proposal
 from pkda_datagen.scene import Scene
-
-if TYPE_CHECKING:
-    pass
 
 
 def _grasp_record(

@@ -11,7 +11,7 @@
 
 One concept per module: :mod:`.config` (every threshold, :class:`MetricsConfig`),
 :mod:`.intention` (TSR's intention coding and DTW), :mod:`.hold` (the predicates: the grasp
-target, "held", the slip in the wrist frame, SR Follow's first failure), :mod:`.judge` (one
+target, "held", the slip in the wrist frame, SR Follow's first failure), :mod:`.judging` (one
 rollout's :class:`~pkda_datagen.records.Verdict`) and :mod:`.summary` (the tables).  Where the
 paper leaves a choice open, the docstring of the function that makes it says which choice was
 made.  Quaternions are wxyz, positions are in the world frame (metres, z up).
@@ -43,7 +43,7 @@ from pkda_datagen.metrics.intention import (
     window_features,
     window_starts,
 )
-from pkda_datagen.metrics.judge import judge
+from pkda_datagen.metrics.judging import judge
 from pkda_datagen.metrics.summary import summarise
 
 __all__ = [

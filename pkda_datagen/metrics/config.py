@@ -48,7 +48,7 @@ class MetricsConfig(BaseModel):
     tsr_rate_hz: float | None = Field(default=None, gt=0, le=1000)
 
     def tsr_rate_for(self, demo_fps: float) -> float:
-        """The rate to pass :func:`judge` for a demonstration recorded at ``demo_fps``."""
+        """The rate to pass :func:`~pkda_datagen.metrics.judging.judge` for a demonstration recorded at ``demo_fps``."""
         return self.tsr_rate_hz or demo_fps
 
     @model_validator(mode="after")

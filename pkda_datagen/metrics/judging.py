@@ -44,8 +44,9 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
       resting reference, fall off the table or divergence). Its time and cause
       are the Verdict's ``drop_time_s`` and ``drop_cause``.
     - **TSR**: the reference and the simulated object trajectories are resampled
-      to ``tsr_rate_hz`` (:func:`resample_pose`), coded
-      (:func:`code_intentions`), compared (:func:`normalised_dtw`); success when
+      to ``tsr_rate_hz`` (:func:`~pkda_datagen.poses.resample_pose`), coded
+      (:func:`~pkda_datagen.metrics.intention.code_intentions`), compared
+      (:func:`~pkda_datagen.metrics.intention.normalised_dtw`); success when
       the distance is below ``cfg.dtw_threshold`` and the simulation did not
       diverge. Only the finite prefix of the simulated trajectory is coded.
       Exactly the paper's metric: a drop can pass it.
