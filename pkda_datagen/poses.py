@@ -47,9 +47,7 @@ def quat_wxyz_multiply(a_wxyz: np.ndarray, b_wxyz: np.ndarray) -> np.ndarray:
 
 def mat_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
     """Unit quaternion wxyz (w >= 0) of one rotation matrix (3, 3)."""
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_matrix(np.asarray(rot, dtype=float)).as_quat()[[3, 0, 1, 2]]
+    q = _Rotation().from_matrix(np.asarray(rot, dtype=float)).as_quat()[[3, 0, 1, 2]]
     return q if q[0] >= 0 else -q
 
 
@@ -65,9 +63,7 @@ def mats_to_quat_wxyz(rot: np.ndarray) -> np.ndarray:
     rot = np.asarray(rot, dtype=np.float64)
     xyzw = _Rotation().from_matrix(rot.reshape(-1, 3, 3)).as_quat()
     q = xyzw[:, [3, 0, 1, 2]]
-    for i in range(
-        1, q.shape[0]
-    ):  # no sign flips between frames (keeps slerp and finite differences sane)
+    for i in range(1, q.shape[0]):
         if q[i] @ q[i - 1] < 0.0:
             q[i] = -q[i]
     return q.reshape(*rot.shape[:-2], 4)

@@ -7,13 +7,7 @@ import numpy as np
 import pytest
 
 from pkda_datagen.hands import load_hand
-from pkda_datagen.offscreen import OffscreenRenderer, render_frame, shared_gl_context
-
-_OFF_FLAGS = (
-    mujoco.mjtRndFlag.mjRND_SHADOW,
-    mujoco.mjtRndFlag.mjRND_REFLECTION,
-    mujoco.mjtRndFlag.mjRND_SKYBOX,
-)
+from pkda_datagen.offscreen import _OFF_FLAGS, OffscreenRenderer, render_frame, shared_gl_context
 
 
 @pytest.fixture(scope="module")
