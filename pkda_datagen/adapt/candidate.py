@@ -17,7 +17,7 @@ from pkda_datagen.records import grasped_tsr_of, success_of
 
 @dataclass(frozen=True)
 class FinalOutcome:
-    """The judged outcome of a whole episode played with one evaluation's policy (see ``final_judge``)."""
+    """The judged outcome of a whole episode played with one evaluation's policy (see :class:`Candidate`)."""
 
     sr_grasp: bool
     tsr: bool
@@ -76,10 +76,27 @@ class Evaluation:
         return (*final, self.reached, self.touched, self.handover is not None, self.episode_return)
 
     @property
+    def worth_judging(self) -> bool:
+        """Its grasp phase has a valid hand-over or a sustained touch: worth playing on as a whole
+        episode (a grasp phase with neither gives the planner nothing to carry)."""
+        return self.handover is not None or self.touched
+
+    @property
     def succeeded(self) -> bool:
         """Training can stop, and the extra budget is not needed: the judged whole episode is a success
         (SR Grasp, SR Follow and TSR), or (not judged) the target is reached."""
         return self.final.success if self.final is not None else self.reached
+
+
+@dataclass
+class Candidate:
+    """A candidate policy the trainer offers (:class:`~pkda_datagen.adapt.train.ResidualTrainer`):
+    the policy (None: the zero residual, i.e. A_primary; else the live PPO learner, valid until the
+    trainer goes on) and its grasp-phase :class:`Evaluation`, whose ``final`` the caller sets to
+    the judged whole episode (the verdict the trainer ranks and stops on)."""
+
+    policy: object | None
+    evaluation: Evaluation
 
 
 def handover_step(

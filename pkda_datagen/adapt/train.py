@@ -16,7 +16,9 @@
   ``extra_env_steps`` / ``extra_train_seconds`` while the best evaluation is not
   yet a (judged) success: grasped, held and TSR (:attr:`Evaluation.succeeded`).  After every
   ``eval_every_rollouts`` PPO rollouts (and once before learning) the policy is
-  evaluated deterministically in the main process; training stops as soon as
+  evaluated deterministically in the main process (the learner is trained
+  rollout by rollout, ``learn(reset_num_timesteps=False)``, and evaluated
+  between them, so the wall-clock safety net is checked there too); training stops as soon as
   an evaluation *reaches the target*: at some step the object is held with HT
   within ``target_tolerance_m`` of o_target, it is held within that tolerance
   for an uninterrupted ``touch_hold_s`` (SR Grasp's hold), and the last state
@@ -29,11 +31,12 @@
   after the hand-over; see ``docs/contactadapt.md``).
 - Which policy is returned (ours; the paper is silent on a budget that runs
   out).  Every evaluation, the zero residual (the primary, evaluated before
-  learning) included, is ranked by :meth:`Evaluation.rank`.  When the caller
-  passes ``final_judge`` (the full transfer does), an evaluation with a valid
-  hand-over or a sustained touch is also played on as the *whole* episode
+  learning) included, is ranked by :meth:`Evaluation.rank`.  :class:`ResidualTrainer`
+  yields every evaluation with a valid hand-over or a sustained touch as a
+  :class:`~pkda_datagen.adapt.candidate.Candidate`; its caller (the full transfer)
+  plays it on as the *whole* episode
   (approach, this policy, the Wrist Trajectory Planner to the end of the
-  demonstration) and judged with the paper's metrics; the judged outcome ranks
+  demonstration) and judges it with the paper's metrics; the judged outcome ranks
   first (transfer success with SR Follow, transfer success, SR Grasp, TSR,
   SR Follow), because a policy that reaches the target in the grasp phase and
   loses the object to the planner gives nothing to export.  SR Follow ranks on
@@ -63,13 +66,13 @@ from __future__ import annotations
 import copy
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
 
-from pkda_datagen.adapt.candidate import Evaluation, FinalOutcome, evaluate
+from pkda_datagen.adapt.candidate import Candidate, Evaluation, evaluate
 from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv
 from pkda_datagen.adapt.settings import AdaptSettings
 
@@ -168,81 +171,153 @@ def default_cores() -> int:
     return max(1, os.cpu_count() or 1)
 
 
-FinalJudge = Callable[[object | None, Evaluation], FinalOutcome]
+def _first_residual_error(primary_qpos: np.ndarray | None, ev: Evaluation) -> float:
+    """Largest |qpos| difference between ``ev`` and the primary trajectory (NaN: none given)."""
+    if primary_qpos is None:
+        return float("nan")
+    n = min(len(primary_qpos), len(ev.sim_qpos))
+    return float(np.abs(ev.sim_qpos[:n] - primary_qpos[:n]).max())
 
 
-def train_residual(
-    task: GraspTask,
-    settings: AdaptSettings,
-    seed: int = 0,
-    primary_qpos: np.ndarray | None = None,
-    final_judge: FinalJudge | None = None,
-    cpus: int | None = None,
-) -> TrainResult:
-    """Train the residual policy for ``task``; ``primary_qpos (H+1, nq)`` to check the zero start.
+class ResidualTrainer:
+    """PPO on the residual grasp env, driven by its caller one candidate policy at a time.
 
-    ``cpus``: the cores this entry may use (the runner divides the machine between the
-    entries it runs at once); PPO runs ``settings.n_envs`` or that many env workers.
+    :meth:`candidates` trains and yields every :class:`Candidate` that has a grasp worth playing
+    on (:attr:`Candidate.worth_judging`).  The caller may judge it as a whole episode and set
+    ``candidate.evaluation.final`` before asking for the next one; the trainer then ranks it
+    (:meth:`Evaluation.rank`), stops at the first success and decides on the extra budget.  The
+    trainer itself knows nothing of the planner.  :attr:`result` is the outcome once the
+    generator is exhausted.
 
-    ``final_judge(policy_or_None, evaluation)`` plays the whole episode with that
-    policy, handing over at ``evaluation.handover``, and judges it (see the
-    module docstring); without it, evaluations rank on the grasp phase alone.
+    Example (what :func:`~pkda_datagen.adapt.transfer.pkda_transfer` does)::
+
+        trainer = ResidualTrainer(task, settings, seed=0)
+        for candidate in trainer.candidates():
+            candidate.evaluation.final = player.judged(candidate.policy, candidate.evaluation.handover)
+        result = trainer.result
+
+    ``cpus``: the cores this entry may use (the runner divides the machine between the entries it
+    runs at once); PPO runs ``settings.n_envs`` or that many env workers.  ``primary_qpos (H+1,
+    nq)``: the primary rollout of the grasp phase, to check that the zero residual reproduces it.
     """
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.logger import Logger
-    from stable_baselines3.common.vec_env import (
-        DummyVecEnv,
-        SubprocVecEnv,
-        VecNormalize,
-    )
 
-    start = time.perf_counter()
-    eval_env = ResidualGraspEnv(task)
+    def __init__(
+        self,
+        task: GraspTask,
+        settings: AdaptSettings,
+        seed: int = 0,
+        primary_qpos: np.ndarray | None = None,
+        cpus: int | None = None,
+    ) -> None:
+        self.task = task
+        self.settings = settings
+        self.seed = seed
+        self.primary_qpos = primary_qpos
+        self.n_envs = settings.n_envs or max(1, cpus or default_cores())
+        self._result: TrainResult | None = None
 
-    def run_eval(policy_model, same_as: Evaluation | None = None) -> Evaluation:
-        ev = evaluate(policy_model, eval_env, settings.touch_hold_s, settings.handover_stable_s)
-        if final_judge is not None and (ev.handover is not None or ev.touched):
-            if (
-                same_as is not None
-                and ev.handover == same_as.handover
-                and np.array_equal(ev.sim_qpos, same_as.sim_qpos)
-            ):
-                ev.final = (
-                    same_as.final
-                )  # the same grasp phase gives the same whole episode (deterministic)
-            else:
-                ev.final = final_judge(policy_model, ev)
-        return ev
+    @property
+    def result(self) -> TrainResult:
+        if self._result is None:
+            raise RuntimeError("ResidualTrainer.result is known once candidates() is exhausted")
+        return self._result
 
-    zero = run_eval(None)
-    zero_err = float("nan")
-    if primary_qpos is not None:
-        n = min(len(primary_qpos), len(zero.sim_qpos))
-        zero_err = float(np.abs(zero.sim_qpos[:n] - primary_qpos[:n]).max())
-    if zero.succeeded or settings.max_env_steps == 0:
-        why = StopReason.NO_BUDGET
-        if zero.succeeded:
-            why = (
-                StopReason.PRIMARY_TRANSFERS
-                if zero.final is not None
-                else StopReason.PRIMARY_REACHES
+    def _evaluate(self, eval_env: ResidualGraspEnv, policy) -> Evaluation:
+        s = self.settings
+        return evaluate(policy, eval_env, s.touch_hold_s, s.handover_stable_s)
+
+    def candidates(self) -> Iterator[Candidate]:
+        import torch
+
+        settings = self.settings
+        start = time.perf_counter()
+        eval_env = ResidualGraspEnv(self.task)
+        zero = self._evaluate(eval_env, None)
+        if zero.worth_judging:
+            yield Candidate(None, zero)
+        zero_err = _first_residual_error(self.primary_qpos, zero)
+        if zero.succeeded or settings.max_env_steps == 0:
+            why = StopReason.NO_BUDGET
+            if zero.succeeded:
+                why = (
+                    StopReason.PRIMARY_TRANSFERS
+                    if zero.final is not None
+                    else StopReason.PRIMARY_REACHES
+                )
+            self._result = TrainResult(
+                None, 0, time.perf_counter() - start, zero, [zero], zero_err, why, True
             )
-        return TrainResult(
-            None, 0, time.perf_counter() - start, zero, [zero], zero_err, why, kept_primary=True
+            return
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # a 2x256 MLP gains nothing from threads; spinning OpenMP
+        # threads starve the workers
+        model, venv = self._new_learner(self.seed)
+        try:
+            first = self._evaluate(eval_env, model)
+            if first.handover == zero.handover and np.array_equal(first.sim_qpos, zero.sim_qpos):
+                first.final = zero.final  # the same grasp phase gives the same whole episode
+            elif first.worth_judging:
+                yield Candidate(model, first)
+            zero_err = max(zero_err, _first_residual_error(self.primary_qpos, first))
+            evaluations = [zero, first]
+            search = _Search(
+                best=first, best_params=copy.deepcopy(model.policy.state_dict()), started_s=start
+            )
+
+            def learn(learner, env_steps: int) -> Iterator[Candidate]:
+                """Train ``learner`` for ``env_steps`` (whole rollouts), evaluating it after every
+                ``eval_every_rollouts`` rollouts, until the budget is spent or the search stops."""
+                rollout = settings.n_steps * self.n_envs
+                end = learner.num_timesteps + env_steps
+                while learner.num_timesteps < end and search.keep_going(settings):
+                    chunk = min(settings.eval_every_rollouts * rollout, end - learner.num_timesteps)
+                    learner.learn(total_timesteps=chunk, reset_num_timesteps=False)
+                    ev = self._evaluate(eval_env, learner)
+                    ev.env_steps_at = search.steps_before + int(learner.num_timesteps)
+                    if ev.worth_judging:
+                        yield Candidate(learner, ev)
+                    evaluations.append(ev)
+                    search.consider(ev, lambda: copy.deepcopy(learner.policy.state_dict()))
+
+            yield from learn(model, settings.max_env_steps)
+            if (
+                settings.extra_env_steps
+                and not search.best.succeeded
+                and search.stopped_by is StopReason.ENV_STEP_BUDGET
+            ):  # still failing: the extra budget
+                search.stopped_by = StopReason.EXTENDED_ENV_STEP_BUDGET
+                if settings.extra_budget == "restart":
+                    search.steps_before = int(model.num_timesteps)
+                    venv.close()
+                    model, venv = self._new_learner(self.seed + settings.restart_seed_offset)
+                yield from learn(model, settings.extra_env_steps)
+            env_steps = search.steps_before + int(model.num_timesteps)
+        finally:
+            venv.close()
+            torch.set_num_threads(threads)
+        model.policy.load_state_dict(search.best_params)
+        self._result = TrainResult(
+            model,
+            env_steps,
+            time.perf_counter() - start,
+            search.best,
+            evaluations,
+            zero_err,
+            search.stopped_by,
+            kept_primary=search.best is first,
         )
 
-    n_envs = settings.n_envs or max(1, cpus or default_cores())
-    threads = torch.get_num_threads()
-    torch.set_num_threads(
-        1
-    )  # a 2x256 MLP gains nothing from threads; spinning OpenMP threads starve the workers
+    def _new_learner(self, learner_seed: int):
+        """A fresh PPO learner with its workers, its residual zeroed (the first rollouts replay the
+        primary)."""
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.logger import Logger
+        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
-    def new_learner(learner_seed: int):
-        """A fresh PPO learner with its workers, its residual zeroed (the first rollouts replay the primary)."""
+        settings, n_envs = self.settings, self.n_envs
         torch.manual_seed(learner_seed)
-        fns = [make_env(task, learner_seed + i) for i in range(n_envs)]
+        fns = [make_env(self.task, learner_seed + i) for i in range(n_envs)]
         workers = SubprocVecEnv(fns, start_method="fork") if n_envs > 1 else DummyVecEnv(fns)
         workers.seed(learner_seed)
         normalized = VecNormalize(workers, norm_obs=False, norm_reward=True, gamma=settings.gamma)
@@ -270,62 +345,17 @@ def train_residual(
         zero_residual_policy(learner)
         return learner, normalized
 
-    model, venv = new_learner(seed)
-    first = run_eval(model, same_as=zero)
-    if primary_qpos is not None:
-        n = min(len(primary_qpos), len(first.sim_qpos))
-        zero_err = max(zero_err, float(np.abs(first.sim_qpos[:n] - primary_qpos[:n]).max()))
-    evaluations = [zero, first]
-    search = _Search(
-        best=first, best_params=copy.deepcopy(model.policy.state_dict()), started_s=start
-    )
 
-    class _Callback(BaseCallback):
-        """Evaluates every ``eval_every_rollouts`` rollouts and stops the learner when the search says so."""
-
-        def _on_step(self) -> bool:
-            return search.keep_going(settings)
-
-        def _on_rollout_end(self) -> None:
-            search.rollouts += 1
-            if search.rollouts % settings.eval_every_rollouts:
-                return
-            ev = run_eval(self.model)
-            ev.env_steps_at = search.steps_before + self.num_timesteps
-            evaluations.append(ev)
-            search.consider(ev, lambda: copy.deepcopy(self.model.policy.state_dict()))
-
-    try:
-        model.learn(total_timesteps=settings.max_env_steps, callback=_Callback())
-        if (
-            settings.extra_env_steps
-            and not search.best.succeeded
-            and search.stopped_by is StopReason.ENV_STEP_BUDGET
-        ):  # still failing: the extra budget
-            search.stopped_by = StopReason.EXTENDED_ENV_STEP_BUDGET
-            if settings.extra_budget == "restart":
-                search.steps_before = int(model.num_timesteps)
-                venv.close()
-                model, venv = new_learner(seed + settings.restart_seed_offset)
-                model.learn(total_timesteps=settings.extra_env_steps, callback=_Callback())
-            else:
-                model.learn(
-                    total_timesteps=settings.extra_env_steps,
-                    callback=_Callback(),
-                    reset_num_timesteps=False,
-                )
-        env_steps = search.steps_before + int(model.num_timesteps)
-    finally:
-        venv.close()
-        torch.set_num_threads(threads)
-    model.policy.load_state_dict(search.best_params)
-    return TrainResult(
-        model,
-        env_steps,
-        time.perf_counter() - start,
-        search.best,
-        evaluations,
-        zero_err,
-        search.stopped_by,
-        kept_primary=search.best is first,
-    )
+def train_residual(
+    task: GraspTask,
+    settings: AdaptSettings,
+    seed: int = 0,
+    primary_qpos: np.ndarray | None = None,
+    cpus: int | None = None,
+) -> TrainResult:
+    """Train the residual policy for ``task`` ranking candidates on the grasp phase alone (no
+    whole-episode judge: :class:`ResidualTrainer` for that)."""
+    trainer = ResidualTrainer(task, settings, seed, primary_qpos, cpus)
+    for _ in trainer.candidates():
+        continue
+    return trainer.result

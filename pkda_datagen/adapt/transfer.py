@@ -51,7 +51,7 @@ from pkda_datagen.adapt.configure import RLConfig
 from pkda_datagen.adapt.env import GraspTask
 from pkda_datagen.adapt.phases import clipped_handover
 from pkda_datagen.adapt.player import EpisodePlayer, judged_rank, rotation_offset_modes
-from pkda_datagen.adapt.train import TrainResult, train_residual
+from pkda_datagen.adapt.train import ResidualTrainer, TrainResult
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.metrics import held_mask
 from pkda_datagen.poses import RigidMotion
@@ -168,20 +168,21 @@ def pkda_transfer(
     p, g = cfg.pregrasp_step, cfg.end_step
     modes = rotation_offset_modes(settings.plan)
 
-    def final_judge(policy, ev: Evaluation) -> FinalOutcome:
-        outcome = player.judged(policy, ev.handover)
-        if on_judged is not None:
-            on_judged(policy, ev, outcome)
-        return outcome
-
-    result = train_residual(
+    trainer = ResidualTrainer(
         player.task,
         adapt,
         seed=settings.seed,
         primary_qpos=cfg.primary.sim_qpos[p : g + 1],
-        final_judge=final_judge if adapt.judge_whole_episode else None,
         cpus=cpus,
     )
+    for candidate in trainer.candidates():
+        if not adapt.judge_whole_episode:
+            continue
+        ev = candidate.evaluation
+        ev.final = player.judged(candidate.policy, ev.handover)
+        if on_judged is not None:
+            on_judged(candidate.policy, ev, ev.final)
+    result = trainer.result
     best = result.best
     h = g if best is None or best.handover is None else int(best.handover)
     transferred = best is not None and best.final is not None and best.final.success

@@ -187,7 +187,7 @@ class PkdaEnv(gym.Env):
             cams = self.cameras or ExportSettings().camera_list(self.entry.settings.sim)[:1]
             demo = self.variant_demo
             points = np.concatenate([demo.object_pos_world, demo.fingertips_world.reshape(-1, 3)])
-            self._views = CameraRig(self.scene.model, self.scene.object_body, cams, points)
+            self._views = CameraRig.aimed_at(self.scene.model, self.scene.object_body, cams, points)
         return self._views.render(self.data)
 
     def _info(self) -> dict[str, Any]:

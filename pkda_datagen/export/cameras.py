@@ -228,26 +228,32 @@ def object_radius_m(model: mujoco.MjModel, object_body: int) -> float:
     return float(max(np.linalg.norm(model.geom_pos[g]) + model.geom_rbound[g] for g in geoms))
 
 
+def _aimed_views(
+    points_world: np.ndarray, radius_m: float, cameras: tuple[CameraSettings, ...] | list
+) -> dict[str, FreeView | None]:
+    return {
+        c.name: aim_fixed(points_world, radius_m, c) if c.kind == "fixed" else None for c in cameras
+    }
+
+
 def plan_views(
     model: mujoco.MjModel, object_body: int, episode, cameras: tuple[CameraSettings, ...] | list
 ) -> dict[str, FreeView | None]:
     """The view of every camera for one episode (None for mounted cameras)."""
-    points = workspace_points(episode)
-    radius = object_radius_m(model, object_body)
-    return {c.name: aim_fixed(points, radius, c) if c.kind == "fixed" else None for c in cameras}
+    return _aimed_views(workspace_points(episode), object_radius_m(model, object_body), cameras)
 
 
 class CameraRig:
-    """Renders every camera of ``cameras`` in a live simulation state, one frame at a time (the
-    gymnasium environment's ``pixels``); the fixed cameras aimed once at ``points_world``
-    (:func:`aim_fixed`).  Cameras of one size share one renderer; :meth:`close` frees them."""
+    """Renders the cameras of ``cameras`` in a simulation state, one frame at a time: the fixed
+    ones from their ``views`` (:func:`aim_fixed`), the wrist one from the mount.  Used for a whole
+    recorded episode (:func:`render_cameras`) and for the gymnasium environment's live ``pixels``
+    (:meth:`aimed_at`).  Cameras of one size share one renderer; :meth:`close` frees them."""
 
     def __init__(
         self,
         model: mujoco.MjModel,
-        object_body: int,
         cameras: tuple[CameraSettings, ...] | list,
-        points_world: np.ndarray,
+        views: dict[str, FreeView | None],
     ) -> None:
         self.model, self.cameras = model, tuple(cameras)
         model.vis.quality.offsamples = 0
@@ -257,32 +263,62 @@ class CameraRig:
         model.vis.global_.offheight = max(
             int(model.vis.global_.offheight), *(c.height for c in cameras)
         )
-        radius = object_radius_m(model, object_body)
-        self.mjv = {
-            c.name: _mjv_camera(
-                model, c, aim_fixed(points_world, radius, c) if c.kind == "fixed" else None
-            )
-            for c in self.cameras
-        }
+        self.mjv = {c.name: _mjv_camera(model, c, views.get(c.name)) for c in self.cameras}
         self.renderers: dict[tuple[int, int], OffscreenRenderer] = {}
+
+    @classmethod
+    def aimed_at(
+        cls,
+        model: mujoco.MjModel,
+        object_body: int,
+        cameras: tuple[CameraSettings, ...] | list,
+        points_world: np.ndarray,
+    ) -> CameraRig:
+        """A rig whose fixed cameras keep ``points_world`` (and the object around them) in frame."""
+        return cls(
+            model, cameras, _aimed_views(points_world, object_radius_m(model, object_body), cameras)
+        )
+
+    def _renderer(self, cam: CameraSettings) -> OffscreenRenderer:
+        size = (cam.height, cam.width)
+        if size not in self.renderers:
+            self.renderers[size] = OffscreenRenderer(self.model, cam.height, cam.width)
+        return self.renderers[size]
+
+    def render_view(
+        self, cam: CameraSettings, data: mujoco.MjData, with_depth: bool = False
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The ``(H, W, 3)`` uint8 frame of ``cam`` in the state ``data`` (kinematics and camera
+        poses computed), and with ``with_depth`` its ``(H, W)`` float32 depth (metres, MuJoCo's
+        linearised depth buffer) from the same view."""
+        model = self.model
+        saved_fovy = float(model.vis.global_.fovy)
+        try:
+            if cam.kind == "wrist":
+                model.cam_fovy[model.camera(WRIST_CAMERA).id] = cam.fovy_deg
+            else:
+                model.vis.global_.fovy = cam.fovy_deg
+            renderer = self._renderer(cam)
+            frame = render_frame(renderer, data, self.mjv[cam.name])
+            depth = None
+            if with_depth:
+                renderer.enable_depth_rendering()
+                try:
+                    depth = renderer.render()  # the scene render_frame updated
+                finally:
+                    renderer.disable_depth_rendering()
+        finally:
+            model.vis.global_.fovy = saved_fovy
+        return frame, depth
+
+    def calibration(self, cam: CameraSettings, data: mujoco.MjData) -> CameraCalibration:
+        """The calibration of the frame of ``cam`` rendered last (call it before another camera of
+        the same size renders): the camera MuJoCo rendered with, still in the renderer's scene."""
+        return _calibration(cam, self._renderer(cam).scene.camera[0], data, self.model)
 
     def render(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
         """An ``(H, W, 3)`` uint8 frame per camera of the state in ``data`` (kinematics computed)."""
-        model, frames = self.model, {}
-        saved_fovy = float(model.vis.global_.fovy)
-        try:
-            for cam in self.cameras:
-                if cam.kind == "wrist":
-                    model.cam_fovy[model.camera(WRIST_CAMERA).id] = cam.fovy_deg
-                else:
-                    model.vis.global_.fovy = cam.fovy_deg
-                size = (cam.height, cam.width)
-                if size not in self.renderers:
-                    self.renderers[size] = OffscreenRenderer(model, cam.height, cam.width)
-                frames[cam.name] = render_frame(self.renderers[size], data, self.mjv[cam.name])
-        finally:
-            model.vis.global_.fovy = saved_fovy
-        return frames
+        return {cam.name: self.render_view(cam, data)[0] for cam in self.cameras}
 
     def close(self) -> None:
         for renderer in self.renderers.values():
@@ -309,56 +345,29 @@ def render_cameras(
     of one size share one renderer: making a renderer (its GL context and the model's
     meshes uploaded) costs about 0.5 s here, more than rendering a short episode.
     """
-    model.vis.quality.offsamples = 0
     data = mujoco.MjData(model)
     views = views if views is not None else plan_views(model, object_body, episode, cameras)
     sim_qpos = np.asarray(episode.sim_qpos)
     images: dict[str, np.ndarray] = {}
     calibrations: dict[str, CameraCalibration] = {}
-    saved_fovy = float(model.vis.global_.fovy)
-    model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), *(c.width for c in cameras))
-    model.vis.global_.offheight = max(
-        int(model.vis.global_.offheight), *(c.height for c in cameras)
-    )
-    renderers: dict[tuple[int, int], OffscreenRenderer] = {}
+    rig = CameraRig(model, cameras, views)
     try:
         for cam in cameras:
             frames = np.zeros((len(sim_qpos), cam.height, cam.width, 3), dtype=np.uint8)
-            if cam.kind == "wrist":
-                model.cam_fovy[model.camera(WRIST_CAMERA).id] = cam.fovy_deg
-            else:
-                model.vis.global_.fovy = cam.fovy_deg
-            size = (cam.height, cam.width)
-            if size not in renderers:
-                renderers[size] = OffscreenRenderer(model, cam.height, cam.width)
-            renderer = renderers[size]
-            mjv = _mjv_camera(model, cam, views[cam.name])
-            try:
-                for i, qpos in enumerate(sim_qpos):
-                    data.qpos[:] = qpos
-                    mujoco.mj_kinematics(model, data)
-                    mujoco.mj_camlight(model, data)
-                    frames[i] = render_frame(renderer, data, mjv)
-                    if cam.depth and depth_out is not None:
-                        if i == 0:
-                            depth_out[cam.name] = np.zeros(
-                                (len(sim_qpos), cam.height, cam.width), np.float32
-                            )
-                        renderer.enable_depth_rendering()
-                        try:
-                            depth_out[cam.name][i] = (
-                                renderer.render()
-                            )  # the scene render_frame updated
-                        finally:
-                            renderer.disable_depth_rendering()
-                    if i == 0:  # the camera MuJoCo rendered with, still in the renderer's scene
-                        calibrations[cam.name] = _calibration(
-                            cam, renderer.scene.camera[0], data, model
-                        )
-            finally:
-                model.vis.global_.fovy = saved_fovy
+            with_depth = bool(cam.depth and depth_out is not None)
+            depth = np.zeros((len(sim_qpos), cam.height, cam.width), np.float32)
+            for i, qpos in enumerate(sim_qpos):
+                data.qpos[:] = qpos
+                mujoco.mj_kinematics(model, data)
+                mujoco.mj_camlight(model, data)
+                frames[i], frame_depth = rig.render_view(cam, data, with_depth)
+                if frame_depth is not None:
+                    depth[i] = frame_depth
+                if i == 0:
+                    calibrations[cam.name] = rig.calibration(cam, data)
             images[cam.name] = frames
+            if with_depth and depth_out is not None:
+                depth_out[cam.name] = depth
     finally:
-        for renderer in renderers.values():
-            renderer.close()
+        rig.close()
     return images, calibrations

@@ -11,7 +11,7 @@ from pkda_datagen.adapt.candidate import FinalOutcome, evaluate
 from pkda_datagen.adapt.configure import configure
 from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv
 from pkda_datagen.adapt.settings import AdaptSettings
-from pkda_datagen.adapt.train import train_residual
+from pkda_datagen.adapt.train import ResidualTrainer, TrainResult, train_residual
 from pkda_datagen.manifest import load_manifest
 from pkda_datagen.records import Grasp, Verdict
 
@@ -216,6 +216,15 @@ def _task_for(tmp_path, yaml_text: str) -> tuple[GraspTask, AdaptSettings]:
     ), s.adapt
 
 
+def _train_judged(task: GraspTask, adapt: AdaptSettings, judge) -> TrainResult:
+    """Train as the full transfer does, with ``judge(policy, evaluation)`` as the whole-episode
+    judge of every candidate the trainer offers."""
+    trainer = ResidualTrainer(task, adapt, seed=1)
+    for candidate in trainer.candidates():
+        candidate.evaluation.final = judge(candidate.policy, candidate.evaluation)
+    return trainer.result
+
+
 def test_a_primary_that_transfers_is_kept_untrained(tmp_path):
     # duck_lift's primary trajectory lifts the duck with thumb + fingers: its zero residual has a hand-over
     task, adapt = _task_for(
@@ -231,7 +240,7 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
         judged.append((policy, ev.handover))
         return FinalOutcome(sr_grasp=True, tsr=True, sr_follow=True)
 
-    result = train_residual(task, adapt, seed=1, final_judge=judge)
+    result = _train_judged(task, adapt, judge)
     zero = result.evaluations[0]
     assert zero.handover is not None
     assert judged == [(None, zero.handover)]
@@ -250,7 +259,7 @@ def test_a_judged_failure_trains_on(task, setup):
         calls.append(policy)
         return FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False)
 
-    result = train_residual(task, adapt, seed=1, final_judge=judge)
+    result = _train_judged(task, adapt, judge)
     assert result.env_steps >= 256 and result.stopped_by != "primary trajectory transfers"
     judged = [ev for ev in result.evaluations if ev.final is not None]
     zero, first = result.evaluations[:2]
@@ -270,7 +279,7 @@ def test_the_extra_budget_goes_to_a_failing_task_only(task, setup, tmp_path):
     def failing(policy, ev):
         return FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False)
 
-    failed = train_residual(task, adapt, seed=1, final_judge=failing)
+    failed = _train_judged(task, adapt, failing)
     assert failed.env_steps >= 512 and failed.stopped_by == "extended env step budget"
 
     # duck_lift's primary hands over; judged grasped and TSR but not held (no SR Follow), it is no
@@ -286,7 +295,7 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
     def unfollowed(policy, ev):
         return FinalOutcome(sr_grasp=True, tsr=True, sr_follow=False)
 
-    kept = train_residual(duck, duck_adapt, seed=1, final_judge=unfollowed)
+    kept = _train_judged(duck, duck_adapt, unfollowed)
     assert kept.best.final.grasped_tsr and not kept.best.succeeded
     assert kept.env_steps >= 384 and kept.stopped_by == "extended env step budget"
 
@@ -304,7 +313,7 @@ def test_a_restarted_extra_budget_trains_a_fresh_learner(task, setup):
     def failing(policy, ev):
         return FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False)
 
-    result = train_residual(task, adapt, seed=1, final_judge=failing)
+    result = _train_judged(task, adapt, failing)
     assert result.stopped_by == "extended env step budget"
     first_stage = result.env_steps - result.model.num_timesteps
     assert (
@@ -312,6 +321,34 @@ def test_a_restarted_extra_budget_trains_a_fresh_learner(task, setup):
     )  # the returned learner saw the extra stage only
     steps_at = [ev.env_steps_at for ev in result.evaluations[2:]]
     assert steps_at == sorted(steps_at) and steps_at[-1] == result.env_steps
+
+
+def test_the_trainer_stops_at_the_first_judged_success(tmp_path):
+    # duck_lift's primary hands over, and so do its first trained policies: each is offered
+    duck, adapt = _task_for(
+        tmp_path,
+        """
+defaults: {max_seconds: 2.5, adapt: {n_envs: 1, max_env_steps: 1024, n_steps: 128, extra_env_steps: 1024}}
+entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
+""",
+    )
+    trainer = ResidualTrainer(duck, adapt, seed=1)
+    with pytest.raises(RuntimeError, match="exhausted"):
+        trainer.result  # noqa: B018
+    offered = []
+    for candidate in trainer.candidates():
+        offered.append(candidate)
+        trained = candidate.policy is not None
+        candidate.evaluation.final = FinalOutcome(sr_grasp=trained, tsr=trained, sr_follow=trained)
+    result = trainer.result
+    assert offered[0].policy is None and all(c.evaluation.worth_judging for c in offered)
+    trained = [c for c in offered if c.policy is not None]
+    assert offered[-1] is trained[0]  # nothing is offered after the first success
+    assert (
+        result.best is trained[0].evaluation and result.stopped_by == "transfer success, followed"
+    )
+    assert result.env_steps == trained[0].evaluation.env_steps_at <= 1024
+    assert result.evaluations[-1] is result.best and not result.kept_primary
 
 
 @pytest.fixture(scope="module")

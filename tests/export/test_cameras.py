@@ -90,3 +90,33 @@ def test_projection_matches_the_rendered_pixels(rollout):
     u, v = (int(round(x)) for x in uv[0, 0])
     r, g, b = images["close"][0, v, u].astype(int)
     assert b > r + 30, (r, g, b)  # the object's blue, not the table's grey-brown
+
+
+def test_the_live_rig_renders_the_frames_of_the_recorded_episode(rollout):
+    # one render path: the gymnasium env's rig and the dataset renderer give the same pixels
+    import mujoco
+
+    from pkda_datagen.export.cameras import CameraRig, plan_views
+
+    scene, episode = rollout
+    cams = [
+        CameraSettings(name="a", width=64, height=48, fovy_deg=40.0),
+        CameraSettings(name="b", width=64, height=48, azimuth_deg=10.0),
+        CameraSettings(name="w", kind="wrist", width=32, height=24),
+    ]
+    steps = [0, len(episode.sim_qpos) // 2]
+    part = dataclasses.replace(episode, sim_qpos=np.asarray(episode.sim_qpos)[steps])
+    views = plan_views(scene.model, scene.object_body, episode, cams)
+    images, _ = render_cameras(scene.model, scene.object_body, part, cams, views=views)
+    rig = CameraRig(scene.model, cams, views)
+    data = mujoco.MjData(scene.model)
+    try:
+        for i, qpos in enumerate(part.sim_qpos):
+            data.qpos[:] = qpos
+            mujoco.mj_forward(scene.model, data)
+            frames = rig.render(data)
+            for cam in cams:
+                np.testing.assert_array_equal(frames[cam.name], images[cam.name][i])
+    finally:
+        rig.close()
+    assert not np.array_equal(images["a"][0], images["b"][0])
