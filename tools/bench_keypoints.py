@@ -3,7 +3,7 @@
     HF_HUB_OFFLINE=1 MENAGERIE_ROOT=/work/shared/menagerie MUJOCO_GL=egl .venv/bin/python \\
         tools/bench_keypoints.py manifests/tcdm40_retarget_only.yaml --rows kp_rows.jsonl
     (options: --tasks a,b --limit 10 --seed 0 --jitter-m 0.02 --spike-deg 30 --spike-every 6
-    --work DIR; the manifest is optional, that one is the default)
+    --cutoff-hz HZ --work DIR; the manifest is optional, that one is the default)
 
 Each of the first ``--limit`` (10) manifest entries (grab-myodm, Adroit, retarget_only,
 50 Hz control; the manifest's settings, the same for every task) runs three variants
@@ -145,12 +145,19 @@ def add_noise(
 
 
 def keypoint_entries(
-    raw: dict, raw_entry: dict, demo: Demonstration, tracks: dict, folder: Path
+    raw: dict,
+    raw_entry: dict,
+    demo: Demonstration,
+    tracks: dict,
+    folder: Path,
+    cutoff_hz: float | None = None,
 ) -> dict[str, Entry]:
     """The ``kp`` and ``kp_noisy`` entries, written to ``folder/manifest.yaml`` and loaded back."""
     common = dict(kind="keypoints", keypoint_order="mediapipe", quat_order="xyzw")
     common |= dict(object_mesh=demo.object_mesh, fps=float(demo.fps), licence=demo.licence)
     common |= dict(task=demo.task, camera_to_table=TABLE.as_list())  # given, not estimated
+    if cutoff_hz is not None:
+        common |= dict(conditioning={"cutoff_hz": cutoff_hz})
     entries = []
     for name, (kp, pos, rot) in tracks.items():
         hand, poses = folder / f"hand_{name}.npy", folder / f"object_{name}.npy"
@@ -192,7 +199,7 @@ def run_task(entry: Entry, raw: dict, raw_entry: dict, work: Path, args: Args) -
     noisy = add_noise(kp, clean.object_pos_world, rot, rest_end, args, rng)
     (folder := work / entry.id).mkdir(parents=True, exist_ok=True)
     tracks = {"kp": (kp, clean.object_pos_world, rot), "kp_noisy": noisy[:3]}
-    entries = keypoint_entries(raw, raw_entry, clean, tracks, folder)
+    entries = keypoint_entries(raw, raw_entry, clean, tracks, folder, args.cutoff_hz)
     tips_err = np.linalg.norm(kp[:, list(TIPS_21)] - clean.fingertips_world, axis=-1)
     row: dict = {"entry": entry.id, "frames": clean.num_frames, "rest_frames": rest_end}
     row |= {"spike_frames": noisy[3], "built_tips_mm": float(1000 * tips_err.max())}
@@ -302,6 +309,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jitter-m", type=float, default=0.02, help="3 sigma of the jitter")
     parser.add_argument("--spike-deg", type=float, default=30.0)
     parser.add_argument("--spike-every", type=float, default=6.0, help="rest frames per spike")
+    parser.add_argument(
+        "--cutoff-hz",
+        type=float,
+        default=None,
+        help="the keypoints source's conditioning.cutoff_hz (default: the source's own)",
+    )
     parser.add_argument("--work", default="", help="folder for the tracks (default: a temp one)")
     parser.add_argument("--rows", default="", help="JSON lines: append per task, skip those there")
     args = parser.parse_args(argv)

@@ -26,3 +26,4 @@ entries:
         outlier_position_m: 0.03                 # farther than this from the neighbours' median: an outlier
         outlier_rotation_deg: 15.0               # turned more than this from their mean: an outlier
         hand_near_m: 0.05                        # no fingertip this close to the surface: the object rests
+        rigid_palm: true                         # wrist + finger MCPs fitted as one body per frame

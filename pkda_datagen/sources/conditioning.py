@@ -15,7 +15,14 @@ what it can, in this order, and reports every change:
 3. **Object at rest while no hand is near**: in every run of frames in which no
    fingertip is within ``hand_near_m`` of the object's surface, the object cannot
    have moved, so its pose is set to the run's median position and mean rotation.
-4. **Smoothing**: a zero-phase 2nd-order Butterworth low-pass at ``cutoff_hz`` on
+4. **Rigid palm** (``rigid_palm``): the wrist and the four finger MCPs (keypoints
+   0, 5, 9, 13, 17) move as one body, so each frame's five are replaced by one
+   template of them fitted to that frame (least squares, Kabsch).  The template is
+   the hand's own: the median of the five in the palm frame of every frame.  A
+   tracker's independent per-point jitter then averages over five points, and the
+   palm frame (wrist, index and ring MCP) turns far less with it.  The thumb's
+   CMC moves with the thumb and is left alone.
+5. **Smoothing**: a zero-phase 2nd-order Butterworth low-pass at ``cutoff_hz`` on
    the keypoints, the object position and the object rotation (quaternion
    components, sign-continuous, renormalised); off with ``cutoff_hz: null``.
 
@@ -47,6 +54,7 @@ class ConditioningSettings(BaseModel):
     outlier_position_m: float = Field(default=0.03, gt=0, le=10)
     outlier_rotation_deg: float = Field(default=15.0, gt=0, le=180)
     hand_near_m: float = Field(default=0.05, gt=0, le=1)
+    rigid_palm: bool = True
 
 
 @dataclass
@@ -54,6 +62,7 @@ class ConditioningReport:
     hand_frames_filled: int = 0
     object_outlier_frames: int = 0
     object_still_frames: int = 0
+    rigid_palm: bool = False
     smoothed: bool = False
     max_object_correction_mm: float = 0.0
     max_object_correction_deg: float = 0.0
@@ -62,7 +71,8 @@ class ConditioningReport:
     def line(self) -> str:
         return (
             f"conditioning: hand gaps filled {self.hand_frames_filled} frames, object outliers "
-            f"{self.object_outlier_frames}, object held still {self.object_still_frames}, smoothed "
+            f"{self.object_outlier_frames}, object held still {self.object_still_frames}, rigid palm "
+            f"{'yes' if self.rigid_palm else 'no'}, smoothed "
             f"{'yes' if self.smoothed else 'no'}; largest object correction {self.max_object_correction_mm:.1f} mm "
             f"/ {self.max_object_correction_deg:.1f} deg, keypoints {self.max_keypoint_correction_mm:.1f} mm"
         )
@@ -110,6 +120,34 @@ def _object_outliers(pos: np.ndarray, rot: Rotation, s: ConditioningSettings) ->
         if np.degrees((mean.inv() * rot[t]).magnitude()) > s.outlier_rotation_deg:
             bad[t] = True
     return bad
+
+
+PALM_POINTS_21 = (0, 5, 9, 13, 17)  # wrist and the finger MCPs (MediaPipe order)
+
+
+def _kabsch(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation ``R`` and translation ``t`` minimising ``sum |R source_i + t - target_i|^2``."""
+    cs, ct = source.mean(axis=0), target.mean(axis=0)
+    u, _, vt = np.linalg.svd((source - cs).T @ (target - ct))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rot, ct - rot @ cs
+
+
+def fit_rigid_palm(keypoints: np.ndarray) -> np.ndarray:
+    """``keypoints (T, 21, 3)`` with the palm points (:data:`PALM_POINTS_21`) of every frame
+    replaced by the hand's palm template fitted to them (step 4 of the module docstring)."""
+    from pkda_datagen.palm import palm_frame
+
+    kp = np.asarray(keypoints, float).copy()
+    palm = kp[:, list(PALM_POINTS_21)]  # (T, 5, 3)
+    frames = palm_frame(palm[:, 0], palm[:, 1], palm[:, 3])  # wrist, index MCP, ring MCP
+    local = np.einsum("tji,tpj->tpi", frames, palm - palm[:, :1])  # in each frame's palm frame
+    template = np.median(local, axis=0)  # (5, 3)
+    for t in range(len(kp)):
+        rot, shift = _kabsch(template, palm[t])
+        kp[t, list(PALM_POINTS_21)] = template @ rot.T + shift
+    return kp
 
 
 def _lowpass(values: np.ndarray, fps: float, cutoff_hz: float) -> np.ndarray:
@@ -174,6 +212,10 @@ def condition_tracks(
         rot = Rotation.from_quat(quats)
         report.object_still_frames += end - t + 1
         t = end + 1
+
+    if settings.rigid_palm:
+        kp = fit_rigid_palm(kp)
+        report.rigid_palm = True
 
     if settings.cutoff_hz is not None:
         kp = _lowpass(kp.reshape(len(kp), -1), fps, settings.cutoff_hz).reshape(kp.shape)
