@@ -3,11 +3,12 @@
     HF_HUB_OFFLINE=1 MENAGERIE_ROOT=/work/shared/menagerie MUJOCO_GL=egl .venv/bin/python \\
         tools/bench_keypoints.py manifests/tcdm40_retarget_only.yaml --rows kp_rows.jsonl
     (options: --tasks a,b --limit 10 --seed 0 --jitter-m 0.02 --spike-deg 30 --spike-every 6
-    --cutoff-hz HZ --work DIR; the manifest is optional, that one is the default)
+    --cutoff-hz HZ --work DIR; the manifest is optional, that one is the default;
+    manifests/tcdm40_pkda.yaml judges the variants with the full PKDA transfer, minutes per task)
 
-Each of the first ``--limit`` (10) manifest entries (grab-myodm, Adroit, retarget_only,
-50 Hz control; the manifest's settings, the same for every task) runs three variants
-through ``pipeline`` source -> propose -> scene -> rollout -> judge:
+Each of the first ``--limit`` (10) manifest entries (grab-myodm, Adroit, the manifest's
+pipeline and settings, the same for every task) runs three variants
+through ``pipeline`` source -> propose -> scene -> transfer -> judge:
 
 - ``clean``: the entry's grab-myodm Demonstration (``pipeline.source_stage``);
 - ``kp``: it re-expressed as 21 MediaPipe-order keypoints and object poses in a camera
@@ -177,12 +178,12 @@ def keypoint_entries(
 
 
 def evaluate(entry: Entry, demo: Demonstration) -> dict:
-    """Quality of ``demo`` and its retarget-only verdict, as one row."""
+    """Quality of ``demo`` and its verdict through the entry's pipeline, as one row."""
     q = demonstration_quality(entry.source, demo)
     start = time.perf_counter()
     proposal = pipeline.propose_stage(entry, demo)
     scene = pipeline.scene_for(entry, demo)
-    episode = pipeline.rollout_stage(entry, demo, proposal, scene)
+    episode = pipeline.transfer_stage(entry, demo, proposal, scene)
     v = pipeline.judge_stage(entry, demo, episode)
     row = {k: getattr(q, k) for k in QUALITY_KEYS} | {k: getattr(v, k) for k in VERDICT_KEYS}
     return row | {"success": v.success, "seconds": time.perf_counter() - start}

@@ -43,6 +43,7 @@ Without a pre-grasp the Episode is the primary rollout (retarget-only).
 from __future__ import annotations
 
 from collections.abc import Callable
+from contextlib import closing
 
 import numpy as np
 
@@ -175,13 +176,14 @@ def pkda_transfer(
         primary_qpos=cfg.primary.sim_qpos[p : g + 1],
         cpus=cpus,
     )
-    for candidate in trainer.candidates():
-        if not adapt.judge_whole_episode:
-            continue
-        ev = candidate.evaluation
-        ev.final = player.judged(candidate.policy, ev.handover)
-        if on_judged is not None:
-            on_judged(candidate.policy, ev, ev.final)
+    with closing(trainer.candidates()) as offered:  # an error while judging stops the workers
+        for candidate in offered:
+            if not adapt.judge_whole_episode:
+                continue
+            ev = candidate.evaluation
+            ev.final = player.judged(candidate.policy, ev.handover)
+            if on_judged is not None:
+                on_judged(candidate.policy, ev, ev.final)
     result = trainer.result
     best = result.best
     h = g if best is None or best.handover is None else int(best.handover)
