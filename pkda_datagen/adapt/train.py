@@ -66,7 +66,7 @@ from __future__ import annotations
 import copy
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -226,7 +226,7 @@ class ResidualTrainer:
         s = self.settings
         return evaluate(policy, eval_env, s.touch_hold_s, s.handover_stable_s)
 
-    def candidates(self) -> Iterator[Candidate]:
+    def candidates(self) -> Generator[Candidate, None, None]:
         import torch
 
         settings = self.settings
