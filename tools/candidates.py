@@ -61,7 +61,7 @@ from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
 
 
 @dataclass
-class Candidate:
+class SavedCandidate:
     """One judged candidate of a training run."""
 
     policy: object | None  # SB3 ActorCriticPolicy (a copy), None for the zero residual
@@ -130,14 +130,14 @@ def capture(args) -> int:
     demo = pipeline.source_stage(entry)
     proposal = pipeline.propose_stage(entry, demo)
     scene = pipeline.scene_for(entry, demo)
-    candidates: list[Candidate] = []
+    candidates: list[SavedCandidate] = []
 
     def on_judged(policy, ev, outcome: FinalOutcome) -> None:
         grasp_rank = ev.rank()[
             len(outcome.rank()) :
         ]  # ev.final is not set yet: its judged part is NOT_JUDGED
         candidates.append(
-            Candidate(
+            SavedCandidate(
                 None if policy is None else _policy_copy(policy),
                 ev.handover,
                 0 if policy is None else int(policy.num_timesteps),
@@ -193,7 +193,7 @@ def _fields_text(f: dict) -> str:
     )
 
 
-def _returned(results: list[tuple[Candidate, FinalOutcome, dict]]) -> int:
+def _returned(results: list[tuple[SavedCandidate, FinalOutcome, dict]]) -> int:
     """Index the trainer would return: the first that follows, else the best rank (the earliest on a tie)."""
     best, best_rank = 0, None
     for i, (c, o, _) in enumerate(results):
@@ -260,7 +260,7 @@ def replay(args) -> int:
         return built
 
     base_player = player_for(entry)
-    cands = [Candidate(**fields) for fields in saved["candidates"]]
+    cands = [SavedCandidate(**fields) for fields in saved["candidates"]]
     print(
         f"{entry.id} ({entry.settings.hand}), captured on {saved['commit']}, replayed on {_commit()}: "
         f"{len(cands)} candidates; the captured run: {_fields_text(saved['verdict'])} ({saved['rotation_offset']})"
@@ -345,7 +345,7 @@ def causes(args) -> int:
             continue
         mine: Counter = Counter()
         for fields in saved["candidates"]:
-            c = Candidate(**fields)
+            c = SavedCandidate(**fields)
             _, verdict, episode = player.judged_episode(c.policy, c.handover)
             mine[
                 hold_cause(
