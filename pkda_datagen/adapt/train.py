@@ -115,7 +115,6 @@ class _Search:
     best_params: dict
     started_s: float
     stopped_by: StopReason = StopReason.ENV_STEP_BUDGET
-    rollouts: int = 0
     succeeded_at_s: float = 0.0
     steps_before: int = 0  # env steps of the learners before the current one (a restart)
 
@@ -183,7 +182,7 @@ class ResidualTrainer:
     """PPO on the residual grasp env, driven by its caller one candidate policy at a time.
 
     :meth:`candidates` trains and yields every :class:`Candidate` that has a grasp worth playing
-    on (:attr:`Candidate.worth_judging`).  The caller may judge it as a whole episode and set
+    on (:attr:`Evaluation.worth_judging`).  The caller may judge it as a whole episode and set
     ``candidate.evaluation.final`` before asking for the next one; the trainer then ranks it
     (:meth:`Evaluation.rank`), stops at the first success and decides on the extra budget.  The
     trainer itself knows nothing of the planner.  :attr:`result` is the outcome once the

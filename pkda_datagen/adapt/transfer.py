@@ -181,9 +181,10 @@ def pkda_transfer(
             if not adapt.judge_whole_episode:
                 continue
             ev = candidate.evaluation
-            ev.final = player.judged(candidate.policy, ev.handover)
-            if on_judged is not None:
-                on_judged(candidate.policy, ev, ev.final)
+            outcome = player.judged(candidate.policy, ev.handover)
+            if on_judged is not None:  # before ``final`` is set: ``ev.rank()`` is the grasp phase's
+                on_judged(candidate.policy, ev, outcome)
+            ev.final = outcome
     result = trainer.result
     best = result.best
     h = g if best is None or best.handover is None else int(best.handover)

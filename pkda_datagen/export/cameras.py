@@ -354,20 +354,21 @@ def render_cameras(
     try:
         for cam in cameras:
             frames = np.zeros((len(sim_qpos), cam.height, cam.width, 3), dtype=np.uint8)
-            with_depth = bool(cam.depth and depth_out is not None)
-            depth = np.zeros((len(sim_qpos), cam.height, cam.width), np.float32)
+            depth = None
+            if cam.depth and depth_out is not None:
+                depth = depth_out[cam.name] = np.zeros(
+                    (len(sim_qpos), cam.height, cam.width), np.float32
+                )
             for i, qpos in enumerate(sim_qpos):
                 data.qpos[:] = qpos
                 mujoco.mj_kinematics(model, data)
                 mujoco.mj_camlight(model, data)
-                frames[i], frame_depth = rig.render_view(cam, data, with_depth)
-                if frame_depth is not None:
+                frames[i], frame_depth = rig.render_view(cam, data, depth is not None)
+                if depth is not None:
                     depth[i] = frame_depth
                 if i == 0:
                     calibrations[cam.name] = rig.calibration(cam, data)
             images[cam.name] = frames
-            if with_depth and depth_out is not None:
-                depth_out[cam.name] = depth
     finally:
         rig.close()
     return images, calibrations
