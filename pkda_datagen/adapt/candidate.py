@@ -138,7 +138,8 @@ def evaluate(
     ``touch_hold_s``: the sustained hold within the target tolerance that
     counts as *touched* (SR Grasp's ``grasp_hold_s``); ``stable_s``: how long
     the grasp must have been held with HT before a valid hand-over state
-    (:func:`handover_step`).
+    (:func:`handover_step`).  The flags and the hand-over are of the grasp phase; a trained carry
+    window (``adapt.carry_s``) adds to the return and to ``sim_qpos`` only.
     """
     obs, _ = env.reset()
     task = env.task
@@ -147,7 +148,7 @@ def evaluate(
     held_ht, near, lifted = [], [], []
     lift_m = task.weights.lift_switch_height_m
     done = False
-    info: dict = {}
+    grasp_info: dict = {}
     while not done:
         if policy_model is None:
             action = np.zeros(task.num_actuators, np.float32)
@@ -155,6 +156,11 @@ def evaluate(
             action, _ = policy_model.predict(obs, deterministic=True)
         obs, reward, terminated, truncated, info = env.step(action)
         total += reward
+        done = terminated or truncated
+        if info.get("carry", False):  # the trained carry: its return counts, not its flags
+            qpos.append(env.data.qpos.copy())
+            continue
+        grasp_info = info
         touched |= info["reached"]
         ce |= info["ce"]
         ht |= info["ht"]
@@ -167,7 +173,6 @@ def evaluate(
         )
         z = env.data.qpos[task.scene.object_qpos_adr + 2] if not diverged else -np.inf
         lifted.append(bool(z - task.object_start_z > lift_m))
-        done = terminated or truncated
     rate = task.control_rate_hz
     first_step = task.pregrasp_step + 1
     near_sustained = sustained(
@@ -182,7 +187,7 @@ def evaluate(
     )
     last = first_step + len(held_ht) - 1
     reached = bool(
-        touched and near_sustained.any() and hand == last and not info.get("diverged", False)
+        touched and near_sustained.any() and hand == last and not grasp_info.get("diverged", False)
     )
     return Evaluation(
         total,

@@ -27,6 +27,13 @@ so the env and the full-episode rollout see identical observations.
 **Horizon**: from the pre-grasp step until ``RLConfig.end_step`` (target frame
 plus ``horizon_margin_s``).  An episode terminates early only when the
 simulation diverges (reward 0 for that step).
+
+**Training the carry** (ours, ``adapt.carry_s`` > 0): the episode runs on past ``end_step`` for
+``carry_s`` of the demonstration (:attr:`GraspTask.carry_end_step`).  There the wrist is the Wrist
+Trajectory Planner's, built at ``end_step`` exactly as the whole episode's controller builds it
+(:class:`~pkda_datagen.adapt.carry.WristCarry`), the policy's action moves the fingers only, and
+r_lift and the observation aim at the demonstration's object pose of the current step, so PPO is
+rewarded for a grip that survives the carry the judge will play.  Measurements: ``docs/hold.md``.
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from pkda_datagen.adapt.carry import WristCarry
 from pkda_datagen.adapt.configure import STATE_SPEC, RLConfig
 from pkda_datagen.adapt.reward import (
     RewardState,
@@ -47,6 +55,7 @@ from pkda_datagen.adapt.reward import (
 from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.contacts import hand_and_table_contact
 from pkda_datagen.metrics import held_from_contacts
+from pkda_datagen.plan import PlannerSettings
 from pkda_datagen.poses import object_to_world, quat_geodesic_rad
 from pkda_datagen.rollout import step_control, substeps_for
 from pkda_datagen.scene import Scene, SimSettings
@@ -107,6 +116,8 @@ class GraspTask:
     control_rate_hz: float
     sim: SimSettings
     lift_target: str = "fixed"
+    plan: PlannerSettings | None = None  # the planner of the carry window (carry_steps > 0)
+    carry_steps: int = 0
 
     @classmethod
     def build(
@@ -120,7 +131,16 @@ class GraspTask:
         control_rate_hz: float,
         sim: SimSettings,
         object_start_z: float,
+        plan: PlannerSettings | None = None,
     ) -> "GraspTask":
+        """The task of one entry; ``plan`` (the entry's planner) is needed when ``settings.carry_s``
+        trains the carry."""
+        carry_steps = int(round(settings.carry_s * control_rate_hz))
+        if carry_steps and plan is None:
+            raise ValueError(
+                f"field 'adapt.carry_s': {settings.carry_s} s trains the carry with the Wrist "
+                "Trajectory Planner, but no planner settings were given to GraspTask.build"
+            )
         model = scene.model
         mount = scene.hand.mount_joints
         finger_joints = [n for n in scene.joint_names if n not in mount]
@@ -178,6 +198,8 @@ class GraspTask:
             control_rate_hz=control_rate_hz,
             sim=sim,
             lift_target=settings.lift_target,
+            plan=plan,
+            carry_steps=carry_steps,
         )
 
     # ---------------------------------------------------------------- pieces
@@ -194,6 +216,19 @@ class GraspTask:
                 "a grasp task needs a pre-grasp state (RLConfig.pregrasp_step is None)"
             )
         return int(step)
+
+    @property
+    def carry_end_step(self) -> int:
+        """The end of the ContactAdapt episode: ``end_step``, plus the carry window when the carry
+        is trained (capped at the end of the demonstration)."""
+        end = int(self.config.end_step)
+        if self.carry_steps <= 0:
+            return end
+        return max(end, min(int(self.a_primary.shape[0]), end + self.carry_steps))
+
+    def in_carry(self, s: int) -> bool:
+        """Whether control step ``s`` is in the trained carry window (the planner moves the wrist)."""
+        return self.carry_steps > 0 and self.config.end_step <= s < self.carry_end_step
 
     def primary_at(self, s: int) -> np.ndarray:
         return self.a_primary[min(s, self.a_primary.shape[0] - 1)]
@@ -221,21 +256,24 @@ class GraspTask:
         (ours): o_target up to the target step, then the demonstration's object pose at
         ``s``, so the part of the episode after the target (``horizon_margin_s``) rewards
         carrying the object along the demonstration, which the Wrist Trajectory Planner
-        asks of the grasp next, instead of holding it still at o_target.
+        asks of the grasp next, instead of holding it still at o_target.  The trained carry window
+        (from ``end_step`` on) always aims at the demonstration's pose: the planner carries the object
+        along it there.
         """
         cfg = self.config
-        if self.lift_target == "reference" and s > cfg.target_step:
+        reference = self.lift_target == "reference" and s > cfg.target_step
+        if reference or (self.carry_steps > 0 and s >= cfg.end_step):
             ref = cfg.primary
             k = min(s, ref.ref_object_pos_world.shape[0] - 1)
             return ref.ref_object_pos_world[k], ref.ref_object_quat_wxyz[k]
         return cfg.target_pos_world, cfg.target_quat_wxyz
 
     def observe(self, data: mujoco.MjData, s: int) -> np.ndarray:
-        scene, cfg = self.scene, self.config
+        scene = self.scene
         tips, points = self.tips_and_points(data)
         pos, quat = self.object_pose(data)
         target_pos, target_quat = self.lift_target_at(s)
-        t_norm = (s - self.pregrasp_step) / max(1, cfg.horizon)
+        t_norm = (s - self.pregrasp_step) / max(1, self.carry_end_step - self.pregrasp_step)
         return np.concatenate(
             [
                 data.qpos[scene.hand_qpos_adr],
@@ -287,7 +325,8 @@ class GraspTask:
 
 
 class ResidualGraspEnv(gym.Env):
-    """Gymnasium env of one task's grasp phase; ``info`` carries ce, ht, held, target_m, reached."""
+    """Gymnasium env of one task's grasp phase (and trained carry); ``info`` carries ce, ht, held,
+    target_m, reached, and ``carry`` (the step was in the carry window)."""
 
     metadata = {"render_modes": []}
 
@@ -307,6 +346,34 @@ class ResidualGraspEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=obs.shape, dtype=np.float32)
         self.s = task.pregrasp_step
         self.d_closest = 0.0
+        self._reset_carry()
+
+    def _reset_carry(self) -> None:
+        self.carry: WristCarry | None = None
+        self.last_ctrl: np.ndarray | None = None
+        self.ctrl_before_last: np.ndarray | None = None
+
+    def _ctrl(self, action) -> np.ndarray:
+        """The controls of the current step: A_primary + residual, or the carry's (fingers only)."""
+        task = self.task
+        if not task.in_carry(self.s):
+            return task.compose_ctrl(self.s, action)
+        if self.carry is None:
+            plan = task.plan
+            if plan is None or self.last_ctrl is None:  # GraspTask.build checks the plan
+                raise RuntimeError("the carry window starts without a planner or a grasp phase")
+            ref = task.config.primary
+            self.carry = WristCarry(
+                task,
+                plan,
+                ref.ref_object_pos_world,
+                ref.ref_object_quat_wxyz,
+                self.s,
+                self.data,
+                self.last_ctrl,
+                self.ctrl_before_last,
+            )
+        return self.carry.ctrl(self.s, np.asarray(action, float))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -314,14 +381,17 @@ class ResidualGraspEnv(gym.Env):
         task.restore(self.data)
         self.s = task.pregrasp_step
         self.d_closest = float(np.sum(task.reward_state(self.data, self.s).tip_to_grasp_m))
+        self._reset_carry()
         return task.observe(self.data, self.s), {}
 
     def step(self, action):
         task = self.task
-        ctrl = task.compose_ctrl(self.s, action)
+        carrying = task.in_carry(self.s)
+        ctrl = self._ctrl(action)
+        self.ctrl_before_last, self.last_ctrl = self.last_ctrl, ctrl
         diverged = step_control(self.model, self.data, ctrl, self.substeps, task.sim) is not None
         self.s += 1
-        truncated = self.s >= task.config.end_step
+        truncated = self.s >= task.carry_end_step
         if diverged:
             info = {
                 "ce": False,
@@ -330,6 +400,7 @@ class ResidualGraspEnv(gym.Env):
                 "target_m": np.inf,
                 "reached": False,
                 "diverged": True,
+                "carry": carrying,
                 "ctrl": ctrl,
             }
             return np.zeros(self.observation_space.shape, np.float32), 0.0, True, False, info
@@ -347,6 +418,7 @@ class ResidualGraspEnv(gym.Env):
             "target_m": target_m,
             "reached": bool(held and terms.ht and target_m <= task.target_tolerance_m),
             "diverged": False,
+            "carry": carrying,
             "ctrl": ctrl,
             "terms": terms,
         }

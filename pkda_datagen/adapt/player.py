@@ -79,6 +79,7 @@ class EpisodePlayer:
                 rate,
                 settings.sim,
                 object_start_z=float(demo.object_pos_world[0, 2]),
+                plan=settings.plan,
             )
         return cls(settings, demo, scene, cfg, task, a_primary, names, q0, qd0, rate)
 

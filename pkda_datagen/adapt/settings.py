@@ -21,6 +21,10 @@ Ours (the paper is silent), each explained where it is used:
 - ``lift_target`` ``fixed`` (the paper's o_target) or ``reference``: after the
   target step r_lift aims at the demonstration's object pose of the current
   step, so the margin trains carrying (:meth:`GraspTask.lift_target_at`).
+- ``carry_s`` 0 (off): the ContactAdapt episode runs on past ``end_step`` for this long, the
+  Wrist Trajectory Planner moving the wrist and the policy the fingers, and the judged whole
+  episode applies the policy's finger residual over the same window, so PPO trains the grip the
+  carry needs (:mod:`pkda_datagen.adapt.carry`, ``docs/hold.md``).
 - ``log_std_init`` -1.6 (std 0.2 of the normalised action) and a zeroed last
   layer of the action net: the first rollouts reproduce the primary trajectory.
 - ``touch_hold_s`` 0.2 (SR Grasp's ``metrics.grasp_hold_s``) and
@@ -71,6 +75,7 @@ class AdaptSettings(BaseModel):
     target_tolerance_m: float = Field(default=0.05, gt=0, le=10)
     horizon_margin_s: float = Field(default=0.5, ge=0, le=60)
     lift_target: Literal["fixed", "reference"] = "fixed"  # see GraspTask.lift_target_at
+    carry_s: float = Field(default=0.0, ge=0, le=60)  # trained carry window, see adapt.carry
     touch_hold_s: float = Field(default=0.2, ge=0, le=60)
     handover_stable_s: float = Field(default=0.1, ge=0, le=60)
     # trainer (A.4)

@@ -155,8 +155,7 @@ def test_pkda_pipeline_produces_one_episode_and_a_verdict(setup):
 
 
 def test_squeeze_pushes_pressing_fingers_only(task):
-    import mujoco
-
+    from pkda_datagen.adapt.carry import squeeze_offsets
     from pkda_datagen.adapt.phases import PhaseController
     from pkda_datagen.plan import PlannerSettings
 
@@ -166,20 +165,15 @@ def test_squeeze_pushes_pressing_fingers_only(task):
         task, None, settings, cfg.primary.ref_object_pos_world, cfg.primary.ref_object_quat_wxyz
     )
     assert ctl.grasp_end_step == cfg.end_step  # no hand-over step given: the end of the grasp phase
-    data = mujoco.MjData(task.scene.model)
-    task.restore(data)
-    q = data.qpos[ctl.finger_qpos]
-    commanded = np.zeros(task.num_actuators)
-    commanded[ctl.finger_act] = q
-    commanded[ctl.finger_act[0]] = q[0] + 0.02  # pressing a little: pushed by gain x error
-    commanded[ctl.finger_act[1]] = q[1] - 0.2  # pressing hard the other way: capped
-    extra = ctl._squeeze(commanded, data)
-    low, high = task.ctrl_low[ctl.finger_act], task.ctrl_high[ctl.finger_act]
-    want = np.zeros(len(q))
-    want[0], want[1] = 0.02, -0.05
-    want = np.clip(commanded[ctl.finger_act] + want, low, high) - commanded[ctl.finger_act]
-    np.testing.assert_allclose(extra, want, atol=1e-12)
-    assert np.all(extra[2:] == 0) or np.allclose(extra[2:], 0)
+    n = 4
+    q = np.linspace(0.1, 0.4, n)
+    low, high = np.full(n, -1.0), np.full(n, 1.0)
+    commanded = q.copy()
+    commanded[0] = q[0] + 0.02  # pressing a little: pushed by gain x error
+    commanded[1] = q[1] - 0.2  # pressing hard the other way: capped
+    commanded[3] = 0.99  # pressing near the range's end: clipped to it
+    extra = squeeze_offsets(settings, commanded, q, low, high)
+    np.testing.assert_allclose(extra, [0.02, -0.05, 0.0, 0.01], atol=1e-12)
 
 
 def _task_for(tmp_path, yaml_text: str) -> tuple[GraspTask, AdaptSettings]:
@@ -439,3 +433,113 @@ def test_the_reference_lift_target_follows_the_demonstration_after_the_target_st
     np.testing.assert_array_equal(
         carried.lift_target_at(after)[1], cfg.primary.ref_object_quat_wxyz[after]
     )
+
+
+class _ConstantPolicy:
+    """A fixed residual (SB3's ``predict`` signature): the same action in every state."""
+
+    def __init__(self, action: np.ndarray) -> None:
+        self.action = action.astype(np.float32)
+
+    def predict(self, obs, deterministic: bool = True):
+        return self.action.copy(), None
+
+
+def test_the_trained_carry_is_the_carry_the_whole_episode_plays(task):
+    """With ``carry_s`` the ContactAdapt episode runs on under the planner's wrist, the policy moving
+    the fingers only, and the whole episode's controller plays exactly that carry."""
+    from dataclasses import replace
+
+    import mujoco
+
+    from pkda_datagen.adapt.phases import PhaseController
+    from pkda_datagen.plan import PlannerSettings
+    from pkda_datagen.rollout import step_control, substeps_for
+
+    cfg = task.config
+    carried = replace(task, plan=PlannerSettings(rotation_offset="keep"), carry_steps=8)
+    assert carried.carry_end_step == min(task.a_primary.shape[0], cfg.end_step + 8)
+    window = carried.carry_end_step - cfg.end_step
+    assert window > 0
+    rng = np.random.default_rng(0)
+    policy = _ConstantPolicy(rng.uniform(-0.3, 0.3, task.num_actuators))
+
+    env = ResidualGraspEnv(carried)
+    obs, _ = env.reset()
+    env_qpos, flags, ctrls, done = [], [], [], False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.predict(obs)[0])
+        env_qpos.append(env.data.qpos.copy())
+        flags.append(info["carry"])
+        ctrls.append(info["ctrl"])
+        done = terminated or truncated
+    assert len(flags) == carried.carry_end_step - cfg.pregrasp_step
+    assert flags == [False] * (cfg.end_step - cfg.pregrasp_step) + [True] * window
+
+    # the grasp-phase evaluation ignores the carry's flags: the same hand-over as without it
+    assert (
+        evaluate(policy, ResidualGraspEnv(carried)).handover
+        == evaluate(policy, ResidualGraspEnv(task)).handover
+    )
+
+    # the whole episode's controller, handing over at the end of the grasp phase, plays the same
+    model = task.scene.model
+    data = mujoco.MjData(model)
+    task.restore(data)
+    ctl = PhaseController(
+        carried,
+        policy,
+        carried.plan,
+        cfg.primary.ref_object_pos_world,
+        cfg.primary.ref_object_quat_wxyz,
+    )
+    substeps = substeps_for(task.scene, task.control_rate_hz)
+    played = []
+    for s in range(cfg.pregrasp_step, carried.carry_end_step):
+        step_control(model, data, ctl(s, data), substeps, task.sim)
+        played.append(data.qpos.copy())
+    np.testing.assert_array_equal(np.array(played), np.array(env_qpos))
+
+    # in the carry the wrist part of the action is ignored, the finger part is applied
+    assert ctl.carry is not None
+    mount, hand = ctl.carry.mount_act, ctl.carry.hand_act
+    other = policy.action.copy()
+    other[mount] = -other[mount]
+    again = ResidualGraspEnv(carried)
+    again.reset()
+    for s in range(cfg.pregrasp_step, cfg.end_step):
+        again.step(policy.action)
+    info = again.step(other)[4]
+    np.testing.assert_array_equal(info["ctrl"], ctrls[cfg.end_step - cfg.pregrasp_step])
+    fingers_only = again.step(np.zeros(task.num_actuators))[4]["ctrl"]
+    assert not np.allclose(fingers_only[hand], ctrls[cfg.end_step - cfg.pregrasp_step + 1][hand])
+
+
+def test_a_trained_carry_needs_a_planner(setup):
+    entry, demo, proposal, scene = setup
+    s = entry.settings
+    a = pipeline.primary_in_scene_order(proposal, scene)
+    cfg = configure(
+        scene,
+        demo,
+        a,
+        proposal.q_control[0],
+        proposal.qd_control[0],
+        proposal.joint_names,
+        proposal.control_rate_hz,
+        s.adapt,
+        s.metrics,
+        s.sim,
+    )
+    with pytest.raises(ValueError, match="adapt.carry_s"):
+        GraspTask.build(
+            scene,
+            cfg,
+            a,
+            proposal.q_control,
+            proposal.joint_names,
+            s.adapt.model_copy(update={"carry_s": 0.5}),
+            proposal.control_rate_hz,
+            s.sim,
+            demo.object_pos_world[0, 2],
+        )
