@@ -79,6 +79,10 @@ class Episode:
     - ``fingertip_force_n (S, K)``: summed normal contact force between each
       robot finger's distal link and the object, newtons (the Rerun recording
       plots it); empty like the wrist pose in older episodes.
+    - ``grip_friction_use (S,)``, ``grip_opposition_deg (S,)``: the margin of the hold
+      (:class:`pkda_datagen.contacts.Grip`: 1 = the contacts are at the edge of their
+      friction cones; 180 deg = the thumb pushes straight against the rest of the hand),
+      NaN without contact; empty in older episodes.
     - ``images``: camera name -> (S, H, W, 3) uint8 frames (may be empty).
     - ``failure_hints``: what an earlier stage already knows went wrong (e.g. "no
       pre-grasp found"); :func:`pkda_datagen.metrics.judge` puts them first in the
@@ -114,6 +118,8 @@ class Episode:
     wrist_pos_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     wrist_quat_wxyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     fingertip_force_n: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    grip_friction_use: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    grip_opposition_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
     stopped_at_s: float = float("nan")
     stop_reason: str = ""
 

@@ -33,7 +33,7 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from pkda_datagen.contacts import object_contacts
+from pkda_datagen.contacts import grip, object_contacts
 from pkda_datagen.demo import FINGER_NAMES, Demonstration
 from pkda_datagen.offscreen import OffscreenRenderer, render_frame
 from pkda_datagen.poses import interpolate_points, interpolate_pose
@@ -172,7 +172,13 @@ class EpisodeRecorder:
             "wrist_pos": np.zeros((S, 3)),
             "wrist_quat": np.zeros((S, 4)),
             "tip_force": np.zeros((S, K)),
+            "friction_use": np.full(S, np.nan),
+            "opposition_deg": np.full(S, np.nan),
         }
+        fingers = list(scene.hand.mapped_fingers)
+        self.thumb_geoms = (
+            set(scene.tip_body_geoms[fingers.index("thumb")]) if "thumb" in fingers else set()
+        )
         self.contact_points: list[np.ndarray] = []
         self.images: list[np.ndarray] = []
         self.renderer = _renderer(scene, sim) if render else None
@@ -185,6 +191,9 @@ class EpisodeRecorder:
     def record(self, data: mujoco.MjData, s: int) -> None:
         _record(self.scene, data, self.rec, s)
         self.contact_points.append(_hand_object_contacts(self.scene, data, self.rec, s))
+        held = grip(self.scene, data, self.thumb_geoms)
+        self.rec["friction_use"][s] = held.friction_use
+        self.rec["opposition_deg"][s] = held.opposition_deg
         if self.renderer is not None:
             self.images.append(render_frame(self.renderer, data, self.sim.camera_name))
         self.last = s
@@ -236,6 +245,8 @@ class EpisodeRecorder:
             wrist_pos_world=rec["wrist_pos"],
             wrist_quat_wxyz=rec["wrist_quat"],
             fingertip_force_n=rec["tip_force"],
+            grip_friction_use=rec["friction_use"],
+            grip_opposition_deg=rec["opposition_deg"],
             stopped_at_s=float(self.times[last]) if stop_reason else float("nan"),
             stop_reason=stop_reason,
         )

@@ -104,6 +104,10 @@ def test_episode_records_the_wrist_pose_and_fingertip_forces(episode):
     np.testing.assert_allclose(ep.wrist_pos_world[0], ep.qpos[0, wrist], atol=1e-9)
     assert ep.fingertip_force_n.shape == (S, 5) and np.all(ep.fingertip_force_n >= 0)
     assert np.all(ep.fingertip_force_n[~ep.fingertip_contact] == 0)
+    assert ep.grip_friction_use.shape == (S,) and ep.grip_opposition_deg.shape == (S,)
+    touching = ep.hand_object_contact
+    assert np.all(np.isnan(ep.grip_friction_use[~touching]))
+    assert np.all(ep.grip_friction_use[np.isfinite(ep.grip_friction_use)] >= 0)
     assert ep.stop_reason == "" and np.isnan(ep.stopped_at_s)
 
 

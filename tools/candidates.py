@@ -2,7 +2,8 @@
 
     .venv/bin/python tools/candidates.py capture manifests/tcdm40_pkda.yaml toothbrush_lift [--hand allegro]
         [--adapt max_env_steps=20000] [--out out/candidates/toothbrush_lift_adroit.pt]
-    .venv/bin/python tools/candidates.py causes out/candidates/*_adroit.pt
+    .venv/bin/python tools/candidates.py causes out/candidates/*_adroit.pt [--each]
+    .venv/bin/python tools/candidates.py trace out/candidates/duck_inspect1_adroit.pt -1 [--before 20]
     .venv/bin/python tools/candidates.py replay out/candidates/toothbrush_lift_adroit.pt
         [--plan rotation_offset=blend] [--plan blend_s=0.6,squeeze_gain=2] [--handover end] [--handover -5]
         [--sim impratio=20] [--object friction=[1.5,0.5,0.01]] [--hand-variant my_hand.yaml] [--each]
@@ -13,6 +14,10 @@ played, the policy (None: the zero residual), its hand-over step, the env steps
 at which it was taken and its judged outcome, with the grasp-phase rank the
 trainer selects on.  A training run costs minutes; replaying its candidates
 costs about a second per candidate and planner mode.
+
+``causes`` replays them with the manifest's planner and counts how each ended, with the grip's
+margin in the 0.1 s before the hand-over (:class:`pkda_datagen.contacts.Grip`: how close the
+hand's contacts are to sliding, and the angle between the thumb's push and the rest of the hand's).
 
 ``replay`` rebuilds the same entry (hand and adapt overrides from the file),
 plays every saved candidate with the manifest's planner settings and with each
@@ -51,6 +56,7 @@ os.environ.setdefault(
 )
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from entry_overrides import OverrideError, override_entry, parse_pairs  # noqa: E402
 
@@ -328,30 +334,61 @@ def hold_cause(episode, verdict, handover: int) -> str:
     return f"lost during planning ({grip})"
 
 
+def grip_before_handover(episode, handover: int) -> tuple[float, float]:
+    """The grip's margin (:class:`pkda_datagen.contacts.Grip`) over the HANDOVER_WINDOW_S up to the
+    hand-over: the median friction-cone use and opposition angle (NaN when the hand did not touch)."""
+    rate = float(episode.control_rate_hz)
+    h = min(handover, episode.num_steps - 1)
+    lo = max(0, h - int(round(HANDOVER_WINDOW_S * rate)))
+    use = np.asarray(episode.grip_friction_use, float)[lo : h + 1]
+    opp = np.asarray(episode.grip_opposition_deg, float)[lo : h + 1]
+    return _nan_median(use), _nan_median(opp)
+
+
+def _nan_median(values: np.ndarray) -> float:
+    """The median of the finite values, NaN when there are none."""
+    finite = np.asarray(values, float)
+    finite = finite[np.isfinite(finite)]
+    return float(np.median(finite)) if finite.size else float("nan")
+
+
+def _saved_player(saved: dict) -> tuple[Entry, EpisodePlayer]:
+    """The entry a capture file was made from, and its episode player on the current code."""
+    entry = _entry(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"])
+    demo = pipeline.source_stage(entry)
+    proposal = pipeline.propose_stage(entry, demo)
+    scene = pipeline.scene_for(entry, demo)
+    player = EpisodePlayer.build(
+        entry.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene)
+    )
+    return entry, player
+
+
 def causes(args) -> int:
-    """Replay every saved candidate of each file (the manifest's planner) and count :func:`hold_cause`."""
+    """Replay every saved candidate of each file (the manifest's planner) and count :func:`hold_cause`,
+    with the grip's margin before the hand-over per cause."""
     total: Counter = Counter()
+    margins: dict[str, list[tuple[float, float]]] = {}
     for path in args.files:
         saved = torch.load(path, weights_only=False)
-        entry = _entry(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"])
-        demo = pipeline.source_stage(entry)
-        proposal = pipeline.propose_stage(entry, demo)
-        scene = pipeline.scene_for(entry, demo)
-        player = EpisodePlayer.build(
-            entry.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene)
-        )
+        entry, player = _saved_player(saved)
         if player.task is None:
             print(f"{entry.id}: no pre-grasp on the current code")
             continue
         mine: Counter = Counter()
-        for fields in saved["candidates"]:
+        for k, fields in enumerate(saved["candidates"]):
             c = SavedCandidate(**fields)
             _, verdict, episode = player.judged_episode(c.policy, c.handover)
-            mine[
-                hold_cause(
-                    episode, verdict, c.handover if c.handover is not None else player.cfg.end_step
+            handover = c.handover if c.handover is not None else player.cfg.end_step
+            cause = hold_cause(episode, verdict, handover)
+            mine[cause] += 1
+            margin = grip_before_handover(episode, handover)
+            margins.setdefault(cause, []).append(margin)
+            if args.each:
+                print(
+                    f"  {entry.id} #{k} hand-over {handover}: {cause}; before it friction use "
+                    f"{margin[0]:.2f}, opposition {margin[1]:.0f} deg"
                 )
-            ] += 1
         total.update(mine)
         print(
             f"{entry.id} ({len(saved['candidates'])} candidates): "
@@ -359,10 +396,61 @@ def causes(args) -> int:
             flush=True,
         )
     n = sum(total.values())
-    print(f"\n{'how the candidate ended':<40} {'count':>5} {'share':>6}")
+    print(
+        f"\n{'how the candidate ended':<40} {'count':>5} {'share':>6}  "
+        f"before the hand-over (medians): friction use, opposition deg"
+    )
     for cause, count in total.most_common():
-        print(f"{cause:<40} {count:>5} {100.0 * count / max(n, 1):5.1f}%")
+        use = np.array([m[0] for m in margins[cause]])
+        opp = np.array([m[1] for m in margins[cause]])
+        at_edge = int(np.sum(use >= 0.95))
+        print(
+            f"{cause:<40} {count:>5} {100.0 * count / max(n, 1):5.1f}%  "
+            f"{_nan_median(use):.2f} ({at_edge} at >= 0.95), {_nan_median(opp):.0f}"
+        )
     return 0
+
+
+def trace(args) -> int:
+    """Play one saved candidate (the manifest's planner) and print its hold step by step around the
+    hand-over: contacts, normal forces, the grip's margin and the object's slip in the wrist frame."""
+    saved = torch.load(args.file, weights_only=False)
+    entry, player = _saved_player(saved)
+    if player.task is None:
+        raise SystemExit(f"candidates: {entry.id} has no pre-grasp on the current code")
+    c = SavedCandidate(**saved["candidates"][args.index])
+    _, verdict, ep = player.judged_episode(c.policy, c.handover)
+    handover = c.handover if c.handover is not None else player.cfg.end_step
+    print(
+        f"{entry.id} candidate {args.index} ({c.env_steps} env steps), hand-over at step {handover}, "
+        f"{_fields_text(_verdict_fields(verdict))}; hold lost ({verdict.drop_cause or '-'}) at "
+        f"{verdict.drop_time_s:.2f} s"
+    )
+    fingers = " ".join(f[:2] for f in ep.finger_names)
+    print(f"step    t s  obj dz m  slip mm  contact {fingers}  normal force N   use  opp deg")
+    lo, hi = max(1, handover - args.before), min(ep.num_steps, handover + args.after + 1)
+    p0 = _in_wrist(ep, lo)
+    z0 = float(ep.object_pos_world[0, 2])
+    for s in range(lo, hi):
+        slip_mm = 1000.0 * float(np.linalg.norm(_in_wrist(ep, s) - p0))
+        contact = "".join("x" if v else "." for v in ep.fingertip_contact[s])
+        forces = " ".join(f"{f:4.1f}" for f in ep.fingertip_force_n[s])
+        mark = "  <- hand-over" if s == handover else ""
+        print(
+            f"{s:4d} {ep.time_s[s]:6.2f} {ep.object_pos_world[s, 2] - z0:9.3f} {slip_mm:8.1f}  "
+            f"{contact:<{len(fingers)}}  {forces}  {ep.grip_friction_use[s]:5.2f} "
+            f"{ep.grip_opposition_deg[s]:6.0f}{mark}"
+        )
+    return 0
+
+
+def _in_wrist(ep, s: int) -> np.ndarray:
+    """The object's position in the wrist (mount) frame at step ``s``."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(ep.wrist_quat_wxyz[s], float)
+    rot = Rotation.from_quat(q[[1, 2, 3, 0]])
+    return rot.inv().apply(np.asarray(ep.object_pos_world[s]) - np.asarray(ep.wrist_pos_world[s]))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -407,6 +495,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     cau = sub.add_parser("causes", help="count how every saved candidate lost (or kept) its hold")
     cau.add_argument("files", nargs="+")
+    cau.add_argument(
+        "--each", action="store_true", help="print every candidate's cause and grip margin"
+    )
+    tra = sub.add_parser("trace", help="one candidate's hold step by step around its hand-over")
+    tra.add_argument("file")
+    tra.add_argument("index", type=int, help="which saved candidate (negative: from the end)")
+    tra.add_argument("--before", type=int, default=20, help="control steps before the hand-over")
+    tra.add_argument("--after", type=int, default=5, help="control steps after it")
     rep.add_argument(
         "--hand-variant",
         action="append",
@@ -421,6 +517,8 @@ def main(argv: list[str] | None = None) -> int:
             return capture(args)
         if args.command == "causes":
             return causes(args)
+        if args.command == "trace":
+            return trace(args)
         return replay(args)
     except OverrideError as exc:
         print(f"candidates: {exc}", file=sys.stderr)

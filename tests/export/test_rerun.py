@@ -213,6 +213,20 @@ def test_a_lost_hold_is_marked_on_the_timeline(tmp_path):
     assert forces.num_rows == episode.num_steps
 
 
+def test_the_grip_margin_is_plotted_where_the_hand_touches(tmp_path):
+    model = make_model()
+    episode = make_episode(num_steps=40, fps=20.0)
+    use = np.linspace(0.2, 1.0, 40)
+    use[30:] = np.nan  # the hand let go
+    episode.grip_friction_use = use
+    episode.grip_opposition_deg = np.where(np.isnan(use), np.nan, 150.0)
+    path = write_recording(tmp_path / "grip.rrd", model, episode, make_verdict(), "grip")
+    rec = rdf.load_recording(path)
+    assert {"/hold/friction_use", "/hold/opposition_deg"} <= _entities(rec)
+    assert _rows(rec, "/hold/friction_use") == 30  # no point without contact
+    assert _rows(rec, "/hold/opposition_deg") == 30
+
+
 def test_a_held_episode_has_no_drop_marker(recording):
     path, _, _ = recording
     assert "/world/drop" not in _entities(rdf.load_recording(path))

@@ -220,7 +220,9 @@ def log_contacts(
 
 def log_hold(rec, times, episode: Episode, verdict: Verdict, obj_pos: np.ndarray) -> None:
     """Where and why the hold was lost: ``hold/held`` (the judge's held, 0/1), the number of
-    hand-object contact points, each finger's normal contact force (N) under ``contacts/force_n``,
+    hand-object contact points, the grip's margin (``hold/friction_use``, ``hold/opposition_deg``:
+    :class:`~pkda_datagen.contacts.Grip`), each finger's normal contact force (N) under
+    ``contacts/force_n``,
     and at ``Verdict.drop_time_s`` a red marker on the object (``world/drop``) with a warning."""
     import rerun as rr
 
@@ -234,6 +236,26 @@ def log_hold(rec, times, episode: Episode, verdict: Verdict, obj_pos: np.ndarray
     counts = np.array([len(c) for c in episode.contact_points_world], dtype=np.float64)
     if counts.shape[0] == episode.num_steps:
         log_series(rec, times, "hold/contact_points", "hand-object contact points", counts)
+    margins = (
+        (
+            "friction_use",
+            "friction-cone use of the hand's contacts (1: sliding)",
+            "grip_friction_use",
+        ),
+        (
+            "opposition_deg",
+            "thumb against the rest of the hand (deg, 180: opposed)",
+            "grip_opposition_deg",
+        ),
+    )
+    for name, label, field_name in margins:
+        series = np.asarray(getattr(episode, field_name), dtype=np.float64)
+        if series.shape != (episode.num_steps,):
+            continue
+        known = np.isfinite(series)  # NaN: no contact; plotted as no point
+        if known.any():
+            at = rr.TimeColumn(TIMELINE, duration=np.asarray(episode.time_s, float)[known])
+            log_series(rec, at, f"hold/{name}", label, series[known])
     forces = np.asarray(episode.fingertip_force_n, dtype=np.float64)
     if forces.shape == (episode.num_steps, len(episode.finger_names)):
         for k, finger in enumerate(episode.finger_names):
