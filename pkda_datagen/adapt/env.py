@@ -53,7 +53,7 @@ from pkda_datagen.adapt.reward import (
     unified_reward,
 )
 from pkda_datagen.adapt.settings import AdaptSettings
-from pkda_datagen.contacts import hand_and_table_contact
+from pkda_datagen.contacts import grip, hand_and_table_contact
 from pkda_datagen.metrics import held_from_contacts
 from pkda_datagen.plan import PlannerSettings
 from pkda_datagen.poses import object_to_world, quat_geodesic_rad
@@ -192,6 +192,7 @@ class GraspTask:
                 beta_sim=settings.beta_sim,
                 contact_tolerance_m=settings.contact_tolerance_m,
                 lift_switch_height_m=settings.lift_switch_height_m,
+                grip_margin=settings.grip_margin_weight,
             ),
             phi_m=settings.contact_distance_m,
             target_tolerance_m=settings.target_tolerance_m,
@@ -309,7 +310,13 @@ class GraspTask:
             object_quat_wxyz=quat,
             target_pos_world=target_pos,
             target_quat_wxyz=target_quat,
+            friction_use=self.friction_use(data) if self.weights.grip_margin > 0 else float("nan"),
         )
+
+    def friction_use(self, data: mujoco.MjData) -> float:
+        """The grip's friction use in this state (:func:`~pkda_datagen.contacts.grip`)."""
+        thumb = self.scene.tip_body_geoms[self.config.thumb_index]
+        return grip(self.scene, data, thumb).friction_use
 
     def held(self, data: mujoco.MjData) -> bool:
         """The judge's "held" (:func:`~pkda_datagen.metrics.held_from_contacts`) in this state."""

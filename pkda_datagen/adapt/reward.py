@@ -27,6 +27,12 @@
   ``h`` the object's height above its initial height (metres) and ``G`` the
   geodesic angle in radians.
 
+- ``r_margin`` (ours, not in the paper; weight ``grip_margin`` 0 = off, the paper's reward):
+  ``1 - min(1, friction_use)`` in the lift stage (HT and the object above the switch height),
+  ``friction_use`` the share of their friction the hand's contacts use
+  (:class:`pkda_datagen.contacts.Grip`).  A lifted grip whose contacts sit at the edge of their
+  friction cones earns nothing more; one that holds with margin (opposed contacts, more of them)
+  earns up to ``grip_margin`` per step.  Measurements: ``docs/hold.md``.
 Every function here is pure (arrays in, numbers out).
 """
 
@@ -48,6 +54,7 @@ class RewardWeights:
     beta_sim: float = 1.0
     contact_tolerance_m: float = 0.06
     lift_switch_height_m: float = 0.02
+    grip_margin: float = 0.0  # ours; 0: the paper's reward
 
 
 @dataclass(frozen=True)
@@ -72,6 +79,7 @@ class RewardState:
     object_quat_wxyz: np.ndarray
     target_pos_world: np.ndarray
     target_quat_wxyz: np.ndarray
+    friction_use: float = float("nan")  # the grip's (NaN: not measured or no contact)
 
 
 def approach_reward(d_sum_m: float, d_closest_m: float) -> tuple[float, float]:
@@ -117,6 +125,13 @@ def have_touched(distal_contact: np.ndarray, thumb_index: int) -> bool:
     return bool(c[thumb_index] and others.any())
 
 
+def grip_margin_reward(friction_use: float) -> float:
+    """``1 - min(1, friction_use)``: the share of the contacts' friction left unused (0 when unknown)."""
+    if not np.isfinite(friction_use):
+        return 0.0
+    return float(1.0 - min(1.0, max(0.0, float(friction_use))))
+
+
 def lift_reward(
     height_m: float,
     object_pos_world: np.ndarray,
@@ -144,6 +159,7 @@ class RewardTerms:
     ce: bool
     ht: bool
     d_closest_m: float
+    grip_margin: float = 0.0
 
 
 def unified_reward(
@@ -179,6 +195,17 @@ def unified_reward(
     )
     a1, a2, a3 = weights.alpha
     total = a1 * r_app + float(ce) * a2 * r_grasp + float(ht) * a3 * r_lift
+    r_margin = 0.0
+    if weights.grip_margin > 0 and ht and state.height_m > weights.lift_switch_height_m:
+        r_margin = grip_margin_reward(state.friction_use)
+        total += weights.grip_margin * r_margin
     return RewardTerms(
-        total=total, approach=r_app, grasp=r_grasp, lift=r_lift, ce=ce, ht=ht, d_closest_m=d_closest
+        total=total,
+        approach=r_app,
+        grasp=r_grasp,
+        lift=r_lift,
+        ce=ce,
+        ht=ht,
+        d_closest_m=d_closest,
+        grip_margin=r_margin,
     )

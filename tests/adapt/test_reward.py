@@ -28,6 +28,7 @@ def state(
     pos=(0.0, 0.0, 0.0),
     target=(0.0, 0.0, 0.1),
     quat=IDENTITY,
+    friction_use=float("nan"),
 ):
     return RewardState(
         tip_to_grasp_m=np.array(dist),
@@ -40,6 +41,7 @@ def state(
         object_quat_wxyz=np.asarray(quat),
         target_pos_world=np.array(target),
         target_quat_wxyz=IDENTITY,
+        friction_use=friction_use,
     )
 
 
@@ -111,3 +113,24 @@ def test_unified_reward_gates_and_weights():
     # HT without CE: lift reward counts, grasp reward does not
     t = unified_reward(state(dist=(0.01, 0.2), h=0.01), d_closest_m=0.21, weights=w)
     assert not t.ce and t.ht and t.total == pytest.approx(20.0)
+
+
+def test_the_grip_margin_term_pays_the_unused_friction_of_a_lifted_grip_only():
+    from dataclasses import replace
+
+    paper = RewardWeights()
+    ours = replace(paper, grip_margin=50.0)
+    lifted = state(h=0.05, pos=(0.0, 0.0, 0.1), friction_use=0.3)
+    base = unified_reward(lifted, 1.0, paper)
+    assert base.grip_margin == 0.0  # off by default: the paper's reward
+    with_margin = unified_reward(lifted, 1.0, ours)
+    assert with_margin.grip_margin == pytest.approx(0.7)
+    assert with_margin.total == pytest.approx(base.total + 50.0 * 0.7)
+    resting = state(h=0.0, friction_use=0.3)  # below the lift switch: nothing
+    assert unified_reward(resting, 1.0, ours).total == unified_reward(resting, 1.0, paper).total
+    no_thumb = state(h=0.05, contact=(False, True, True, False, False), friction_use=0.3)
+    assert unified_reward(no_thumb, 1.0, ours).grip_margin == 0.0
+    sliding = state(h=0.05, friction_use=1.4)  # at (or numerically past) the cone's edge
+    assert unified_reward(sliding, 1.0, ours).grip_margin == 0.0
+    unknown = state(h=0.05)
+    assert unified_reward(unknown, 1.0, ours).grip_margin == 0.0
