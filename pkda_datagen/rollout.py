@@ -176,8 +176,9 @@ class EpisodeRecorder:
             "opposition_deg": np.full(S, np.nan),
         }
         fingers = list(scene.hand.mapped_fingers)
-        self.thumb_geoms = (
-            set(scene.tip_body_geoms[fingers.index("thumb")]) if "thumb" in fingers else set()
+        thumb = fingers.index("thumb") if "thumb" in fingers else -1
+        self.thumb_geoms = (  # none: every contact counts as "the rest of the hand"
+            set(scene.tip_body_geoms[thumb]) if 0 <= thumb < len(scene.tip_body_geoms) else set()
         )
         self.contact_points: list[np.ndarray] = []
         self.images: list[np.ndarray] = []
