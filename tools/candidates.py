@@ -64,6 +64,7 @@ from pkda_datagen import pipeline  # noqa: E402
 from pkda_datagen.adapt.candidate import FinalOutcome  # noqa: E402
 from pkda_datagen.adapt.player import EpisodePlayer  # noqa: E402
 from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
+from pkda_datagen.metrics import slip_in_wrist_m  # noqa: E402
 
 
 @dataclass
@@ -413,7 +414,8 @@ def causes(args) -> int:
 
 def trace(args) -> int:
     """Play one saved candidate (the manifest's planner) and print its hold step by step around the
-    hand-over: contacts, normal forces, the grip's margin and the object's slip in the wrist frame."""
+    hand-over: contacts, normal forces, the grip's margin and the judge's slip in the wrist frame
+    (:func:`~pkda_datagen.metrics.slip_in_wrist_m`)."""
     saved = torch.load(args.file, weights_only=False)
     entry, player = _saved_player(saved)
     if player.task is None:
@@ -429,10 +431,10 @@ def trace(args) -> int:
     fingers = " ".join(f[:2] for f in ep.finger_names)
     print(f"step    t s  obj dz m  slip mm  contact {fingers}  normal force N   use  opp deg")
     lo, hi = max(1, handover - args.before), min(ep.num_steps, handover + args.after + 1)
-    p0 = _in_wrist(ep, lo)
+    slip = slip_in_wrist_m(ep, lo)  # the judge's slip, from the first printed step
     z0 = float(ep.object_pos_world[0, 2])
     for s in range(lo, hi):
-        slip_mm = 1000.0 * float(np.linalg.norm(_in_wrist(ep, s) - p0))
+        slip_mm = float("nan") if slip is None else 1000.0 * float(slip[s])
         contact = "".join("x" if v else "." for v in ep.fingertip_contact[s])
         forces = " ".join(f"{f:4.1f}" for f in ep.fingertip_force_n[s])
         mark = "  <- hand-over" if s == handover else ""
@@ -442,15 +444,6 @@ def trace(args) -> int:
             f"{ep.grip_opposition_deg[s]:6.0f}{mark}"
         )
     return 0
-
-
-def _in_wrist(ep, s: int) -> np.ndarray:
-    """The object's position in the wrist (mount) frame at step ``s``."""
-    from scipy.spatial.transform import Rotation
-
-    q = np.asarray(ep.wrist_quat_wxyz[s], float)
-    rot = Rotation.from_quat(q[[1, 2, 3, 0]])
-    return rot.inv().apply(np.asarray(ep.object_pos_world[s]) - np.asarray(ep.wrist_pos_world[s]))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -515,27 +515,14 @@ def test_the_trained_carry_is_the_carry_the_whole_episode_plays(task):
     assert not np.allclose(fingers_only[hand], ctrls[cfg.end_step - cfg.pregrasp_step + 1][hand])
 
 
-def test_a_trained_carry_needs_a_planner(setup):
+def test_a_trained_carry_needs_a_planner(task, setup):
     entry, demo, proposal, scene = setup
     s = entry.settings
-    a = pipeline.primary_in_scene_order(proposal, scene)
-    cfg = configure(
-        scene,
-        demo,
-        a,
-        proposal.q_control[0],
-        proposal.qd_control[0],
-        proposal.joint_names,
-        proposal.control_rate_hz,
-        s.adapt,
-        s.metrics,
-        s.sim,
-    )
     with pytest.raises(ValueError, match="adapt.carry_s"):
         GraspTask.build(
             scene,
-            cfg,
-            a,
+            task.config,
+            task.a_primary,
             proposal.q_control,
             proposal.joint_names,
             s.adapt.model_copy(update={"carry_s": 0.5}),
