@@ -1,11 +1,14 @@
 """Object meshes: visual mesh, convex collision hulls, COM lowering.
 
-Collision geometry comes from the convex hulls shipped with the mesh
-(``contact*.stl`` beside GRAB/ContactDB meshes) when the source lists them;
-otherwise the visual mesh is split with coacd and the hulls are cached under
-``$PKDA_CACHE_DIR/hulls/<sha256 of the mesh>/``.  ``lower_com_m`` moves the
-object's centre of mass down (paper section A: reconstructed meshes are given
-a lower COM for stability).
+Collision geometry is the visual mesh split into convex hulls with coacd (the paper's convex
+decomposition), cached under ``$PKDA_CACHE_DIR/hulls/<sha256 of the mesh>/``.  ``hulls: auto``
+uses instead the hulls shipped with the mesh (``contact*.stl`` beside GRAB/ContactDB meshes) when
+the source lists them.  The object's mass and inertia come from its hulls at ``density``.  The
+shipped MyoDM hulls overlap and count their shared volume twice (the mug weighs 0.44 kg with them,
+0.26 kg with coacd's and 0.23 kg as the solid mesh; ``tools/object_masses.py`` prints every
+object); that, and what it changed in the hold (``docs/hold.md``), is why coacd is the default.
+``lower_com_m`` moves the object's centre of mass down (paper section A: reconstructed meshes are
+given a lower COM for stability).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ class ObjectSettings(BaseModel):
     )
     condim: Literal[1, 3, 4, 6] = 4
     hulls: Literal["auto", "coacd"] = (
-        "auto"  # auto: shipped hulls when present, else coacd; coacd: always decompose
+        "coacd"  # coacd: always decompose the visual mesh; auto: shipped hulls when present
     )
     coacd_threshold: float = Field(default=0.05, ge=0.01, le=1)
     lower_com_m: float = Field(default=0.0, ge=-1, le=1)
@@ -64,6 +67,7 @@ def convex_decomposition(mesh_path: Path, threshold: float) -> tuple[Path, ...]:
     mesh = cast(
         trimesh.Trimesh, trimesh.load(mesh_path, force="mesh")
     )  # force="mesh" always gives a Trimesh
+    coacd.set_log_level("error")  # its progress lines would go to the user's stdout
     parts = coacd.run_coacd(coacd.Mesh(mesh.vertices, mesh.faces), threshold=threshold)
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     tmp.mkdir(parents=True, exist_ok=True)

@@ -35,11 +35,13 @@ def test_coacd_hulls_are_cached_by_hash(l_shape, tmp_path):
     assert all(trimesh.load(h).is_convex for h in hulls)
 
 
-def test_object_geometry_prefers_shipped_hulls(l_shape):
-    geo = object_geometry(l_shape, [str(l_shape)], ObjectSettings())
+def test_object_geometry_decomposes_by_default_and_auto_prefers_shipped_hulls(l_shape):
+    default = object_geometry(l_shape, [str(l_shape)], ObjectSettings())
+    assert len(default.collision_meshes) >= 2 and l_shape not in default.collision_meshes
+    geo = object_geometry(l_shape, [str(l_shape)], ObjectSettings(hulls="auto"))
     assert geo.collision_meshes == (l_shape,)
-    geo = object_geometry(l_shape, [], ObjectSettings())
-    assert len(geo.collision_meshes) >= 2
+    geo = object_geometry(l_shape, [], ObjectSettings(hulls="auto"))
+    assert geo.collision_meshes == default.collision_meshes
 
 
 def test_missing_mesh_names_entry(tmp_path):

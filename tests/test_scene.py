@@ -3,6 +3,7 @@
 import mujoco
 import numpy as np
 import pytest
+import trimesh
 
 from pkda_datagen.hands import load_hand
 from pkda_datagen.objects import ObjectSettings, object_geometry
@@ -31,10 +32,31 @@ def test_scene_indices(mug_scene):
     m = scene.model
     assert len(scene.hand_joint_ids) == 30 and len(scene.actuator_names) == 30
     assert scene.joint_names[:6] == ["ARTx", "ARTy", "ARTz", "ARRx", "ARRy", "ARRz"]
-    assert len(scene.object_geoms) == 14  # the mug's shipped contact hulls
+    assert len(scene.object_geoms) >= 14  # coacd's hulls of the mug (MyoDM ships 14)
     assert all(m.geom_bodyid[g] == m.body(OBJECT_BODY).id for g in scene.object_geoms)
     assert len(scene.tip_site_ids) == 5 and all(scene.tip_body_geoms)
-    assert 0.3 < m.body_subtreemass[m.body(OBJECT_BODY).id] < 0.6  # GRAB mug at density 1250
+
+
+def test_object_mass_is_the_solid_mesh_mass(mug_scene):
+    """coacd's hulls partition the mesh, so the mass is the solid's plus what convexity adds;
+    MyoDM's shipped hulls overlap and nearly double the mug (``hulls: auto``)."""
+    scene, demo = mug_scene
+    density = ObjectSettings().density
+    solid_kg = trimesh.load(demo.object_mesh, force="mesh").volume * density
+    mass_kg = scene.model.body_subtreemass[scene.model.body(OBJECT_BODY).id]
+    assert solid_kg <= mass_kg < 1.2 * solid_kg
+    shipped = object_geometry(
+        demo.object_mesh, demo.object_collision_meshes, ObjectSettings(hulls="auto")
+    )
+    shipped_model = build_scene(
+        load_hand("adroit"),
+        shipped,
+        ObjectSettings(hulls="auto"),
+        SimSettings(),
+        demo.object_pos_world[0],
+        demo.object_quat_wxyz[0],
+    ).model
+    assert shipped_model.body_subtreemass[shipped_model.body(OBJECT_BODY).id] > 1.5 * solid_kg
 
 
 def test_object_rests_on_table(mug_scene):

@@ -158,6 +158,7 @@ defaults:
   pipeline: retarget_only            # open loop: a nominal variant is the source episode again
   control: {control_rate_hz: 25}
   export: {keep: successes, camera: false, rerun: false}
+  object: {hulls: auto}              # MyoDM's shipped hulls: with them duck_lift holds open loop
 entries:
   - id: duck
     source: {kind: grab-myodm, task: duck_lift}
