@@ -21,6 +21,7 @@ from typing import Literal, cast
 from pydantic import BaseModel, ConfigDict, Field
 
 from pkda_datagen.bounded import FrictionCoefficient
+from pkda_datagen.cache import cache_dir
 from pkda_datagen.digest import sha256_file
 from pkda_datagen.errors import SourceError
 
@@ -48,10 +49,6 @@ class ObjectSettings(BaseModel):
 class ObjectGeometry:
     visual_mesh: Path
     collision_meshes: tuple[Path, ...]
-
-
-def cache_dir() -> Path:
-    return Path(os.environ.get("PKDA_CACHE_DIR", Path.home() / ".cache" / "pkda-datagen"))
 
 
 def convex_decomposition(mesh_path: Path, threshold: float) -> tuple[Path, ...]:

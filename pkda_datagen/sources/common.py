@@ -33,9 +33,9 @@ from typing import Callable, Sequence, TypeVar, overload
 import numpy as np
 import trimesh
 
+from pkda_datagen.cache import cache_dir
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import DemonstrationError, SourceError
-from pkda_datagen.objects import cache_dir
 from pkda_datagen.palm import palm_frame
 from pkda_datagen.poses import (
     interpolate_points,

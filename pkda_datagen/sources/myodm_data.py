@@ -26,6 +26,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+from pkda_datagen.cache import cache_dir
 from pkda_datagen.digest import sha256_file
 from pkda_datagen.errors import SourceError
 
@@ -40,12 +41,6 @@ DATA_PREFIXES: tuple[str, ...] = (
 )
 CACHE_FOLDER = f"myosuite-{MYOSUITE_VERSION}"
 _COMPLETE_MARKER = ".pkda_complete"
-
-
-def cache_dir() -> Path:
-    """The project's cache root: ``$PKDA_CACHE_DIR`` or ``~/.cache/pkda-datagen``."""
-    env = os.environ.get("PKDA_CACHE_DIR")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "pkda-datagen"
 
 
 def myodm_root() -> Path:
