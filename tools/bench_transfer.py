@@ -247,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
                 "rotation_offset": None if grasp is None else grasp.rotation_offset,
                 "fingertip_error_mm": verdict.fingertip_error_mm,
                 "hand": settings.hand,
+                "object_mass_kg": float(scene.model.body_subtreemass[scene.object_body]),
                 "drop_time_s": verdict.drop_time_s,
                 "drop_cause": verdict.drop_cause,
                 "diverged": verdict.diverged,

@@ -1,5 +1,5 @@
-# A HOLD reconstruction of your own video. The reconstructed object mesh has no shipped hulls, so the
-# pipeline decomposes it with coacd; lower its centre of mass as HOLD's extra['lower_com_m_hint'] suggests.
+# A HOLD reconstruction of your own video. The pipeline splits the reconstructed object mesh into
+# convex hulls with coacd (the default `object.hulls`); lower its centre of mass as HOLD's extra['lower_com_m_hint'] suggests.
 output: ../../out/examples_hold
 defaults:
   hand: adroit
