@@ -24,12 +24,12 @@ from pathlib import Path
 import mujoco
 import trimesh
 
-from pkda_datagen.objects import ObjectSettings, convex_decomposition
+from pkda_datagen.objects import ObjectSettings, object_geometry
 from pkda_datagen.sources import grab_myodm
-from pkda_datagen.sources.myodm_data import ensure_myodm_data, object_sim_dir
+from pkda_datagen.sources.myodm_data import ensure_myodm_data
 
 
-def hulls_mass_kg(hulls: list[Path], density: float) -> float:
+def hulls_mass_kg(hulls: tuple[Path, ...], density: float) -> float:
     """The body mass MuJoCo compiles for ``hulls`` as mesh geoms at ``density``."""
     spec = mujoco.MjSpec()
     body = spec.worldbody.add_body(name="object")
@@ -48,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     settings = ObjectSettings()
-    folder = object_sim_dir(ensure_myodm_data())
+    shipped_settings = settings.model_copy(update={"hulls": "auto"})
+    root = ensure_myodm_data()
     objects = sorted(
         {grab_myodm.object_name_of(t) for t in args.tasks or grab_myodm.available_tasks()}
     )
@@ -59,22 +60,22 @@ def main(argv: list[str] | None = None) -> int:
     shipped_ratios: list[float] = []
     coacd_ratios: list[float] = []
     for name in objects:
-        visual = folder / name / f"{name}.stl"
+        visual, shipped = grab_myodm.object_files(root, name)
         mesh = trimesh.load(visual, force="mesh")
         solid_kg = float(mesh.volume) * settings.density
-        shipped = sorted(folder.joinpath(name).glob("contact*.stl"))
         line = f"{name:16s} {solid_kg:9.3f}{'' if mesh.is_watertight else '*'}"
         if shipped:
-            kg = hulls_mass_kg(shipped, settings.density)
+            hulls = object_geometry(visual, [str(h) for h in shipped], shipped_settings)
+            kg = hulls_mass_kg(hulls.collision_meshes, settings.density)
             shipped_ratios.append(kg / solid_kg)
             line += f" {len(shipped):8d} {kg:7.3f} {kg / solid_kg:6.2f}"
         else:
             line += f" {'-':>8s} {'-':>7s} {'-':>6s}"
         if not args.shipped_only:
-            hulls = list(convex_decomposition(visual, settings.coacd_threshold))
-            kg = hulls_mass_kg(hulls, settings.density)
+            hulls = object_geometry(visual, [], settings)
+            kg = hulls_mass_kg(hulls.collision_meshes, settings.density)
             coacd_ratios.append(kg / solid_kg)
-            line += f" {len(hulls):6d} {kg:7.3f} {kg / solid_kg:6.2f}"
+            line += f" {len(hulls.collision_meshes):6d} {kg:7.3f} {kg / solid_kg:6.2f}"
         print(line, flush=True)
     print(
         "* the visual mesh is not watertight: its volume, and so the solid's mass, is approximate"

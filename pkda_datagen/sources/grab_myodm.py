@@ -221,7 +221,8 @@ def _unknown_task(entry_id: str, task: str, valid: list[str]) -> SourceError:
     )
 
 
-def _object_files(root: Path, obj: str, entry_id: str) -> tuple[Path, list[Path]]:
+def object_files(root: Path, obj: str, entry_id: str = "") -> tuple[Path, list[Path]]:
+    """An object's visual mesh and its shipped ``contact<N>.stl`` hulls, in hull order."""
     folder = object_sim_dir(root) / obj
     visual = folder / f"{obj}.stl"
     if not visual.is_file():
@@ -242,7 +243,7 @@ def load(source: GrabMyoDMInput, entry_id: str) -> Demonstration:
     path = files[source.task]
     record = read_myodm_file(path, entry_id)
     obj = object_name_of(source.task)
-    visual, hulls = _object_files(root, obj, entry_id)
+    visual, hulls = object_files(root, obj, entry_id)
 
     hand = hand_kinematics().forward(record.robot_qpos)
     palm_rot = palm_frame(hand.wrist_pos_world, hand.index_mcp_world, hand.ring_mcp_world)
