@@ -118,6 +118,7 @@ class GraspTask:
     lift_target: str = "fixed"
     plan: PlannerSettings | None = None  # the planner of the carry window (carry_steps > 0)
     carry_steps: int = 0
+    observe_grip: bool = False  # adapt.observe_grip: object velocity and distal contacts observed
 
     @classmethod
     def build(
@@ -201,6 +202,7 @@ class GraspTask:
             lift_target=settings.lift_target,
             plan=plan,
             carry_steps=carry_steps,
+            observe_grip=settings.observe_grip,
         )
 
     # ---------------------------------------------------------------- pieces
@@ -270,26 +272,38 @@ class GraspTask:
         return cfg.target_pos_world, cfg.target_quat_wxyz
 
     def observe(self, data: mujoco.MjData, s: int) -> np.ndarray:
+        """The paper's observation S_t: joint state, grasp points and fingertips (world), object
+        and target pose, fingertip-to-grasp-point distances, the object's angle to the target and
+        the normalised time.  With ``observe_grip`` (ours) it also carries the object's velocity
+        (free-joint qvel x 0.1: linear in the world frame, angular in the object's) and each
+        distal phalanx's contact flag, the two things a slip shows in first."""
         scene = self.scene
         tips, points = self.tips_and_points(data)
         pos, quat = self.object_pose(data)
         target_pos, target_quat = self.lift_target_at(s)
         t_norm = (s - self.pregrasp_step) / max(1, self.carry_end_step - self.pregrasp_step)
-        return np.concatenate(
-            [
-                data.qpos[scene.hand_qpos_adr],
-                0.1 * data.qvel[scene.hand_dof_adr],
-                points.ravel(),
-                tips.ravel(),
-                pos,
-                quat,
-                target_pos,
-                target_quat,
-                np.linalg.norm(tips - points, axis=1),
-                [float(quat_geodesic_rad(quat, target_quat))],
-                [np.clip(t_norm, 0.0, 1.0)],
-            ]
-        ).astype(np.float32)
+        parts = [
+            data.qpos[scene.hand_qpos_adr],
+            0.1 * data.qvel[scene.hand_dof_adr],
+            points.ravel(),
+            tips.ravel(),
+            pos,
+            quat,
+            target_pos,
+            target_quat,
+            np.linalg.norm(tips - points, axis=1),
+            [float(quat_geodesic_rad(quat, target_quat))],
+            [np.clip(t_norm, 0.0, 1.0)],
+        ]
+        if self.observe_grip:
+            dof = scene.object_dof_adr
+            parts.append(0.1 * data.qvel[dof : dof + 6])
+            parts.append(
+                distal_contacts(
+                    scene.model, data, self.tip_geoms, self.object_geoms, self.phi_m
+                ).astype(float)
+            )
+        return np.concatenate(parts).astype(np.float32)
 
     def reward_state(self, data: mujoco.MjData, s: int) -> RewardState:
         cfg = self.config

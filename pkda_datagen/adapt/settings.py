@@ -27,6 +27,10 @@ Ours (the paper is silent), each explained where it is used:
   Wrist Trajectory Planner moving the wrist and the policy the fingers, and the judged whole
   episode applies the policy's finger residual over the same window, so PPO trains the grip the
   carry needs (:mod:`pkda_datagen.adapt.carry`, ``docs/hold.md``).
+- ``observe_grip`` off (the paper's observation S_t): on, the observation also carries the object's
+  velocity (its free joint's 6 velocities, scaled by 0.1 as the hand's are) and each distal
+  phalanx's contact flag, so the residual policy can see a slip while it happens instead of
+  inferring it from one pose (:meth:`GraspTask.observe`, ``docs/hold.md``).
 - ``log_std_init`` -1.6 (std 0.2 of the normalised action) and a zeroed last
   layer of the action net: the first rollouts reproduce the primary trajectory.
 - ``touch_hold_s`` 0.2 (SR Grasp's ``metrics.grasp_hold_s``) and
@@ -79,6 +83,7 @@ class AdaptSettings(BaseModel):
     horizon_margin_s: float = Field(default=0.5, ge=0, le=60)
     lift_target: Literal["fixed", "reference"] = "fixed"  # see GraspTask.lift_target_at
     carry_s: float = Field(default=0.0, ge=0, le=60)  # trained carry window, see adapt.carry
+    observe_grip: bool = False  # ours: object velocity and distal contacts in the observation
     touch_hold_s: float = Field(default=0.2, ge=0, le=60)
     handover_stable_s: float = Field(default=0.1, ge=0, le=60)
     # trainer (A.4)

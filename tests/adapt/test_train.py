@@ -530,3 +530,29 @@ def test_a_trained_carry_needs_a_planner(task, setup):
             s.sim,
             demo.object_pos_world[0, 2],
         )
+
+
+def test_observe_grip_adds_object_velocity_and_distal_contacts(task):
+    """``adapt.observe_grip`` appends the object's 6 free-joint velocities (x 0.1) and one contact
+    flag per distal phalanx to the paper's observation, which it leaves as it is."""
+    from dataclasses import replace
+
+    import mujoco
+
+    data = mujoco.MjData(task.scene.model)
+    mujoco.mj_resetData(task.scene.model, data)
+    mujoco.mj_forward(task.scene.model, data)
+    dof = task.scene.object_dof_adr
+    data.qvel[dof : dof + 6] = [1.0, -2.0, 3.0, 0.5, 0.0, -0.5]
+    s = task.config.pregrasp_step
+    paper = task.observe(data, s)
+    grip = replace(task, observe_grip=True).observe(data, s)
+    k = len(task.tip_geoms)
+    assert grip.shape == (paper.shape[0] + 6 + k,)
+    np.testing.assert_array_equal(grip[: paper.shape[0]], paper)
+    np.testing.assert_allclose(
+        grip[paper.shape[0] : paper.shape[0] + 6], [0.1, -0.2, 0.3, 0.05, 0, -0.05], rtol=1e-6
+    )
+    assert set(np.unique(grip[-k:])) <= {0.0, 1.0}
+    settings = AdaptSettings(observe_grip=True)
+    assert settings.observe_grip and not AdaptSettings().observe_grip
