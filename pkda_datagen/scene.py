@@ -91,6 +91,52 @@ def _look_at_quat(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     return quat
 
 
+def add_object_body(
+    spec: mujoco.MjSpec,
+    geometry: ObjectGeometry,
+    object_settings: ObjectSettings,
+    pos_world: np.ndarray,
+    quat_wxyz: np.ndarray,
+) -> mujoco.MjsBody:
+    """The object as a free body in ``spec``'s world: the visual mesh shown but massless and
+    without collision, the collision hulls carrying the density (so the body's mass and inertia
+    are what MuJoCo compiles from the hulls), friction and condim."""
+    body = spec.worldbody.add_body(name=OBJECT_BODY, pos=list(pos_world), quat=list(quat_wxyz))
+    body.add_freejoint(name=OBJECT_JOINT)
+    spec.add_mesh(name="object_visual", file=str(geometry.visual_mesh))
+    body.add_geom(
+        name="object_visual",
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname="object_visual",
+        contype=0,
+        conaffinity=0,
+        group=1,
+        density=0.0,
+        rgba=[0.2, 0.45, 0.8, 1.0],
+    )
+    for i, hull in enumerate(geometry.collision_meshes):
+        spec.add_mesh(name=f"object_hull{i}", file=str(hull))
+        body.add_geom(
+            name=f"object_hull{i}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=f"object_hull{i}",
+            density=object_settings.density,
+            friction=list(object_settings.friction),
+            condim=object_settings.condim,
+            group=3,
+            rgba=[0.3, 0.4, 0.5, 0.3],
+        )
+    return body
+
+
+def object_mass_kg(geometry: ObjectGeometry, object_settings: ObjectSettings) -> float:
+    """The mass the scene's object body compiles to (kg), from a spec holding only the object."""
+    spec = mujoco.MjSpec()
+    add_object_body(spec, geometry, object_settings, np.zeros(3), np.array([1.0, 0, 0, 0]))
+    model = spec.compile()
+    return float(model.body_mass[model.body(OBJECT_BODY).id])
+
+
 def build_scene(
     hand: HandSpec,
     geometry: ObjectGeometry,
@@ -158,33 +204,7 @@ def build_scene(
     spec.body(MOUNT_BODY).add_camera(
         name=WRIST_CAMERA, pos=cam_pos.tolist(), quat=cam_quat.tolist(), fovy=80.0
     )
-    body = world.add_body(
-        name=OBJECT_BODY, pos=list(object_start_pos), quat=list(object_start_quat)
-    )
-    body.add_freejoint(name=OBJECT_JOINT)
-    spec.add_mesh(name="object_visual", file=str(geometry.visual_mesh))
-    body.add_geom(
-        name="object_visual",
-        type=mujoco.mjtGeom.mjGEOM_MESH,
-        meshname="object_visual",
-        contype=0,
-        conaffinity=0,
-        group=1,
-        density=0.0,
-        rgba=[0.2, 0.45, 0.8, 1.0],
-    )
-    for i, hull in enumerate(geometry.collision_meshes):
-        spec.add_mesh(name=f"object_hull{i}", file=str(hull))
-        body.add_geom(
-            name=f"object_hull{i}",
-            type=mujoco.mjtGeom.mjGEOM_MESH,
-            meshname=f"object_hull{i}",
-            density=object_settings.density,
-            friction=list(object_settings.friction),
-            condim=object_settings.condim,
-            group=3,
-            rgba=[0.3, 0.4, 0.5, 0.3],
-        )
+    add_object_body(spec, geometry, object_settings, object_start_pos, object_start_quat)
     model = spec.compile()
     hand.finalize_model(model)
     if object_settings.lower_com_m:

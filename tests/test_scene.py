@@ -7,7 +7,7 @@ import trimesh
 
 from pkda_datagen.hands import load_hand
 from pkda_datagen.objects import ObjectSettings, object_geometry
-from pkda_datagen.scene import OBJECT_BODY, SimSettings, build_scene
+from pkda_datagen.scene import OBJECT_BODY, SimSettings, build_scene, object_mass_kg
 from pkda_datagen.sources import load_demonstration
 from pkda_datagen.sources.grab_myodm import GrabMyoDMInput
 
@@ -56,7 +56,12 @@ def test_object_mass_is_the_solid_mesh_mass(mug_scene):
         demo.object_pos_world[0],
         demo.object_quat_wxyz[0],
     ).model
-    assert shipped_model.body_subtreemass[shipped_model.body(OBJECT_BODY).id] > 1.5 * solid_kg
+    shipped_kg = shipped_model.body_subtreemass[shipped_model.body(OBJECT_BODY).id]
+    assert shipped_kg > 1.5 * solid_kg
+    # the object alone (tools/object_masses.py) compiles to the scene's object mass
+    assert object_mass_kg(shipped, ObjectSettings(hulls="auto")) == pytest.approx(shipped_kg)
+    geo = object_geometry(demo.object_mesh, demo.object_collision_meshes, ObjectSettings())
+    assert object_mass_kg(geo, ObjectSettings()) == pytest.approx(mass_kg)
 
 
 def test_object_rests_on_table(mug_scene):

@@ -19,26 +19,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
-from pathlib import Path
 
-import mujoco
 import trimesh
 
 from pkda_datagen.objects import ObjectSettings, object_geometry
+from pkda_datagen.scene import object_mass_kg
 from pkda_datagen.sources import grab_myodm
 from pkda_datagen.sources.myodm_data import ensure_myodm_data
-
-
-def hulls_mass_kg(hulls: tuple[Path, ...], density: float) -> float:
-    """The body mass MuJoCo compiles for ``hulls`` as mesh geoms at ``density``."""
-    spec = mujoco.MjSpec()
-    body = spec.worldbody.add_body(name="object")
-    body.add_freejoint()
-    for i, hull in enumerate(hulls):
-        spec.add_mesh(name=f"hull{i}", file=str(hull))
-        body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"hull{i}", density=density)
-    model = spec.compile()
-    return float(model.body_mass[model.body("object").id])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,14 +53,14 @@ def main(argv: list[str] | None = None) -> int:
         line = f"{name:16s} {solid_kg:9.3f}{'' if mesh.is_watertight else '*'}"
         if shipped:
             hulls = object_geometry(visual, [str(h) for h in shipped], shipped_settings)
-            kg = hulls_mass_kg(hulls.collision_meshes, settings.density)
+            kg = object_mass_kg(hulls, shipped_settings)
             shipped_ratios.append(kg / solid_kg)
             line += f" {len(shipped):8d} {kg:7.3f} {kg / solid_kg:6.2f}"
         else:
             line += f" {'-':>8s} {'-':>7s} {'-':>6s}"
         if not args.shipped_only:
             hulls = object_geometry(visual, [], settings)
-            kg = hulls_mass_kg(hulls.collision_meshes, settings.density)
+            kg = object_mass_kg(hulls, settings)
             coacd_ratios.append(kg / solid_kg)
             line += f" {len(hulls.collision_meshes):6d} {kg:7.3f} {kg / solid_kg:6.2f}"
         print(line, flush=True)
