@@ -10,11 +10,11 @@ looks at the object's start pose.  Geom groups: 0 table, 1 object visual,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Annotated, Literal
 
 import mujoco
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from pkda_datagen.bounded import Offset, PositiveLength
 from pkda_datagen.hands import MOUNT_BODY, HandSpec
@@ -38,6 +38,12 @@ class SimSettings(BaseModel):
     impratio: float = Field(default=10.0, ge=1, le=1e4)
     iterations: int = Field(default=50, ge=1, le=10_000)
     noslip_iterations: int = Field(default=0, ge=0, le=10_000)
+    # Every geom's contact solref (time constant s, damping ratio); None keeps each model's own
+    # (MuJoCo's default 0.02 s for Adroit, Allegro and the object).  A contact's solref is the
+    # mix of its two geoms', so setting it on one side only would halve the change.
+    contact_solref: (
+        tuple[Annotated[float, Field(gt=0, le=10)], Annotated[float, Field(gt=0, le=100)]] | None
+    ) = None
     table_half_size_m: tuple[PositiveLength, PositiveLength] = (0.8, 0.8)
     camera_name: str = "front"
     camera_offset_m: tuple[Offset, Offset, Offset] = (0.4, -0.45, 0.12)
@@ -50,6 +56,18 @@ class SimSettings(BaseModel):
     # An object whose position is below this has left the table (top at z = 0, 0.05 m thick):
     # the rollout ends there and the judge counts a drop, so a falling object adds no metres to Ep.
     fallen_below_z_m: float = Field(default=-0.05, ge=-10, le=0)
+
+    @model_validator(mode="after")
+    def _solref_resolvable(self) -> "SimSettings":
+        # MuJoCo silently raises a time constant below two timesteps to that (its "refsafe");
+        # say so instead of simulating something else than asked.
+        if self.contact_solref is not None and self.contact_solref[0] < 2 * self.timestep:
+            raise ValueError(
+                f"contact_solref time constant {self.contact_solref[0]:g} s is below two "
+                f"timesteps ({2 * self.timestep:g} s), which MuJoCo cannot resolve; use at "
+                f"least {2 * self.timestep:g} or a smaller sim.timestep"
+            )
+        return self
 
 
 @dataclass
@@ -207,6 +225,8 @@ def build_scene(
     add_object_body(spec, geometry, object_settings, object_start_pos, object_start_quat)
     model = spec.compile()
     hand.finalize_model(model)
+    if sim.contact_solref is not None:
+        model.geom_solref[:] = sim.contact_solref
     if object_settings.lower_com_m:
         model.body_ipos[model.body(OBJECT_BODY).id, 2] -= object_settings.lower_com_m
     return _index(model, hand)

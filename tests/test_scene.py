@@ -80,3 +80,24 @@ def test_object_rests_on_table(mug_scene):
     drift = np.linalg.norm(d.qpos[oq : oq + 3] - demo.object_pos_world[0])
     assert drift < 0.005, drift
     assert np.isfinite(d.qpos).all()
+
+
+def test_contact_solref_sets_every_geom(mug_scene):
+    """``sim.contact_solref`` replaces every geom's solref (hand, object, table), so each contact
+    pair gets exactly it; a time constant under two timesteps is refused when the settings are
+    made, naming the field."""
+    _, demo = mug_scene
+    geo = object_geometry(demo.object_mesh, demo.object_collision_meshes, ObjectSettings())
+    sim = SimSettings(contact_solref=(0.004, 1.0))
+    model = build_scene(
+        load_hand("adroit"),
+        geo,
+        ObjectSettings(),
+        sim,
+        demo.object_pos_world[0],
+        demo.object_quat_wxyz[0],
+    ).model
+    np.testing.assert_array_equal(model.geom_solref, np.tile([0.004, 1.0], (model.ngeom, 1)))
+    with pytest.raises(ValueError, match="contact_solref"):
+        SimSettings(contact_solref=(0.003, 1.0))
+    assert SimSettings(timestep=0.001, contact_solref=(0.003, 1.0)).contact_solref == (0.003, 1.0)
