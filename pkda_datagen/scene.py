@@ -39,11 +39,14 @@ class SimSettings(BaseModel):
     iterations: int = Field(default=50, ge=1, le=10_000)
     noslip_iterations: int = Field(default=0, ge=0, le=10_000)
     # Every geom's contact solref (time constant s, damping ratio); None keeps each model's own
-    # (MuJoCo's default 0.02 s for Adroit, Allegro and the object).  A contact's solref is the
-    # mix of its two geoms', so setting it on one side only would halve the change.
+    # (MuJoCo's default 0.02 s for Adroit, Allegro and the object).  The default, 0.004 s, is two
+    # timesteps, the stiffest contact MuJoCo resolves at the default timestep: with 0.02 s the
+    # finger servos' squeeze sank Adroit's fingertips 10-12 mm into a held cup and the object
+    # squirted out during the carry (docs/hold.md).  A contact's solref is the mix of its two
+    # geoms', so it is set on every geom (hand, object and table) alike.
     contact_solref: (
         tuple[Annotated[float, Field(gt=0, le=10)], Annotated[float, Field(gt=0, le=100)]] | None
-    ) = None
+    ) = (0.004, 1.0)
     table_half_size_m: tuple[PositiveLength, PositiveLength] = (0.8, 0.8)
     camera_name: str = "front"
     camera_offset_m: tuple[Offset, Offset, Offset] = (0.4, -0.45, 0.12)
@@ -63,7 +66,7 @@ class SimSettings(BaseModel):
         # say so instead of simulating something else than asked.
         if self.contact_solref is not None and self.contact_solref[0] < 2 * self.timestep:
             raise ValueError(
-                f"contact_solref time constant {self.contact_solref[0]:g} s is below two "
+                f"sim.contact_solref time constant {self.contact_solref[0]:g} s is below two "
                 f"timesteps ({2 * self.timestep:g} s), which MuJoCo cannot resolve; use at "
                 f"least {2 * self.timestep:g} or a smaller sim.timestep"
             )

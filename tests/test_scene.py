@@ -98,6 +98,16 @@ def test_contact_solref_sets_every_geom(mug_scene):
         demo.object_quat_wxyz[0],
     ).model
     np.testing.assert_array_equal(model.geom_solref, np.tile([0.004, 1.0], (model.ngeom, 1)))
+    assert SimSettings().contact_solref == (0.004, 1.0)  # the default: two timesteps
+    own = build_scene(
+        load_hand("adroit"),
+        geo,
+        ObjectSettings(),
+        SimSettings(contact_solref=None),
+        demo.object_pos_world[0],
+        demo.object_quat_wxyz[0],
+    ).model
+    np.testing.assert_array_equal(own.geom_solref, np.tile([0.02, 1.0], (own.ngeom, 1)))
     with pytest.raises(ValueError, match="contact_solref"):
         SimSettings(contact_solref=(0.003, 1.0))
     assert SimSettings(timestep=0.001, contact_solref=(0.003, 1.0)).contact_solref == (0.003, 1.0)
