@@ -4,6 +4,7 @@
         [--adapt max_env_steps=20000] [--out out/candidates/toothbrush_lift_adroit.pt]
     .venv/bin/python tools/candidates.py causes out/candidates/*_adroit.pt [--each]
     .venv/bin/python tools/candidates.py trace out/candidates/duck_inspect1_adroit.pt -1 [--before 20]
+        [--after 5] [--sim 'contact_solref=null'] [--object hulls=auto]
     .venv/bin/python tools/candidates.py replay out/candidates/toothbrush_lift_adroit.pt
         [--plan rotation_offset=blend] [--plan blend_s=0.6,squeeze_gain=2] [--handover end] [--handover -5]
         [--sim impratio=20] [--object friction=[1.5,0.5,0.01]] [--hand-variant my_hand.yaml] [--each]
@@ -353,9 +354,16 @@ def _nan_median(values: np.ndarray) -> float:
     return float(np.median(finite)) if finite.size else float("nan")
 
 
-def _saved_player(saved: dict) -> tuple[Entry, EpisodePlayer]:
-    """The entry a capture file was made from, and its episode player on the current code."""
+def _saved_player(saved: dict, sim: str = "", obj: str = "") -> tuple[Entry, EpisodePlayer]:
+    """The entry a capture file was made from (with ``--sim`` / ``--object`` overrides), and its
+    episode player on the current code."""
     entry = _entry(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"])
+    if sim or obj:
+        entry = override_entry(
+            entry,
+            sim=parse_pairs(sim, "--sim") if sim else None,
+            obj=parse_pairs(obj, "--object") if obj else None,
+        )
     demo = pipeline.source_stage(entry)
     proposal = pipeline.propose_stage(entry, demo)
     scene = pipeline.scene_for(entry, demo)
@@ -417,7 +425,7 @@ def trace(args) -> int:
     hand-over: contacts, normal forces, the grip's margin and the judge's slip in the wrist frame
     (:func:`~pkda_datagen.metrics.slip_in_wrist_m`)."""
     saved = torch.load(args.file, weights_only=False)
-    entry, player = _saved_player(saved)
+    entry, player = _saved_player(saved, args.sim, args.object)
     if player.task is None:
         raise SystemExit(f"candidates: {entry.id} has no pre-grasp on the current code")
     c = SavedCandidate(**saved["candidates"][args.index])
@@ -496,6 +504,8 @@ def main(argv: list[str] | None = None) -> int:
     tra.add_argument("index", type=int, help="which saved candidate (negative: from the end)")
     tra.add_argument("--before", type=int, default=20, help="control steps before the hand-over")
     tra.add_argument("--after", type=int, default=5, help="control steps after it")
+    tra.add_argument("--sim", default="", help="sim overrides, e.g. 'contact_solref=null'")
+    tra.add_argument("--object", default="", help="object overrides, e.g. 'hulls=auto'")
     rep.add_argument(
         "--hand-variant",
         action="append",
