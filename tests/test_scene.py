@@ -64,17 +64,23 @@ def test_object_mass_is_the_solid_mesh_mass(mug_scene):
     assert object_mass_kg(geo, ObjectSettings()) == pytest.approx(mass_kg)
 
 
-def test_object_rests_on_table(mug_scene):
-    scene, demo = mug_scene
-    m = scene.model
-    d = mujoco.MjData(m)
-    # hand parked far away
+def _parked_with_mug(model: mujoco.MjModel, scene, demo) -> mujoco.MjData:
+    """The hand parked 1 m up, the mug at its first demonstration pose."""
+    d = mujoco.MjData(model)
     d.qpos[scene.hand_qpos_adr[2]] = 1.0
     d.ctrl[:] = 0
     d.ctrl[scene.actuator_names.index("act_ARTz")] = 1.0
     oq = scene.object_qpos_adr
     d.qpos[oq : oq + 3] = demo.object_pos_world[0]
     d.qpos[oq + 3 : oq + 7] = demo.object_quat_wxyz[0]
+    return d
+
+
+def test_object_rests_on_table(mug_scene):
+    scene, demo = mug_scene
+    m = scene.model
+    d = _parked_with_mug(m, scene, demo)
+    oq = scene.object_qpos_adr
     for _ in range(500):
         mujoco.mj_step(m, d)
     drift = np.linalg.norm(d.qpos[oq : oq + 3] - demo.object_pos_world[0])
@@ -111,3 +117,44 @@ def test_contact_solref_sets_every_geom(mug_scene):
     with pytest.raises(ValueError, match="contact_solref"):
         SimSettings(contact_solref=(0.003, 1.0))
     assert SimSettings(timestep=0.001, contact_solref=(0.003, 1.0)).contact_solref == (0.003, 1.0)
+
+
+def _pressed_penetration_m(model: mujoco.MjModel, scene, demo, push_n: float) -> float:
+    """The mug pushed onto the table with ``push_n`` newtons for 0.5 s (hand parked): the deepest
+    object-table contact."""
+    d = _parked_with_mug(model, scene, demo)
+    d.xfrc_applied[scene.object_body, 2] = -push_n
+    for _ in range(250):
+        mujoco.mj_step(model, d)
+    table = scene.table_geom
+    depths = [
+        -d.contact[i].dist
+        for i in range(d.ncon)
+        if table in (d.contact[i].geom1, d.contact[i].geom2)
+        and scene.object_body
+        in (model.geom_bodyid[d.contact[i].geom1], model.geom_bodyid[d.contact[i].geom2])
+    ]
+    assert depths and np.isfinite(d.qpos).all()
+    return float(max(depths))
+
+
+def test_default_contacts_resist_a_squeeze(mug_scene):
+    """A grasp squeezes with tens of newtons.  Pressed onto the table with 50 N, the mug sinks an
+    order of magnitude less with the default solref (two timesteps: a stiffness 25x MuJoCo's
+    0.02 s) than with MuJoCo's own (measured here: 0.04 against 0.48 mm).  The depth also depends
+    on the force and the bodies' masses: in a held cup, Adroit's fingertips sank 10-12 mm with the
+    soft contacts (docs/hold.md)."""
+    scene, demo = mug_scene
+    stiff = _pressed_penetration_m(scene.model, scene, demo, 50.0)
+    geo = object_geometry(demo.object_mesh, demo.object_collision_meshes, ObjectSettings())
+    soft_scene = build_scene(
+        load_hand("adroit"),
+        geo,
+        ObjectSettings(),
+        SimSettings(contact_solref=None),
+        demo.object_pos_world[0],
+        demo.object_quat_wxyz[0],
+    )
+    soft = _pressed_penetration_m(soft_scene.model, soft_scene, demo, 50.0)
+    assert stiff < 0.0002, stiff
+    assert soft > 5 * stiff, (soft, stiff)
