@@ -88,31 +88,29 @@ def test_object_rests_on_table(mug_scene):
     assert np.isfinite(d.qpos).all()
 
 
-def test_contact_solref_sets_every_geom(mug_scene):
-    """``sim.contact_solref`` replaces every geom's solref (hand, object, table), so each contact
-    pair gets exactly it; a time constant under two timesteps is refused when the settings are
-    made, naming the field."""
+@pytest.fixture(scope="module")
+def soft_mug_scene(mug_scene):
+    """The mug scene with each model's own contacts (``sim.contact_solref: null``)."""
     _, demo = mug_scene
     geo = object_geometry(demo.object_mesh, demo.object_collision_meshes, ObjectSettings())
-    sim = SimSettings(contact_solref=(0.004, 1.0))
-    model = build_scene(
-        load_hand("adroit"),
-        geo,
-        ObjectSettings(),
-        sim,
-        demo.object_pos_world[0],
-        demo.object_quat_wxyz[0],
-    ).model
-    np.testing.assert_array_equal(model.geom_solref, np.tile([0.004, 1.0], (model.ngeom, 1)))
-    assert SimSettings().contact_solref == (0.004, 1.0)  # the default: two timesteps
-    own = build_scene(
+    return build_scene(
         load_hand("adroit"),
         geo,
         ObjectSettings(),
         SimSettings(contact_solref=None),
         demo.object_pos_world[0],
         demo.object_quat_wxyz[0],
-    ).model
+    )
+
+
+def test_contact_solref_sets_every_geom(mug_scene, soft_mug_scene):
+    """``sim.contact_solref`` replaces every geom's solref (hand, object, table), so each contact
+    pair gets exactly it; a time constant under two timesteps is refused when the settings are
+    made, naming the field."""
+    model = mug_scene[0].model  # built with the default settings
+    assert SimSettings().contact_solref == (0.004, 1.0)  # the default: two timesteps
+    np.testing.assert_array_equal(model.geom_solref, np.tile([0.004, 1.0], (model.ngeom, 1)))
+    own = soft_mug_scene.model
     np.testing.assert_array_equal(own.geom_solref, np.tile([0.02, 1.0], (own.ngeom, 1)))
     with pytest.raises(ValueError, match="contact_solref"):
         SimSettings(contact_solref=(0.003, 1.0))
@@ -138,7 +136,7 @@ def _pressed_penetration_m(model: mujoco.MjModel, scene, demo, push_n: float) ->
     return float(max(depths))
 
 
-def test_default_contacts_resist_a_squeeze(mug_scene):
+def test_default_contacts_resist_a_squeeze(mug_scene, soft_mug_scene):
     """A grasp squeezes with tens of newtons.  Pressed onto the table with 50 N, the mug sinks an
     order of magnitude less with the default solref (two timesteps: a stiffness 25x MuJoCo's
     0.02 s) than with MuJoCo's own (measured here: 0.04 against 0.48 mm).  The depth also depends
@@ -146,15 +144,6 @@ def test_default_contacts_resist_a_squeeze(mug_scene):
     soft contacts (docs/hold.md)."""
     scene, demo = mug_scene
     stiff = _pressed_penetration_m(scene.model, scene, demo, 50.0)
-    geo = object_geometry(demo.object_mesh, demo.object_collision_meshes, ObjectSettings())
-    soft_scene = build_scene(
-        load_hand("adroit"),
-        geo,
-        ObjectSettings(),
-        SimSettings(contact_solref=None),
-        demo.object_pos_world[0],
-        demo.object_quat_wxyz[0],
-    )
-    soft = _pressed_penetration_m(soft_scene.model, soft_scene, demo, 50.0)
+    soft = _pressed_penetration_m(soft_mug_scene.model, soft_mug_scene, demo, 50.0)
     assert stiff < 0.0002, stiff
     assert soft > 5 * stiff, (soft, stiff)
