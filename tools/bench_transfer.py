@@ -36,6 +36,7 @@ import time
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
+from typing import get_args
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -48,7 +49,7 @@ import numpy as np  # noqa: E402
 from entry_overrides import OverrideError, override_entry, parse_pairs  # noqa: E402
 
 from pkda_datagen import pipeline  # noqa: E402
-from pkda_datagen.manifest import load_manifest  # noqa: E402
+from pkda_datagen.manifest import EntrySettings, load_manifest  # noqa: E402
 from pkda_datagen.metrics import summarise  # noqa: E402
 from pkda_datagen.records import Verdict  # noqa: E402
 from pkda_datagen.sources import demonstration_quality  # noqa: E402
@@ -193,6 +194,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.limit:
         entries = entries[: args.limit]
     pipelines = [p.strip() for p in args.pipelines.split(",") if p.strip()]
+    known = list(get_args(EntrySettings.model_fields["pipeline"].annotation))
+    unknown = [p for p in pipelines if p not in known]
+    if unknown:
+        print(f"bench_transfer: unknown --pipelines {unknown}; valid: {known}", file=sys.stderr)
+        return 2
     done = _load_rows(Path(args.rows)) if args.rows else {}
     rows: list[dict] = []
     print(
