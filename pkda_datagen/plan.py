@@ -40,6 +40,11 @@ frame and is wrong for a world-frame ``o_t``).
   on the first 17 TCDM tasks (Adroit, 40k + 60k steps) it gained eyeglasses and
   fryingpan a SR Follow but lost duck_inspect1 (13 transfer successes against
   14 blended) and hammer_use1 ended 122 deg off the reference instead of 30.
+- Turn-rate limit (ours, ``max_turn_deg_s``; None: off): ``blend`` turns the
+  rotation offset out over ``max(blend_s, angle / max_turn_deg_s)``, so a large
+  offset is turned out at that constant angular rate instead of in ``blend_s``
+  (145 deg in 0.3 s is 480 deg/s).  Held objects played with ``keep`` stay
+  their whole offset off the reference, which is what Er reads.
 - The wrist pose is the mount body frame: slides x, y, z then hinges x, y, z in
   a chain, ``R = Rx(a) Ry(b) Rz(c)`` (intrinsic "XYZ" Euler angles, as
   ``hands.py`` builds it and ``retarget.initial_guess`` solves it); the
@@ -62,7 +67,7 @@ frame and is wrong for a world-frame ``o_t``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -84,6 +89,7 @@ class PlannerSettings(BaseModel):
     squeeze_max_rad: float = Field(default=0.25, ge=0, le=6.3)
     squeeze_ramp_s: float = Field(default=0.1, ge=0, le=60)
     max_wrist_accel_m_s2: float | None = Field(default=None, gt=0, le=1e4)
+    max_turn_deg_s: float | None = Field(default=None, gt=0, le=1e4)
 
 
 def pose_matrix(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
@@ -175,6 +181,7 @@ class WristTrajectoryPlanner:
     wrist_grasp: np.ndarray  # T_grasp (4x4)
     object_grasp: np.ndarray  # o_grasp (4x4), simulated
     settings: PlannerSettings
+    offset_angle_deg: float = field(init=False)  # the hand-over's rotation offset, degrees
 
     def __post_init__(self) -> None:
         g = self.grasp_step
@@ -184,9 +191,18 @@ class WristTrajectoryPlanner:
             @ self.object_grasp
         )
         self._offset_pos = offset[:3, 3].copy()
+        offset_rotation = Rotation.from_matrix(offset[:3, :3])
         self._offset_slerp = Slerp(
-            [0.0, 1.0], Rotation.from_matrix(np.stack([offset[:3, :3], np.eye(3)]))
+            [0.0, 1.0], Rotation.concatenate([offset_rotation, Rotation.identity()])
         )
+        self.offset_angle_deg = float(np.degrees(offset_rotation.magnitude()))
+
+    def turn_s(self) -> float:
+        """How long ``blend`` takes to turn the rotation offset out: ``blend_s``, or longer where
+        that would turn faster than ``max_turn_deg_s``."""
+        rate = self.settings.max_turn_deg_s
+        slowest = 0.0 if rate is None else self.offset_angle_deg / rate
+        return max(self.settings.blend_s, slowest)
 
     def _reference(self, t_steps: float) -> np.ndarray:
         S = self.ref_pos_world.shape[0]
@@ -200,16 +216,22 @@ class WristTrajectoryPlanner:
         return pose_matrix(pos, rot)
 
     def offset(self, t_steps: float) -> np.ndarray:
-        blend_steps = self.settings.blend_s * self.control_rate_hz
-        u = (
-            1.0
-            if blend_steps <= 0
-            else float(np.clip((t_steps - self.grasp_step) / blend_steps, 0.0, 1.0))
+        u = self._progress(t_steps, self.settings.blend_s)
+        rotation_u = (
+            self._progress(t_steps, self.turn_s())
+            if self.settings.rotation_offset == "blend"
+            else 0.0
         )
-        rotation_u = u if self.settings.rotation_offset == "blend" else 0.0
         return pose_matrix(
             (1 - u) * self._offset_pos, self._offset_slerp([rotation_u]).as_matrix()[0]
         )
+
+    def _progress(self, t_steps: float, duration_s: float) -> float:
+        """Share of a blend of ``duration_s`` done at ``t_steps`` (0 at the hand-over, then 1)."""
+        steps = duration_s * self.control_rate_hz
+        if steps <= 0:
+            return 1.0
+        return float(np.clip((t_steps - self.grasp_step) / steps, 0.0, 1.0))
 
     def wrist_pose(self, t_steps: float) -> np.ndarray:
         """Planned wrist (mount) pose at (fractional) control step ``t_steps``."""

@@ -161,6 +161,43 @@ def test_rotation_offset_kept_or_blended_out():
         PlannerSettings(rotation_offset="snap")
 
 
+def test_turn_rate_limit_turns_a_large_offset_out_at_that_rate():
+    S = 200
+    g = 10
+    rate_hz = 50.0
+    ref_pos = np.zeros((S, 3))
+    ref_quat = np.tile([1.0, 0, 0, 0], (S, 1))
+    o_sim = object_pose_matrix(ref_pos[g], quat(Rotation.from_rotvec([0.0, 0.0, np.radians(120)])))
+    T_grasp = mount_pose(np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0]))
+
+    def planner(**kw) -> WristTrajectoryPlanner:
+        settings = PlannerSettings(blend_s=0.2, rotation_offset="blend", **kw)
+        return WristTrajectoryPlanner(ref_pos, ref_quat, rate_hz, g, T_grasp, o_sim, settings)
+
+    def offset_deg(p: WristTrajectoryPlanner, t: int) -> float:
+        held = _held_object(p, T_grasp, o_sim, t)
+        return float(np.degrees(Rotation.from_matrix(held[:3, :3]).magnitude()))
+
+    fast, limited = planner(), planner(max_turn_deg_s=60.0)
+    assert limited.offset_angle_deg == pytest.approx(120.0)
+    assert fast.turn_s() == pytest.approx(0.2) and limited.turn_s() == pytest.approx(2.0)
+    assert offset_deg(fast, g + 10) == pytest.approx(0.0, abs=1e-6)  # 120 deg in 0.2 s
+    for t in (g, g + 25, g + 50, g + 100):  # 60 deg/s: 1.2 deg a step, done after 2 s
+        assert offset_deg(limited, t) == pytest.approx(max(0.0, 120.0 - 1.2 * (t - g)), abs=1e-6)
+    small = WristTrajectoryPlanner(
+        ref_pos,
+        ref_quat,
+        rate_hz,
+        g,
+        T_grasp,
+        object_pose_matrix(ref_pos[g], quat(Rotation.from_rotvec([0.0, 0.0, np.radians(6)]))),
+        PlannerSettings(blend_s=0.2, rotation_offset="blend", max_turn_deg_s=60.0),
+    )
+    assert small.turn_s() == pytest.approx(0.2)  # within the rate already: blend_s unchanged
+    with pytest.raises(Exception):
+        PlannerSettings(max_turn_deg_s=0)
+
+
 def test_accel_limited_step_bounds_the_acceleration_and_catches_up_without_overshoot():
     from pkda_datagen.plan import accel_limited_step
 
