@@ -66,6 +66,7 @@ from pkda_datagen.adapt.candidate import FinalOutcome  # noqa: E402
 from pkda_datagen.adapt.player import EpisodePlayer  # noqa: E402
 from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
 from pkda_datagen.metrics import slip_in_wrist_m  # noqa: E402
+from pkda_datagen.poses import quat_geodesic_rad  # noqa: E402
 
 
 @dataclass
@@ -437,17 +438,27 @@ def trace(args) -> int:
         f"{verdict.drop_time_s:.2f} s"
     )
     fingers = " ".join(f[:2] for f in ep.finger_names)
-    print(f"step    t s  obj dz m  slip mm  contact {fingers}  normal force N   use  opp deg")
+    print(
+        f"step    t s  obj dz m  slip mm  Er deg  turn deg  contact {fingers}  normal force N   use"
+        "  opp deg"
+    )
     lo, hi = max(1, handover - args.before), min(ep.num_steps, handover + args.after + 1)
     slip = slip_in_wrist_m(ep, lo)  # the judge's slip, from the first printed step
     z0 = float(ep.object_pos_world[0, 2])
+    er_deg = np.degrees(quat_geodesic_rad(ep.object_quat_wxyz, ep.ref_object_quat_wxyz))
+    turn_deg = np.degrees(  # the object's own turn since the episode's first step
+        quat_geodesic_rad(
+            ep.object_quat_wxyz, np.broadcast_to(ep.object_quat_wxyz[0], (ep.num_steps, 4))
+        )
+    )
     for s in range(lo, hi):
         slip_mm = float("nan") if slip is None else 1000.0 * float(slip[s])
         contact = "".join("x" if v else "." for v in ep.fingertip_contact[s])
         forces = " ".join(f"{f:4.1f}" for f in ep.fingertip_force_n[s])
         mark = "  <- hand-over" if s == handover else ""
         print(
-            f"{s:4d} {ep.time_s[s]:6.2f} {ep.object_pos_world[s, 2] - z0:9.3f} {slip_mm:8.1f}  "
+            f"{s:4d} {ep.time_s[s]:6.2f} {ep.object_pos_world[s, 2] - z0:9.3f} {slip_mm:8.1f} "
+            f"{er_deg[s]:7.1f} {turn_deg[s]:9.1f}  "
             f"{contact:<{len(fingers)}}  {forces}  {ep.grip_friction_use[s]:5.2f} "
             f"{ep.grip_opposition_deg[s]:6.0f}{mark}"
         )
