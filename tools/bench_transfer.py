@@ -182,6 +182,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_transfer: {exc}", file=sys.stderr)
         return 2
 
+    pipelines = [p.strip() for p in args.pipelines.split(",") if p.strip()]
+    known = list(get_args(EntrySettings.model_fields["pipeline"].annotation))
+    unknown = [p for p in pipelines if p not in known]
+    if unknown:
+        print(f"bench_transfer: unknown --pipelines {unknown}; valid: {known}", file=sys.stderr)
+        return 2
+
     manifest = load_manifest(args.manifest)
     entries = manifest.entries
     if args.tasks:
@@ -193,12 +200,6 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     if args.limit:
         entries = entries[: args.limit]
-    pipelines = [p.strip() for p in args.pipelines.split(",") if p.strip()]
-    known = list(get_args(EntrySettings.model_fields["pipeline"].annotation))
-    unknown = [p for p in pipelines if p not in known]
-    if unknown:
-        print(f"bench_transfer: unknown --pipelines {unknown}; valid: {known}", file=sys.stderr)
-        return 2
     done = _load_rows(Path(args.rows)) if args.rows else {}
     rows: list[dict] = []
     print(
