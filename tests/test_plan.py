@@ -170,9 +170,9 @@ def test_turn_rate_limit_turns_a_large_offset_out_at_that_rate():
     o_sim = object_pose_matrix(ref_pos[g], quat(Rotation.from_rotvec([0.0, 0.0, np.radians(120)])))
     T_grasp = mount_pose(np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0]))
 
-    def planner(**kw) -> WristTrajectoryPlanner:
+    def planner(o_grasp: np.ndarray = o_sim, **kw) -> WristTrajectoryPlanner:
         settings = PlannerSettings(blend_s=0.2, rotation_offset="blend", **kw)
-        return WristTrajectoryPlanner(ref_pos, ref_quat, rate_hz, g, T_grasp, o_sim, settings)
+        return WristTrajectoryPlanner(ref_pos, ref_quat, rate_hz, g, T_grasp, o_grasp, settings)
 
     def offset_deg(p: WristTrajectoryPlanner, t: int) -> float:
         held = _held_object(p, T_grasp, o_sim, t)
@@ -184,14 +184,9 @@ def test_turn_rate_limit_turns_a_large_offset_out_at_that_rate():
     assert offset_deg(fast, g + 10) == pytest.approx(0.0, abs=1e-6)  # 120 deg in 0.2 s
     for t in (g, g + 25, g + 50, g + 100):  # 60 deg/s: 1.2 deg a step, done after 2 s
         assert offset_deg(limited, t) == pytest.approx(max(0.0, 120.0 - 1.2 * (t - g)), abs=1e-6)
-    small = WristTrajectoryPlanner(
-        ref_pos,
-        ref_quat,
-        rate_hz,
-        g,
-        T_grasp,
+    small = planner(
         object_pose_matrix(ref_pos[g], quat(Rotation.from_rotvec([0.0, 0.0, np.radians(6)]))),
-        PlannerSettings(blend_s=0.2, rotation_offset="blend", max_turn_deg_s=60.0),
+        max_turn_deg_s=60.0,
     )
     assert small.turn_s() == pytest.approx(0.2)  # within the rate already: blend_s unchanged
     with pytest.raises(Exception):
