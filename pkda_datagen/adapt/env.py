@@ -194,6 +194,7 @@ class GraspTask:
                 contact_tolerance_m=settings.contact_tolerance_m,
                 lift_switch_height_m=settings.lift_switch_height_m,
                 grip_margin=settings.grip_margin_weight,
+                orientation=settings.orientation_weight,
             ),
             phi_m=settings.contact_distance_m,
             target_tolerance_m=settings.target_tolerance_m,
@@ -325,7 +326,13 @@ class GraspTask:
             target_pos_world=target_pos,
             target_quat_wxyz=target_quat,
             friction_use=self.friction_use(data) if self.weights.grip_margin > 0 else float("nan"),
+            reference_quat_wxyz=self.reference_quat_at(s) if self.weights.orientation > 0 else None,
         )
+
+    def reference_quat_at(self, s: int) -> np.ndarray:
+        """The demonstration's object orientation at control step ``s`` (r_orient's reference)."""
+        ref = self.config.primary.ref_object_quat_wxyz
+        return ref[min(s, ref.shape[0] - 1)]
 
     def friction_use(self, data: mujoco.MjData) -> float:
         """The grip's friction use in this state (:func:`~pkda_datagen.contacts.grip`)."""

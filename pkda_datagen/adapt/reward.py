@@ -33,6 +33,12 @@
   (:class:`pkda_datagen.contacts.Grip`).  A lifted grip whose contacts sit at the edge of their
   friction cones earns nothing more; one that holds with margin (opposed contacts, more of them)
   earns up to ``grip_margin`` per step.  Measurements: ``docs/hold.md``.
+- ``r_orient`` (ours, not in the paper; weight ``orientation`` 0 = off, the paper's reward):
+  ``-G(ori, ori_ref_t) / pi`` in every stage, ``ori_ref_t`` the demonstration's object orientation
+  at the current step.  r_lift charges orientation only above the switch height and only up to
+  0.5 rad, so nothing else stops a grasp from flicking the object round on the table or turning
+  it far off in the hand; this term costs up to ``orientation`` per step, in proportion to the
+  angle.
 Every function here is pure (arrays in, numbers out).
 """
 
@@ -55,6 +61,7 @@ class RewardWeights:
     contact_tolerance_m: float = 0.06
     lift_switch_height_m: float = 0.02
     grip_margin: float = 0.0  # ours; 0: the paper's reward
+    orientation: float = 0.0  # ours; 0: the paper's reward
 
 
 @dataclass(frozen=True)
@@ -80,6 +87,7 @@ class RewardState:
     target_pos_world: np.ndarray
     target_quat_wxyz: np.ndarray
     friction_use: float = float("nan")  # the grip's (NaN: not measured or no contact)
+    reference_quat_wxyz: np.ndarray | None = None  # the demonstration's object, this step
 
 
 def approach_reward(d_sum_m: float, d_closest_m: float) -> tuple[float, float]:
@@ -132,6 +140,12 @@ def grip_margin_reward(friction_use: float) -> float:
     return float(1.0 - min(1.0, max(0.0, float(friction_use))))
 
 
+def orientation_reward(object_quat_wxyz: np.ndarray, reference_quat_wxyz: np.ndarray) -> float:
+    """``-G / pi`` in [-1, 0]: the object's geodesic angle to the demonstration's, as a share of
+    the largest possible."""
+    return -float(quat_geodesic_rad(object_quat_wxyz, reference_quat_wxyz)) / np.pi
+
+
 def lift_reward(
     height_m: float,
     object_pos_world: np.ndarray,
@@ -160,6 +174,7 @@ class RewardTerms:
     ht: bool
     d_closest_m: float
     grip_margin: float = 0.0
+    orientation: float = 0.0
 
 
 def unified_reward(
@@ -199,6 +214,10 @@ def unified_reward(
     if weights.grip_margin > 0 and ht and state.height_m > weights.lift_switch_height_m:
         r_margin = grip_margin_reward(state.friction_use)
         total += weights.grip_margin * r_margin
+    r_orient = 0.0
+    if weights.orientation > 0 and state.reference_quat_wxyz is not None:
+        r_orient = orientation_reward(state.object_quat_wxyz, state.reference_quat_wxyz)
+        total += weights.orientation * r_orient
     return RewardTerms(
         total=total,
         approach=r_app,
@@ -208,4 +227,5 @@ def unified_reward(
         ht=ht,
         d_closest_m=d_closest,
         grip_margin=r_margin,
+        orientation=r_orient,
     )

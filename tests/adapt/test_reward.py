@@ -29,6 +29,7 @@ def state(
     target=(0.0, 0.0, 0.1),
     quat=IDENTITY,
     friction_use=float("nan"),
+    reference_quat=None,
 ):
     return RewardState(
         tip_to_grasp_m=np.array(dist),
@@ -42,6 +43,7 @@ def state(
         target_pos_world=np.array(target),
         target_quat_wxyz=IDENTITY,
         friction_use=friction_use,
+        reference_quat_wxyz=None if reference_quat is None else np.asarray(reference_quat),
     )
 
 
@@ -134,3 +136,22 @@ def test_the_grip_margin_term_pays_the_unused_friction_of_a_lifted_grip_only():
     assert unified_reward(sliding, 1.0, ours).grip_margin == 0.0
     unknown = state(h=0.05)
     assert unified_reward(unknown, 1.0, ours).grip_margin == 0.0
+
+
+def test_the_orientation_term_charges_the_angle_to_the_demonstration_in_every_stage():
+    from dataclasses import replace
+
+    paper = RewardWeights()
+    ours = replace(paper, orientation=100.0)
+    quarter_turn_z = np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])  # 90 deg about z
+    for resting_or_lifted in (state(h=0.0), state(h=0.05, pos=(0.0, 0.0, 0.1))):
+        turned = replace(resting_or_lifted, reference_quat_wxyz=quarter_turn_z)
+        base = unified_reward(turned, 1.0, paper)
+        assert base.orientation == 0.0  # off by default: the paper's reward
+        with_term = unified_reward(turned, 1.0, ours)
+        assert with_term.orientation == pytest.approx(-0.5)
+        assert with_term.total == pytest.approx(base.total - 50.0)
+    on_reference = replace(state(), reference_quat_wxyz=IDENTITY)
+    assert unified_reward(on_reference, 1.0, ours).orientation == pytest.approx(0.0)
+    no_reference = state()  # the env gives no reference when the term is off
+    assert unified_reward(no_reference, 1.0, ours).orientation == 0.0
