@@ -358,7 +358,15 @@ def _nan_median(values: np.ndarray) -> float:
 def _saved_player(saved: dict, sim: str = "", obj: str = "") -> tuple[Entry, EpisodePlayer]:
     """The entry a capture file was made from (with ``--sim`` / ``--object`` overrides), and its
     episode player on the current code."""
-    entry = _entry(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"])
+    return entry_player(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"], sim, obj)
+
+
+def entry_player(
+    manifest: str, entry_id: str, hand: str, adapt: dict, sim: str = "", obj: str = ""
+) -> tuple[Entry, EpisodePlayer]:
+    """A manifest entry as the full transfer plays it (camera off; hand, adapt, ``--sim`` and
+    ``--object`` overrides), and its episode player on the current code."""
+    entry = _entry(manifest, entry_id, hand, adapt)
     if sim or obj:
         entry = override_entry(
             entry,
