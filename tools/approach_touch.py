@@ -31,6 +31,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from pkda_datagen.adapt.phases import PhaseController  # noqa: E402
 from pkda_datagen.adapt.player import EpisodePlayer  # noqa: E402
+from pkda_datagen.contacts import object_contacts  # noqa: E402
 from pkda_datagen.manifest import load_manifest  # noqa: E402
 from pkda_datagen.rollout import run_controlled  # noqa: E402
 
@@ -53,17 +54,13 @@ class ApproachTouch:
 
 
 def _hand_forces_on_object(scene, data: mujoco.MjData) -> dict[str, float]:
-    """Normal force (N) of each hand body on the object in this state (the table left out)."""
+    """Normal force (N) of each hand body on the object in this state
+    (:func:`~pkda_datagen.contacts.object_contacts` with a hand geom)."""
     model = scene.model
     forces: dict[str, float] = {}
     wrench = np.zeros(6)
-    for i in range(data.ncon):
-        c = data.contact[i]
-        on_object = (c.geom1 in scene.object_geoms, c.geom2 in scene.object_geoms)
-        if on_object[0] == on_object[1]:
-            continue
-        other = c.geom2 if on_object[0] else c.geom1
-        if other == scene.table_geom:
+    for i, other in object_contacts(scene, data):
+        if other not in scene.hand_geoms:
             continue
         mujoco.mj_contactForce(model, data, i, wrench)
         name = model.body(model.geom_bodyid[other]).name.removeprefix("hand/")
