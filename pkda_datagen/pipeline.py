@@ -59,12 +59,29 @@ def source_stage(entry: Entry) -> Demonstration:
 
 
 def propose_stage(entry: Entry, demo: Demonstration) -> Proposal:
-    """Retarget (paper eq. 1-4), then fit, inverse dynamics and sample A_primary (A.2)."""
+    """Retarget (paper eq. 1-4), clear the object when ``retarget.max_object_penetration_m`` is set
+    (ours, :mod:`pkda_datagen.propose.clearance`), then fit, inverse dynamics and sample A_primary
+    (A.2)."""
     result = retargeter_for(entry.settings).retarget(demo)
+    q = result.q
+    max_depth_m = entry.settings.retarget.max_object_penetration_m
+    if max_depth_m is not None:
+        from pkda_datagen.propose.clearance import clear_object
+
+        hand = cached_hand(entry.settings.hand)
+        q = clear_object(
+            scene_for(entry, demo),
+            result.joint_names,
+            q,
+            demo.object_pos_world,
+            demo.object_quat_wxyz,
+            [n for n in result.joint_names if n not in set(hand.mount_joints)],
+            max_depth_m,
+        ).q
     return primary_proposal(
         entry.settings,
         result.joint_names,
-        result.q,
+        q,
         demo,
         fingertip_error_m=result.fingertip_error_m,
         palm_error_rad=result.palm_error_rad,

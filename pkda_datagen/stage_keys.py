@@ -5,7 +5,8 @@ A stage whose stored artifact has the key computed now is not run again
 package's code (:func:`pkda_datagen.artifacts.stable_hash`), so a changed algorithm recomputes.
 
 - ``source``: the source input and the files it names, ``max_seconds``, ``time_scale``;
-- ``propose``: the source key, the hand file, the retargeting and control settings;
+- ``propose``: the source key, the hand file, the retargeting and control settings (and the object
+  settings when the retargeting clears the object);
 - ``transfer``: the propose key and every pipeline setting (not ``export``, ``metrics``,
   ``quality`` or ``variants``, which do not change the episode);
 - ``judge``: the transfer key and the metrics settings;
@@ -71,6 +72,8 @@ def stage_keys(entry: Entry) -> dict[str, str]:
         _hand_fingerprint(s.hand),
         s.retarget.model_dump(mode="json"),
         s.control.model_dump(mode="json"),
+        # the object clearance places the object's collision geometry (object settings)
+        None if s.retarget.max_object_penetration_m is None else s.object.model_dump(mode="json"),
     )
     transfer = art.stable_hash(
         "transfer",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 import pytest
@@ -18,9 +19,13 @@ def approach_touch(monkeypatch):
     return approach_touch
 
 
-def test_an_unknown_task_is_refused_with_the_entries(approach_touch, capsys):
+@pytest.mark.parametrize("tool", ["approach_touch", "planned_penetration"])
+def test_an_unknown_task_is_refused_with_the_entries(tool, monkeypatch, capsys):
+    """Both per-entry diagnostics read their command line with ``candidates.manifest_tasks``."""
+    monkeypatch.syspath_prepend(str(ROOT / "tools"))
+    module = importlib.import_module(tool)
     with pytest.raises(SystemExit) as stopped:
-        approach_touch.main([str(MANIFEST), "--tasks", "duck_lift,no_such_task"])
+        module.main([str(MANIFEST), "--tasks", "duck_lift,no_such_task"])
     assert stopped.value.code == 2
     err = capsys.readouterr().err
     assert "no_such_task" in err and "duck_lift" in err

@@ -60,3 +60,24 @@ def test_code_digest_covers_every_module(tmp_path):
     (pkg / "sub" / "b.py").write_text("y = 3\n")
     artifacts.code_digest.cache_clear()
     assert artifacts.code_digest(pkg) != first
+
+
+def test_the_object_settings_reach_the_propose_key_only_with_the_clearance(tmp_path):
+    """The object clearance (``retarget.max_object_penetration_m``) retargets against the object's
+    collision geometry, so only then do the object settings change the propose key."""
+    from pkda_datagen.manifest import load_manifest
+    from pkda_datagen.stage_keys import stage_keys
+
+    def propose_key(retarget: str, obj: str) -> str:
+        path = tmp_path / "m.yaml"
+        path.write_text(
+            f"defaults: {{retarget: {retarget}, object: {obj}}}\n"
+            "entries: [{id: mug, source: {kind: grab-myodm, task: mug_drink3}}]\n"
+        )
+        return stage_keys(load_manifest(path).entries[0])["propose"]
+
+    off, on = "{}", "{max_object_penetration_m: 0.005}"
+    coacd, auto = "{hulls: coacd}", "{hulls: auto}"
+    assert propose_key(off, coacd) == propose_key(off, auto)
+    assert propose_key(on, coacd) != propose_key(on, auto)
+    assert propose_key(on, coacd) != propose_key(off, coacd)

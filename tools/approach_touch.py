@@ -19,7 +19,6 @@ which is how "never CE" failures begin.  No training runs; about 10 s per entry.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from dataclasses import dataclass, field
@@ -32,11 +31,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from pkda_datagen.adapt.phases import PhaseController  # noqa: E402
 from pkda_datagen.adapt.player import EpisodePlayer  # noqa: E402
 from pkda_datagen.contacts import object_contacts  # noqa: E402
-from pkda_datagen.manifest import load_manifest  # noqa: E402
 from pkda_datagen.rollout import run_controlled  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-from candidates import entry_player  # noqa: E402
+from candidates import entry_player, manifest_tasks  # noqa: E402
 
 PUSHED_M = 0.01  # object moved this far in the table plane, relative to the demonstration's
 PRESSING_N = 2.0  # a hand body counts as pressing above this normal force
@@ -116,18 +114,7 @@ def approach_touch(player: EpisodePlayer) -> ApproachTouch:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("manifest")
-    parser.add_argument("--tasks", required=True, help="comma-separated entry ids")
-    parser.add_argument("--hand", default="", help="override every entry's hand")
-    args = parser.parse_args(argv)
-    entries = [e.id for e in load_manifest(args.manifest).entries]
-    wanted = [t for t in args.tasks.split(",") if t]
-    unknown = [t for t in wanted if t not in entries]
-    if unknown:
-        parser.error(f"no entries {unknown} in {args.manifest}; entries: {', '.join(entries)}")
+    args, wanted = manifest_tasks(__doc__, argv)
     print(
         f"{'entry':<24} {'pre-grasp':>9} {'end':>4} {'pushed at':>9} {'pushed m':>8}  "
         f"pressing before it (N)"

@@ -361,6 +361,27 @@ def _saved_player(saved: dict, sim: str = "", obj: str = "") -> tuple[Entry, Epi
     return entry_player(saved["manifest"], saved["entry"], saved["hand"], saved["adapt"], sim, obj)
 
 
+def manifest_tasks(
+    description: str, argv: list[str] | None
+) -> tuple[argparse.Namespace, list[str]]:
+    """The ``MANIFEST --tasks a,b [--hand H]`` command line of the per-entry diagnostics
+    (``approach_touch.py``, ``planned_penetration.py``): the arguments and the entry ids asked
+    for; an id the manifest lacks stops with the manifest's entries listed."""
+    parser = argparse.ArgumentParser(
+        description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("manifest")
+    parser.add_argument("--tasks", required=True, help="comma-separated entry ids")
+    parser.add_argument("--hand", default="", help="override every entry's hand")
+    args = parser.parse_args(argv)
+    entries = [e.id for e in load_manifest(args.manifest).entries]
+    wanted = [t for t in args.tasks.split(",") if t]
+    unknown = [t for t in wanted if t not in entries]
+    if unknown:
+        parser.error(f"no entries {unknown} in {args.manifest}; entries: {', '.join(entries)}")
+    return args, wanted
+
+
 def entry_player(
     manifest: str, entry_id: str, hand: str, adapt: dict, sim: str = "", obj: str = ""
 ) -> tuple[Entry, EpisodePlayer]:

@@ -74,6 +74,10 @@ class RetargetSettings(BaseModel):
     seed: int = Field(default=0, ge=0, le=2**32 - 1)
     tolerance: float = Field(default=1.0e-6, gt=0, le=1.0)
     cost_tolerance: float = Field(default=1.0e-3, gt=0, le=1.0)
+    # ours, off by default (None: the paper's retargeting): after retargeting, move the finger joints
+    # of each frame until no hand link is deeper than this in the object at the demonstration's pose
+    # (propose.clearance)
+    max_object_penetration_m: float | None = Field(default=None, ge=0, le=0.05)
 
 
 @dataclass
