@@ -1,6 +1,7 @@
-# Validation set of issue "Hold what you grasp": 20 MyoDM demonstrations outside the 40 TCDM tasks,
-# run with exactly the settings of tcdm40_pkda.yaml (nothing here is tuned to them). Benchmark:
-#   .venv/bin/python tools/bench_transfer.py manifests/myodm_val20.yaml --rows out/myodm_val20_adroit.jsonl
+# myodm_val20.yaml with the object clearance of the retargeted fingers (`retarget.max_object_penetration_m:
+# 0.005`, ours, off by default: propose.clearance); nothing else changed. docs/hold.md, "The fingers
+# are planned inside the object", has what it measured; resumable:
+#   .venv/bin/python tools/bench_transfer.py manifests/ablations/myodm_val20_clearance.yaml --pipelines pkda --rows out/carry/val20_clearance.jsonl
 output: ../../out/myodm_val20_clearance
 defaults:
   hand: adroit

@@ -1,14 +1,7 @@
-# The 40 TCDM tasks of paper Table 6 (Appendix B.3) on Adroit with the PKDA pipeline, at the
-# quickstart's ContactAdapt budget (40k PPO env steps per task; the package default is 150k), plus
-# 60k steps more for the tasks with no success (grasped, held and TSR) at that point. The step
-# budget decides; the seconds (600 + 900) are only a safety net against a hung task, so verdicts do
-# not depend on how loaded the machine is; the extra steps run
-# (adapt.extra_env_steps / extra_train_seconds), spent on a fresh PPO learner (adapt.extra_budget:
-# restart; Adroit / Allegro / LEAP TSR 80 / 85 / 77.5 % against 82.5 / 80 / 65 % training the same
-# learner on, see the README). Benchmark it beside retarget-only (resumable,
-# about 1.5 hours here):
-#   .venv/bin/python tools/bench_transfer.py manifests/tcdm40_pkda.yaml --rows out/tcdm40_pkda_adroit.jsonl
-# or run it as data generation: pkda-datagen manifests/tcdm40_pkda.yaml
+# tcdm40_pkda.yaml with the object clearance of the retargeted fingers (`retarget.max_object_penetration_m:
+# 0.005`, ours, off by default: propose.clearance); nothing else changed. docs/hold.md, "The fingers
+# are planned inside the object", has what it measured; resumable:
+#   .venv/bin/python tools/bench_transfer.py manifests/ablations/tcdm40_pkda_clearance.yaml --hand leap --tasks T --pipelines pkda --rows out/carry/leap6_clearance.jsonl
 output: ../../out/tcdm40_pkda_clearance
 defaults:
   hand: adroit
