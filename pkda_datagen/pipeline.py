@@ -68,14 +68,14 @@ def propose_stage(entry: Entry, demo: Demonstration) -> Proposal:
     if max_depth_m is not None:
         from pkda_datagen.propose.clearance import clear_object
 
-        hand = cached_hand(entry.settings.hand)
+        mount = set(cached_hand(entry.settings.hand).mount_joints)
         q = clear_object(
             scene_for(entry, demo),
             result.joint_names,
             q,
             demo.object_pos_world,
             demo.object_quat_wxyz,
-            [n for n in result.joint_names if n not in set(hand.mount_joints)],
+            [n for n in result.joint_names if n not in mount],
             max_depth_m,
         ).q
     return primary_proposal(

@@ -67,6 +67,7 @@ from pkda_datagen.adapt.player import EpisodePlayer  # noqa: E402
 from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
 from pkda_datagen.metrics import slip_in_wrist_m  # noqa: E402
 from pkda_datagen.poses import quat_geodesic_rad  # noqa: E402
+from pkda_datagen.records import Proposal  # noqa: E402
 
 
 @dataclass
@@ -382,11 +383,11 @@ def manifest_tasks(
     return args, wanted
 
 
-def entry_player(
+def entry_stages(
     manifest: str, entry_id: str, hand: str, adapt: dict, sim: str = "", obj: str = ""
-) -> tuple[Entry, EpisodePlayer]:
+) -> tuple[Entry, Proposal, EpisodePlayer]:
     """A manifest entry as the full transfer plays it (camera off; hand, adapt, ``--sim`` and
-    ``--object`` overrides), and its episode player on the current code."""
+    ``--object`` overrides), its proposal and its episode player on the current code."""
     entry = _entry(manifest, entry_id, hand, adapt)
     if sim or obj:
         entry = override_entry(
@@ -400,6 +401,14 @@ def entry_player(
     player = EpisodePlayer.build(
         entry.settings, demo, proposal, scene, pipeline.primary_in_scene_order(proposal, scene)
     )
+    return entry, proposal, player
+
+
+def entry_player(
+    manifest: str, entry_id: str, hand: str, adapt: dict, sim: str = "", obj: str = ""
+) -> tuple[Entry, EpisodePlayer]:
+    """:func:`entry_stages` without the proposal."""
+    entry, _, player = entry_stages(manifest, entry_id, hand, adapt, sim, obj)
     return entry, player
 
 

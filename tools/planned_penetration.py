@@ -28,11 +28,11 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from pkda_datagen import pipeline  # noqa: E402
+from pkda_datagen.contacts import object_contacts  # noqa: E402
 from pkda_datagen.scene import Scene  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-from candidates import entry_player, manifest_tasks  # noqa: E402
+from candidates import entry_stages, manifest_tasks  # noqa: E402
 
 
 @dataclass
@@ -52,25 +52,22 @@ def _link_depths(scene: Scene, data: mujoco.MjData) -> tuple[list[float], float]
     """Deepest penetration of each fingertip link, and of any hand link, after collision."""
     per_finger = [0.0] * len(scene.tip_body_geoms)
     deepest = 0.0
-    for i in range(data.ncon):
-        c = data.contact[i]
-        pair = {int(c.geom1), int(c.geom2)}
-        if not (pair & scene.object_geoms and pair & scene.hand_geoms):
+    for i, other in object_contacts(scene, data):
+        if other not in scene.hand_geoms:
             continue
-        depth = -float(c.dist)
+        depth = -float(data.contact[i].dist)
         deepest = max(deepest, depth)
         for k, geoms in enumerate(scene.tip_body_geoms):
-            if pair & geoms:
+            if other in geoms:
                 per_finger[k] = max(per_finger[k], depth)
     return per_finger, deepest
 
 
 def planned_penetration(manifest: str, entry_id: str, hand: str) -> PlannedPenetration | None:
     """:class:`PlannedPenetration` of one entry (None when it has no pre-grasp)."""
-    entry, player = entry_player(manifest, entry_id, hand, {})
+    _, proposal, player = entry_stages(manifest, entry_id, hand, {})
     if player.task is None:
         return None
-    proposal = pipeline.propose_stage(entry, player.demo)
     scene, cfg = player.scene, player.cfg
     model = scene.model
     data = mujoco.MjData(model)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from pkda_datagen.contacts import object_contacts
 from pkda_datagen.scene import Scene
 
 ITERATIONS = 20  # Gauss-Newton steps per frame at most
@@ -67,15 +68,11 @@ def _penetrations(scene: Scene, data: mujoco.MjData, allowed_m: float):
     model = scene.model
     rows, depths, deepest = [], [], 0.0
     jacp = np.zeros((3, model.nv))
-    for i in range(data.ncon):
-        c = data.contact[i]
-        g1, g2 = int(c.geom1), int(c.geom2)
-        if g1 in scene.object_geoms and g2 in scene.hand_geoms:
-            hand_geom, sign = g2, 1.0  # the normal points from geom1 (object) to geom2 (hand)
-        elif g2 in scene.object_geoms and g1 in scene.hand_geoms:
-            hand_geom, sign = g1, -1.0
-        else:
+    for i, hand_geom in object_contacts(scene, data):
+        if hand_geom not in scene.hand_geoms:
             continue
+        c = data.contact[i]
+        sign = 1.0 if int(c.geom2) == hand_geom else -1.0  # the normal points from geom1 to geom2
         depth = -float(c.dist)
         deepest = max(deepest, depth)
         if depth <= allowed_m:
@@ -108,7 +105,8 @@ def clear_object(
         raise ValueError(f"joints {missing} are not in the scene's hand; it has {sorted(by_name)}")
     qpos_adr = np.array([scene.hand_qpos_adr[by_name[n]] for n in joint_names])
     dof_adr = np.array([scene.hand_dof_adr[by_name[n]] for n in joint_names])
-    free = np.array([n in set(finger_joints) for n in joint_names])
+    moving = set(finger_joints)
+    free = np.array([n in moving for n in joint_names])
     jnt = [scene.hand_joint_ids[by_name[n]] for n in joint_names]
     limited = model.jnt_limited[jnt].astype(bool)
     lower = np.where(limited, model.jnt_range[jnt, 0], -np.inf)[free]
@@ -152,7 +150,6 @@ def clear_object(
                 break
             x, merit = x_new, merit_new
             depth, jac, after[t] = found
-        _place(scene, data, qpos_adr[free], x)
         offset = x - target
         out[t, free] = x
     return ClearanceResult(q=out, depth_before_m=before, depth_after_m=after)
