@@ -224,6 +224,8 @@ def episode_from_bytes(data: bytes) -> Episode:
 
 
 _GRASP_ARRAYS = ("pregrasp_qpos", "pregrasp_qvel", "target_pos_world", "target_quat_wxyz")
+#: The Grasp's policy fields and the npz keys of their SB3 zips.
+_GRASP_POLICIES = {"model": "policy_zip", "variant_model": "variant_policy_zip"}
 
 
 class _SavesToBuffer(Protocol):
@@ -233,39 +235,45 @@ class _SavesToBuffer(Protocol):
 
 
 def grasp_to_bytes(grasp: Grasp) -> bytes:
-    """The Grasp as one ``.npz``: its arrays, its other fields as JSON (``meta``) and, when a
-    residual policy was trained, the SB3 PPO zip (``policy_zip``, bytes as uint8)."""
+    """The Grasp as one ``.npz``: its arrays, its other fields as JSON (``meta``) and each trained
+    residual policy as its SB3 PPO zip (``policy_zip``, ``variant_policy_zip``; bytes as uint8)."""
     meta = {
         f.name: getattr(grasp, f.name)
         for f in fields(Grasp)
-        if f.name not in (*_GRASP_ARRAYS, "model")
+        if f.name not in (*_GRASP_ARRAYS, *_GRASP_POLICIES)
     }
     arrays = {
         k: np.asarray(getattr(grasp, k), dtype=np.float64)
         for k in _GRASP_ARRAYS
         if getattr(grasp, k) is not None
     }
-    if grasp.model is not None:
-        buf = io.BytesIO()
-        cast(_SavesToBuffer, grasp.model).save(buf)
-        arrays["policy_zip"] = np.frombuffer(buf.getvalue(), dtype=np.uint8)
+    for name, key in _GRASP_POLICIES.items():
+        policy = getattr(grasp, name)
+        if policy is not None:
+            buf = io.BytesIO()
+            cast(_SavesToBuffer, policy).save(buf)
+            arrays[key] = np.frombuffer(buf.getvalue(), dtype=np.uint8)
     return _npz_bytes(meta=np.array(json.dumps(json_safe(meta), allow_nan=False)), **arrays)
 
 
 def grasp_from_bytes(data: bytes, load_policy: bool = True) -> Grasp:
-    """A Grasp from :func:`grasp_to_bytes`; ``load_policy=False`` leaves ``model`` None (no torch import)."""
+    """A Grasp from :func:`grasp_to_bytes`; ``load_policy=False`` leaves the policies None (no torch
+    import)."""
     with np.load(io.BytesIO(data), allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
         arrays: dict[str, Any] = {k: (z[k] if k in z.files else None) for k in _GRASP_ARRAYS}
-        policy = bytes(z["policy_zip"].tobytes()) if "policy_zip" in z.files else None
+        zips = {
+            name: bytes(z[key].tobytes()) for name, key in _GRASP_POLICIES.items() if key in z.files
+        }
     if meta.get("zero_residual_error_m") is None:
         meta["zero_residual_error_m"] = float("nan")
-    model = None
-    if policy is not None and load_policy:
+    policies: dict[str, Any] = dict.fromkeys(_GRASP_POLICIES)
+    if load_policy and zips:
         from stable_baselines3 import PPO
 
-        model = PPO.load(io.BytesIO(policy), device="cpu")
-    return Grasp(**meta, **arrays, model=model)
+        for name, zipped in zips.items():
+            policies[name] = PPO.load(io.BytesIO(zipped), device="cpu")
+    return Grasp(**meta, **arrays, **policies)
 
 
 def verdict_from_dict(d: dict) -> Verdict:

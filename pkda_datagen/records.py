@@ -212,7 +212,9 @@ class Grasp:
     largest qpos deviation of the zero-residual rollout from the primary
     trajectory (0 when the residual starts at zero); ``failure_notes`` in words;
     ``rotation_offset`` the Wrist Trajectory Planner's rotation-offset mode the
-    episode was played with (``keep``/``blend``, see :mod:`pkda_datagen.plan`).
+    episode was played with (``keep``/``blend``, see :mod:`pkda_datagen.plan`);
+    ``variant_model`` the robust residual the variants replay instead of ``model`` (ours,
+    ``variants.robust_env_steps``, :mod:`pkda_datagen.variants.robust`; None: they replay ``model``).
     """
 
     pregrasp_step: int | None
@@ -233,3 +235,5 @@ class Grasp:
     stopped_by: str = ""
     rotation_offset: str = ""
     failure_notes: list[str] = field(default_factory=list)
+    variant_model: object | None = None
+    variant_model_note: str = ""  # what the robust training did (RobustResult.note)

@@ -8,7 +8,8 @@ package's code (:func:`pkda_datagen.artifacts.stable_hash`), so a changed algori
 - ``propose``: the source key, the hand file, the retargeting and control settings (and the object
   settings when the retargeting clears the object);
 - ``transfer``: the propose key and every pipeline setting (not ``export``, ``metrics``,
-  ``quality`` or ``variants``, which do not change the episode);
+  ``quality`` or ``variants``, which do not change the episode), and the variant ranges when the
+  robust residual (``variants.robust_env_steps``), stored with the grasp, is trained;
 - ``judge``: the transfer key and the metrics settings;
 - a variant's keys derive from its source entry's and its drawn parameters;
 - :func:`export_key`: the judge key with the export and simulation settings (what the dataset
@@ -79,9 +80,20 @@ def stage_keys(entry: Entry) -> dict[str, str]:
         "transfer",
         propose,
         s.model_dump(mode="json", exclude={"export", "metrics", "quality", "variants"}),
+        # the robust residual is trained in the transfer's worker and stored with the grasp
+        _robust_fingerprint(entry),
     )
     judge = art.stable_hash("judge", transfer, s.metrics.model_dump(mode="json"))
     return {"source": source, "propose": propose, "transfer": transfer, "judge": judge}
+
+
+def _robust_fingerprint(entry: Entry) -> dict | None:
+    """The variant settings the robust residual depends on, None when it is off
+    (:func:`pkda_datagen.variants.robust.wants_robust`)."""
+    v = entry.settings.variants
+    if v.count == 0 or v.robust_env_steps == 0 or entry.settings.pipeline != "pkda":
+        return None
+    return v.model_dump(mode="json", exclude={"count", "successes", "fine_tune_env_steps", "rerun"})
 
 
 def export_key(entry: Entry, judge_key: str) -> str:

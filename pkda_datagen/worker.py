@@ -43,7 +43,7 @@ class EntryOutcome:
     task: str = ""
 
 
-def _for_transfer(entry: Entry) -> Entry:
+def for_transfer(entry: Entry) -> Entry:
     """The entry as the transfer stage sees it: no camera (the export stage renders)."""
     export = entry.settings.export.model_copy(update={"camera": False})
     return dataclasses.replace(entry, settings=entry.settings.model_copy(update={"export": export}))
@@ -130,7 +130,7 @@ class _VariantInputs:
     def transfer(self, demo, proposal, scene):
         from pkda_datagen.variants.stages import variant_transfer_stage
 
-        return variant_transfer_stage(_for_transfer(self.entry), demo, proposal, scene, self.grasp)
+        return variant_transfer_stage(for_transfer(self.entry), demo, proposal, scene, self.grasp)
 
 
 def execute_entry(
@@ -230,10 +230,21 @@ def execute_entry(
                     if variant is not None:
                         return variant.transfer(demo, proposal, scene()), None
                     return pipeline.transfer_stage_with_grasp(
-                        _for_transfer(entry), demo, proposal, scene(), cpus=cpus
+                        for_transfer(entry), demo, proposal, scene(), cpus=cpus
                     )
 
                 episode, grasp = timed("transfer", transfer)
+                if grasp is not None and variant is None:
+                    from pkda_datagen.variants.robust import robust_residual, wants_robust
+
+                    if wants_robust(entry, grasp):  # variants.robust_env_steps (ours)
+                        robust = timed(
+                            "robust",
+                            lambda: robust_residual(
+                                for_transfer(entry), demo, proposal, grasp, cpus
+                            ),
+                        )
+                        grasp.variant_model, grasp.variant_model_note = robust.model, robust.note()
                 out.bundle.items["transfer"] = (keys["transfer"], art.episode_to_bytes(episode))
                 if (
                     grasp is not None

@@ -70,6 +70,32 @@ def test_grasp_keeps_the_trained_policy():
     assert art.grasp_from_bytes(data, load_policy=False).model is None
 
 
+def test_grasp_keeps_the_variants_robust_policy_apart():
+    gym = pytest.importorskip("gymnasium")
+    from stable_baselines3 import PPO
+
+    env = gym.make("Pendulum-v1")
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu")
+    robust = PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=1, device="cpu")
+    g = _grasp(model)
+    g.variant_model, g.variant_model_note = robust, "robust residual: 64 env steps"
+    back = art.grasp_from_bytes(art.grasp_to_bytes(g))
+    obs = np.random.default_rng(0).normal(size=(5, 3)).astype(np.float32)
+    for mine, theirs in ((back.model, model), (back.variant_model, robust)):
+        np.testing.assert_allclose(
+            mine.predict(obs, deterministic=True)[0],
+            theirs.predict(obs, deterministic=True)[0],
+            atol=1e-7,
+        )
+    assert not np.allclose(
+        back.model.predict(obs, deterministic=True)[0],
+        back.variant_model.predict(obs, deterministic=True)[0],
+    )  # two policies, not one stored twice
+    assert back.variant_model_note == "robust residual: 64 env steps"
+    lazy = art.grasp_from_bytes(art.grasp_to_bytes(g), load_policy=False)
+    assert lazy.model is None and lazy.variant_model is None
+
+
 def test_store_writes_the_grasp_with_its_key_and_digest(tmp_path):
     store = art.EntryStore(tmp_path, "e")
     data = art.grasp_to_bytes(_grasp())

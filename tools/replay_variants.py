@@ -2,7 +2,7 @@
 
     .venv/bin/python tools/replay_variants.py manifests/tcdm40_pkda.yaml --out OUT --tasks a,b
         [--count 100] [--variants '{object_yaw_deg: [0, 0]}'] [--world] [--hand allegro]
-        [--fine-tune ENV_STEPS]
+        [--fine-tune ENV_STEPS] [--robust ENV_STEPS]
 
 ``pkda-datagen`` keys every artifact with a digest of the package code, so after a change to how
 variants are made, the runner would train every source entry again before making a variant.
@@ -14,6 +14,10 @@ same ranges and seed), plays and judges them, and prints the successes per entry
 also plays each variant with the policy observing in world coordinates (no
 :class:`~pkda_datagen.adapt.frame.SourceFrame`), for comparison.  The ranges are those of
 ``tools/bench_variants.py`` (its ``DEFAULT_RANGES`` under the manifest's, ``--variants`` on top).
+``--robust N`` first trains the entry's robust residual (``variants.robust_env_steps: N``,
+:mod:`pkda_datagen.variants.robust`, on all cores) from the stored grasp and plays every variant
+with it as well (the ``robust`` column), beside the stored policy; its training time is printed
+apart and not in the CPU seconds per variant.
 CPU seconds are ``time.process_time`` of this process per variant and mode.  Nothing is written.
 """
 
@@ -41,6 +45,8 @@ from pkda_datagen.adapt.transfer import replay_grasp  # noqa: E402
 from pkda_datagen.manifest import expand_variants, load_manifest  # noqa: E402
 from pkda_datagen.pipeline import judge_stage, primary_in_scene_order  # noqa: E402
 from pkda_datagen.variants import stages  # noqa: E402
+from pkda_datagen.variants.robust import robust_residual, wants_robust  # noqa: E402
+from pkda_datagen.worker import for_transfer  # noqa: E402
 
 
 def replay(entry, out: Path, modes: tuple[str, ...], fine_tune_env_steps: int = 0) -> dict:
@@ -52,6 +58,15 @@ def replay(entry, out: Path, modes: tuple[str, ...], fine_tune_env_steps: int = 
     demo = art.demo_from_bytes(store.read("source"))
     proposal = art.proposal_from_bytes(store.read("propose"))
     grasp = art.grasp_from_bytes(store.read("grasp"))
+    grasps = dict.fromkeys(modes, grasp)
+    robust_note = ""
+    if "robust" in modes and not wants_robust(entry, grasp):
+        robust_note = "no pre-grasp: no robust residual, the robust column replays the stored grasp"
+    elif "robust" in modes:
+        result = robust_residual(for_transfer(entry), demo, proposal, grasp)
+        robust_note = result.note()
+        if result.model is not None:
+            grasps["robust"] = dataclasses.replace(grasp, model=result.model)
     successes = dict.fromkeys(modes, 0)
     variants = expand_variants([entry], [])[1:]
     start = time.process_time()
@@ -66,13 +81,13 @@ def replay(entry, out: Path, modes: tuple[str, ...], fine_tune_env_steps: int = 
                 moved_proposal,
                 scene,
                 primary_in_scene_order(moved_proposal, scene),
-                grasp,
-                source_motion=stages.moved_by(moved) if mode == "source frame" else None,
+                grasps[mode],
+                source_motion=None if mode == "world" else stages.moved_by(moved),
                 fine_tune_env_steps=fine_tune_env_steps,
             )
             successes[mode] += judge_stage(variant, moved, episode).success
     cpu = (time.process_time() - start) / max(1, len(variants) * len(modes))
-    return {"variants": len(variants), "successes": successes, "cpu_s": cpu}
+    return {"variants": len(variants), "successes": successes, "cpu_s": cpu, "note": robust_note}
 
 
 def main() -> int:
@@ -89,11 +104,21 @@ def main() -> int:
     parser.add_argument(
         "--fine-tune", type=int, default=0, help="variants.fine_tune_env_steps for failing variants"
     )
+    parser.add_argument(
+        "--robust",
+        type=int,
+        default=0,
+        help="variants.robust_env_steps: also play the robust residual",
+    )
     args = parser.parse_args()
     manifest = load_manifest(args.manifest)
     entries = {e.id: e for e in manifest.entries if e.parent_id is None}
     override = {**(yaml.safe_load(args.variants) if args.variants else {}), "count": args.count}
+    if args.robust:
+        override["robust_env_steps"] = args.robust
     modes = ("world", "source frame") if args.world else ("source frame",)
+    if args.robust:
+        modes = (*modes, "robust")
     print(f"{'entry':<22} {'variants':>8} " + " ".join(f"{m:>13}" for m in modes) + " cpu s/var")
     totals = dict.fromkeys(modes, 0)
     made = 0
@@ -114,6 +139,8 @@ def main() -> int:
             f"{task:<22} {result['variants']:>8} " + " ".join(cells) + f" {result['cpu_s']:9.2f}",
             flush=True,
         )
+        if result["note"]:
+            print(f"  {task}: {result['note']}", flush=True)
     rates = " ".join(f"{100 * totals[m] / max(1, made):12.1f}%" for m in modes)
     print(f"{'total':<22} {made:>8} {rates}")
     return 0

@@ -310,8 +310,6 @@ class ResidualTrainer:
         """A fresh PPO learner with its workers, its residual zeroed (the first rollouts replay the
         primary)."""
         import torch
-        from stable_baselines3 import PPO
-        from stable_baselines3.common.logger import Logger
         from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
         settings, n_envs = self.settings, self.n_envs
@@ -320,29 +318,38 @@ class ResidualTrainer:
         workers = SubprocVecEnv(fns, start_method="fork") if n_envs > 1 else DummyVecEnv(fns)
         workers.seed(learner_seed)
         normalized = VecNormalize(workers, norm_obs=False, norm_reward=True, gamma=settings.gamma)
-        learner = PPO(
-            "MlpPolicy",
-            normalized,
-            n_steps=settings.n_steps,
-            batch_size=settings.batch_size,
-            n_epochs=settings.n_epochs,
-            gamma=settings.gamma,
-            gae_lambda=settings.gae_lambda,
-            clip_range=settings.clip_range,
-            learning_rate=settings.learning_rate,
-            seed=learner_seed,
-            verbose=0,
-            device="cpu",
-            policy_kwargs={
-                "net_arch": list(settings.net_arch),
-                "log_std_init": settings.log_std_init,
-            },
-        )
-        learner.set_logger(
-            Logger(folder=None, output_formats=[])
-        )  # SB3's default logger leaves a folder per run in /tmp
-        zero_residual_policy(learner)
-        return learner, normalized
+        return new_residual_learner(normalized, settings, learner_seed), normalized
+
+
+def new_residual_learner(env, settings: AdaptSettings, seed: int):
+    """A fresh SB3 PPO learner on ``env`` with the paper's and the manifest's PPO settings, its
+    residual zeroed (:func:`zero_residual_policy`) and no log folder."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
+
+    learner = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=settings.n_steps,
+        batch_size=settings.batch_size,
+        n_epochs=settings.n_epochs,
+        gamma=settings.gamma,
+        gae_lambda=settings.gae_lambda,
+        clip_range=settings.clip_range,
+        learning_rate=settings.learning_rate,
+        seed=seed,
+        verbose=0,
+        device="cpu",
+        policy_kwargs={
+            "net_arch": list(settings.net_arch),
+            "log_std_init": settings.log_std_init,
+        },
+    )
+    learner.set_logger(
+        Logger(folder=None, output_formats=[])
+    )  # SB3's default logger leaves a folder per run in /tmp
+    zero_residual_policy(learner)
+    return learner
 
 
 def train_residual(

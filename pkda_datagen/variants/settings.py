@@ -61,6 +61,13 @@ class VariantSettings(BaseModel):
     # a failing variant's residual policy trained on for this many PPO env steps in its own scene,
     # from the stored one (at least one PPO rollout, adapt.n_steps); 0: off (the default)
     fine_tune_env_steps: int = Field(default=0, ge=0, le=10_000_000)
+    # ours, off by default (0): the source entry's residual trained on for this many PPO env steps
+    # over robust_scenes scenes drawn from these ranges (the source scene among them), for the
+    # variants to replay; the checkpoint kept is the one that best holds robust_checks further
+    # draws (variants.robust).  The source's own episode keeps the policy that made it.
+    robust_env_steps: int = Field(default=0, ge=0, le=10_000_000)
+    robust_scenes: int = Field(default=16, ge=1, le=256)
+    robust_checks: int = Field(default=8, ge=0, le=256)
     # a Rerun recording per variant (the source entry always has its own)
     rerun: bool = False
 
@@ -150,6 +157,25 @@ def draw_variant(settings: VariantSettings, rng: np.random.Generator, index: int
         hand_offset_m=(float(hand[0]), float(hand[1]), float(hand[2])),
         gain_scale=float(draw("gain_scale")),
     )
+
+
+#: The draw streams of the robust residual's scenes (:mod:`pkda_datagen.variants.robust`): seeded
+#: apart from the variants themselves (``[seed, crc, index]``) by a last, non-zero element (numpy's
+#: seed sequences ignore trailing zeros), so the checkpoint is never chosen on the draws it is then
+#: measured on.
+ROBUST_TRAINING_STREAM, ROBUST_CHECK_STREAM = 1, 2
+
+
+def sample_robust_draws(
+    settings: VariantSettings, entry_id: str, stream: int, count: int
+) -> list[VariantParams]:
+    """``count`` draws from the variant ranges on ``stream`` (:data:`ROBUST_TRAINING_STREAM` or
+    :data:`ROBUST_CHECK_STREAM`), none of them one of the entry's variants."""
+    crc = zlib.crc32(entry_id.encode("utf-8"))
+    return [
+        draw_variant(settings, np.random.default_rng([settings.seed, crc, k, stream]), k)
+        for k in range(count)
+    ]
 
 
 def sample_variants(settings: VariantSettings, entry_id: str) -> list[VariantParams]:

@@ -13,6 +13,7 @@ entry's ``source``, ``propose`` and ``grasp`` artifacts (:data:`PARENT_ARTIFACTS
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
@@ -123,6 +124,8 @@ def variant_transfer_stage(
         )
     from pkda_datagen.adapt.transfer import replay_grasp
 
+    if grasp.variant_model is not None:  # the robust residual (variants.robust_env_steps)
+        grasp = dataclasses.replace(grasp, model=grasp.variant_model)
     return replay_grasp(
         entry.settings,
         demo,

@@ -98,3 +98,21 @@ entries:
     assert any(
         "variant id 'mug.v001' is another entry's id" in p for b in m.invalid for p in b.problems
     )
+
+
+def test_robust_draws_are_seeded_apart_from_the_variants():
+    from pkda_datagen.variants.settings import (
+        ROBUST_CHECK_STREAM,
+        ROBUST_TRAINING_STREAM,
+        sample_robust_draws,
+    )
+
+    settings = VariantSettings(count=20, object_x_m=(-0.03, 0.03), object_yaw_deg=(-20, 20))
+    variants = {v.object_shift_xy_m for v in sample_variants(settings, "e")}
+    training = sample_robust_draws(settings, "e", ROBUST_TRAINING_STREAM, 20)
+    checks = sample_robust_draws(settings, "e", ROBUST_CHECK_STREAM, 20)
+    assert training == sample_robust_draws(settings, "e", ROBUST_TRAINING_STREAM, 20)
+    shifts = [{p.object_shift_xy_m for p in d} for d in (training, checks)]
+    assert not shifts[0] & variants and not shifts[1] & variants and not shifts[0] & shifts[1]
+    for p in training + checks:
+        assert -0.03 <= p.object_shift_xy_m[0] <= 0.03 and -20 <= p.object_yaw_deg <= 20

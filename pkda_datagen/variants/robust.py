@@ -1,0 +1,254 @@
+"""The robust residual: the source's learned grasp trained on over varied scenes, for its variants.
+
+Ours, not the paper's; off by default (``variants.robust_env_steps: 0``).  ContactAdapt trains the
+residual policy on one scene and stops at its first judged success, so the stored policy is the
+first one that works from exactly that start.  Its variants replay it from other starts
+(:mod:`pkda_datagen.variants`), and most of the failing ones are lost in the grasp
+(``docs/variants.md``).  With ``variants.robust_env_steps: N`` the source entry's trained policy is
+trained on for N PPO env steps in a :class:`~pkda_datagen.adapt.mixture.SceneMixtureEnv` over the
+source scene and ``variants.robust_scenes`` variant scenes drawn from the entry's variant ranges
+(each seen through its :class:`~pkda_datagen.adapt.frame.SourceFrame`, as a variant replays it).
+
+Which policy the variants get: the training is evaluated at the start and after every quarter of
+the budget, each time by playing the source demonstration and ``variants.robust_checks`` further
+draws as whole judged episodes, exactly as variants are played.  The checkpoint with the most
+successes (the source's counted like a check's; on a tie the earlier) is kept as
+``Grasp.variant_model``; the starting policy wins when nothing beats it (``variant_model`` stays
+None).  The training and check draws come from their own streams
+(:func:`~pkda_datagen.variants.settings.sample_robust_draws`), so the variants the benchmark
+counts are never the ones a checkpoint was chosen on.  The source entry's own episode is the one
+its training made: it does not change.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pkda_datagen.adapt.frame import SourceFrame, SourceFramePolicy
+from pkda_datagen.adapt.player import EpisodePlayer, rotation_offset_modes
+from pkda_datagen.demo import Demonstration
+from pkda_datagen.manifest import Entry
+from pkda_datagen.records import Grasp, Proposal
+from pkda_datagen.variants.settings import (
+    ROBUST_CHECK_STREAM,
+    ROBUST_TRAINING_STREAM,
+    VariantParams,
+    sample_robust_draws,
+)
+
+log = logging.getLogger("pkda_datagen")
+
+#: How many times the robust training is evaluated after its start (every quarter of the budget).
+CHECKPOINTS = 4
+
+
+@dataclass
+class VariantCase:
+    """One drawn scene, ready to play: its player (None task: no pre-grasp was found in it) and the
+    frame the stored policy acts through (None: the scene is not moved)."""
+
+    params: VariantParams
+    player: EpisodePlayer
+    frame: SourceFrame | None
+
+    @property
+    def playable(self) -> bool:
+        return self.player.task is not None
+
+
+@dataclass
+class RobustResult:
+    """What the robust training did: ``model`` the chosen checkpoint (None: the starting policy won),
+    and per evaluation the env steps trained and the successes over the source and the checks."""
+
+    model: object | None
+    env_steps: int
+    seconds: float
+    scenes: int
+    checks: int
+    successes_at: list[tuple[int, int]] = field(default_factory=list)
+
+    def note(self) -> str:
+        steps = ", ".join(f"{n} at {s} steps" for s, n in self.successes_at)
+        kept = "the starting policy kept" if self.model is None else "a trained checkpoint kept"
+        return (
+            f"robust residual: {self.env_steps} env steps over {self.scenes} scenes in "
+            f"{self.seconds:.0f} s; successes of {self.checks + 1} checked episodes: {steps}; {kept}"
+        )
+
+
+def variant_case(
+    entry: Entry,
+    parent_demo: Demonstration,
+    parent_proposal: Proposal,
+    grasp: Grasp,
+    params: VariantParams,
+) -> VariantCase:
+    """The variant ``params`` of ``entry`` made as a variant entry makes it
+    (:mod:`pkda_datagen.variants.stages`), with its player built."""
+    from pkda_datagen.pipeline import primary_in_scene_order
+    from pkda_datagen.variants.stages import (
+        moved_by,
+        variant_propose_stage,
+        variant_scene,
+        variant_source_stage,
+    )
+
+    variant = dataclasses.replace(entry, variant=params, parent_id=entry.id)
+    demo = variant_source_stage(variant, parent_demo)
+    proposal = variant_propose_stage(variant, parent_demo, parent_proposal, grasp, demo)
+    scene = variant_scene(variant, demo)
+    player = EpisodePlayer.build(
+        entry.settings, demo, proposal, scene, primary_in_scene_order(proposal, scene)
+    )
+    motion = moved_by(demo)
+    frame = None
+    if player.task is not None and motion is not None and not motion.is_identity:
+        frame = SourceFrame(player.task, motion)
+    return VariantCase(params, player, frame)
+
+
+def _judged_success(case: VariantCase, policy, grasp: Grasp) -> bool:
+    """Whether ``policy`` (None: the zero residual) holds ``case``, played as a variant is played."""
+    if not case.playable:
+        return False
+    settings = case.player.settings
+    mode = grasp.rotation_offset or rotation_offset_modes(settings.plan)[0]
+    plan = settings.plan.model_copy(update={"rotation_offset": mode})
+    acting = (
+        policy if policy is None or case.frame is None else SourceFramePolicy(policy, case.frame)
+    )
+    handover = None if grasp.pregrasp_step is None else int(grasp.grasp_end_step)
+    _, verdict, _ = case.player.judged_episode(acting, handover, plan)
+    return bool(verdict.success)
+
+
+def _mixture_thunk(cases: list[VariantCase], seed: int):
+    def thunk():
+        import torch
+
+        from pkda_datagen.adapt.env import ResidualGraspEnv
+        from pkda_datagen.adapt.frame import SourceFrameEnv
+        from pkda_datagen.adapt.mixture import SceneMixtureEnv
+
+        torch.set_num_threads(1)
+        envs = []
+        for case in cases:
+            task = case.player.task
+            if task is None:
+                continue
+            env = ResidualGraspEnv(task)
+            envs.append(env if case.frame is None else SourceFrameEnv(env, case.frame))
+        mixture = SceneMixtureEnv(envs)
+        mixture.reset(seed=seed)
+        return mixture
+
+    return thunk
+
+
+def robust_residual(
+    entry: Entry,
+    demo: Demonstration,
+    proposal: Proposal,
+    grasp: Grasp,
+    cpus: int | None = None,
+) -> RobustResult:
+    """Train ``grasp.model`` on over the entry's varied scenes (see the module docstring); ``entry``
+    is the source entry as the transfer stage sees it.  ``grasp.model`` itself is left as it was.
+    When the primary trajectory transferred untrained (``grasp.model`` None) the training starts
+    from the zero residual, as ContactAdapt's does."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    from pkda_datagen.adapt.train import default_cores, new_residual_learner
+
+    if grasp.pregrasp_step is None:
+        raise ValueError(f"entry {entry.id!r}: no pre-grasp, so no residual policy to make robust")
+    start = time.perf_counter()
+    settings = entry.settings
+    variants, adapt = settings.variants, settings.adapt
+    source = variant_case(entry, demo, proposal, grasp, VariantParams(index=-1))
+    training = [source] + [
+        variant_case(entry, demo, proposal, grasp, p)
+        for p in sample_robust_draws(
+            variants, entry.id, ROBUST_TRAINING_STREAM, variants.robust_scenes
+        )
+    ]
+    checks = [source] + [
+        variant_case(entry, demo, proposal, grasp, p)
+        for p in sample_robust_draws(
+            variants, entry.id, ROBUST_CHECK_STREAM, variants.robust_checks
+        )
+    ]
+    playable = [c for c in training if c.playable]
+    result = RobustResult(None, 0, 0.0, len(playable), variants.robust_checks)
+    if not playable:
+        result.seconds = time.perf_counter() - start
+        return result
+
+    def successes(policy) -> int:
+        return sum(_judged_success(case, policy, grasp) for case in checks)
+
+    best = successes(grasp.model)
+    result.successes_at.append((0, best))
+    n_envs = adapt.n_envs or max(1, cpus or default_cores())
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    torch.manual_seed(settings.seed)
+    fns = [_mixture_thunk(playable, settings.seed + i) for i in range(n_envs)]
+    workers = SubprocVecEnv(fns, start_method="fork") if n_envs > 1 else DummyVecEnv(fns)
+    try:
+        workers.seed(settings.seed)
+        env = VecNormalize(workers, norm_obs=False, norm_reward=True, gamma=adapt.gamma)
+        if grasp.model is None:  # the primary transferred untrained: start from the zero residual
+            learner = new_residual_learner(env, adapt, settings.seed)
+        else:
+            saved = io.BytesIO()
+            grasp.model.save(saved)  # type: ignore[attr-defined]
+            saved.seek(0)
+            learner = PPO.load(saved, env=env, device="cpu")  # load: the env count may differ
+            learner.set_logger(Logger(folder=None, output_formats=[]))
+        rollout = adapt.n_steps * n_envs
+        chunk = max(
+            rollout, int(np.ceil(variants.robust_env_steps / CHECKPOINTS / rollout)) * rollout
+        )
+        trained = 0
+        while trained < variants.robust_env_steps:
+            learner.learn(total_timesteps=chunk, reset_num_timesteps=False)
+            trained += chunk
+            count = successes(learner)
+            result.successes_at.append((trained, count))
+            if count > best:
+                best = count
+                kept = io.BytesIO()
+                learner.save(kept)
+                kept.seek(0)
+                result.model = PPO.load(kept, device="cpu")
+        result.env_steps = trained
+    finally:
+        workers.close()
+        torch.set_num_threads(threads)
+    result.seconds = time.perf_counter() - start
+    log.info("entry %s: %s", entry.id, result.note())
+    return result
+
+
+def wants_robust(entry: Entry, grasp: Grasp | None) -> bool:
+    """Whether the source entry's grasp gets a robust residual: it has variants, the setting is on and
+    ContactAdapt found a pre-grasp to start a residual policy from."""
+    variants = entry.settings.variants
+    return (
+        entry.variant is None
+        and variants.count > 0
+        and variants.robust_env_steps > 0
+        and grasp is not None
+        and grasp.pregrasp_step is not None
+    )

@@ -1,0 +1,80 @@
+"""The robust residual (variants.robust_env_steps): trained after the source entry's own episode,
+stored beside its policy for the variants, and leaving that episode as it was."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pkda_datagen import artifacts as art
+from pkda_datagen.manifest import load_manifest
+from pkda_datagen.runner import RunOptions, run_manifest
+from pkda_datagen.stage_keys import stage_keys
+
+RANGES = (
+    "object_x_m: [-0.03, 0.03], object_y_m: [-0.03, 0.03], object_yaw_deg: [-20, 20], "
+    "mass_scale: [0.8, 1.2], friction_scale: [0.8, 1.2], hand_offset_m: [-0.02, 0.02]"
+)
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("robust")
+    path = folder / "m.yaml"
+    path.write_text(f"""
+output: out
+defaults:
+  hand: adroit
+  max_seconds: 1.2
+  control: {{control_rate_hz: 25}}
+  adapt: {{max_env_steps: 256, n_steps: 64, n_envs: 1}}
+  export: {{keep: all, lerobot: false, rerun: false}}
+entries:
+  - id: plain
+    source: {{kind: grab-myodm, task: mug_drink3}}
+    variants: {{count: 1, {RANGES}}}
+  - id: robust
+    source: {{kind: grab-myodm, task: mug_drink3}}
+    variants: {{count: 1, {RANGES}, robust_env_steps: 64, robust_scenes: 2, robust_checks: 1}}
+""")
+    manifest = load_manifest(path)
+    return manifest, run_manifest(manifest, RunOptions(progress=False))
+
+
+def test_the_robust_residual_is_stored_beside_the_sources_policy(ran):
+    manifest, report = ran
+    rows = {r["entry"]: r for r in report.rows}
+    assert all(r["status"] == "ok" for r in rows.values()), rows
+    plain = art.grasp_from_bytes(art.EntryStore(manifest.output, "plain").read("grasp"))
+    robust = art.grasp_from_bytes(art.EntryStore(manifest.output, "robust").read("grasp"))
+    assert plain.variant_model is None and plain.variant_model_note == ""
+    assert robust.model is not None
+    # its budget is one PPO rollout: one checkpoint after the start, each judged on the source
+    # and the 1 check draw; the source scene and the 2 training draws are trained on
+    note = robust.variant_model_note
+    assert note.startswith("robust residual: 64 env steps over 3 scenes"), note
+    assert "successes of 2 checked episodes" in note and " at 0 steps, " in note, note
+    assert " at 64 steps; " in note and "kept" in note, note
+
+
+def test_the_source_episode_does_not_change(ran):
+    manifest, _ = ran
+    a = art.episode_from_bytes(art.EntryStore(manifest.output, "plain").read("transfer"))
+    b = art.episode_from_bytes(art.EntryStore(manifest.output, "robust").read("transfer"))
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            np.testing.assert_array_equal(x, y, err_msg=f.name)
+
+
+def test_the_robust_settings_key_the_transfer_only_when_on(ran):
+    manifest, _ = ran
+    entries = {e.id: e for e in manifest.entries}
+    plain, robust = entries["plain"], entries["robust"]
+    assert stage_keys(plain)["propose"] == stage_keys(robust)["propose"]
+    assert stage_keys(plain)["transfer"] != stage_keys(robust)["transfer"]
+    off = robust.settings.variants.model_copy(update={"robust_env_steps": 0})
+    unchanged = dataclasses.replace(
+        robust, settings=robust.settings.model_copy(update={"variants": off})
+    )
+    assert stage_keys(unchanged)["transfer"] == stage_keys(plain)["transfer"]
