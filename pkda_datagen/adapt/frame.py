@@ -64,6 +64,21 @@ class SourceFrame:
         return out.astype(np.float32)
 
 
+def source_frame(task: GraspTask, motion: RigidMotion | None) -> SourceFrame | None:
+    """The frame ``task``'s scene is seen through when ``motion`` moved the source scene into it;
+    None for an unmoved scene (no motion, or the identity)."""
+    if motion is None or motion.is_identity:
+        return None
+    return SourceFrame(task, motion)
+
+
+def through_frame(policy, frame: SourceFrame | None):
+    """``policy`` acting through ``frame`` (None: as it is; a None policy stays the zero residual)."""
+    if policy is None or frame is None:
+        return policy
+    return SourceFramePolicy(policy, frame)
+
+
 class SourceFramePolicy:
     """``policy`` (with an SB3 ``predict``) acting through a :class:`SourceFrame`."""
 

@@ -310,15 +310,41 @@ class ResidualTrainer:
         """A fresh PPO learner with its workers, its residual zeroed (the first rollouts replay the
         primary)."""
         import torch
-        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
         settings, n_envs = self.settings, self.n_envs
         torch.manual_seed(learner_seed)
         fns = [make_env(self.task, learner_seed + i) for i in range(n_envs)]
-        workers = SubprocVecEnv(fns, start_method="fork") if n_envs > 1 else DummyVecEnv(fns)
-        workers.seed(learner_seed)
-        normalized = VecNormalize(workers, norm_obs=False, norm_reward=True, gamma=settings.gamma)
+        normalized = residual_vec_env(fns, learner_seed, settings.gamma)
         return new_residual_learner(normalized, settings, learner_seed), normalized
+
+
+def residual_vec_env(env_fns: list, seed: int, gamma: float):
+    """The PPO workers of a residual training: one process per env (forked) when there are several,
+    seeded with ``seed``, rewards normalised by the running std of the discounted return (see the
+    module docstring).  The caller closes it."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    workers = (
+        SubprocVecEnv(env_fns, start_method="fork") if len(env_fns) > 1 else DummyVecEnv(env_fns)
+    )
+    workers.seed(seed)
+    return VecNormalize(workers, norm_obs=False, norm_reward=True, gamma=gamma)
+
+
+def continued_learner(model, env=None):
+    """A copy of the SB3 PPO ``model`` that trains on in ``env`` (None: a copy to keep), loaded from
+    its saved bytes (load, not ``set_env``: the env count may differ), with no log folder."""
+    import io
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
+
+    saved = io.BytesIO()
+    model.save(saved)
+    saved.seek(0)
+    learner = PPO.load(saved, env=env, device="cpu")
+    learner.set_logger(Logger(folder=None, output_formats=[]))  # no log folder left in /tmp
+    return learner
 
 
 def new_residual_learner(env, settings: AdaptSettings, seed: int):

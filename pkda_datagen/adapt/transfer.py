@@ -50,11 +50,13 @@ import numpy as np
 from pkda_datagen.adapt.candidate import Evaluation, FinalOutcome
 from pkda_datagen.adapt.configure import RLConfig
 from pkda_datagen.adapt.env import GraspTask
+from pkda_datagen.adapt.frame import source_frame, through_frame
 from pkda_datagen.adapt.phases import clipped_handover
 from pkda_datagen.adapt.player import EpisodePlayer, judged_rank, rotation_offset_modes
 from pkda_datagen.adapt.train import ResidualTrainer, TrainResult
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.metrics import held_mask
+from pkda_datagen.plan import PlannerSettings
 from pkda_datagen.poses import RigidMotion
 from pkda_datagen.records import Episode, Grasp, Proposal
 from pkda_datagen.scene import Scene
@@ -236,21 +238,15 @@ def replay_grasp(
         episode = player.play_primary()
         episode.failure_hints = notes or ["no pre-grasp found"]
         return episode
-    mode = grasp.rotation_offset or rotation_offset_modes(settings.plan)[0]
-    plan = settings.plan.model_copy(update={"rotation_offset": mode})
-    h = None if grasp.pregrasp_step is None else int(grasp.grasp_end_step)
-    frame = None
-    if source_motion is not None and not source_motion.is_identity:
-        from pkda_datagen.adapt.frame import SourceFrame
-
-        frame = SourceFrame(player.task, source_motion)
-    outcome, verdict, episode = player.judged_episode(_through(grasp.model, frame), h, plan)
+    plan, h = stored_grasp_replay(settings, grasp)
+    frame = source_frame(player.task, source_motion)
+    outcome, verdict, episode = player.judged_episode(through_frame(grasp.model, frame), h, plan)
     if fine_tune_env_steps > 0 and grasp.model is not None and not verdict.success:
         tuned = fine_tune_residual(
             player.task, grasp.model, settings.adapt, fine_tune_env_steps, settings.seed, frame
         )
         tuned_outcome, tuned_verdict, tuned_episode = player.judged_episode(
-            _through(tuned, frame), h, plan
+            through_frame(tuned, frame), h, plan
         )
         better = judged_rank(tuned_outcome, tuned_verdict) > judged_rank(outcome, verdict)
         notes.append(
@@ -269,13 +265,13 @@ def replay_grasp(
     return episode
 
 
-def _through(policy, frame):
-    """``policy`` acting through ``frame`` (None: as it is; a None policy stays the zero residual)."""
-    if policy is None or frame is None:
-        return policy
-    from pkda_datagen.adapt.frame import SourceFramePolicy
-
-    return SourceFramePolicy(policy, frame)
+def stored_grasp_replay(settings, grasp: Grasp) -> tuple[PlannerSettings, int | None]:
+    """How a stored grasp is replayed: the entry's planner in the grasp's rotation-offset mode (the
+    planner's first mode when none was stored) and the stored hand-over step (None without a
+    pre-grasp)."""
+    mode = grasp.rotation_offset or rotation_offset_modes(settings.plan)[0]
+    plan = settings.plan.model_copy(update={"rotation_offset": mode})
+    return plan, None if grasp.pregrasp_step is None else int(grasp.grasp_end_step)
 
 
 def fine_tune_residual(task: GraspTask, model, adapt, env_steps: int, seed: int, frame=None):
@@ -283,14 +279,10 @@ def fine_tune_residual(task: GraspTask, model, adapt, env_steps: int, seed: int,
     ``env_steps`` (at least one rollout of ``adapt.n_steps``), one env in this process, rewards
     normalised as in training (:mod:`pkda_datagen.adapt.train`), seen through ``frame`` (a
     :class:`~pkda_datagen.adapt.frame.SourceFrame`, or None).  ``model`` is left as it was."""
-    import io
-
     import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from pkda_datagen.adapt.train import make_env
+    from pkda_datagen.adapt.train import continued_learner, make_env
 
     torch.set_num_threads(1)
     torch.manual_seed(seed)
@@ -301,10 +293,6 @@ def fine_tune_residual(task: GraspTask, model, adapt, env_steps: int, seed: int,
         plain = make
         make = lambda: SourceFrameEnv(plain(), frame)  # noqa: E731
     env = VecNormalize(DummyVecEnv([make]), norm_obs=False, norm_reward=True, gamma=adapt.gamma)
-    saved = io.BytesIO()
-    model.save(saved)
-    saved.seek(0)
-    tuned = PPO.load(saved, env=env, device="cpu")  # load, not set_env: the env count may differ
-    tuned.set_logger(Logger(folder=None, output_formats=[]))  # no log folder left in /tmp
+    tuned = continued_learner(model, env)
     tuned.learn(total_timesteps=int(env_steps), reset_num_timesteps=False)
     return tuned

@@ -28,7 +28,6 @@ must be in the manifest's output: run ``pkda-datagen MANIFEST --only ENTRY`` fir
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +37,7 @@ import numpy as np
 from pkda_datagen import artifacts as art
 from pkda_datagen.errors import PkdaError
 from pkda_datagen.export.cameras import CameraRig
-from pkda_datagen.manifest import Entry, load_manifest
+from pkda_datagen.manifest import load_manifest
 from pkda_datagen.metrics import judge
 from pkda_datagen.records import Verdict
 from pkda_datagen.rollout import (
@@ -136,16 +135,11 @@ class PkdaEnv(gym.Env):
     # --- the scene of one episode ------------------------------------------------------------
     def _reset_scene(self, params: VariantParams) -> None:
         from pkda_datagen.pipeline import primary_in_scene_order
-        from pkda_datagen.variants.stages import (
-            variant_propose_stage,
-            variant_scene,
-            variant_source_stage,
-        )
+        from pkda_datagen.variants.stages import variant_inputs
 
-        entry: Entry = dataclasses.replace(self.entry, variant=params, parent_id=self.entry.id)
-        demo = variant_source_stage(entry, self.demo)
-        proposal = variant_propose_stage(entry, self.demo, self.proposal, self.grasp, demo)
-        self.scene = variant_scene(entry, demo)
+        _, demo, proposal, self.scene = variant_inputs(
+            self.entry, params, self.demo, self.proposal, self.grasp
+        )
         self.variant, self.variant_demo = params, demo
         self.rate_hz = proposal.control_rate_hz
         self.num_steps = int(proposal.a_primary.shape[0])

@@ -22,16 +22,15 @@ its training made: it does not change.
 
 from __future__ import annotations
 
-import dataclasses
-import io
 import logging
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from pkda_datagen.adapt.frame import SourceFrame, SourceFramePolicy
-from pkda_datagen.adapt.player import EpisodePlayer, rotation_offset_modes
+from pkda_datagen.adapt.frame import SourceFrame, source_frame, through_frame
+from pkda_datagen.adapt.player import EpisodePlayer
+from pkda_datagen.adapt.transfer import stored_grasp_replay
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.manifest import Entry
 from pkda_datagen.records import Grasp, Proposal
@@ -91,41 +90,25 @@ def variant_case(
     params: VariantParams,
 ) -> VariantCase:
     """The variant ``params`` of ``entry`` made as a variant entry makes it
-    (:mod:`pkda_datagen.variants.stages`), with its player built."""
+    (:func:`~pkda_datagen.variants.stages.variant_inputs`), with its player built."""
     from pkda_datagen.pipeline import primary_in_scene_order
-    from pkda_datagen.variants.stages import (
-        moved_by,
-        variant_propose_stage,
-        variant_scene,
-        variant_source_stage,
-    )
+    from pkda_datagen.variants.stages import moved_by, variant_inputs
 
-    variant = dataclasses.replace(entry, variant=params, parent_id=entry.id)
-    demo = variant_source_stage(variant, parent_demo)
-    proposal = variant_propose_stage(variant, parent_demo, parent_proposal, grasp, demo)
-    scene = variant_scene(variant, demo)
+    _, demo, proposal, scene = variant_inputs(entry, params, parent_demo, parent_proposal, grasp)
     player = EpisodePlayer.build(
         entry.settings, demo, proposal, scene, primary_in_scene_order(proposal, scene)
     )
-    motion = moved_by(demo)
-    frame = None
-    if player.task is not None and motion is not None and not motion.is_identity:
-        frame = SourceFrame(player.task, motion)
+    frame = None if player.task is None else source_frame(player.task, moved_by(demo))
     return VariantCase(params, player, frame)
 
 
 def _judged_success(case: VariantCase, policy, grasp: Grasp) -> bool:
-    """Whether ``policy`` (None: the zero residual) holds ``case``, played as a variant is played."""
+    """Whether ``policy`` (None: the zero residual) holds ``case``, played as a variant is played
+    (:func:`~pkda_datagen.adapt.transfer.replay_grasp`)."""
     if not case.playable:
         return False
-    settings = case.player.settings
-    mode = grasp.rotation_offset or rotation_offset_modes(settings.plan)[0]
-    plan = settings.plan.model_copy(update={"rotation_offset": mode})
-    acting = (
-        policy if policy is None or case.frame is None else SourceFramePolicy(policy, case.frame)
-    )
-    handover = None if grasp.pregrasp_step is None else int(grasp.grasp_end_step)
-    _, verdict, _ = case.player.judged_episode(acting, handover, plan)
+    plan, handover = stored_grasp_replay(case.player.settings, grasp)
+    _, verdict, _ = case.player.judged_episode(through_frame(policy, case.frame), handover, plan)
     return bool(verdict.success)
 
 
@@ -164,11 +147,13 @@ def robust_residual(
     When the primary trajectory transferred untrained (``grasp.model`` None) the training starts
     from the zero residual, as ContactAdapt's does."""
     import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.logger import Logger
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
-    from pkda_datagen.adapt.train import default_cores, new_residual_learner
+    from pkda_datagen.adapt.train import (
+        continued_learner,
+        default_cores,
+        new_residual_learner,
+        residual_vec_env,
+    )
 
     if grasp.pregrasp_step is None:
         raise ValueError(f"entry {entry.id!r}: no pre-grasp, so no residual policy to make robust")
@@ -204,18 +189,12 @@ def robust_residual(
     torch.set_num_threads(1)
     torch.manual_seed(settings.seed)
     fns = [_mixture_thunk(playable, settings.seed + i) for i in range(n_envs)]
-    workers = SubprocVecEnv(fns, start_method="fork") if n_envs > 1 else DummyVecEnv(fns)
+    env = residual_vec_env(fns, settings.seed, adapt.gamma)
     try:
-        workers.seed(settings.seed)
-        env = VecNormalize(workers, norm_obs=False, norm_reward=True, gamma=adapt.gamma)
         if grasp.model is None:  # the primary transferred untrained: start from the zero residual
             learner = new_residual_learner(env, adapt, settings.seed)
         else:
-            saved = io.BytesIO()
-            grasp.model.save(saved)  # type: ignore[attr-defined]
-            saved.seek(0)
-            learner = PPO.load(saved, env=env, device="cpu")  # load: the env count may differ
-            learner.set_logger(Logger(folder=None, output_formats=[]))
+            learner = continued_learner(grasp.model, env)
         rollout = adapt.n_steps * n_envs
         chunk = max(
             rollout, int(np.ceil(variants.robust_env_steps / CHECKPOINTS / rollout)) * rollout
@@ -227,14 +206,10 @@ def robust_residual(
             count = successes(learner)
             result.successes_at.append((trained, count))
             if count > best:
-                best = count
-                kept = io.BytesIO()
-                learner.save(kept)
-                kept.seek(0)
-                result.model = PPO.load(kept, device="cpu")
+                best, result.model = count, continued_learner(learner)
         result.env_steps = trained
     finally:
-        workers.close()
+        env.close()
         torch.set_num_threads(threads)
     result.seconds = time.perf_counter() - start
     log.info("entry %s: %s", entry.id, result.note())

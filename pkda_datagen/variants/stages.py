@@ -108,6 +108,22 @@ def variant_scene(entry: Entry, demo: Demonstration) -> Scene:
     return scene
 
 
+def variant_inputs(
+    entry: Entry,
+    params: VariantParams,
+    parent_demo: Demonstration,
+    parent_proposal: Proposal,
+    grasp: Grasp | None,
+) -> tuple[Entry, Demonstration, Proposal, Scene]:
+    """Variant ``params`` of the source ``entry``, made as its variant entry is: that entry, its
+    moved demonstration, its re-proposed approach and its perturbed scene (for a variant drawn
+    outside the manifest: the gym environment's resets, the robust residual's scenes)."""
+    variant = dataclasses.replace(entry, variant=params, parent_id=entry.id)
+    demo = variant_source_stage(variant, parent_demo)
+    proposal = variant_propose_stage(variant, parent_demo, parent_proposal, grasp, demo)
+    return variant, demo, proposal, variant_scene(variant, demo)
+
+
 def variant_transfer_stage(
     entry: Entry, demo: Demonstration, proposal: Proposal, scene: Scene, grasp: Grasp | None
 ) -> Episode:
