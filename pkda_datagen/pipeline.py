@@ -183,6 +183,7 @@ def transfer_stage_with_grasp(
     if entry.settings.pipeline == "retarget_only":
         return rollout_stage(entry, demo, proposal, scene), None
     from pkda_datagen.adapt.transfer import pkda_transfer
+    from pkda_datagen.variants.robust import training_scenes, wants_robust_from_start
 
     return pkda_transfer(
         entry.settings,
@@ -192,6 +193,9 @@ def transfer_stage_with_grasp(
         primary_in_scene_order(proposal, scene),
         on_judged=on_judged,
         cpus=cpus,
+        training_scenes=(
+            training_scenes(entry, demo, proposal) if wants_robust_from_start(entry) else None
+        ),
     )
 
 

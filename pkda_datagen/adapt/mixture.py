@@ -1,14 +1,21 @@
 """One residual env over several scenes: each episode starts in a scene drawn at its reset.
 
 The robust residual of the variants (:mod:`pkda_datagen.variants.robust`) trains one policy on
-the source scene and on moved and perturbed copies of it at once.  The copies' envs observe and act
+the source scene and on moved and perturbed copies of it at once, after ContactAdapt's training
+(``variants.robust_env_steps``) or as ContactAdapt's training (``variants.robust_from_start``).  The copies' envs observe and act
 through their :class:`~pkda_datagen.adapt.frame.SourceFrame`, so every scene's observation has the
 source scene's layout and frame, and the policy sees one task whose start varies.
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import gymnasium as gym
+
+if TYPE_CHECKING:
+    from pkda_datagen.adapt.env import GraspTask
+    from pkda_datagen.adapt.frame import SourceFrame
 
 
 class SceneMixtureEnv(gym.Env):
@@ -44,3 +51,25 @@ class SceneMixtureEnv(gym.Env):
 
     def step(self, action):
         return self.current.step(action)
+
+
+def mixture_env_thunk(scenes: list[tuple[GraspTask, SourceFrame | None]], seed: int):
+    """A PPO worker's env factory over ``scenes`` (each a grasp task and the frame its policy acts
+    through; None: the source scene itself), reset once with ``seed`` so the draws are seeded."""
+
+    def thunk():
+        import torch
+
+        from pkda_datagen.adapt.env import ResidualGraspEnv
+        from pkda_datagen.adapt.frame import SourceFrameEnv
+
+        torch.set_num_threads(1)
+        envs: list[gym.Env] = []
+        for task, frame in scenes:
+            env = ResidualGraspEnv(task)
+            envs.append(env if frame is None else SourceFrameEnv(env, frame))
+        mixture = SceneMixtureEnv(envs)
+        mixture.reset(seed=seed)
+        return mixture
+
+    return thunk

@@ -66,15 +66,19 @@ from __future__ import annotations
 import copy
 import os
 import time
-from collections.abc import Callable, Generator, Iterator
+from collections.abc import Callable, Generator, Iterator, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pkda_datagen.adapt.candidate import Candidate, Evaluation, evaluate
 from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv
 from pkda_datagen.adapt.settings import AdaptSettings
+
+if TYPE_CHECKING:
+    from pkda_datagen.adapt.frame import SourceFrame
 
 
 class StopReason(str, Enum):
@@ -198,6 +202,10 @@ class ResidualTrainer:
     ``cpus``: the cores this entry may use (the runner divides the machine between the entries it
     runs at once); PPO runs ``settings.n_envs`` or that many env workers.  ``primary_qpos (H+1,
     nq)``: the primary rollout of the grasp phase, to check that the zero residual reproduces it.
+    ``scenes``: further scenes (grasp task, the frame the policy acts through) that PPO trains in
+    beside ``task``, each episode in one drawn at its reset
+    (:class:`~pkda_datagen.adapt.mixture.SceneMixtureEnv`; ``variants.robust_from_start``); the
+    candidates are evaluated on ``task`` alone, as without them.
     """
 
     def __init__(
@@ -207,11 +215,13 @@ class ResidualTrainer:
         seed: int = 0,
         primary_qpos: np.ndarray | None = None,
         cpus: int | None = None,
+        scenes: Sequence[tuple[GraspTask, SourceFrame | None]] = (),
     ) -> None:
         self.task = task
         self.settings = settings
         self.seed = seed
         self.primary_qpos = primary_qpos
+        self.scenes = list(scenes)
         self.n_envs = settings.n_envs or max(1, cpus or default_cores())
         self._result: TrainResult | None = None
 
@@ -313,7 +323,13 @@ class ResidualTrainer:
 
         settings, n_envs = self.settings, self.n_envs
         torch.manual_seed(learner_seed)
-        fns = [make_env(self.task, learner_seed + i) for i in range(n_envs)]
+        if self.scenes:
+            from pkda_datagen.adapt.mixture import mixture_env_thunk
+
+            scenes = [(self.task, None), *self.scenes]
+            fns = [mixture_env_thunk(scenes, learner_seed + i) for i in range(n_envs)]
+        else:
+            fns = [make_env(self.task, learner_seed + i) for i in range(n_envs)]
         normalized = residual_vec_env(fns, learner_seed, settings.gamma)
         return new_residual_learner(normalized, settings, learner_seed), normalized
 

@@ -50,7 +50,7 @@ import numpy as np
 from pkda_datagen.adapt.candidate import Evaluation, FinalOutcome
 from pkda_datagen.adapt.configure import RLConfig
 from pkda_datagen.adapt.env import GraspTask
-from pkda_datagen.adapt.frame import source_frame, through_frame
+from pkda_datagen.adapt.frame import SourceFrame, source_frame, through_frame
 from pkda_datagen.adapt.phases import clipped_handover
 from pkda_datagen.adapt.player import EpisodePlayer, judged_rank, rotation_offset_modes
 from pkda_datagen.adapt.train import ResidualTrainer, TrainResult
@@ -138,6 +138,9 @@ def _planning_drop(episode: Episode, start: int, lifted_height_m: float) -> str 
 
 
 OnJudged = Callable[[object | None, Evaluation, FinalOutcome], None]
+#: Further scenes for ContactAdapt's PPO to train in, made from the source's provisional grasp record
+#: (its pre-grasp chosen, nothing trained): ``variants.robust_from_start``.
+TrainingScenes = Callable[[Grasp], list[tuple[GraspTask, SourceFrame | None]]]
 
 
 def pkda_transfer(
@@ -148,12 +151,15 @@ def pkda_transfer(
     a_primary: np.ndarray,
     on_judged: OnJudged | None = None,
     cpus: int | None = None,
+    training_scenes: TrainingScenes | None = None,
 ) -> tuple[Episode, Grasp]:
     """Configure, train and roll out one entry (``settings``: its EntrySettings) on ``cpus`` cores
     (None: all of them).
 
     ``on_judged(policy, evaluation, outcome)`` is called after every candidate policy is judged as a
     whole episode (``policy`` None: the zero residual); ``tools/candidates.py`` saves them with it.
+    ``training_scenes``: the scenes PPO trains in beside this one (``ResidualTrainer``'s ``scenes``);
+    the candidates are judged on this scene alone.
     """
     adapt = settings.adapt
     rate = proposal.control_rate_hz
@@ -171,12 +177,18 @@ def pkda_transfer(
     p, g = cfg.pregrasp_step, cfg.end_step
     modes = rotation_offset_modes(settings.plan)
 
+    scenes = (
+        []
+        if training_scenes is None
+        else training_scenes(_grasp_record(cfg, adapt.guiding_finger, None, []))
+    )
     trainer = ResidualTrainer(
         player.task,
         adapt,
         seed=settings.seed,
         primary_qpos=cfg.primary.sim_qpos[p : g + 1],
         cpus=cpus,
+        scenes=scenes,
     )
     with closing(trainer.candidates()) as offered:  # an error while judging stops the workers
         for candidate in offered:

@@ -18,6 +18,11 @@ None).  The training and check draws come from their own streams
 (:func:`~pkda_datagen.variants.settings.sample_robust_draws`), so the variants the benchmark
 counts are never the ones a checkpoint was chosen on.  The source entry's own episode is the one
 its training made: it does not change.
+
+``variants.robust_from_start`` (ours, off by default) trains over the same drawn scenes from the
+start instead: ContactAdapt's own PPO runs in the scene mixture (:func:`training_scenes`, handed
+to :func:`~pkda_datagen.adapt.transfer.pkda_transfer`), its candidates judged on the source as
+always, so the source's episode and the stored policy both come from that training.
 """
 
 from __future__ import annotations
@@ -28,9 +33,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pkda_datagen.adapt.env import GraspTask
 from pkda_datagen.adapt.frame import SourceFrame, source_frame, through_frame
 from pkda_datagen.adapt.player import EpisodePlayer
-from pkda_datagen.adapt.transfer import stored_grasp_replay
+from pkda_datagen.adapt.transfer import TrainingScenes, stored_grasp_replay
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.manifest import Entry
 from pkda_datagen.records import Grasp, Proposal
@@ -112,27 +118,35 @@ def _judged_success(case: VariantCase, policy, grasp: Grasp) -> bool:
     return bool(verdict.success)
 
 
-def _mixture_thunk(cases: list[VariantCase], seed: int):
-    def thunk():
-        import torch
+def _training_cases(
+    entry: Entry, demo: Demonstration, proposal: Proposal, grasp: Grasp
+) -> list[VariantCase]:
+    """The robust training's drawn scenes (its own seed stream), those with a pre-grasp."""
+    variants = entry.settings.variants
+    draws = sample_robust_draws(variants, entry.id, ROBUST_TRAINING_STREAM, variants.robust_scenes)
+    cases = [variant_case(entry, demo, proposal, grasp, p) for p in draws]
+    return [c for c in cases if c.playable]
 
-        from pkda_datagen.adapt.env import ResidualGraspEnv
-        from pkda_datagen.adapt.frame import SourceFrameEnv
-        from pkda_datagen.adapt.mixture import SceneMixtureEnv
 
-        torch.set_num_threads(1)
-        envs = []
-        for case in cases:
-            task = case.player.task
-            if task is None:
-                continue
-            env = ResidualGraspEnv(task)
-            envs.append(env if case.frame is None else SourceFrameEnv(env, case.frame))
-        mixture = SceneMixtureEnv(envs)
-        mixture.reset(seed=seed)
-        return mixture
+def scenes_of(cases: list[VariantCase]) -> list[tuple[GraspTask, SourceFrame | None]]:
+    """The grasp tasks of playable ``cases`` and the frames their policy acts through."""
+    return [(c.player.task, c.frame) for c in cases if c.player.task is not None]
 
-    return thunk
+
+def training_scenes(entry: Entry, demo: Demonstration, proposal: Proposal) -> TrainingScenes:
+    """``variants.robust_from_start``: the scenes ContactAdapt's PPO trains in beside the source's,
+    made once the source's pre-grasp is chosen (the argument, a provisional grasp record)."""
+
+    def make(grasp: Grasp) -> list[tuple[GraspTask, SourceFrame | None]]:
+        scenes = scenes_of(_training_cases(entry, demo, proposal, grasp))
+        log.info(
+            "entry %s: ContactAdapt trains over the source scene and %d drawn scenes",
+            entry.id,
+            len(scenes),
+        )
+        return scenes
+
+    return make
 
 
 def robust_residual(
@@ -148,6 +162,7 @@ def robust_residual(
     from the zero residual, as ContactAdapt's does."""
     import torch
 
+    from pkda_datagen.adapt.mixture import mixture_env_thunk
     from pkda_datagen.adapt.train import (
         continued_learner,
         default_cores,
@@ -161,12 +176,7 @@ def robust_residual(
     settings = entry.settings
     variants, adapt = settings.variants, settings.adapt
     source = variant_case(entry, demo, proposal, grasp, VariantParams(index=-1))
-    training = [source] + [
-        variant_case(entry, demo, proposal, grasp, p)
-        for p in sample_robust_draws(
-            variants, entry.id, ROBUST_TRAINING_STREAM, variants.robust_scenes
-        )
-    ]
+    training = [source, *_training_cases(entry, demo, proposal, grasp)]
     checks = [source] + [
         variant_case(entry, demo, proposal, grasp, p)
         for p in sample_robust_draws(
@@ -188,7 +198,7 @@ def robust_residual(
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     torch.manual_seed(settings.seed)
-    fns = [_mixture_thunk(playable, settings.seed + i) for i in range(n_envs)]
+    fns = [mixture_env_thunk(scenes_of(playable), settings.seed + i) for i in range(n_envs)]
     env = residual_vec_env(fns, settings.seed, adapt.gamma)
     try:
         if grasp.model is None:  # the primary transferred untrained: start from the zero residual
@@ -226,4 +236,16 @@ def wants_robust(entry: Entry, grasp: Grasp | None) -> bool:
         and variants.robust_env_steps > 0
         and grasp is not None
         and grasp.pregrasp_step is not None
+    )
+
+
+def wants_robust_from_start(entry: Entry) -> bool:
+    """Whether ContactAdapt trains this entry over drawn scenes (``variants.robust_from_start``): a
+    source entry of the pkda pipeline with variants."""
+    variants = entry.settings.variants
+    return (
+        entry.variant is None
+        and entry.settings.pipeline == "pkda"
+        and variants.count > 0
+        and variants.robust_from_start
     )

@@ -66,6 +66,10 @@ class VariantSettings(BaseModel):
     # variants to replay; the checkpoint kept is the one that best holds robust_checks further
     # draws (variants.robust).  The source's own episode keeps the policy that made it.
     robust_env_steps: int = Field(default=0, ge=0, le=10_000_000)
+    # ours, off by default: ContactAdapt's own PPO trains over the source scene and robust_scenes
+    # scenes drawn from these ranges (each episode in one), so the stored policy is trained for the
+    # variants from the start; its candidates are still judged on the source alone
+    robust_from_start: bool = False
     robust_scenes: int = Field(default=16, ge=1, le=256)
     robust_checks: int = Field(default=8, ge=0, le=256)
     # a Rerun recording per variant (the source entry always has its own)

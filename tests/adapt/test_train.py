@@ -556,3 +556,20 @@ def test_observe_grip_adds_object_velocity_and_distal_contacts(task):
     assert set(np.unique(grip[-k:])) <= {0.0, 1.0}
     settings = AdaptSettings(observe_grip=True)
     assert settings.observe_grip and not AdaptSettings().observe_grip
+
+
+def test_drawn_scenes_are_trained_in_and_the_source_is_evaluated(task, setup):
+    from pkda_datagen.adapt.mixture import SceneMixtureEnv
+
+    adapt = setup[0].settings.adapt.model_copy(update={"n_envs": 1, "n_steps": 64})
+    trainer = ResidualTrainer(task, adapt, seed=0, scenes=[(task, None)])
+    model, venv = trainer._new_learner(0)
+    try:
+        (mixture,) = venv.venv.envs
+        assert isinstance(mixture, SceneMixtureEnv) and len(mixture.envs) == 2
+        model.learn(total_timesteps=64)
+    finally:
+        venv.close()
+    plain, plain_venv = ResidualTrainer(task, adapt, seed=0)._new_learner(0)
+    plain_venv.close()
+    assert isinstance(plain_venv.venv.envs[0], ResidualGraspEnv)

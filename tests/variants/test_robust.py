@@ -1,5 +1,6 @@
 """The robust residual (variants.robust_env_steps): trained after the source entry's own episode,
-stored beside its policy for the variants, and leaving that episode as it was."""
+stored beside its policy for the variants, and leaving that episode as it was; and
+variants.robust_from_start: ContactAdapt's own training over the drawn scenes."""
 
 import dataclasses
 
@@ -36,6 +37,9 @@ entries:
   - id: robust
     source: {{kind: grab-myodm, task: mug_drink3}}
     variants: {{count: 1, {RANGES}, robust_env_steps: 64, robust_scenes: 2, robust_checks: 1}}
+  - id: from_start
+    source: {{kind: grab-myodm, task: mug_drink3}}
+    variants: {{count: 1, {RANGES}, robust_from_start: true, robust_scenes: 2}}
 """)
     manifest = load_manifest(path)
     return manifest, run_manifest(manifest, RunOptions(progress=False))
@@ -76,5 +80,21 @@ def test_the_robust_settings_key_the_transfer_only_when_on(ran):
     off = robust.settings.variants.model_copy(update={"robust_env_steps": 0})
     unchanged = dataclasses.replace(
         robust, settings=robust.settings.model_copy(update={"variants": off})
+    )
+    assert stage_keys(unchanged)["transfer"] == stage_keys(plain)["transfer"]
+
+
+def test_training_from_the_start_stores_one_policy_for_source_and_variants(ran):
+    manifest, report = ran
+    rows = {r["entry"]: r for r in report.rows}
+    assert rows["from_start"]["status"] == "ok" and rows["from_start.v000"]["status"] == "ok"
+    grasp = art.grasp_from_bytes(art.EntryStore(manifest.output, "from_start").read("grasp"))
+    assert grasp.variant_model is None  # the variants replay the policy the source was made with
+    entries = {e.id: e for e in manifest.entries}
+    plain, from_start = entries["plain"], entries["from_start"]
+    assert stage_keys(plain)["transfer"] != stage_keys(from_start)["transfer"]
+    off = from_start.settings.variants.model_copy(update={"robust_from_start": False})
+    unchanged = dataclasses.replace(
+        from_start, settings=from_start.settings.model_copy(update={"variants": off})
     )
     assert stage_keys(unchanged)["transfer"] == stage_keys(plain)["transfer"]
