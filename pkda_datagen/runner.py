@@ -44,8 +44,9 @@ from tqdm import tqdm
 
 from pkda_datagen import artifacts as art
 from pkda_datagen.errors import PkdaError
-from pkda_datagen.executors import Task, make_executor
+from pkda_datagen.executors import PoolExecutor, Task, make_executor
 from pkda_datagen.export.datasets import Exporter
+from pkda_datagen.export.prefetch import import_lerobot_in_background
 from pkda_datagen.manifest import Entry, Manifest
 from pkda_datagen.output_lock import OutputLock
 from pkda_datagen.report import invalid_row, make_row, report_text, write_summary
@@ -138,6 +139,13 @@ def _run_locked(
     stages: dict[str, str] = {}
     next_export = 0
     executor = make_executor(options.executor, options.workers, options.address) if to_run else None
+    importing = None
+    if (
+        isinstance(executor, PoolExecutor)
+        and write_datasets
+        and any(p.entry.settings.export.lerobot for p in to_run)
+    ):  # LeRobot's import runs beside the workers instead of at the first export
+        importing = import_lerobot_in_background()
     bar = tqdm(
         total=len(to_run),
         desc="pkda-datagen",
@@ -247,6 +255,8 @@ def _run_locked(
         bar.close()
         if executor is not None:
             executor.close()
+        if importing is not None:
+            importing.join()
         datasets = exporter.finalize()
         for entry_id in exporter.entries_not_published():
             if entry_id in rows:
