@@ -2,9 +2,10 @@
 
 The robust residual of the variants (:mod:`pkda_datagen.variants.robust`) trains one policy on
 the source scene and on moved and perturbed copies of it at once, after ContactAdapt's training
-(``variants.robust_env_steps``) or as ContactAdapt's training (``variants.robust_from_start``).  The copies' envs observe and act
-through their :class:`~pkda_datagen.adapt.frame.SourceFrame`, so every scene's observation has the
-source scene's layout and frame, and the policy sees one task whose start varies.
+(``variants.robust_env_steps``) or as ContactAdapt's training (``variants.robust_from_start``).
+The copies' envs observe and act through their :class:`~pkda_datagen.adapt.frame.SourceFrame`, so
+every scene's observation has the source scene's layout and frame, and the policy sees one task
+whose start varies.
 """
 
 from __future__ import annotations

@@ -121,15 +121,16 @@ def _judged_success(case: VariantCase, policy, grasp: Grasp) -> bool:
 def _training_cases(
     entry: Entry, demo: Demonstration, proposal: Proposal, grasp: Grasp
 ) -> list[VariantCase]:
-    """The robust training's drawn scenes (its own seed stream), those with a pre-grasp."""
+    """The robust training's drawn scenes (its own seed stream); :func:`scenes_of` keeps those with
+    a pre-grasp."""
     variants = entry.settings.variants
     draws = sample_robust_draws(variants, entry.id, ROBUST_TRAINING_STREAM, variants.robust_scenes)
-    cases = [variant_case(entry, demo, proposal, grasp, p) for p in draws]
-    return [c for c in cases if c.playable]
+    return [variant_case(entry, demo, proposal, grasp, p) for p in draws]
 
 
 def scenes_of(cases: list[VariantCase]) -> list[tuple[GraspTask, SourceFrame | None]]:
-    """The grasp tasks of playable ``cases`` and the frames their policy acts through."""
+    """The grasp tasks of the playable ``cases`` (those with a pre-grasp) and the frames their
+    policy acts through."""
     return [(c.player.task, c.frame) for c in cases if c.player.task is not None]
 
 

@@ -570,6 +570,6 @@ def test_drawn_scenes_are_trained_in_and_the_source_is_evaluated(task, setup):
         model.learn(total_timesteps=64)
     finally:
         venv.close()
-    plain, plain_venv = ResidualTrainer(task, adapt, seed=0)._new_learner(0)
+    _, plain_venv = ResidualTrainer(task, adapt, seed=0)._new_learner(0)
     plain_venv.close()
     assert isinstance(plain_venv.venv.envs[0], ResidualGraspEnv)
