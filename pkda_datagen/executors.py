@@ -85,34 +85,48 @@ class InlineExecutor:
 
 
 _pool_progress = None  # in a pool process: the driver's progress queue (set by _init_pool_worker)
+_pool_stopping = None  # in a pool process: the driver's "run stopping" event
 
 
-def _init_pool_worker(progress) -> None:
-    """Initializer of a pool process: :func:`~pkda_datagen.worker.init_worker`, and the progress
-    queue, which a process can only receive when it starts (not as a task's argument)."""
-    global _pool_progress
-    _pool_progress = progress
+def _init_pool_worker(progress, stopping) -> None:
+    """Initializer of a pool process: :func:`~pkda_datagen.worker.init_worker`, the progress
+    queue and the stop event, which a process can only receive when it starts (not as a task's
+    argument)."""
+    global _pool_progress, _pool_stopping
+    _pool_progress, _pool_stopping = progress, stopping
     init_worker()
 
 
 def _pool_execute(entry: Entry, keys: dict, cached: dict, cpus: int) -> EntryOutcome:
+    if _pool_stopping is not None and _pool_stopping.is_set():
+        # a queued entry the pool had already handed to this process when the run stopped
+        return EntryOutcome(
+            entry_id=entry.id, status="failed", stage="worker", reason="the run stopped first"
+        )
     return execute_entry(entry, keys, cached, _pool_progress, cpus)
 
 
 class PoolExecutor:
     """``workers`` spawned processes.  Progress comes back on a plain ``multiprocessing`` queue
     handed to each process at its start: a ``Manager`` queue would cost a server process, about
-    a second to start on two cores (``tools/bench_runner.py``)."""
+    a second to start on two cores (``tools/bench_runner.py``).
+
+    One entry more than there are workers is submitted (``capacity``), so that a worker that
+    finishes while the driver exports starts the queued entry at once instead of waiting for the
+    driver's next submit (``docs/runner.md``).  The pool hands that entry to a process before it
+    runs, so it can no longer be cancelled: :meth:`close` sets a stop event, and a process that
+    finds it set returns without running the entry."""
 
     def __init__(self, workers: int, cpus_per_entry: int) -> None:
         ctx = mp.get_context("spawn")
-        self.capacity = workers
+        self.capacity = workers + 1
         self.progress = ctx.Queue()
+        self._stopping = ctx.Event()
         self._pool = ProcessPoolExecutor(
             max_workers=workers,
             mp_context=ctx,
             initializer=_init_pool_worker,
-            initargs=(self.progress,),
+            initargs=(self.progress, self._stopping),
         )
         self._cpus = cpus_per_entry
         self._futures: dict = {}
@@ -153,6 +167,7 @@ class PoolExecutor:
                 return items
 
     def close(self) -> None:
+        self._stopping.set()
         for fut in self._futures:
             fut.cancel()
         # idle processes exit on their own while the driver finalises the datasets (about 0.1 s

@@ -1,0 +1,51 @@
+"""The local process pool: one queued entry beyond the workers, and none started once the run
+stops."""
+
+from __future__ import annotations
+
+import threading
+
+from pkda_datagen import executors
+from pkda_datagen.manifest import load_manifest
+from pkda_datagen.worker import EntryOutcome
+
+
+def one_entry(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text(
+        "output: out\nentries:\n  - {id: mug, source: {kind: grab-myodm, task: mug_drink3}}\n"
+    )
+    return load_manifest(path).entries[0]
+
+
+def test_the_pool_queues_one_entry_more_than_it_has_workers_and_close_stops_it():
+    pool = executors.make_executor("local", 2)
+    try:
+        assert isinstance(pool, executors.PoolExecutor)
+        assert pool.capacity == 3
+        assert not pool._stopping.is_set()
+    finally:
+        pool.close()
+    assert pool._stopping.is_set()
+
+
+def test_a_queued_entry_is_not_run_after_the_run_stopped(tmp_path, monkeypatch):
+    entry = one_entry(tmp_path)
+    ran = []
+
+    def execute(entry, keys, cached, progress, cpus):
+        ran.append(entry.id)
+        return EntryOutcome(entry_id=entry.id, status="ok")
+
+    monkeypatch.setattr(executors, "execute_entry", execute)
+    stopping = threading.Event()
+    monkeypatch.setattr(executors, "_pool_stopping", stopping)
+    assert executors._pool_execute(entry, {}, {}, 1).status == "ok"
+    stopping.set()
+    outcome = executors._pool_execute(entry, {}, {}, 1)
+    assert (outcome.status, outcome.stage, outcome.reason) == (
+        "failed",
+        "worker",
+        "the run stopped first",
+    )
+    assert ran == ["mug"]
