@@ -183,7 +183,12 @@ def transfer_stage_with_grasp(
     if entry.settings.pipeline == "retarget_only":
         return rollout_stage(entry, demo, proposal, scene), None
     from pkda_datagen.adapt.transfer import pkda_transfer
-    from pkda_datagen.variants.robust import training_scenes, wants_robust_from_start
+    from pkda_datagen.variants.robust import (
+        candidate_checks,
+        training_scenes,
+        wants_robust_from_start,
+        wants_robust_stop,
+    )
 
     return pkda_transfer(
         entry.settings,
@@ -195,6 +200,9 @@ def transfer_stage_with_grasp(
         cpus=cpus,
         training_scenes=(
             training_scenes(entry, demo, proposal) if wants_robust_from_start(entry) else None
+        ),
+        candidate_checks=(
+            candidate_checks(entry, demo, proposal) if wants_robust_stop(entry) else None
         ),
     )
 

@@ -10,7 +10,8 @@ package's code (:func:`pkda_datagen.artifacts.stable_hash`), so a changed algori
 - ``transfer``: the propose key and every pipeline setting (not ``export``, ``metrics``,
   ``quality`` or ``variants``, which do not change the episode), and the variant ranges when the
   robust residual (``variants.robust_env_steps``), stored with the grasp, is trained, or
-  ContactAdapt trains over drawn scenes (``variants.robust_from_start``);
+  ContactAdapt trains over drawn scenes (``variants.robust_from_start``) or on until a success
+  holds drawn check scenes (``variants.robust_stop_checks``);
 - ``judge``: the transfer key and the metrics settings;
 - a variant's keys derive from its source entry's and its drawn parameters;
 - :func:`export_key`: the judge key with the export and simulation settings (what the dataset
@@ -90,9 +91,10 @@ def stage_keys(entry: Entry) -> dict[str, str]:
 
 def _robust_fingerprint(entry: Entry) -> dict | None:
     """The variant settings the robust residual depends on, None when it is off
-    (:func:`pkda_datagen.variants.robust.wants_robust` and ``wants_robust_from_start``)."""
+    (:func:`pkda_datagen.variants.robust.wants_robust`, ``wants_robust_from_start`` and
+    ``wants_robust_stop``)."""
     v = entry.settings.variants
-    robust = v.robust_env_steps > 0 or v.robust_from_start
+    robust = v.robust_env_steps > 0 or v.robust_from_start or v.robust_stop_checks > 0
     if v.count == 0 or not robust or entry.settings.pipeline != "pkda":
         return None
     return v.model_dump(mode="json", exclude={"count", "successes", "fine_tune_env_steps", "rerun"})

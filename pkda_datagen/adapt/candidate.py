@@ -69,11 +69,23 @@ class Evaluation:
         None  # control step (of the full trajectory) to hand over at, see handover_step
     )
     final: FinalOutcome | None = None  # the whole episode, judged (None: not judged)
+    # of a judged success: how many drawn check scenes it also holds (variants.robust_stop_checks;
+    # None: not checked)
+    checks_held: int | None = None
 
     def rank(self) -> tuple:
-        """Larger is better: the judged whole episode, reached, touched (sustained), a valid hand-over, return."""
+        """Larger is better: the judged whole episode (a success first, then the check scenes it
+        holds), reached, touched (sustained), a valid hand-over, return."""
         final = NOT_JUDGED if self.final is None else self.final.rank()
-        return (*final, self.reached, self.touched, self.handover is not None, self.episode_return)
+        return (
+            final[0],
+            self.checks_held or 0,
+            *final[1:],
+            self.reached,
+            self.touched,
+            self.handover is not None,
+            self.episode_return,
+        )
 
     @property
     def worth_judging(self) -> bool:

@@ -121,6 +121,7 @@ class _Search:
     stopped_by: StopReason = StopReason.ENV_STEP_BUDGET
     succeeded_at_s: float = 0.0
     steps_before: int = 0  # env steps of the learners before the current one (a restart)
+    checks_wanted: int = 0  # a success must also hold this many check scenes to stop (0: any)
 
     def consider(self, ev: Evaluation, params: Callable[[], dict]) -> None:
         """Keep ``ev`` (and ``params()``) when it ranks above the best; note a success."""
@@ -135,7 +136,8 @@ class _Search:
             )
 
     def keep_going(self, settings: AdaptSettings) -> bool:
-        """False once the best is a success, or the wall-clock safety net (longer while still failing) ran out."""
+        """False once the best is a success (holding ``checks_wanted`` check scenes), or the
+        wall-clock safety net (longer while still failing) ran out."""
         extended = not self.best.succeeded  # the extra budget is only for a task still failing
         seconds = settings.max_train_seconds + (settings.extra_train_seconds if extended else 0.0)
         if time.perf_counter() - self.started_s > seconds:
@@ -145,7 +147,12 @@ class _Search:
                 StopReason.SUCCESS_IN_EXTRA_TIME if late else StopReason.WALL_CLOCK_BUDGET
             )
             return False
-        return not self.best.succeeded
+        return not enough(self.best, self.checks_wanted)
+
+
+def enough(ev: Evaluation, checks_wanted: int) -> bool:
+    """Whether ``ev`` ends the search: a success that holds ``checks_wanted`` check scenes."""
+    return ev.succeeded and (ev.checks_held or 0) >= checks_wanted
 
 
 def make_env(task: GraspTask, seed: int):
@@ -206,6 +213,9 @@ class ResidualTrainer:
     beside ``task``, each episode in one drawn at its reset
     (:class:`~pkda_datagen.adapt.mixture.SceneMixtureEnv`; ``variants.robust_from_start``); the
     candidates are evaluated on ``task`` alone, as without them.
+    ``checks_wanted`` (``variants.robust_stop_checks``): a judged success ends training only when
+    the caller found it holding that many drawn check scenes (``Evaluation.checks_held``); the
+    search goes on within ``settings.max_env_steps`` and keeps the success that holds the most.
     """
 
     def __init__(
@@ -216,8 +226,10 @@ class ResidualTrainer:
         primary_qpos: np.ndarray | None = None,
         cpus: int | None = None,
         scenes: Sequence[tuple[GraspTask, SourceFrame | None]] = (),
+        checks_wanted: int = 0,
     ) -> None:
         self.task = task
+        self.checks_wanted = checks_wanted
         self.settings = settings
         self.seed = seed
         self.primary_qpos = primary_qpos
@@ -245,7 +257,7 @@ class ResidualTrainer:
         if zero.worth_judging:
             yield Candidate(None, zero)
         zero_err = _first_residual_error(self.primary_qpos, zero)
-        if zero.succeeded or settings.max_env_steps == 0:
+        if enough(zero, self.checks_wanted) or settings.max_env_steps == 0:
             why = StopReason.NO_BUDGET
             if zero.succeeded:
                 why = (
@@ -265,13 +277,19 @@ class ResidualTrainer:
             first = self._evaluate(eval_env, model)
             if first.handover == zero.handover and np.array_equal(first.sim_qpos, zero.sim_qpos):
                 first.final = zero.final  # the same grasp phase gives the same whole episode
+                first.checks_held = zero.checks_held
             elif first.worth_judging:
                 yield Candidate(model, first)
             zero_err = max(zero_err, _first_residual_error(self.primary_qpos, first))
             evaluations = [zero, first]
             search = _Search(
-                best=first, best_params=copy.deepcopy(model.policy.state_dict()), started_s=start
+                best=first,
+                best_params=copy.deepcopy(model.policy.state_dict()),
+                started_s=start,
+                checks_wanted=self.checks_wanted,
             )
+            if self.checks_wanted and zero.rank() > first.rank():
+                search.best = zero  # a success of the primary that held too few check scenes
 
             def learn(learner, env_steps: int) -> Iterator[Candidate]:
                 """Train ``learner`` for ``env_steps`` (whole rollouts), evaluating it after every
@@ -313,7 +331,7 @@ class ResidualTrainer:
             evaluations,
             zero_err,
             search.stopped_by,
-            kept_primary=search.best is first,
+            kept_primary=search.best is first or search.best is zero,
         )
 
     def _new_learner(self, learner_seed: int):

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from contextlib import closing
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -143,6 +144,18 @@ OnJudged = Callable[[object | None, Evaluation, FinalOutcome], None]
 TrainingScenes = Callable[[Grasp], list[tuple[GraspTask, SourceFrame | None]]]
 
 
+@dataclass(frozen=True)
+class CandidateChecks:
+    """``variants.robust_stop_checks``: ``make(grasp)``, given the source's provisional grasp record
+    (its pre-grasp chosen), returns the count of drawn check scenes (of ``total``) that a candidate
+    holds, called as ``count(policy, grasp)`` with the candidate's own grasp record (its hand-over
+    and planner mode); training stops at a source success that holds ``wanted`` of them."""
+
+    wanted: int
+    total: int
+    make: Callable[[Grasp], Callable[[object | None, Grasp], int]]
+
+
 def pkda_transfer(
     settings,
     demo: Demonstration,
@@ -152,6 +165,7 @@ def pkda_transfer(
     on_judged: OnJudged | None = None,
     cpus: int | None = None,
     training_scenes: TrainingScenes | None = None,
+    candidate_checks: CandidateChecks | None = None,
 ) -> tuple[Episode, Grasp]:
     """Configure, train and roll out one entry (``settings``: its EntrySettings) on ``cpus`` cores
     (None: all of them).
@@ -159,7 +173,9 @@ def pkda_transfer(
     ``on_judged(policy, evaluation, outcome)`` is called after every candidate policy is judged as a
     whole episode (``policy`` None: the zero residual); ``tools/candidates.py`` saves them with it.
     ``training_scenes``: the scenes PPO trains in beside this one (``ResidualTrainer``'s ``scenes``);
-    the candidates are judged on this scene alone.
+    the candidates are judged on this scene alone.  ``candidate_checks``: every candidate that
+    succeeds here is also played on drawn check scenes, and training goes on until one holds enough
+    of them (:class:`CandidateChecks`).
     """
     adapt = settings.adapt
     rate = proposal.control_rate_hz
@@ -177,11 +193,9 @@ def pkda_transfer(
     p, g = cfg.pregrasp_step, cfg.end_step
     modes = rotation_offset_modes(settings.plan)
 
-    scenes = (
-        []
-        if training_scenes is None
-        else training_scenes(_grasp_record(cfg, adapt.guiding_finger, None, []))
-    )
+    provisional = _grasp_record(cfg, adapt.guiding_finger, None, [])
+    scenes = [] if training_scenes is None else training_scenes(provisional)
+    count_checks = None if candidate_checks is None else candidate_checks.make(provisional)
     trainer = ResidualTrainer(
         player.task,
         adapt,
@@ -189,6 +203,7 @@ def pkda_transfer(
         primary_qpos=cfg.primary.sim_qpos[p : g + 1],
         cpus=cpus,
         scenes=scenes,
+        checks_wanted=0 if candidate_checks is None else candidate_checks.wanted,
     )
     with closing(trainer.candidates()) as offered:  # an error while judging stops the workers
         for candidate in offered:
@@ -199,12 +214,27 @@ def pkda_transfer(
             if on_judged is not None:  # before ``final`` is set: ``ev.rank()`` is the grasp phase's
                 on_judged(candidate.policy, ev, outcome)
             ev.final = outcome
+            if count_checks is not None and outcome.success:
+                own = _grasp_record(
+                    cfg,
+                    adapt.guiding_finger,
+                    None,
+                    [],
+                    handover=g if ev.handover is None else int(ev.handover),
+                    rotation_offset=outcome.rotation_offset,
+                )
+                ev.checks_held = count_checks(candidate.policy, own)
     result = trainer.result
     best = result.best
     h = g if best is None or best.handover is None else int(best.handover)
     transferred = best is not None and best.final is not None and best.final.success
     if not transferred:  # what went wrong, stage by stage (a judged success needs no excuses)
         notes.extend(_grasp_phase_notes(result, adapt, h, g, rate))
+    if candidate_checks is not None and best is not None and best.checks_held is not None:
+        result.stopped_by = (
+            f"{result.stopped_by}; the kept policy holds {best.checks_held} of "
+            f"{candidate_checks.total} drawn check scenes (wanted {candidate_checks.wanted})"
+        )
     policy = None if result.kept_primary else result.model
     mode = (
         best.final.rotation_offset if best is not None and best.final is not None else ""

@@ -23,6 +23,11 @@ its training made: it does not change.
 start instead: ContactAdapt's own PPO runs in the scene mixture (:func:`training_scenes`, handed
 to :func:`~pkda_datagen.adapt.transfer.pkda_transfer`), its candidates judged on the source as
 always, so the source's episode and the stored policy both come from that training.
+
+``variants.robust_stop_checks: k`` (ours, off by default) changes when ContactAdapt stops instead:
+each candidate that succeeds on the source is also played on the ``variants.robust_checks`` draws of
+the check stream (:func:`candidate_checks`), and training goes on past the first success, within
+``adapt.max_env_steps``, until a success holds k of them; the success that holds the most is kept.
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ import numpy as np
 from pkda_datagen.adapt.env import GraspTask
 from pkda_datagen.adapt.frame import SourceFrame, source_frame, through_frame
 from pkda_datagen.adapt.player import EpisodePlayer
-from pkda_datagen.adapt.transfer import TrainingScenes, stored_grasp_replay
+from pkda_datagen.adapt.transfer import CandidateChecks, TrainingScenes, stored_grasp_replay
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.manifest import Entry
 from pkda_datagen.records import Grasp, Proposal
@@ -150,6 +155,28 @@ def training_scenes(entry: Entry, demo: Demonstration, proposal: Proposal) -> Tr
     return make
 
 
+def candidate_checks(entry: Entry, demo: Demonstration, proposal: Proposal) -> CandidateChecks:
+    """``variants.robust_stop_checks``: the check stream's ``variants.robust_checks`` drawn scenes,
+    made once the source's pre-grasp is chosen, and how many of them a candidate holds, each played
+    as a variant is played."""
+    variants = entry.settings.variants
+
+    def make(grasp: Grasp):
+        draws = sample_robust_draws(variants, entry.id, ROBUST_CHECK_STREAM, variants.robust_checks)
+        cases = [variant_case(entry, demo, proposal, grasp, p) for p in draws]
+
+        def count(policy, own: Grasp) -> int:
+            held = sum(_judged_success(case, policy, own) for case in cases)
+            log.info(
+                "entry %s: a source success holds %d of %d check scenes", entry.id, held, len(cases)
+            )
+            return held
+
+        return count
+
+    return CandidateChecks(variants.robust_stop_checks, variants.robust_checks, make)
+
+
 def robust_residual(
     entry: Entry,
     demo: Demonstration,
@@ -237,6 +264,18 @@ def wants_robust(entry: Entry, grasp: Grasp | None) -> bool:
         and variants.robust_env_steps > 0
         and grasp is not None
         and grasp.pregrasp_step is not None
+    )
+
+
+def wants_robust_stop(entry: Entry) -> bool:
+    """Whether ContactAdapt trains this entry on until a source success holds drawn check scenes
+    (``variants.robust_stop_checks``): a source entry of the pkda pipeline with variants."""
+    variants = entry.settings.variants
+    return (
+        entry.variant is None
+        and entry.settings.pipeline == "pkda"
+        and variants.count > 0
+        and variants.robust_stop_checks > 0
     )
 
 

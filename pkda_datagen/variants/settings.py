@@ -72,6 +72,10 @@ class VariantSettings(BaseModel):
     robust_from_start: bool = False
     robust_scenes: int = Field(default=16, ge=1, le=256)
     robust_checks: int = Field(default=8, ge=0, le=256)
+    # ours, off by default (0): ContactAdapt trains on past its first judged success on the source
+    # (within adapt.max_env_steps) until a candidate that succeeds on the source also holds this
+    # many of the robust_checks drawn scenes; it keeps the source success that holds the most
+    robust_stop_checks: int = Field(default=0, ge=0, le=256)
     # a Rerun recording per variant (the source entry always has its own)
     rerun: bool = False
 
@@ -83,6 +87,11 @@ class VariantSettings(BaseModel):
                 raise ValueError(
                     f"variants.{name}: [low, high] needs low <= high, got {[low, high]}"
                 )
+        if self.robust_stop_checks > self.robust_checks:
+            raise ValueError(
+                f"variants.robust_stop_checks ({self.robust_stop_checks}) cannot exceed "
+                f"variants.robust_checks ({self.robust_checks}), the drawn scenes it counts"
+            )
         return self
 
 

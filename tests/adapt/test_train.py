@@ -573,3 +573,31 @@ def test_drawn_scenes_are_trained_in_and_the_source_is_evaluated(task, setup):
     _, plain_venv = ResidualTrainer(task, adapt, seed=0)._new_learner(0)
     plain_venv.close()
     assert isinstance(plain_venv.venv.envs[0], ResidualGraspEnv)
+
+
+@pytest.mark.parametrize("wanted", [2, 99])
+def test_a_success_holding_too_few_check_scenes_trains_on_within_the_base_budget(tmp_path, wanted):
+    # every candidate of duck_lift succeeds on the source; the k-th one offered holds k - 1 checks
+    duck, adapt = _task_for(
+        tmp_path,
+        """
+defaults: {max_seconds: 2.5, adapt: {n_envs: 1, max_env_steps: 512, n_steps: 128, extra_env_steps: 1024}}
+entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
+""",
+    )
+    trainer = ResidualTrainer(duck, adapt, seed=1, checks_wanted=wanted)
+    offered = []
+    for candidate in trainer.candidates():
+        candidate.evaluation.final = FinalOutcome(sr_grasp=True, tsr=True, sr_follow=True)
+        candidate.evaluation.checks_held = len(offered)
+        offered.append(candidate)
+    result = trainer.result
+    assert offered[0].policy is None and len(offered) >= 3  # the primary's success did not stop it
+    if wanted == 2:  # stops at the first success holding 2 checks
+        assert offered[-1].evaluation.checks_held == 2 and result.best is offered[-1].evaluation
+        assert result.env_steps == offered[-1].evaluation.env_steps_at < 512
+    else:  # never enough: the base budget is spent (no extra budget for a success), the most kept
+        assert 512 <= result.env_steps < 512 + 1024
+        assert result.best is offered[-1].evaluation
+        assert result.best.checks_held == max(c.evaluation.checks_held for c in offered)
+    assert result.stopped_by == "transfer success, followed" and not result.kept_primary

@@ -1,6 +1,7 @@
 """The robust residual (variants.robust_env_steps): trained after the source entry's own episode,
 stored beside its policy for the variants, and leaving that episode as it was; and
-variants.robust_from_start: ContactAdapt's own training over the drawn scenes."""
+variants.robust_from_start: ContactAdapt's own training over the drawn scenes; and
+variants.robust_stop_checks: its candidates checked on drawn scenes."""
 
 import dataclasses
 
@@ -98,3 +99,46 @@ def test_training_from_the_start_stores_one_policy_for_source_and_variants(ran):
         from_start, settings=from_start.settings.model_copy(update={"variants": off})
     )
     assert stage_keys(unchanged)["transfer"] == stage_keys(plain)["transfer"]
+
+
+def test_candidate_checks_play_the_check_draws_as_variants_are_played(ran):
+    from pkda_datagen.variants.robust import (
+        _judged_success,
+        candidate_checks,
+        variant_case,
+        wants_robust_stop,
+    )
+    from pkda_datagen.variants.settings import ROBUST_CHECK_STREAM, sample_robust_draws
+
+    manifest, _ = ran
+    plain = next(e for e in manifest.entries if e.id == "plain")
+    variants = plain.settings.variants.model_copy(
+        update={"robust_checks": 2, "robust_stop_checks": 1}
+    )
+    entry = dataclasses.replace(
+        plain, settings=plain.settings.model_copy(update={"variants": variants})
+    )
+    assert wants_robust_stop(entry) and not wants_robust_stop(plain)
+    assert stage_keys(entry)["transfer"] != stage_keys(plain)["transfer"]
+    store = art.EntryStore(manifest.output, "plain")
+    demo = art.demo_from_bytes(store.read("source"))
+    proposal = art.proposal_from_bytes(store.read("propose"))
+    grasp = art.grasp_from_bytes(store.read("grasp"))
+    checks = candidate_checks(entry, demo, proposal)
+    assert (checks.wanted, checks.total) == (1, 2)
+    held = checks.make(grasp)(grasp.model, grasp)
+    draws = sample_robust_draws(variants, entry.id, ROBUST_CHECK_STREAM, 2)
+    cases = [variant_case(entry, demo, proposal, grasp, p) for p in draws]
+    assert held == sum(_judged_success(c, grasp.model, grasp) for c in cases)
+
+
+def test_robust_stop_checks_cannot_exceed_the_checks_drawn(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text(
+        "output: out\nentries:\n  - id: mug\n    source: {kind: grab-myodm, task: mug_drink3}\n"
+        "    variants: {count: 1, robust_checks: 2, robust_stop_checks: 3}\n"
+    )
+    manifest = load_manifest(path)
+    (bad,) = manifest.invalid
+    assert not manifest.entries and bad.id == "mug"
+    assert any("variants.robust_stop_checks (3) cannot exceed" in p for p in bad.problems), bad
