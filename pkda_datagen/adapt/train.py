@@ -288,8 +288,11 @@ class ResidualTrainer:
                 started_s=start,
                 checks_wanted=self.checks_wanted,
             )
-            if self.checks_wanted and zero.rank() > first.rank():
-                search.best = zero  # a success of the primary that held too few check scenes
+            if self.checks_wanted:  # a success of the primary held too few check scenes
+                if zero.rank() > first.rank():
+                    search.best = zero
+                if search.best.succeeded:  # kept unless a later success holds more
+                    search.stopped_by = StopReason.PRIMARY_TRANSFERS
 
             def learn(learner, env_steps: int) -> Iterator[Candidate]:
                 """Train ``learner`` for ``env_steps`` (whole rollouts), evaluating it after every

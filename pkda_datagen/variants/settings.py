@@ -73,8 +73,9 @@ class VariantSettings(BaseModel):
     robust_scenes: int = Field(default=16, ge=1, le=256)
     robust_checks: int = Field(default=8, ge=0, le=256)
     # ours, off by default (0): ContactAdapt trains on past its first judged success on the source
-    # (within adapt.max_env_steps) until a candidate that succeeds on the source also holds this
-    # many of the robust_checks drawn scenes; it keeps the source success that holds the most
+    # (within the env step budget it is in: a success in adapt.max_env_steps gets no extra budget)
+    # until a candidate that succeeds on the source also holds this many of the robust_checks
+    # drawn scenes; it keeps the source success that holds the most
     robust_stop_checks: int = Field(default=0, ge=0, le=256)
     # a Rerun recording per variant (the source entry always has its own)
     rerun: bool = False

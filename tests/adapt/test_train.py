@@ -601,3 +601,25 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
         assert result.best is offered[-1].evaluation
         assert result.best.checks_held == max(c.evaluation.checks_held for c in offered)
     assert result.stopped_by == "transfer success, followed" and not result.kept_primary
+
+
+def test_a_primary_success_holding_too_few_checks_is_kept_unless_beaten(tmp_path):
+    duck, adapt = _task_for(
+        tmp_path,
+        """
+defaults: {max_seconds: 2.5, adapt: {n_envs: 1, max_env_steps: 256, n_steps: 128}}
+entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
+""",
+    )
+    trainer = ResidualTrainer(duck, adapt, seed=1, checks_wanted=1)
+    offered = []
+    for candidate in trainer.candidates():  # the primary succeeds; nothing holds a check scene
+        primary = candidate.policy is None
+        candidate.evaluation.final = FinalOutcome(sr_grasp=primary, tsr=primary, sr_follow=primary)
+        candidate.evaluation.checks_held = 0 if primary else None
+        offered.append(candidate)
+    result = trainer.result
+    assert len(offered) >= 2 and result.env_steps >= 256  # it trained on past the primary's success
+    # the zeroed learner replays the primary, so its evaluation (the primary's verdict) may be kept
+    assert result.kept_primary and result.best.succeeded and result.best.checks_held == 0
+    assert result.stopped_by == "primary trajectory transfers"
