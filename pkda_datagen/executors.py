@@ -103,7 +103,12 @@ def _pool_execute(entry: Entry, keys: dict, cached: dict, cpus: int) -> EntryOut
         return EntryOutcome(
             entry_id=entry.id, status="failed", stage="worker", reason="the run stopped first"
         )
-    return execute_entry(entry, keys, cached, _pool_progress, cpus)
+    try:
+        return execute_entry(entry, keys, cached, _pool_progress, cpus)
+    except KeyboardInterrupt:  # Ctrl-C reaches every process of the group: the queued entry
+        if _pool_stopping is not None:  # must not start before the driver's close() says so
+            _pool_stopping.set()
+        raise
 
 
 class PoolExecutor:
@@ -113,9 +118,9 @@ class PoolExecutor:
 
     One entry more than there are workers is submitted (``capacity``), so that a worker that
     finishes while the driver exports starts the queued entry at once instead of waiting for the
-    driver's next submit (``docs/runner.md``).  The pool hands that entry to a process before it
-    runs, so it can no longer be cancelled: :meth:`close` sets a stop event, and a process that
-    finds it set returns without running the entry."""
+    driver's next submit (``docs/runner.md``).  That entry waits in the pool's call queue, where it
+    can no longer be cancelled: :meth:`close` (and a worker interrupted by Ctrl-C) sets a stop
+    event, and a process that finds it set returns without running the entry."""
 
     def __init__(self, workers: int, cpus_per_entry: int) -> None:
         ctx = mp.get_context("spawn")

@@ -126,6 +126,15 @@ class EntrySettings(_Strict):
     # more episodes from this demonstration (pkda_datagen.variants); 0 by default
     variants: VariantSettings = Field(default_factory=VariantSettings)
 
+    @model_validator(mode="after")
+    def _robust_stop_needs_judged_candidates(self) -> "EntrySettings":
+        if self.variants.robust_stop_checks and not self.adapt.judge_whole_episode:
+            raise ValueError(
+                "variants.robust_stop_checks counts the check scenes a judged success holds, so it "
+                "needs adapt.judge_whole_episode: true"
+            )
+        return self
+
 
 @dataclass
 class Entry:

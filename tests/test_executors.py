@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import threading
 
+import pytest
+
 from pkda_datagen import executors
 from pkda_datagen.manifest import load_manifest
 from pkda_datagen.worker import EntryOutcome
@@ -49,3 +51,18 @@ def test_a_queued_entry_is_not_run_after_the_run_stopped(tmp_path, monkeypatch):
         "the run stopped first",
     )
     assert ran == ["mug"]
+
+
+def test_an_interrupted_entry_stops_the_queue_behind_it(tmp_path, monkeypatch):
+    entry = one_entry(tmp_path)
+
+    def interrupted(entry, keys, cached, progress, cpus):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(executors, "execute_entry", interrupted)
+    stopping = threading.Event()
+    monkeypatch.setattr(executors, "_pool_stopping", stopping)
+    with pytest.raises(KeyboardInterrupt):
+        executors._pool_execute(entry, {}, {}, 1)
+    assert stopping.is_set()  # the next entry this process takes returns without running
+    assert executors._pool_execute(entry, {}, {}, 1).reason == "the run stopped first"

@@ -143,9 +143,7 @@ def capture(args) -> int:
     candidates: list[SavedCandidate] = []
 
     def on_judged(policy, ev, outcome: FinalOutcome) -> None:
-        grasp_rank = ev.rank()[
-            len(outcome.rank()) :
-        ]  # ev.final is not set yet: its judged part is NOT_JUDGED
+        grasp_rank = ev.grasp_rank()
         candidates.append(
             SavedCandidate(
                 None if policy is None else _policy_copy(policy),

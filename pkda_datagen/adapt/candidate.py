@@ -77,15 +77,12 @@ class Evaluation:
         """Larger is better: the judged whole episode (a success first, then the check scenes it
         holds), reached, touched (sustained), a valid hand-over, return."""
         final = NOT_JUDGED if self.final is None else self.final.rank()
-        return (
-            final[0],
-            self.checks_held or 0,
-            *final[1:],
-            self.reached,
-            self.touched,
-            self.handover is not None,
-            self.episode_return,
-        )
+        return (final[0], self.checks_held or 0, *final[1:], *self.grasp_rank())
+
+    def grasp_rank(self) -> tuple:
+        """The grasp phase's part of :meth:`rank`: reached, touched (sustained), a valid hand-over,
+        return."""
+        return (self.reached, self.touched, self.handover is not None, self.episode_return)
 
     @property
     def worth_judging(self) -> bool:

@@ -130,7 +130,7 @@ class _Search:
                 self.succeeded_at_s = time.perf_counter() - self.started_s
             self.best = ev
             self.best_params = params()
-        if ev.succeeded:
+        if enough(ev, self.checks_wanted):  # else a budget ends the search, and says so
             self.stopped_by = (
                 StopReason.TRANSFER_SUCCESS if ev.final is not None else StopReason.REACHED_TARGET
             )
@@ -288,11 +288,8 @@ class ResidualTrainer:
                 started_s=start,
                 checks_wanted=self.checks_wanted,
             )
-            if self.checks_wanted:  # a success of the primary held too few check scenes
-                if zero.rank() > first.rank():
-                    search.best = zero
-                if search.best.succeeded:  # kept unless a later success holds more
-                    search.stopped_by = StopReason.PRIMARY_TRANSFERS
+            if self.checks_wanted and zero.succeeded and zero.rank() > first.rank():
+                search.best = zero  # a success of the primary that held too few check scenes
 
             def learn(learner, env_steps: int) -> Iterator[Candidate]:
                 """Train ``learner`` for ``env_steps`` (whole rollouts), evaluating it after every

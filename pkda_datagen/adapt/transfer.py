@@ -147,9 +147,9 @@ TrainingScenes = Callable[[Grasp], list[tuple[GraspTask, SourceFrame | None]]]
 @dataclass(frozen=True)
 class CandidateChecks:
     """``variants.robust_stop_checks``: ``make(grasp)``, given the source's provisional grasp record
-    (its pre-grasp chosen), returns the count of drawn check scenes (of ``total``) that a candidate
-    holds, called as ``count(policy, grasp)`` with the candidate's own grasp record (its hand-over
-    and planner mode); training stops at a source success that holds ``wanted`` of them."""
+    (its pre-grasp chosen), returns a function ``count(policy, grasp)`` that gives how many of the
+    ``total`` drawn check scenes a candidate holds, with the candidate's own grasp record (its
+    hand-over and planner mode); training stops at a source success that holds ``wanted``."""
 
     wanted: int
     total: int

@@ -162,10 +162,24 @@ def candidate_checks(entry: Entry, demo: Demonstration, proposal: Proposal) -> C
     variants = entry.settings.variants
 
     def make(grasp: Grasp):
-        draws = sample_robust_draws(variants, entry.id, ROBUST_CHECK_STREAM, variants.robust_checks)
-        cases = [variant_case(entry, demo, proposal, grasp, p) for p in draws]
+        cases: list[VariantCase] = []  # made at the first success: most trainings need none
 
         def count(policy, own: Grasp) -> int:
+            if not cases:
+                draws = sample_robust_draws(
+                    variants, entry.id, ROBUST_CHECK_STREAM, variants.robust_checks
+                )
+                cases.extend(variant_case(entry, demo, proposal, grasp, p) for p in draws)
+                playable = sum(c.playable for c in cases)
+                if playable < variants.robust_stop_checks:
+                    log.warning(
+                        "entry %s: only %d of %d check scenes have a pre-grasp, fewer than "
+                        "variants.robust_stop_checks (%d): training runs to its step budget",
+                        entry.id,
+                        playable,
+                        len(cases),
+                        variants.robust_stop_checks,
+                    )
             held = sum(_judged_success(case, policy, own) for case in cases)
             log.info(
                 "entry %s: a source success holds %d of %d check scenes", entry.id, held, len(cases)

@@ -600,10 +600,12 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
         assert 512 <= result.env_steps < 512 + 1024
         assert result.best is offered[-1].evaluation
         assert result.best.checks_held == max(c.evaluation.checks_held for c in offered)
-    assert result.stopped_by == "transfer success, followed" and not result.kept_primary
+    assert not result.kept_primary
+    assert result.stopped_by == ("transfer success, followed" if wanted == 2 else "env step budget")
 
 
 def test_a_primary_success_holding_too_few_checks_is_kept_unless_beaten(tmp_path):
+    # later candidates fail; a success that holds fewer checks than the kept one would not beat it
     duck, adapt = _task_for(
         tmp_path,
         """
@@ -622,4 +624,4 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
     assert len(offered) >= 2 and result.env_steps >= 256  # it trained on past the primary's success
     # the zeroed learner replays the primary, so its evaluation (the primary's verdict) may be kept
     assert result.kept_primary and result.best.succeeded and result.best.checks_held == 0
-    assert result.stopped_by == "primary trajectory transfers"
+    assert result.stopped_by == "env step budget"  # the budget ended it, not a success

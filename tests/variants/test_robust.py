@@ -142,3 +142,14 @@ def test_robust_stop_checks_cannot_exceed_the_checks_drawn(tmp_path):
     (bad,) = manifest.invalid
     assert not manifest.entries and bad.id == "mug"
     assert any("variants.robust_stop_checks (3) cannot exceed" in p for p in bad.problems), bad
+
+
+def test_robust_stop_checks_needs_judged_candidates(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_text(
+        "output: out\nentries:\n  - id: mug\n    source: {kind: grab-myodm, task: mug_drink3}\n"
+        "    adapt: {judge_whole_episode: false}\n"
+        "    variants: {count: 1, robust_stop_checks: 1}\n"
+    )
+    (bad,) = load_manifest(path).invalid
+    assert any("needs adapt.judge_whole_episode: true" in p for p in bad.problems), bad
