@@ -6,9 +6,14 @@ table is flat), but the residual policy's observation (:meth:`GraspTask.observe`
 coordinates, so a policy trained in the source scene sees inputs it never saw.
 :class:`SourceFrame` maps the observation back into the source scene's frame (the inverse
 motion applied to every position and orientation in it, the mount joints through the mount's
-pose) and the policy's action out to the world (the wrist translation residual turned with the
-motion; the others are joint-space and left as they are), so the stored policy acts as it did
-in training.
+pose) and the policy's action out to the world, so the stored policy acts as it did in training.
+
+The mount's hinges are Euler angles (``R = Rx Ry Rz``), so a turn of the scene about the vertical
+changes what a hinge residual does: the same joint offsets turn the hand about other world axes.
+The hinge residual and the hinge velocities are therefore mapped through the Jacobian of the
+source-to-world hinge angles at the current mount pose (:meth:`SourceFrame.hinge_jacobian`), the
+wrist translation residual and velocities are turned with the motion, and the finger residuals
+are joint-space and left as they are.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ class SourceFrame:
         mount = scene.hand.mount_joints
         self.mount_qpos = np.array([scene.joint_names.index(n) for n in mount])
         self.mount_qvel = n_joints + self.mount_qpos[:3]  # the slides' velocities (x, y, z)
+        self.hinge_qvel = n_joints + self.mount_qpos[3:]  # the hinges' velocities (rx, ry, rz)
         points = 2 * n_joints
         tips = points + 3 * n_tips
         pos = tips + 3 * n_tips
@@ -40,16 +46,39 @@ class SourceFrame:
         self.size = pos + 14 + n_tips + 2
         model = scene.model
         self.mount_translation_act = np.array([model.actuator(f"act_{n}").id for n in mount[:3]])
+        self.mount_hinge_act = np.array([model.actuator(f"act_{n}").id for n in mount[3:]])
 
-    def observation_to_source(self, obs: np.ndarray) -> np.ndarray:
+    def _checked(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float64)
         if obs.shape != (self.size,):
             raise ValueError(f"observation of {obs.shape} values, the task's has ({self.size},)")
+        return obs
+
+    def hinge_jacobian(self, obs: np.ndarray) -> np.ndarray:
+        """``d(world hinge angles) / d(source hinge angles)`` (3 x 3) at the mount pose of the world
+        observation ``obs``: how a small hinge offset in the source frame reads in the world's
+        hinges (central differences; the identity for a motion without a turn)."""
+        q_world = self._checked(obs)[self.mount_qpos]
+        q_source = mount_joints(self.back.matrix() @ mount_pose(q_world), q_world)
+        to_world = self.motion.matrix()
+        step = 1e-5
+        jacobian = np.empty((3, 3))
+        for k in range(3):
+            e = np.zeros(6)
+            e[3 + k] = step
+            ahead = mount_joints(to_world @ mount_pose(q_source + e), q_world)[3:]
+            behind = mount_joints(to_world @ mount_pose(q_source - e), q_world)[3:]
+            jacobian[:, k] = (ahead - behind) / (2 * step)
+        return jacobian
+
+    def observation_to_source(self, obs: np.ndarray) -> np.ndarray:
+        obs = self._checked(obs)
         out = obs.copy()
         q_world = obs[self.mount_qpos]
         T = self.back.matrix() @ mount_pose(q_world)
         out[self.mount_qpos] = mount_joints(T, q_world)
         out[self.mount_qvel] = obs[self.mount_qvel] @ self.back.rot_world.T
+        out[self.hinge_qvel] = np.linalg.solve(self.hinge_jacobian(obs), obs[self.hinge_qvel])
         for start, count in self.point_blocks:
             block = obs[start : start + 3 * count].reshape(count, 3)
             out[start : start + 3 * count] = self.back.points(block).ravel()
@@ -57,10 +86,16 @@ class SourceFrame:
             out[at : at + 4] = self.back.quats_wxyz(obs[at : at + 4])
         return out.astype(np.float32)
 
-    def action_to_world(self, delta: np.ndarray) -> np.ndarray:
+    def action_to_world(self, delta: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """The policy's residual ``delta`` (source frame) in the world, at the mount pose of the
+        world observation ``obs`` it acted on.  The three hinges share one action scale
+        (``adapt.rho_rotation_rad``), so their residual maps through the hinge Jacobian as
+        angles do."""
         out = np.array(delta, dtype=np.float64, copy=True)
         idx = self.mount_translation_act
         out[idx] = self.motion.rot_world @ out[idx]
+        hinges = self.mount_hinge_act
+        out[hinges] = self.hinge_jacobian(obs) @ out[hinges]
         return out.astype(np.float32)
 
 
@@ -89,7 +124,7 @@ class SourceFramePolicy:
         action, state = self.policy.predict(
             self.frame.observation_to_source(obs), deterministic=deterministic
         )
-        return self.frame.action_to_world(action), state
+        return self.frame.action_to_world(action, obs), state
 
 
 class SourceFrameEnv(gym.Wrapper):
@@ -99,11 +134,17 @@ class SourceFrameEnv(gym.Wrapper):
     def __init__(self, env: gym.Env, frame: SourceFrame) -> None:
         super().__init__(env)
         self.frame = frame
+        self._world_obs: np.ndarray | None = None  # what the next action acts on
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
+        self._world_obs = obs
         return self.frame.observation_to_source(obs), info
 
     def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(self.frame.action_to_world(action))
+        if self._world_obs is None:
+            raise RuntimeError("SourceFrameEnv.step before reset")
+        world_action = self.frame.action_to_world(action, self._world_obs)
+        obs, reward, terminated, truncated, info = self.env.step(world_action)
+        self._world_obs = obs
         return self.frame.observation_to_source(obs), reward, terminated, truncated, info

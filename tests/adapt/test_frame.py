@@ -7,6 +7,7 @@ from pkda_datagen import pipeline
 from pkda_datagen.adapt.frame import SourceFrame, SourceFramePolicy
 from pkda_datagen.adapt.player import EpisodePlayer
 from pkda_datagen.manifest import load_manifest
+from pkda_datagen.plan import mount_joints, mount_pose
 from pkda_datagen.poses import RigidMotion, quat_geodesic_rad
 
 
@@ -64,10 +65,13 @@ def test_the_wrist_translation_residual_turns_with_the_motion(task_and_obs):
     delta = np.zeros(task.num_actuators)
     xyz = frame.mount_translation_act
     delta[xyz[0]] = 1.0  # +x in the source frame
-    delta[5] = 0.3  # a joint-space residual stays
-    world = frame.action_to_world(delta)
+    finger = next(
+        a for a in range(task.num_actuators) if a not in xyz and a not in frame.mount_hinge_act
+    )
+    delta[finger] = 0.3  # a finger's joint-space residual stays
+    world = frame.action_to_world(delta, obs)
     np.testing.assert_allclose(world[xyz], MOTION.rot_world @ [1.0, 0.0, 0.0], atol=1e-6)
-    assert world[5] == pytest.approx(0.3)
+    assert world[finger] == pytest.approx(0.3)
 
     class Echo:  # a policy returning what it saw of the fingertips, to check the wiring
         def predict(self, seen, deterministic=True):
@@ -81,3 +85,27 @@ def test_a_wrong_observation_size_is_named(task_and_obs):
     task, obs = task_and_obs
     with pytest.raises(ValueError, match="observation of"):
         SourceFrame(task, MOTION).observation_to_source(obs[:-1])
+
+
+def test_a_hinge_residual_turns_the_hand_as_it_would_in_the_source_frame(task_and_obs):
+    task, source_obs = task_and_obs
+    # the source scene's observation moved into the variant's world, and the frame back from it
+    obs = SourceFrame(task, MOTION.inverse()).observation_to_source(source_obs).astype(np.float64)
+    frame = SourceFrame(task, MOTION)
+    q_world = obs[frame.mount_qpos]
+    q_source = mount_joints(frame.back.matrix() @ mount_pose(q_world), q_world)
+    delta = np.zeros(task.num_actuators)
+    offset = np.array([0.3, -0.5, 0.8])
+    delta[frame.mount_hinge_act] = offset
+    world = frame.action_to_world(delta, obs)
+    small = 1e-4  # the residual scaled down to where the map is linear
+    turned_in_world = mount_pose(q_world + small * np.r_[0, 0, 0, world[frame.mount_hinge_act]])
+    turned_in_source = MOTION.matrix() @ mount_pose(q_source + small * np.r_[0, 0, 0, offset])
+    np.testing.assert_allclose(turned_in_world[:3, :3], turned_in_source[:3, :3], atol=1e-7)
+    # not the joint offsets themselves: the turn about the vertical changes the hinges' axes
+    assert np.abs(world[frame.mount_hinge_act] - offset).max() > 1e-2
+    np.testing.assert_allclose(
+        SourceFrame(task, RigidMotion.on_table(0.0, np.zeros(3), [0.03, 0.0])).hinge_jacobian(obs),
+        np.eye(3),
+        atol=1e-8,
+    )
