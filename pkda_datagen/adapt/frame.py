@@ -47,6 +47,9 @@ class SourceFrame:
         model = scene.model
         self.mount_translation_act = np.array([model.actuator(f"act_{n}").id for n in mount[:3]])
         self.mount_hinge_act = np.array([model.actuator(f"act_{n}").id for n in mount[3:]])
+        # the last mount pose's (q_world bytes, q_source, hinge Jacobian): a policy step maps the
+        # same observation in and its action out
+        self._last_map: tuple[bytes, np.ndarray, np.ndarray] | None = None
 
     def _checked(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float64)
@@ -58,7 +61,14 @@ class SourceFrame:
         """``d(world hinge angles) / d(source hinge angles)`` (3 x 3) at the mount pose of the world
         observation ``obs``: how a small hinge offset in the source frame reads in the world's
         hinges (central differences; the identity for a motion without a turn)."""
-        q_world = self._checked(obs)[self.mount_qpos]
+        return self._mount_map(self._checked(obs)[self.mount_qpos])[1]
+
+    def _mount_map(self, q_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The mount joints in the source frame and the hinge Jacobian at world mount joints
+        ``q_world`` (the last pose's kept, as the observation and the action share it)."""
+        key = q_world.tobytes()
+        if self._last_map is not None and self._last_map[0] == key:
+            return self._last_map[1], self._last_map[2]
         q_source = mount_joints(self.back.matrix() @ mount_pose(q_world), q_world)
         to_world = self.motion.matrix()
         step = 1e-5
@@ -69,16 +79,16 @@ class SourceFrame:
             ahead = mount_joints(to_world @ mount_pose(q_source + e), q_world)[3:]
             behind = mount_joints(to_world @ mount_pose(q_source - e), q_world)[3:]
             jacobian[:, k] = (ahead - behind) / (2 * step)
-        return jacobian
+        self._last_map = (key, q_source, jacobian)
+        return q_source, jacobian
 
     def observation_to_source(self, obs: np.ndarray) -> np.ndarray:
         obs = self._checked(obs)
         out = obs.copy()
-        q_world = obs[self.mount_qpos]
-        T = self.back.matrix() @ mount_pose(q_world)
-        out[self.mount_qpos] = mount_joints(T, q_world)
+        q_source, jacobian = self._mount_map(obs[self.mount_qpos])
+        out[self.mount_qpos] = q_source
         out[self.mount_qvel] = obs[self.mount_qvel] @ self.back.rot_world.T
-        out[self.hinge_qvel] = np.linalg.solve(self.hinge_jacobian(obs), obs[self.hinge_qvel])
+        out[self.hinge_qvel] = np.linalg.solve(jacobian, obs[self.hinge_qvel])
         for start, count in self.point_blocks:
             block = obs[start : start + 3 * count].reshape(count, 3)
             out[start : start + 3 * count] = self.back.points(block).ravel()

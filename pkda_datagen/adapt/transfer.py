@@ -44,7 +44,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from contextlib import closing
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -215,12 +215,9 @@ def pkda_transfer(
                 on_judged(candidate.policy, ev, outcome)
             ev.final = outcome
             if count_checks is not None and outcome.success:
-                own = _grasp_record(
-                    cfg,
-                    adapt.guiding_finger,
-                    None,
-                    [],
-                    handover=g if ev.handover is None else int(ev.handover),
+                own = replace(
+                    provisional,
+                    grasp_end_step=g if ev.handover is None else int(ev.handover),
                     rotation_offset=outcome.rotation_offset,
                 )
                 ev.checks_held = count_checks(candidate.policy, own)

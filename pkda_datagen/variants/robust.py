@@ -281,25 +281,22 @@ def wants_robust(entry: Entry, grasp: Grasp | None) -> bool:
     )
 
 
-def wants_robust_stop(entry: Entry) -> bool:
-    """Whether ContactAdapt trains this entry on until a source success holds drawn check scenes
-    (``variants.robust_stop_checks``): a source entry of the pkda pipeline with variants."""
-    variants = entry.settings.variants
+def _trains_for_variants(entry: Entry) -> bool:
+    """A source entry of the pkda pipeline with variants: one whose ContactAdapt training the
+    variant settings can change."""
     return (
         entry.variant is None
         and entry.settings.pipeline == "pkda"
-        and variants.count > 0
-        and variants.robust_stop_checks > 0
+        and entry.settings.variants.count > 0
     )
+
+
+def wants_robust_stop(entry: Entry) -> bool:
+    """Whether ContactAdapt trains this entry on until a source success holds drawn check scenes
+    (``variants.robust_stop_checks``)."""
+    return _trains_for_variants(entry) and entry.settings.variants.robust_stop_checks > 0
 
 
 def wants_robust_from_start(entry: Entry) -> bool:
-    """Whether ContactAdapt trains this entry over drawn scenes (``variants.robust_from_start``): a
-    source entry of the pkda pipeline with variants."""
-    variants = entry.settings.variants
-    return (
-        entry.variant is None
-        and entry.settings.pipeline == "pkda"
-        and variants.count > 0
-        and variants.robust_from_start
-    )
+    """Whether ContactAdapt trains this entry over drawn scenes (``variants.robust_from_start``)."""
+    return _trains_for_variants(entry) and entry.settings.variants.robust_from_start
