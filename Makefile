@@ -8,7 +8,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 export MENAGERIE_ROOT
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test lint ffmpeg bench-retarget clean
+.PHONY: demo test lint ffmpeg bytecode bench-retarget clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -21,7 +21,12 @@ ffmpeg:
 	@command -v ffmpeg >/dev/null 2>&1 || { $(SUDO) apt-get update -qq && \
 		DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq ffmpeg >/dev/null; }
 
-demo: $(STAMP) ffmpeg
+# The package's bytecode, written once: every worker process would otherwise compile the sources
+# again where Python writes no bytecode itself (PYTHONDONTWRITEBYTECODE), about 0.7 s each.
+bytecode: $(STAMP)
+	@$(PY) -m compileall -q pkda_datagen
+
+demo: $(STAMP) ffmpeg bytecode
 	$(VENV)/bin/pkda-datagen manifests/quickstart.yaml
 
 lint: $(STAMP)
@@ -29,7 +34,7 @@ lint: $(STAMP)
 	$(PY) -m ruff format --check pkda_datagen tools tests
 	$(PY) -m mypy
 
-test: $(STAMP) ffmpeg lint
+test: $(STAMP) ffmpeg lint bytecode
 	HF_HUB_OFFLINE=1 $(PY) -m pytest -q
 
 bench-retarget: $(STAMP)

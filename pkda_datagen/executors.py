@@ -84,6 +84,12 @@ class InlineExecutor:
         self._tasks.clear()
 
 
+WORKER_NICENESS = 5
+"""How much lower a pool process's scheduling priority is than the driver's.  The driver's work is
+serial (LeRobot's import, each episode's export in manifest order) and the workers' is not: when
+the driver waits for a share of the cores beside busy workers, its exports pile up at the end of
+the run with one core idle (``docs/runner.md``)."""
+
 _pool_progress = None  # in a pool process: the driver's progress queue (set by _init_pool_worker)
 _pool_stopping = None  # in a pool process: the driver's "run stopping" event
 
@@ -91,9 +97,11 @@ _pool_stopping = None  # in a pool process: the driver's "run stopping" event
 def _init_pool_worker(progress, stopping) -> None:
     """Initializer of a pool process: :func:`~pkda_datagen.worker.init_worker`, the progress
     queue and the stop event, which a process can only receive when it starts (not as a task's
-    argument)."""
+    argument), and the lower priority (:data:`WORKER_NICENESS`)."""
     global _pool_progress, _pool_stopping
     _pool_progress, _pool_stopping = progress, stopping
+    if hasattr(os, "nice"):  # POSIX; elsewhere the workers run at the driver's priority
+        os.nice(WORKER_NICENESS)
     init_worker()
 
 

@@ -157,9 +157,11 @@ def _run_locked(
 
     quota = SuccessQuota()
 
-    def export_ready() -> None:
-        """Export, in manifest order, every entry whose predecessors are all settled."""
+    def export_ready(most: int | None = None) -> bool:
+        """Export, in manifest order, the entries whose predecessors are all settled, at most
+        ``most`` of them (None: all); True when another is ready after these."""
         nonlocal next_export
+        exported_now = 0
         while next_export < len(plans):
             plan = plans[next_export]
             if plan.action == "skip":
@@ -169,7 +171,10 @@ def _run_locked(
                 next_export += 1
                 continue
             if plan.entry.id not in outcomes:
-                return
+                return False
+            if most is not None and exported_now >= most:
+                return True
+            exported_now += 1
             outcome, verdict = outcomes[plan.entry.id]
             if not quota.needed(plan.entry):
                 outcome, verdict = quota.skipped(plan.entry), None
@@ -189,6 +194,7 @@ def _run_locked(
             store = art.EntryStore(out, plan.entry.id)
             store.update_status(keys=plan.keys, row=row, verdict=verdict)
             next_export += 1
+        return False
 
     def collect(outcome: EntryOutcome) -> None:
         plan = by_id[outcome.entry_id]
@@ -239,17 +245,24 @@ def _run_locked(
             cached = {**cached_bytes(out, plan), **parent_bytes(out, plan, by_id)}
             executor.submit(Task(plan.entry, keys, cached))
 
+    def exporter_ready() -> bool:
+        """False while LeRobot is still being imported beside the workers: an export then would
+        stop the driver on the import, with finished workers waiting for their next entry."""
+        return importing is None or not importing.is_alive()
+
     try:
+        more_ready = False
         while executor is not None and (
             pending or executor.running()
         ):  # no executor: nothing to run
             submit_ready()
-            for outcome in executor.wait(timeout=0.5):
+            for outcome in executor.wait(timeout=0.0 if more_ready else 0.5):
                 collect(outcome)
             submit_ready()  # a freed worker gets its next entry before the driver exports
             for item in executor.drain_progress():
                 show(item)
-            export_ready()
+            # one episode at a time, so that the driver looks at the workers between exports
+            more_ready = exporter_ready() and export_ready(most=1)
         export_ready()
     finally:
         bar.close()

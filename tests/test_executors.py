@@ -1,8 +1,9 @@
-"""The local process pool: one queued entry beyond the workers, and none started once the run
-stops."""
+"""The local process pool: one queued entry beyond the workers, none started once the run stops,
+and workers that yield the cores to the driver."""
 
 from __future__ import annotations
 
+import os
 import threading
 
 import pytest
@@ -66,3 +67,14 @@ def test_an_interrupted_entry_stops_the_queue_behind_it(tmp_path, monkeypatch):
         executors._pool_execute(entry, {}, {}, 1)
     assert stopping.is_set()  # the next entry this process takes returns without running
     assert executors._pool_execute(entry, {}, {}, 1).reason == "the run stopped first"
+
+
+@pytest.mark.skipif(not hasattr(os, "nice"), reason="no process priorities here")
+def test_pool_processes_run_at_a_lower_priority_than_the_driver():
+    pool = executors.make_executor("local", 2)
+    try:
+        assert isinstance(pool, executors.PoolExecutor)
+        worker_niceness = pool._pool.submit(os.nice, 0).result(timeout=120)
+    finally:
+        pool.close()
+    assert worker_niceness == min(19, os.nice(0) + executors.WORKER_NICENESS)
