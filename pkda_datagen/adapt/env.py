@@ -119,6 +119,7 @@ class GraspTask:
     plan: PlannerSettings | None = None  # the planner of the carry window (carry_steps > 0)
     carry_steps: int = 0
     observe_grip: bool = False  # adapt.observe_grip: object velocity and distal contacts observed
+    start_noise_m: float = 0.0  # adapt.start_noise_m: training starts' wrist slide noise
 
     @classmethod
     def build(
@@ -204,6 +205,7 @@ class GraspTask:
             plan=plan,
             carry_steps=carry_steps,
             observe_grip=settings.observe_grip,
+            start_noise_m=settings.start_noise_m,
         )
 
     # ---------------------------------------------------------------- pieces
@@ -354,11 +356,15 @@ class GraspTask:
 
 class ResidualGraspEnv(gym.Env):
     """Gymnasium env of one task's grasp phase (and trained carry); ``info`` carries ce, ht, held,
-    target_m, reached, and ``carry`` (the step was in the carry window)."""
+    target_m, reached, and ``carry`` (the step was in the carry window).
+
+    ``noisy_starts``: a training env; each episode then starts with the wrist mount's slides moved
+    by ``task.start_noise_m`` (``adapt.start_noise_m``, drawn from the env's seeded generator).
+    A candidate is judged in an env without it, from the pre-grasp state itself."""
 
     metadata = {"render_modes": []}
 
-    def __init__(self, task: GraspTask) -> None:
+    def __init__(self, task: GraspTask, noisy_starts: bool = False) -> None:
         if task.config.pregrasp_step is None or task.config.pregrasp_state is None:
             raise ValueError(
                 "ResidualGraspEnv needs a pre-grasp state (RLConfig.pregrasp_step is None)"
@@ -374,6 +380,11 @@ class ResidualGraspEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=obs.shape, dtype=np.float32)
         self.s = task.pregrasp_step
         self.d_closest = 0.0
+        self.start_noise_m = task.start_noise_m if noisy_starts else 0.0
+        model = task.scene.model
+        self.slide_qpos = np.array(
+            [model.jnt_qposadr[model.joint(n).id] for n in task.scene.hand.mount_joints[:3]]
+        )
         self._reset_carry()
 
     def _reset_carry(self) -> None:
@@ -407,6 +418,9 @@ class ResidualGraspEnv(gym.Env):
         super().reset(seed=seed)
         task = self.task
         task.restore(self.data)
+        if self.start_noise_m > 0:
+            self.data.qpos[self.slide_qpos] += self.np_random.normal(0.0, self.start_noise_m, 3)
+            mujoco.mj_forward(self.model, self.data)
         self.s = task.pregrasp_step
         self.d_closest = float(np.sum(task.reward_state(self.data, self.s).tip_to_grasp_m))
         self._reset_carry()

@@ -67,7 +67,7 @@ def mixture_env_thunk(scenes: list[tuple[GraspTask, SourceFrame | None]], seed: 
         torch.set_num_threads(1)
         envs: list[gym.Env] = []
         for task, frame in scenes:
-            env = ResidualGraspEnv(task)
+            env = ResidualGraspEnv(task, noisy_starts=True)
             envs.append(env if frame is None else SourceFrameEnv(env, frame))
         mixture = SceneMixtureEnv(envs)
         mixture.reset(seed=seed)

@@ -87,6 +87,10 @@ class AdaptSettings(BaseModel):
     lift_target: Literal["fixed", "reference"] = "fixed"  # see GraspTask.lift_target_at
     carry_s: float = Field(default=0.0, ge=0, le=60)  # trained carry window, see adapt.carry
     observe_grip: bool = False  # ours: object velocity and distal contacts in the observation
+    # ours, off by default (0): each training episode starts from the pre-grasp state with the wrist
+    # mount's slides moved by N(0, start_noise_m) each, so that PPO learns to correct a disturbed
+    # start; candidates are still judged from the pre-grasp state itself (docs/variants.md)
+    start_noise_m: float = Field(default=0.0, ge=0, le=0.05)
     touch_hold_s: float = Field(default=0.2, ge=0, le=60)
     handover_stable_s: float = Field(default=0.1, ge=0, le=60)
     # trainer (A.4)

@@ -160,7 +160,7 @@ def make_env(task: GraspTask, seed: int):
         import torch
 
         torch.set_num_threads(1)
-        env = ResidualGraspEnv(task)
+        env = ResidualGraspEnv(task, noisy_starts=True)
         env.reset(seed=seed)
         return env
 

@@ -625,3 +625,33 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
     # the zeroed learner replays the primary, so its evaluation (the primary's verdict) may be kept
     assert result.kept_primary and result.best.succeeded and result.best.checks_held == 0
     assert result.stopped_by == "env step budget"  # the budget ended it, not a success
+
+
+def test_noisy_starts_move_the_wrist_slides_of_training_episodes_only(task):
+    import dataclasses
+
+    noisy = dataclasses.replace(task, start_noise_m=0.002)
+    slides = ResidualGraspEnv(noisy).slide_qpos
+    judged = ResidualGraspEnv(noisy)  # a candidate's env: the pre-grasp state itself
+    judged.reset(seed=1)
+    exact = judged.data.qpos.copy()
+    judged.reset()
+    np.testing.assert_array_equal(judged.data.qpos, exact)
+
+    def starts(seed: int) -> list[np.ndarray]:
+        env = ResidualGraspEnv(noisy, noisy_starts=True)
+        qpos = []
+        for episode in range(3):
+            env.reset(seed=seed if episode == 0 else None)
+            qpos.append(env.data.qpos.copy())
+        return qpos
+
+    first, again = starts(5), starts(5)
+    for a, b in zip(first, again):  # seeded: the same starts again
+        np.testing.assert_array_equal(a, b)
+    others = np.setdiff1d(np.arange(exact.size), slides)
+    for q in first:
+        np.testing.assert_array_equal(q[others], exact[others])  # only the slides move
+        moved = np.abs(q[slides] - exact[slides])
+        assert 0 < moved.max() < 0.002 * 6
+    assert not np.array_equal(first[0], first[1])
