@@ -50,6 +50,7 @@ from pkda_datagen.adapt.reward import (
     RewardState,
     RewardTerms,
     RewardWeights,
+    action_change_reward,
     unified_reward,
 )
 from pkda_datagen.adapt.settings import AdaptSettings
@@ -196,6 +197,7 @@ class GraspTask:
                 lift_switch_height_m=settings.lift_switch_height_m,
                 grip_margin=settings.grip_margin_weight,
                 orientation=settings.orientation_weight,
+                action_change=settings.action_change_weight,
             ),
             phi_m=settings.contact_distance_m,
             target_tolerance_m=settings.target_tolerance_m,
@@ -388,6 +390,7 @@ class ResidualGraspEnv(gym.Env):
         self._reset_carry()
 
     def _reset_carry(self) -> None:
+        self.previous_action = np.zeros(self.task.num_actuators)  # r_smooth's a_t-1
         self.carry: WristCarry | None = None
         self.last_ctrl: np.ndarray | None = None
         self.ctrl_before_last: np.ndarray | None = None
@@ -451,6 +454,13 @@ class ResidualGraspEnv(gym.Env):
             task.reward_state(self.data, self.s), self.d_closest, task.weights
         )
         self.d_closest = terms.d_closest_m
+        reward = terms.total
+        if task.weights.action_change:
+            action = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+            reward += task.weights.action_change * action_change_reward(
+                action, self.previous_action
+            )
+            self.previous_action = action
         held = task.held(self.data)
         target_m = task.target_distance(self.data)
         info = {
@@ -464,4 +474,4 @@ class ResidualGraspEnv(gym.Env):
             "ctrl": ctrl,
             "terms": terms,
         }
-        return task.observe(self.data, self.s), float(terms.total), False, truncated, info
+        return task.observe(self.data, self.s), float(reward), False, truncated, info

@@ -39,6 +39,11 @@
   0.5 rad, so nothing else stops a grasp from flicking the object round on the table or turning
   it far off in the hand; this term costs up to ``orientation`` per step, in proportion to the
   angle.
+- ``r_smooth`` (ours, not in the paper; weight ``action_change`` 0 = off, the paper's reward):
+  ``-mean_i |a_t,i - a_t-1,i|`` in every stage, ``a`` the residual action in [-1, 1] (zero before the
+  first step), so a residual that reacts to small differences in what it observes with large
+  changes of its action earns less (``docs/variants.md``, "How small a change loses a grasp").
+  It needs the previous action, so the env adds it (:class:`~pkda_datagen.adapt.env.ResidualGraspEnv`).
 Every function here is pure (arrays in, numbers out).
 """
 
@@ -62,6 +67,7 @@ class RewardWeights:
     lift_switch_height_m: float = 0.02
     grip_margin: float = 0.0  # ours; 0: the paper's reward
     orientation: float = 0.0  # ours; 0: the paper's reward
+    action_change: float = 0.0  # ours; 0: the paper's reward
 
 
 @dataclass(frozen=True)
@@ -144,6 +150,11 @@ def orientation_reward(object_quat_wxyz: np.ndarray, reference_quat_wxyz: np.nda
     """``-G / pi`` in [-1, 0]: the object's geodesic angle to the demonstration's, as a share of
     the largest possible."""
     return -float(quat_geodesic_rad(object_quat_wxyz, reference_quat_wxyz)) / np.pi
+
+
+def action_change_reward(action: np.ndarray, previous_action: np.ndarray) -> float:
+    """r_smooth: minus the mean absolute change of the residual action since the previous step."""
+    return -float(np.mean(np.abs(np.asarray(action, float) - np.asarray(previous_action, float))))
 
 
 def lift_reward(

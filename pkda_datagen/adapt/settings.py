@@ -25,6 +25,8 @@ Ours (the paper is silent), each explained where it is used:
   the contacts' friction in the lift stage (:mod:`pkda_datagen.adapt.reward`).
 - ``orientation_weight`` 0 (off, the paper's reward): the weight of r_orient, the object's angle to
   the demonstration's at every step, as a share of 180 deg (:mod:`pkda_datagen.adapt.reward`).
+- ``action_change_weight`` 0 (off, the paper's reward): the weight of r_smooth, minus the mean
+  absolute change of the residual action per step (:mod:`pkda_datagen.adapt.reward`).
 - ``carry_s`` 0 (off): the ContactAdapt episode runs on past ``end_step`` for this long, the
   Wrist Trajectory Planner moving the wrist and the policy the fingers, and the judged whole
   episode applies the policy's finger residual over the same window, so PPO trains the grip the
@@ -82,6 +84,7 @@ class AdaptSettings(BaseModel):
     beta_sim: float = Field(default=1.0, ge=0, le=1e4)
     grip_margin_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
     orientation_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
+    action_change_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
     target_tolerance_m: float = Field(default=0.05, gt=0, le=10)
     horizon_margin_s: float = Field(default=0.5, ge=0, le=60)
     lift_target: Literal["fixed", "reference"] = "fixed"  # see GraspTask.lift_target_at

@@ -155,3 +155,10 @@ def test_the_orientation_term_charges_the_angle_to_the_demonstration_in_every_st
     assert unified_reward(on_reference, 1.0, ours).orientation == pytest.approx(0.0)
     no_reference = state()  # the env gives no reference when the term is off
     assert unified_reward(no_reference, 1.0, ours).orientation == 0.0
+
+
+def test_action_change_reward_is_minus_the_mean_absolute_change():
+    from pkda_datagen.adapt.reward import action_change_reward
+
+    assert action_change_reward(np.array([0.5, -0.5]), np.array([0.5, -0.5])) == 0.0
+    assert action_change_reward(np.array([1.0, 0.0, -1.0]), np.zeros(3)) == pytest.approx(-2 / 3)

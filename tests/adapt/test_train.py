@@ -655,3 +655,24 @@ def test_noisy_starts_move_the_wrist_slides_of_training_episodes_only(task):
         moved = np.abs(q[slides] - exact[slides])
         assert 0 < moved.max() < 0.002 * 6
     assert not np.array_equal(first[0], first[1])
+
+
+def test_the_action_change_term_charges_each_step_for_its_change_from_the_last(task):
+    import dataclasses
+
+    weights = dataclasses.replace(task.weights, action_change=10.0)
+    plain, smooth = (
+        ResidualGraspEnv(task),
+        ResidualGraspEnv(dataclasses.replace(task, weights=weights)),
+    )
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, size=(3, task.num_actuators))
+    plain.reset(), smooth.reset()
+    previous = np.zeros(task.num_actuators)
+    for action in actions:  # the same physics: only the reward differs
+        r_plain = plain.step(action)[1]
+        r_smooth = smooth.step(action)[1]
+        assert r_smooth == pytest.approx(r_plain - 10.0 * np.mean(np.abs(action - previous)))
+        previous = action
+    smooth.reset()
+    np.testing.assert_array_equal(smooth.previous_action, 0.0)
