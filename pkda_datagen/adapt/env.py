@@ -121,6 +121,7 @@ class GraspTask:
     carry_steps: int = 0
     observe_grip: bool = False  # adapt.observe_grip: object velocity and distal contacts observed
     start_noise_m: float = 0.0  # adapt.start_noise_m: training starts' wrist slide noise
+    observe_joint_velocities: bool = True  # adapt.observe_joint_velocities (off: zeros)
 
     @classmethod
     def build(
@@ -208,6 +209,7 @@ class GraspTask:
             carry_steps=carry_steps,
             observe_grip=settings.observe_grip,
             start_noise_m=settings.start_noise_m,
+            observe_joint_velocities=settings.observe_joint_velocities,
         )
 
     # ---------------------------------------------------------------- pieces
@@ -281,15 +283,17 @@ class GraspTask:
         and target pose, fingertip-to-grasp-point distances, the object's angle to the target and
         the normalised time.  With ``observe_grip`` (ours) it also carries the object's velocity
         (free-joint qvel x 0.1: linear in the world frame, angular in the object's) and each
-        distal phalanx's contact flag, the two things a slip shows in first."""
+        distal phalanx's contact flag, the two things a slip shows in first.  Without
+        ``observe_joint_velocities`` (ours) the joint velocities are zeros, in the same place."""
         scene = self.scene
         tips, points = self.tips_and_points(data)
         pos, quat = self.object_pose(data)
         target_pos, target_quat = self.lift_target_at(s)
         t_norm = (s - self.pregrasp_step) / max(1, self.carry_end_step - self.pregrasp_step)
+        velocity = 0.1 * data.qvel[scene.hand_dof_adr]
         parts = [
             data.qpos[scene.hand_qpos_adr],
-            0.1 * data.qvel[scene.hand_dof_adr],
+            velocity if self.observe_joint_velocities else np.zeros_like(velocity),
             points.ravel(),
             tips.ravel(),
             pos,

@@ -85,6 +85,9 @@ class AdaptSettings(BaseModel):
     grip_margin_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
     orientation_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
     action_change_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
+    # ours, on by default (the paper's S_t): off, the hand's joint velocities are observed as zeros
+    # (the layout kept), so the residual cannot react to the jumps a finger's impact makes
+    observe_joint_velocities: bool = True
     target_tolerance_m: float = Field(default=0.05, gt=0, le=10)
     horizon_margin_s: float = Field(default=0.5, ge=0, le=60)
     lift_target: Literal["fixed", "reference"] = "fixed"  # see GraspTask.lift_target_at

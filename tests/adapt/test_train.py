@@ -676,3 +676,21 @@ def test_the_action_change_term_charges_each_step_for_its_change_from_the_last(t
         previous = action
     smooth.reset()
     np.testing.assert_array_equal(smooth.previous_action, 0.0)
+
+
+def test_unobserved_joint_velocities_are_zeros_in_the_same_layout(task):
+    import dataclasses
+
+    blind = dataclasses.replace(task, observe_joint_velocities=False)
+    env = ResidualGraspEnv(task)
+    env.reset()
+    for _ in range(3):
+        env.step(np.full(task.num_actuators, 0.5, np.float32))
+    seen, unseen = task.observe(env.data, env.s), blind.observe(env.data, env.s)
+    n = len(task.scene.hand_qpos_adr)
+    assert seen.shape == unseen.shape
+    assert np.any(seen[n : 2 * n] != 0)
+    np.testing.assert_array_equal(unseen[n : 2 * n], 0.0)
+    np.testing.assert_array_equal(
+        np.delete(unseen, np.s_[n : 2 * n]), np.delete(seen, np.s_[n : 2 * n])
+    )
