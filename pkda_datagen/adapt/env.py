@@ -391,9 +391,10 @@ class ResidualGraspEnv(gym.Env):
         self.slide_qpos = np.array(
             [model.jnt_qposadr[model.joint(n).id] for n in task.scene.hand.mount_joints[:3]]
         )
-        self._reset_carry()
+        self._reset_episode_memory()
 
-    def _reset_carry(self) -> None:
+    def _reset_episode_memory(self) -> None:
+        """What a step remembers of the steps before it: the last action (r_smooth) and the carry."""
         self.previous_action = np.zeros(self.task.num_actuators)  # r_smooth's a_t-1
         self.carry: WristCarry | None = None
         self.last_ctrl: np.ndarray | None = None
@@ -430,7 +431,7 @@ class ResidualGraspEnv(gym.Env):
             mujoco.mj_forward(self.model, self.data)
         self.s = task.pregrasp_step
         self.d_closest = float(np.sum(task.reward_state(self.data, self.s).tip_to_grasp_m))
-        self._reset_carry()
+        self._reset_episode_memory()
         return task.observe(self.data, self.s), {}
 
     def step(self, action):

@@ -631,8 +631,8 @@ def test_noisy_starts_move_the_wrist_slides_of_training_episodes_only(task):
     import dataclasses
 
     noisy = dataclasses.replace(task, start_noise_m=0.002)
-    slides = ResidualGraspEnv(noisy).slide_qpos
     judged = ResidualGraspEnv(noisy)  # a candidate's env: the pre-grasp state itself
+    slides = judged.slide_qpos
     judged.reset(seed=1)
     exact = judged.data.qpos.copy()
     judged.reset()
