@@ -17,6 +17,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 
 from pkda_datagen.errors import PkdaError
@@ -142,5 +143,22 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def console_main() -> int:
+    """The ``pkda-datagen`` command: :func:`main`, then a quick exit of the interpreter.
+
+    Once LeRobot (torch, ``datasets``) is loaded, the interpreter's own exit took 1.1-1.6 s here,
+    most of it in the garbage collections of its finalisation, which walk the hundreds of thousands
+    of objects those libraries keep (``docs/runner.md``). By then every dataset and artifact is
+    written and closed. One collection now (0.2 s; it still finalises any garbage) and then
+    ``gc.freeze()`` leave the finalisation nothing to walk: the exit takes about 0.3 s. Exit
+    handlers still run. Only the command does this; :func:`main` called in a process that goes
+    on (tests, notebooks) leaves the collector as it is.
+    """
+    code = main()
+    gc.collect()
+    gc.freeze()
+    return code
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())

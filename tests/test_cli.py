@@ -135,3 +135,23 @@ def test_recording_draws_the_scene_object_on_the_reference(run):
     assert ghosts, (
         "the object's geoms (known from the Scene, not guessed) ride on the reference pose"
     )
+
+
+def test_the_command_freezes_the_collector_after_main_and_returns_its_code(monkeypatch):
+    import gc
+
+    from pkda_datagen import cli
+
+    monkeypatch.setattr(cli, "main", lambda argv=None: 3)
+    assert gc.get_freeze_count() == 0
+    try:
+        assert cli.console_main() == 3
+        assert gc.get_freeze_count() > 0  # the interpreter's exit has nothing left to walk
+    finally:
+        gc.unfreeze()
+
+
+def test_main_called_in_a_process_leaves_the_collector_alone(run):
+    import gc
+
+    assert gc.get_freeze_count() == 0  # the module's run called main() in this process
