@@ -68,11 +68,13 @@ frame and is wrong for a world-frame ``o_t``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.spatial.transform import Rotation, Slerp
+
+if TYPE_CHECKING:  # imported where used: the manifest imports this module for its settings only
+    from scipy.spatial.transform import Rotation
 
 from pkda_datagen.poses import euler_xyz_to_mat, mat_to_euler_xyz
 
@@ -106,6 +108,8 @@ def pose_inverse(T: np.ndarray) -> np.ndarray:
 
 def quat_wxyz_to_rotation(quat_wxyz: np.ndarray) -> Rotation:
     q = np.asarray(quat_wxyz, dtype=float)
+    from scipy.spatial.transform import Rotation
+
     return Rotation.from_quat(q[..., [1, 2, 3, 0]])
 
 
@@ -191,6 +195,8 @@ class WristTrajectoryPlanner:
             @ self.object_grasp
         )
         self._offset_pos = offset[:3, 3].copy()
+        from scipy.spatial.transform import Rotation, Slerp
+
         offset_rotation = Rotation.from_matrix(offset[:3, :3])
         self._offset_slerp = Slerp(
             [0.0, 1.0], Rotation.concatenate([offset_rotation, Rotation.identity()])
@@ -212,6 +218,8 @@ class WristTrajectoryPlanner:
         j = min(i + 1, S - 1)
         pos = (1 - u) * self.ref_pos_world[i] + u * self.ref_pos_world[j]
         rots = quat_wxyz_to_rotation(np.stack([self.ref_quat_wxyz[i], self.ref_quat_wxyz[j]]))
+        from scipy.spatial.transform import Slerp
+
         rot = Slerp([0.0, 1.0], rots)([u]).as_matrix()[0]
         return pose_matrix(pos, rot)
 

@@ -132,3 +132,17 @@ def test_quickstart_manifest_is_valid():
     m = load_manifest(Path(__file__).resolve().parents[1] / "manifests" / "quickstart.yaml")
     assert len(m.entries) == 2 and not m.invalid
     assert all(e.settings.hand == "adroit" for e in m.entries)
+
+
+def test_the_driver_reads_a_manifest_without_the_simulation_libraries():
+    """The driver validates and plans before its workers start: importing the manifest and the
+    runner must not pull in trimesh or scipy (about 0.7 s here), which only the stages need."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, pkda_datagen.manifest, pkda_datagen.runner; "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'trimesh', 'scipy', 'rerun'}))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]", done.stdout

@@ -25,11 +25,14 @@ Choices where the paper is silent:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.interpolate import BSpline
+
+if TYPE_CHECKING:  # imported where used: the manifest imports this module for its settings only
+    from scipy.interpolate import BSpline
 
 from pkda_datagen.errors import SimulationError
 
@@ -72,6 +75,8 @@ def fit_min_jerk(
     third differences of the coefficients, a discrete form of the integral of
     q'''(t)^2.  ``jerk_penalty = 0`` interpolates (up to the spline's freedom).
     """
+    from scipy.interpolate import BSpline
+
     T = q.shape[0]
     h = 1.0 / fps
     t_data = np.arange(T) * h

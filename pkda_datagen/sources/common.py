@@ -28,10 +28,9 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
-from typing import Callable, Sequence, TypeVar, overload
+from typing import TYPE_CHECKING, Callable, Sequence, TypeVar, overload
 
 import numpy as np
-import trimesh
 
 from pkda_datagen.cache import cache_dir
 from pkda_datagen.demo import Demonstration
@@ -45,6 +44,9 @@ from pkda_datagen.poses import (
 )
 from pkda_datagen.sources.quality import CONTACT_THRESHOLD_M, moving_mask
 from pkda_datagen.sources.quality import grasp_contacts as grasp_contacts_when_moving
+
+if TYPE_CHECKING:  # imported where used: the manifest imports the sources for their settings
+    import trimesh
 
 _Read = TypeVar("_Read")
 TIPS_21 = (4, 8, 12, 16, 20)
@@ -150,6 +152,8 @@ def numeric_array(value, shape: Sequence[int | None], entry_id: str, what: str) 
 
 
 def load_mesh_checked(path: Path, entry_id: str) -> trimesh.Trimesh:
+    import trimesh
+
     require_file(path, entry_id, "object mesh")
     try:
         mesh = trimesh.load(str(path), force="mesh", process=True)
@@ -171,6 +175,8 @@ def cached_mesh(vertices: np.ndarray, faces: np.ndarray, tag: str) -> Path:
     if not out.is_file():
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(out.name + f".tmp{os.getpid()}.obj")
+        import trimesh
+
         trimesh.Trimesh(v, f, process=False).export(str(tmp))
         os.replace(tmp, out)
     return out

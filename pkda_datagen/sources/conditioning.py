@@ -33,14 +33,16 @@ largest correction of the object (mm, degrees) and of the keypoints (mm).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
-import trimesh
 from pydantic import BaseModel, ConfigDict, Field
-from scipy.spatial.transform import Rotation, Slerp
 
 from pkda_datagen.sources.quality import surface_distance
+
+if TYPE_CHECKING:  # imported where used: the manifest imports the sources for their settings
+    import trimesh
+    from scipy.spatial.transform import Rotation
 
 
 class ConditioningSettings(BaseModel):
@@ -95,6 +97,8 @@ def _interpolate_rows(values: np.ndarray, good: np.ndarray) -> np.ndarray:
 
 
 def _interpolate_rotations(rot: Rotation, good: np.ndarray) -> Rotation:
+    from scipy.spatial.transform import Rotation, Slerp
+
     idx = np.flatnonzero(good)
     if idx.size == 0 or idx.size == len(good):
         return rot
@@ -172,6 +176,8 @@ def condition_tracks(
     Works in any frame (camera or table) as long as all three share it; fingertips are
     keypoints 4, 8, 12, 16, 20 (MediaPipe order).
     """
+    from scipy.spatial.transform import Rotation
+
     report = ConditioningReport()
     kp = np.asarray(keypoints, float).copy()
     pos = np.asarray(obj_pos, float).copy()

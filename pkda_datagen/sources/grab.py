@@ -45,7 +45,6 @@ from pathlib import Path
 from typing import Any, Literal, cast
 
 import numpy as np
-import trimesh
 from pydantic import BaseModel, ConfigDict, Field
 
 from pkda_datagen.demo import Demonstration
@@ -114,6 +113,8 @@ def _param(
 
 
 def _ply_vertices(path: Path, entry_id: str) -> np.ndarray:
+    import trimesh
+
     try:
         # force="mesh" always gives a Trimesh
         mesh = cast(trimesh.Trimesh, trimesh.load(str(path), force="mesh", process=False))

@@ -45,10 +45,9 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import trimesh
 from pydantic import BaseModel, ConfigDict, Field
 
 from pkda_datagen.bounded import PlaneCoefficient, UpComponent
@@ -72,6 +71,9 @@ from pkda_datagen.sources.table_frame import (
     table_frame_from_object_rest,
     table_frame_from_plane,
 )
+
+if TYPE_CHECKING:  # imported where used: the manifest imports the sources for their settings
+    import trimesh
 
 SOURCE_KIND = "hold"
 LICENCE = "HOLD reconstruction of the user's own video (HOLD code MIT) posed with the MANO model (MPI non-commercial licence)"
@@ -251,6 +253,8 @@ def read_hold(source: HoldInput, entry_id: str, with_hand: bool = True) -> HoldR
         files["mano_model"] = str(model.path)
     o_t = _sd(state, "model.nodes.object.params.transl.weight", (T, 3), ckpt, entry_id)
     mesh_obj = misc.get("mesh_c_o", misc.get("object_cano"))
+    import trimesh  # the pickled misc holds trimesh objects, so unpickling imported it already
+
     if isinstance(mesh_obj, trimesh.Trimesh):
         faces, mesh_file = np.asarray(mesh_obj.faces), f"{misc_path}:object_cano"
         cano_default = np.asarray(mesh_obj.vertices, dtype=np.float64)

@@ -11,14 +11,16 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-import trimesh
 
 from pkda_datagen.demo import Demonstration
 from pkda_datagen.errors import SourceError
 from pkda_datagen.poses import quat_wxyz_to_mat, world_to_object
+
+if TYPE_CHECKING:  # imported where used: the manifest imports the sources for their settings
+    import trimesh
 
 CONTACT_THRESHOLD_M = 0.05
 MOVE_POS_M = 0.02
@@ -47,6 +49,8 @@ def moving_mask(pos_world: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
 @functools.lru_cache(maxsize=32)
 def load_mesh(path: str) -> trimesh.Trimesh:
     """The visual mesh at ``path`` (cached per process)."""
+    import trimesh
+
     try:
         mesh = trimesh.load(path, force="mesh", process=True)
     except (OSError, ValueError) as exc:
@@ -63,6 +67,8 @@ def surface_distance(
 
     The sign comes from the normal of the closest triangle.
     """
+    import trimesh.proximity
+
     pts = np.asarray(points_obj, dtype=np.float64).reshape(-1, 3)
     closest, dist, tri = trimesh.proximity.closest_point(mesh, pts)
     side = np.einsum("ij,ij->i", pts - closest, mesh.face_normals[tri])

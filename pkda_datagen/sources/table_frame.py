@@ -9,11 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from pkda_datagen.errors import SourceError
+
+if TYPE_CHECKING:  # imported where used: the manifest imports the sources for their settings
+    import trimesh
 
 
 def is_rotation(rot: np.ndarray, tol: float = 1e-3) -> bool:
@@ -106,6 +109,8 @@ def table_frame_from_object_rest(
     OpenCV camera held upright: -y); the table plane touches the mesh's lowest
     point along that normal.  Returns the transform and a description for ``extra``.
     """
+    import trimesh
+
     try:
         transforms, probs = trimesh.poses.compute_stable_poses(mesh, n_samples=1, threshold=0.0)
     except Exception as exc:  # trimesh raises assorted errors on degenerate meshes

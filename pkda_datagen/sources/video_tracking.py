@@ -37,7 +37,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from pkda_datagen.errors import SourceError
 
@@ -267,6 +266,8 @@ def smooth_tracks(
     joints: np.ndarray, valid: np.ndarray, sigma: float, max_gap: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fill gaps <= ``max_gap`` frames, then Gaussian-smooth each run; returns joints and the new valid mask."""
+    from scipy.ndimage import gaussian_filter1d
+
     out = joints.copy()
     mask = valid.copy()
     idx = np.flatnonzero(valid)
