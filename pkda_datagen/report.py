@@ -23,7 +23,7 @@ if TYPE_CHECKING:
 
 
 #: The stages whose seconds every summary row carries (``s_<stage>``), in pipeline order.
-TIMED_STAGES = ("source", "propose", "transfer", "judge", "render", "export")
+TIMED_STAGES = ("source", "propose", "transfer", "judge", "render", "record", "export")
 
 
 def make_row(

@@ -176,13 +176,16 @@ def _run_locked(
                 return True
             exported_now += 1
             outcome, verdict = outcomes[plan.entry.id]
+            recording = outcome.bundle.items.pop("recording", None)  # made by the worker
             if not quota.needed(plan.entry):
                 outcome, verdict = quota.skipped(plan.entry), None
             quota.record(plan.entry, verdict)
             exported, seconds = False, None
             if outcome.status == "ok" and verdict is not None:
                 try:
-                    exported, seconds = exporter.add(plan.entry, plan.keys, verdict, write_datasets)
+                    exported, seconds = exporter.add(
+                        plan.entry, plan.keys, verdict, write_datasets, recording
+                    )
                 except PkdaError as exc:
                     outcome.status, outcome.stage, outcome.reason = (
                         "failed",
@@ -204,6 +207,8 @@ def _run_locked(
             json.loads(store.read("judge")) if store.has("judge", plan.keys["judge"]) else None
         )
         outcomes[outcome.entry_id] = (outcome, verdict)
+        # the stored artifacts are on disk now; only the recording waits for the export
+        outcome.bundle.items = {k: v for k, v in outcome.bundle.items.items() if k == "recording"}
         # remembered with the keys it ran under, so a crash before export loses nothing
         store.update_status(
             replace=True,
@@ -242,6 +247,8 @@ def _run_locked(
                 bar.update(1)
                 continue
             keys = {**plan.keys, "videos": export_key(plan.entry, plan.keys["judge"])}
+            if exporter.needs_recording(plan.entry, plan.keys["judge"]):
+                keys["recording"] = keys["videos"]  # made in the worker, from the same artifacts
             cached = {**cached_bytes(out, plan), **parent_bytes(out, plan, by_id)}
             executor.submit(Task(plan.entry, keys, cached))
 

@@ -91,6 +91,25 @@ def _prepare_videos(entry: Entry, scene, episode, timed) -> bytes | None:
         return None
 
 
+def _make_recording(entry: Entry, scene, demo, episode, verdict_dict: dict, timed) -> bytes | None:
+    """The entry's Rerun recording, made here where its scene is built (``keys["recording"]``);
+    None when that failed, noted in the entry's log: the driver then writes it itself."""
+    from pkda_datagen.export.rerun.recording import recording_bytes
+
+    try:
+        verdict = art.verdict_from_dict(verdict_dict)
+        return timed("record", lambda: recording_bytes(entry, scene(), demo, episode, verdict))
+    except Exception as exc:  # the export writes it from the stored artifacts instead
+        logging.getLogger("pkda_datagen").warning(
+            "entry %s: writing the Rerun recording in the worker failed "
+            "(%s: %s); the export writes it",
+            entry.id,
+            type(exc).__name__,
+            exc,
+        )
+        return None
+
+
 class _VariantInputs:
     """A variant entry's stages on its source entry's artifacts (``cached["parent_*"]``), each read
     once (:mod:`pkda_datagen.variants.stages`)."""
@@ -260,10 +279,15 @@ def execute_entry(
             if episode.diverged:
                 out.status, out.stage = "failed", "transfer"
                 out.reason = "transfer: simulation diverged (NaN or exploding velocities)"
-            elif "videos" in keys and _needs_videos(entry, verdict_dict):
-                videos = _prepare_videos(entry, scene, episode, timed)
-                if videos is not None:
-                    out.bundle.items["videos"] = (keys["videos"], videos)
+            else:
+                if "videos" in keys and _needs_videos(entry, verdict_dict):
+                    videos = _prepare_videos(entry, scene, episode, timed)
+                    if videos is not None:
+                        out.bundle.items["videos"] = (keys["videos"], videos)
+                if "recording" in keys:
+                    recording = _make_recording(entry, scene, demo, episode, verdict_dict, timed)
+                    if recording is not None:
+                        out.bundle.items["recording"] = (keys["recording"], recording)
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # one failing entry never stops the others

@@ -358,3 +358,39 @@ def test_depth_is_written_beside_the_dataset(tmp_path):
         middle = depth[:, 12:20, 16:24].astype(np.float32)
         assert np.all(np.isfinite(middle)) and 0.1 < float(np.median(middle)) < 3.0
     assert ds.num_episodes == 2
+
+
+def test_the_worker_makes_the_recording_and_the_driver_only_writes_its_bytes(tmp_path, monkeypatch):
+    """The Rerun recording is made where the entry's scene already is (the worker); the driver
+    writes the bytes it gets and builds no scene of its own. Without the worker's recording (a
+    deleted ``.rrd``, all stages cached) the export makes it from the stored artifacts."""
+    import rerun.dataframe as rdf
+
+    from pkda_datagen.export import datasets
+    from pkda_datagen.export.rerun import recording
+
+    made = []
+    real = recording.recording_bytes
+    monkeypatch.setattr(recording, "recording_bytes", lambda *a: made.append(a[0].id) or real(*a))
+    driver_scenes = []
+    monkeypatch.setattr(
+        datasets._StoredEntry,
+        "scene",
+        property(
+            lambda self: (
+                driver_scenes.append(self.entry.id) or pipeline.scene_for(self.entry, self.demo)
+            )
+        ),
+    )
+    write_manifest(tmp_path, TASKS[:1])
+    (row,) = run_manifest(load_manifest(tmp_path / "m.yaml"), RunOptions(progress=False)).rows
+    rrd = tmp_path / "out" / "rerun" / "mug.rrd"
+    assert made == ["mug"] and row["s_record"] is not None and driver_scenes == []
+    assert rdf.load_recording(rrd).recording_id() == "mug"
+    status = json.loads((tmp_path / "out" / "work" / "mug" / "status.json").read_text())
+    assert status["rerun_key"]
+
+    rrd.unlink()
+    run_manifest(load_manifest(tmp_path / "m.yaml"), RunOptions(progress=False))
+    assert rdf.load_recording(rrd).recording_id() == "mug"
+    assert (made, driver_scenes) == (["mug"], ["mug"])  # nothing to run: the export made it

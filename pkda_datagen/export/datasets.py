@@ -22,7 +22,6 @@ from pkda_datagen import artifacts as art
 from pkda_datagen.errors import ExportError
 from pkda_datagen.export.card import CardEpisode, CardFacts, dataset_card
 from pkda_datagen.manifest import Entry
-from pkda_datagen.poses import object_to_world
 from pkda_datagen.stage_keys import export_key
 
 if TYPE_CHECKING:
@@ -85,6 +84,20 @@ class Exporter:
     def dataset_name(entry: Entry) -> str:
         return f"{Path(entry.settings.hand).stem}_{entry.settings.control.control_rate_hz}hz"
 
+    def recording_path(self, entry: Entry) -> Path:
+        return self.out / "rerun" / f"{entry.id}.rrd"
+
+    def needs_recording(self, entry: Entry, judge_key: str) -> bool:
+        """Whether the entry's ``.rrd`` is to be written: the entry wants one (``export.rerun``;
+        a variant also ``variants.rerun``) and the one in the output is missing or was made from
+        other artifacts (its ``rerun_key`` in the entry's status)."""
+        export = entry.settings.export
+        if not (export.rerun and (entry.variant is None or entry.settings.variants.rerun)):
+            return False
+        status = art.EntryStore(self.out, entry.id).status() or {}
+        current = status.get("rerun_key") == export_key(entry, judge_key)
+        return not (current and self.recording_path(entry).is_file())
+
     def existing_signature(self, name: str) -> list | None:
         path = self.out / "datasets" / name / RUN_SIGNATURE
         try:
@@ -93,9 +106,18 @@ class Exporter:
             return None
 
     def add(
-        self, entry: Entry, keys: dict, verdict_dict: dict, write_dataset: bool
+        self,
+        entry: Entry,
+        keys: dict,
+        verdict_dict: dict,
+        write_dataset: bool,
+        recording: tuple[str, bytes] | None = None,
     ) -> tuple[bool, float]:
         """Export one finished entry: its dataset episode (when exportable) and its recording.
+
+        ``recording``: ``(key, .rrd bytes)`` the worker made
+        (:func:`~pkda_datagen.export.rerun.recording.recording_bytes`); written as they are when
+        the key is this entry's, else the recording is made here from the stored artifacts.
 
         Raises :class:`ExportError` when either could not be written (see the class docstring).
         """
@@ -106,11 +128,8 @@ class Exporter:
 
         exportable = export.lerobot and should_export(verdict, export.keep)
         store = art.EntryStore(self.out, entry.id)
-        rrd = self.out / "rerun" / f"{entry.id}.rrd"
-        rrd_key = export_key(entry, keys["judge"])
-        status = store.status() or {}
-        wants_rrd = export.rerun and (entry.variant is None or entry.settings.variants.rerun)
-        need_rrd = wants_rrd and not (rrd.is_file() and status.get("rerun_key") == rrd_key)
+        rrd = self.recording_path(entry)
+        need_rrd = self.needs_recording(entry, keys["judge"])  # not made by the worker
         if not (exportable and write_dataset) and not need_rrd:
             return exportable, time.perf_counter() - start
         stored = _StoredEntry(self.out, entry)
@@ -138,19 +157,15 @@ class Exporter:
                 [entry.id, export_key(entry, keys["judge"])]
             )
         if need_rrd:
-            from pkda_datagen.export.rerun import write_recording
-
+            rrd_key = export_key(entry, keys["judge"])
             try:
-                rrd.parent.mkdir(parents=True, exist_ok=True)
-                write_recording(
-                    rrd,
-                    stored.scene,
-                    stored.episode,
-                    verdict,
-                    entry.id,
-                    human_contacts_world=_contacts_world(stored.demo),
-                    metrics=entry.settings.metrics,
-                )
+                if recording is not None and recording[0] == rrd_key:
+                    art.atomic_write(rrd, recording[1])
+                else:  # no worker made it (an older run's artifacts, or it failed there)
+                    from pkda_datagen.export.rerun.recording import record_entry
+
+                    rrd.parent.mkdir(parents=True, exist_ok=True)
+                    record_entry(rrd, entry, stored.scene, stored.demo, stored.episode, verdict)
             except Exception as exc:
                 store.append_log(f"recording {rrd} failed:\n{traceback.format_exc()}")
                 rrd.unlink(missing_ok=True)
@@ -338,10 +353,3 @@ def _task_text(entry: Entry, demo) -> str:
     if entry.settings.export.task_text:
         return entry.settings.export.task_text
     return (demo.task or demo.source_id).replace("_", " ")
-
-
-def _contacts_world(demo):
-    """The demonstration's contact points in the world at its first frame (None without any)."""
-    if demo.contacts_obj.size == 0:
-        return None
-    return object_to_world(demo.contacts_obj, demo.object_pos_world[0], demo.object_quat_wxyz[0])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -21,9 +22,12 @@ from pkda_datagen.export.rerun.frames import (
 from pkda_datagen.export.rerun.geometry import log_scene, visible_geoms_by_body
 from pkda_datagen.export.rerun.verdict import log_intentions, log_verdict
 from pkda_datagen.metrics import MetricsConfig
+from pkda_datagen.poses import object_to_world
 from pkda_datagen.records import Episode, Verdict
 
 if TYPE_CHECKING:
+    from pkda_datagen.demo import Demonstration
+    from pkda_datagen.manifest import Entry
     from pkda_datagen.scene import Scene
 
 
@@ -91,3 +95,42 @@ def write_recording(
     rec.flush()
     rec.disconnect()
     return path
+
+
+def demo_contacts_world(demo: Demonstration) -> np.ndarray | None:
+    """The demonstration's contact points in the world at its first frame (None without any)."""
+    if demo.contacts_obj.size == 0:
+        return None
+    return object_to_world(demo.contacts_obj, demo.object_pos_world[0], demo.object_quat_wxyz[0])
+
+
+def record_entry(
+    path: str | Path,
+    entry: Entry,
+    scene: Scene,
+    demo: Demonstration,
+    episode: Episode,
+    verdict: Verdict,
+) -> Path:
+    """The recording of one manifest entry: :func:`write_recording` with the demonstration's
+    contacts and the entry's metrics settings."""
+    return write_recording(
+        path,
+        scene,
+        episode,
+        verdict,
+        entry.id,
+        human_contacts_world=demo_contacts_world(demo),
+        metrics=entry.settings.metrics,
+    )
+
+
+def recording_bytes(
+    entry: Entry, scene: Scene, demo: Demonstration, episode: Episode, verdict: Verdict
+) -> bytes:
+    """The ``.rrd`` of :func:`record_entry` as bytes, written in a temporary folder: a worker
+    makes the recording where the entry's scene already is, and the driver only writes the
+    bytes into the output."""
+    with tempfile.TemporaryDirectory(prefix="pkda-rrd-") as tmp:
+        path = record_entry(Path(tmp) / f"{entry.id}.rrd", entry, scene, demo, episode, verdict)
+        return path.read_bytes()
