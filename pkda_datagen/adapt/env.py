@@ -54,6 +54,7 @@ from pkda_datagen.adapt.reward import (
     unified_reward,
 )
 from pkda_datagen.adapt.settings import AdaptSettings
+from pkda_datagen.adapt.velocity_filter import JointVelocityFilter
 from pkda_datagen.contacts import grip, hand_and_table_contact
 from pkda_datagen.metrics import held_from_contacts
 from pkda_datagen.plan import PlannerSettings
@@ -122,6 +123,7 @@ class GraspTask:
     observe_grip: bool = False  # adapt.observe_grip: object velocity and distal contacts observed
     start_noise_m: float = 0.0  # adapt.start_noise_m: training starts' wrist slide noise
     observe_joint_velocities: bool = True  # adapt.observe_joint_velocities (off: zeros)
+    joint_velocity_filter_s: float = 0.0  # adapt.joint_velocity_filter_s (0: unfiltered)
 
     @classmethod
     def build(
@@ -210,6 +212,7 @@ class GraspTask:
             observe_grip=settings.observe_grip,
             start_noise_m=settings.start_noise_m,
             observe_joint_velocities=settings.observe_joint_velocities,
+            joint_velocity_filter_s=settings.joint_velocity_filter_s,
         )
 
     # ---------------------------------------------------------------- pieces
@@ -278,19 +281,31 @@ class GraspTask:
             return ref.ref_object_pos_world[k], ref.ref_object_quat_wxyz[k]
         return cfg.target_pos_world, cfg.target_quat_wxyz
 
-    def observe(self, data: mujoco.MjData, s: int) -> np.ndarray:
+    def velocity_filter(self) -> JointVelocityFilter:
+        """A new filter of the observed joint velocities (``joint_velocity_filter_s``), one per
+        episode: the training env and the whole episode's controller each keep theirs."""
+        return JointVelocityFilter(self.joint_velocity_filter_s, self.control_rate_hz)
+
+    def observe(
+        self, data: mujoco.MjData, s: int, velocity_filter: JointVelocityFilter | None = None
+    ) -> np.ndarray:
         """The paper's observation S_t: joint state, grasp points and fingertips (world), object
         and target pose, fingertip-to-grasp-point distances, the object's angle to the target and
         the normalised time.  With ``observe_grip`` (ours) it also carries the object's velocity
         (free-joint qvel x 0.1: linear in the world frame, angular in the object's) and each
         distal phalanx's contact flag, the two things a slip shows in first.  Without
-        ``observe_joint_velocities`` (ours) the joint velocities are zeros, in the same place."""
+        ``observe_joint_velocities`` (ours) the joint velocities are zeros, in the same place;
+        ``velocity_filter`` (ours, ``joint_velocity_filter_s``) low-pass filters them, once per
+        call: call it once per control step of an episode."""
         scene = self.scene
         tips, points = self.tips_and_points(data)
         pos, quat = self.object_pose(data)
         target_pos, target_quat = self.lift_target_at(s)
         t_norm = (s - self.pregrasp_step) / max(1, self.carry_end_step - self.pregrasp_step)
-        velocity = 0.1 * data.qvel[scene.hand_dof_adr]
+        velocity = data.qvel[scene.hand_dof_adr]
+        if velocity_filter is not None:
+            velocity = velocity_filter(velocity)
+        velocity = 0.1 * velocity
         parts = [
             data.qpos[scene.hand_qpos_adr],
             velocity if self.observe_joint_velocities else np.zeros_like(velocity),
@@ -396,6 +411,7 @@ class ResidualGraspEnv(gym.Env):
     def _reset_episode_memory(self) -> None:
         """What a step remembers of the steps before it: the last action (r_smooth) and the carry."""
         self.previous_action = np.zeros(self.task.num_actuators)  # r_smooth's a_t-1
+        self.velocity_filter = self.task.velocity_filter()
         self.carry: WristCarry | None = None
         self.last_ctrl: np.ndarray | None = None
         self.ctrl_before_last: np.ndarray | None = None
@@ -432,7 +448,7 @@ class ResidualGraspEnv(gym.Env):
         self.s = task.pregrasp_step
         self.d_closest = float(np.sum(task.reward_state(self.data, self.s).tip_to_grasp_m))
         self._reset_episode_memory()
-        return task.observe(self.data, self.s), {}
+        return task.observe(self.data, self.s, self.velocity_filter), {}
 
     def step(self, action):
         task = self.task
@@ -479,4 +495,10 @@ class ResidualGraspEnv(gym.Env):
             "ctrl": ctrl,
             "terms": terms,
         }
-        return task.observe(self.data, self.s), float(reward), False, truncated, info
+        return (
+            task.observe(self.data, self.s, self.velocity_filter),
+            float(reward),
+            False,
+            truncated,
+            info,
+        )

@@ -50,6 +50,7 @@ class PhaseController:
         self.carry: WristCarry | None = None
         self.last_ctrl: np.ndarray | None = None
         self.ctrl_before_last: np.ndarray | None = None
+        self.velocity_filter = task.velocity_filter()  # the training env's, step for step
 
     @property
     def pregrasp_step(self) -> int:
@@ -65,7 +66,9 @@ class PhaseController:
         mujoco.mj_forward(task.scene.model, data)
         if self.policy is None:
             return np.zeros(task.num_actuators)
-        delta, _ = self.policy.predict(task.observe(data, s), deterministic=True)
+        delta, _ = self.policy.predict(
+            task.observe(data, s, self.velocity_filter), deterministic=True
+        )
         return np.asarray(delta, float)
 
     def __call__(self, s: int, data: mujoco.MjData) -> np.ndarray:

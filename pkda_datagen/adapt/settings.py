@@ -88,6 +88,9 @@ class AdaptSettings(BaseModel):
     # ours, on by default (the paper's S_t): off, the hand's joint velocities are observed as zeros
     # (the layout kept), so the residual cannot react to the jumps a finger's impact makes
     observe_joint_velocities: bool = True
+    # ours, off by default (0): the observed joint velocities are low-pass filtered with this time
+    # constant (adapt.velocity_filter), so a finger's impact does not jump the residual's input
+    joint_velocity_filter_s: float = Field(default=0.0, ge=0, le=1.0)
     target_tolerance_m: float = Field(default=0.05, gt=0, le=10)
     horizon_margin_s: float = Field(default=0.5, ge=0, le=60)
     lift_target: Literal["fixed", "reference"] = "fixed"  # see GraspTask.lift_target_at

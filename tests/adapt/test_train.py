@@ -435,6 +435,29 @@ def test_the_reference_lift_target_follows_the_demonstration_after_the_target_st
     )
 
 
+def _play_from_pregrasp(task: GraspTask, policy, end_step: int):
+    """The whole episode's controller (no hand-over step given) played from the pre-grasp state
+    up to ``end_step``: the controller and the qpos after each step."""
+    import mujoco
+
+    from pkda_datagen.adapt.phases import PhaseController
+    from pkda_datagen.rollout import step_control, substeps_for
+
+    cfg = task.config
+    model = task.scene.model
+    data = mujoco.MjData(model)
+    task.restore(data)
+    ctl = PhaseController(
+        task, policy, task.plan, cfg.primary.ref_object_pos_world, cfg.primary.ref_object_quat_wxyz
+    )
+    substeps = substeps_for(task.scene, task.control_rate_hz)
+    played = []
+    for s in range(cfg.pregrasp_step, end_step):
+        step_control(model, data, ctl(s, data), substeps, task.sim)
+        played.append(data.qpos.copy())
+    return ctl, played
+
+
 class _ConstantPolicy:
     """A fixed residual (SB3's ``predict`` signature): the same action in every state."""
 
@@ -450,11 +473,7 @@ def test_the_trained_carry_is_the_carry_the_whole_episode_plays(task):
     the fingers only, and the whole episode's controller plays exactly that carry."""
     from dataclasses import replace
 
-    import mujoco
-
-    from pkda_datagen.adapt.phases import PhaseController
     from pkda_datagen.plan import PlannerSettings
-    from pkda_datagen.rollout import step_control, substeps_for
 
     cfg = task.config
     carried = replace(task, plan=PlannerSettings(rotation_offset="keep"), carry_steps=8)
@@ -483,21 +502,7 @@ def test_the_trained_carry_is_the_carry_the_whole_episode_plays(task):
     )
 
     # the whole episode's controller, handing over at the end of the grasp phase, plays the same
-    model = task.scene.model
-    data = mujoco.MjData(model)
-    task.restore(data)
-    ctl = PhaseController(
-        carried,
-        policy,
-        carried.plan,
-        cfg.primary.ref_object_pos_world,
-        cfg.primary.ref_object_quat_wxyz,
-    )
-    substeps = substeps_for(task.scene, task.control_rate_hz)
-    played = []
-    for s in range(cfg.pregrasp_step, carried.carry_end_step):
-        step_control(model, data, ctl(s, data), substeps, task.sim)
-        played.append(data.qpos.copy())
+    ctl, played = _play_from_pregrasp(carried, policy, carried.carry_end_step)
     np.testing.assert_array_equal(np.array(played), np.array(env_qpos))
 
     # in the carry the wrist part of the action is ignored, the finger part is applied
@@ -694,3 +699,43 @@ def test_unobserved_joint_velocities_are_zeros_in_the_same_layout(task):
     np.testing.assert_array_equal(
         np.delete(unseen, np.s_[n : 2 * n]), np.delete(seen, np.s_[n : 2 * n])
     )
+
+
+class _VelocityPolicy:
+    """A residual that reacts to the observed joint velocities (SB3's ``predict`` signature)."""
+
+    def __init__(self, num_joints: int, num_actuators: int) -> None:
+        self.n, self.nu = num_joints, num_actuators
+        self.seen: list[np.ndarray] = []
+
+    def predict(self, obs, deterministic: bool = True):
+        velocity = np.asarray(obs[self.n : 2 * self.n], dtype=np.float64)
+        self.seen.append(velocity.copy())
+        action = np.resize(np.tanh(3.0 * velocity), self.nu)
+        return action.astype(np.float32), None
+
+
+def test_filtered_velocities_are_what_the_env_and_the_whole_episode_both_observe(task):
+    """adapt.joint_velocity_filter_s: the training env and the whole episode's controller filter
+    the velocities the same way, step for step, so a policy plays the same grasp in both; the
+    filtered input differs from the raw one."""
+    import dataclasses
+
+    cfg = task.config
+    n = len(task.scene.hand_qpos_adr)
+    filtered = dataclasses.replace(task, joint_velocity_filter_s=0.1)
+    raw_policy, env_policy = (_VelocityPolicy(n, task.num_actuators) for _ in range(2))
+    for t, policy in ((task, raw_policy), (filtered, env_policy)):
+        env = ResidualGraspEnv(t)
+        obs, _ = env.reset()
+        for _ in range(cfg.pregrasp_step, cfg.end_step):
+            obs, *_ = env.step(policy.predict(obs)[0])
+    env_qpos = env.data.qpos.copy()
+
+    played_policy = _VelocityPolicy(n, task.num_actuators)
+    _, played = _play_from_pregrasp(filtered, played_policy, cfg.end_step)
+    np.testing.assert_array_equal(np.array(played_policy.seen), np.array(env_policy.seen))
+    np.testing.assert_array_equal(played[-1], env_qpos)
+    # the first observation is the raw velocity itself, the later ones are smoothed
+    np.testing.assert_array_equal(env_policy.seen[0], raw_policy.seen[0])
+    assert not np.allclose(np.array(env_policy.seen[1:]), np.array(raw_policy.seen[1:]))
