@@ -123,7 +123,8 @@ def main() -> None:
     print(f"2 workers / 1 worker wall time: {walls[2] / walls[1]:.2f}")
     print(
         "stages: summed seconds inside the stages; render (workers: the cameras rendered and encoded), "
-        "export (the driver, serial: appending each episode to its dataset, the recording)"
+        "export (the driver, serial: appending each episode to its dataset, writing the recording "
+        "a worker made)"
     )
     print(f"\nas a user runs it: a new pkda-datagen process per run, median of {args.repeats}")
     print(f"{'workers':>7} {'wall s':>8}")
