@@ -73,10 +73,10 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from pkda_datagen.poses import euler_xyz_to_mat, mat_to_euler_xyz
+
 if TYPE_CHECKING:  # imported where used: the manifest imports this module for its settings only
     from scipy.spatial.transform import Rotation
-
-from pkda_datagen.poses import euler_xyz_to_mat, mat_to_euler_xyz
 
 
 class PlannerSettings(BaseModel):

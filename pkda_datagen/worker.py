@@ -62,14 +62,32 @@ def _needs_videos(entry: Entry, verdict_dict: dict) -> bool:
     )
 
 
+def _made_for_the_export(entry: Entry, doing: str, instead: str, make) -> bytes | None:
+    """``make()``: export work done here, where the entry's scene already is; None when it failed
+    (the machine's fault: GL, the encoder), noted in the entry's log, and the driver's export then
+    does it itself from the stored artifacts."""
+    try:
+        return make()
+    except Exception as exc:
+        logging.getLogger("pkda_datagen").warning(
+            "entry %s: %s in the worker failed (%s: %s); the export %s",
+            entry.id,
+            doing,
+            type(exc).__name__,
+            exc,
+            instead,
+        )
+        return None
+
+
 def _prepare_videos(entry: Entry, scene, episode, timed) -> bytes | None:
-    """The episode's camera videos, rendered and encoded here (export.videos); None when that failed,
-    noted in the entry's log: the driver then renders them itself.  ``scene()`` gives the entry's
-    Scene (built once per entry, shared with the transfer stage)."""
+    """The episode's camera videos, rendered and encoded here (export.videos).  ``scene()`` gives
+    the entry's Scene (built once per entry, shared with the transfer stage)."""
     from pkda_datagen.export.videos import prepare_videos
 
     settings = entry.settings
-    try:
+
+    def make() -> bytes:
         videos = timed(
             "render",
             lambda: prepare_videos(
@@ -80,34 +98,19 @@ def _prepare_videos(entry: Entry, scene, episode, timed) -> bytes | None:
             ),
         )
         return videos.to_bytes()
-    except Exception as exc:  # the machine's fault (GL, encoder): the export renders again
-        logging.getLogger("pkda_datagen").warning(
-            "entry %s: rendering the camera videos in the worker failed "
-            "(%s: %s); the export renders them",
-            entry.id,
-            type(exc).__name__,
-            exc,
-        )
-        return None
+
+    return _made_for_the_export(entry, "rendering the camera videos", "renders them", make)
 
 
 def _make_recording(entry: Entry, scene, demo, episode, verdict_dict: dict, timed) -> bytes | None:
-    """The entry's Rerun recording, made here where its scene is built (``keys["recording"]``);
-    None when that failed, noted in the entry's log: the driver then writes it itself."""
+    """The entry's Rerun recording, made here (``keys["recording"]``)."""
     from pkda_datagen.export.rerun.recording import recording_bytes
 
-    try:
+    def make() -> bytes:
         verdict = art.verdict_from_dict(verdict_dict)
         return timed("record", lambda: recording_bytes(entry, scene(), demo, episode, verdict))
-    except Exception as exc:  # the export writes it from the stored artifacts instead
-        logging.getLogger("pkda_datagen").warning(
-            "entry %s: writing the Rerun recording in the worker failed "
-            "(%s: %s); the export writes it",
-            entry.id,
-            type(exc).__name__,
-            exc,
-        )
-        return None
+
+    return _made_for_the_export(entry, "writing the Rerun recording", "writes it", make)
 
 
 class _VariantInputs:

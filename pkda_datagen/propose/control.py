@@ -31,10 +31,10 @@ import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from pkda_datagen.errors import SimulationError
+
 if TYPE_CHECKING:  # imported where used: the manifest imports this module for its settings only
     from scipy.interpolate import BSpline
-
-from pkda_datagen.errors import SimulationError
 
 
 class ControlSettings(BaseModel):

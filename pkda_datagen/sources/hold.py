@@ -253,7 +253,7 @@ def read_hold(source: HoldInput, entry_id: str, with_hand: bool = True) -> HoldR
         files["mano_model"] = str(model.path)
     o_t = _sd(state, "model.nodes.object.params.transl.weight", (T, 3), ckpt, entry_id)
     mesh_obj = misc.get("mesh_c_o", misc.get("object_cano"))
-    import trimesh  # the pickled misc holds trimesh objects, so unpickling imported it already
+    import trimesh  # already loaded when the pickled misc held trimesh objects
 
     if isinstance(mesh_obj, trimesh.Trimesh):
         faces, mesh_file = np.asarray(mesh_obj.faces), f"{misc_path}:object_cano"
