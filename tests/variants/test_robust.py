@@ -12,6 +12,7 @@ from pkda_datagen import artifacts as art
 from pkda_datagen.manifest import load_manifest
 from pkda_datagen.runner import RunOptions, run_manifest
 from pkda_datagen.stage_keys import stage_keys
+from tests.variants.latest_checkpoint import latest_checkpoint_kept
 
 RANGES = (
     "object_x_m: [-0.03, 0.03], object_y_m: [-0.03, 0.03], object_yaw_deg: [-20, 20], "
@@ -43,7 +44,8 @@ entries:
     variants: {{count: 1, {RANGES}, robust_from_start: true, robust_scenes: 2}}
 """)
     manifest = load_manifest(path)
-    return manifest, run_manifest(manifest, RunOptions(progress=False))
+    with latest_checkpoint_kept():
+        return manifest, run_manifest(manifest, RunOptions(progress=False))
 
 
 def test_the_robust_residual_is_stored_beside_the_sources_policy(ran):

@@ -10,6 +10,7 @@ import pytest
 from pkda_datagen import artifacts as art
 from pkda_datagen.manifest import load_manifest
 from pkda_datagen.runner import RunOptions, run_manifest
+from tests.variants.latest_checkpoint import latest_checkpoint_kept
 
 RANGES = (
     "object_x_m: [-0.04, 0.04], object_y_m: [-0.04, 0.04], object_yaw_deg: [-25, 25], "
@@ -48,7 +49,8 @@ def _episode(out, entry_id):
 def ran(tmp_path_factory):
     folder = tmp_path_factory.mktemp("variants")
     manifest = load_manifest(_manifest(folder))
-    report = run_manifest(manifest, RunOptions(progress=False))
+    with latest_checkpoint_kept():
+        report = run_manifest(manifest, RunOptions(progress=False))
     return manifest, report
 
 
