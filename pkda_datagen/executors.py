@@ -18,11 +18,13 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import queue
+import signal
 from collections import deque
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as futures_wait
 from dataclasses import dataclass
 
+from pkda_datagen.interrupts import ctrl_c_deferred
 from pkda_datagen.manifest import Entry
 from pkda_datagen.worker import EntryOutcome, execute_entry, init_worker
 
@@ -90,33 +92,63 @@ serial (LeRobot's import, each episode's export in manifest order) and the worke
 the driver waits for a share of the cores beside busy workers, its exports pile up at the end of
 the run with one core idle (``docs/runner.md``)."""
 
+
+STOP_GRACE_S = 5.0
+"""How long a stopped run waits for its running entries to stop before it ends their processes.  A
+worker sees Ctrl-C only between Python bytecodes, so one inside a long C call does not stop until
+the call returns: a CoACD decomposition of a new object took 14-72 s here (``docs/runner.md``)."""
+
 _pool_progress = None  # in a pool process: the driver's progress queue (set by _init_pool_worker)
 _pool_stopping = None  # in a pool process: the driver's "run stopping" event
+_pool_in_entry = False  # in a pool process: inside an entry's work, where Ctrl-C stops it
+_pool_interrupted = False  # in a pool process: Ctrl-C came between entries
+
+
+def _pool_sigint(signum, frame) -> None:
+    """Ctrl-C in a pool process.  Inside an entry it stops the entry (``KeyboardInterrupt``), as in
+    the driver.  Between entries the process may be sending its last outcome to the driver, a
+    message written in several pieces: interrupted there, the driver would wait for the rest of it
+    forever (seen as a hung Ctrl-C, 1 in 40 with a fork server).  So there it is only noted, and
+    the next entry is not started (:func:`_pool_execute`)."""
+    global _pool_interrupted
+    if _pool_in_entry:
+        raise KeyboardInterrupt
+    _pool_interrupted = True
 
 
 def _init_pool_worker(progress, stopping) -> None:
     """Initializer of a pool process: :func:`~pkda_datagen.worker.init_worker`, the progress
     queue and the stop event, which a process can only receive when it starts (not as a task's
-    argument), and the lower priority (:data:`WORKER_NICENESS`)."""
+    argument), the lower priority (:data:`WORKER_NICENESS`) and its Ctrl-C handler
+    (:func:`_pool_sigint`)."""
     global _pool_progress, _pool_stopping
     _pool_progress, _pool_stopping = progress, stopping
     if hasattr(os, "nice"):  # POSIX; elsewhere the workers run at the driver's priority
         os.nice(WORKER_NICENESS)
+    signal.signal(signal.SIGINT, _pool_sigint)
     init_worker()
 
 
 def _pool_execute(entry: Entry, keys: dict, cached: dict, cpus: int) -> EntryOutcome:
-    if _pool_stopping is not None and _pool_stopping.is_set():
+    global _pool_in_entry
+    stopping = _pool_stopping is not None and _pool_stopping.is_set()
+    if stopping or _pool_interrupted:
         # a queued entry the pool had already handed to this process when the run stopped
+        if _pool_stopping is not None:
+            _pool_stopping.set()
         return EntryOutcome(
             entry_id=entry.id, status="failed", stage="worker", reason="the run stopped first"
         )
+    _pool_in_entry = True
     try:
         return execute_entry(entry, keys, cached, _pool_progress, cpus)
     except KeyboardInterrupt:  # Ctrl-C reaches every process of the group: the queued entry
-        if _pool_stopping is not None:  # must not start before the driver's close() says so
+        _pool_in_entry = False  # must not start before the driver's close() says so; a second
+        if _pool_stopping is not None:  # Ctrl-C must not interrupt the event's lock
             _pool_stopping.set()
         raise
+    finally:
+        _pool_in_entry = False  # the outcome is sent from here on: see _pool_sigint
 
 
 class PoolExecutor:
@@ -154,7 +186,10 @@ class PoolExecutor:
     def wait(self, timeout: float) -> list[EntryOutcome]:
         if not self._futures:
             return []
-        done, _ = futures_wait(list(self._futures), timeout=timeout, return_when=FIRST_COMPLETED)
+        with ctrl_c_deferred():
+            done, _ = futures_wait(
+                list(self._futures), timeout=timeout, return_when=FIRST_COMPLETED
+            )
         outcomes = []
         for fut in done:
             entry_id = self._futures.pop(fut)
@@ -173,20 +208,31 @@ class PoolExecutor:
 
     def drain_progress(self) -> list[tuple[str, str]]:
         items = []
-        while True:
-            try:
-                items.append(self.progress.get_nowait())
-            except (queue.Empty, EOFError, OSError):
-                return items
+        with ctrl_c_deferred():  # the queue's lock, as the futures' in wait()
+            while True:
+                try:
+                    items.append(self.progress.get_nowait())
+                except (queue.Empty, EOFError, OSError):
+                    break
+        return items
 
     def close(self) -> None:
-        self._stopping.set()
-        for fut in self._futures:
-            fut.cancel()
-        # idle processes exit on their own while the driver finalises the datasets (about 0.1 s
-        # saved); an interrupted run waits until the running entries have stopped
-        self._pool.shutdown(wait=bool(self._futures), cancel_futures=True)
-        self.progress.close()
+        """End the pool.  After a normal run no entry is running, and the idle processes exit on
+        their own while the driver finalises the datasets (about 0.1 s saved).  A stopped run
+        (Ctrl-C, or an error in the driver) waits up to :data:`STOP_GRACE_S` for the running
+        entries to stop, then ends the processes of those that have not."""
+        with ctrl_c_deferred(raise_after=False):  # a second Ctrl-C: the run is stopping already
+            self._stopping.set()
+            running = [fut for fut in self._futures if not fut.done()]
+            for fut in self._futures:
+                fut.cancel()
+            if running and futures_wait(running, timeout=STOP_GRACE_S).not_done:
+                # ProcessPoolExecutor has no public way to end its processes before Python 3.14
+                # (terminate_workers); the pool sees them gone and shuts down as for a crash
+                for process in list(self._pool._processes.values()):
+                    process.terminate()
+            self._pool.shutdown(wait=bool(running), cancel_futures=True)
+            self.progress.close()
 
 
 class RayExecutor:

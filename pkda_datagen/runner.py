@@ -46,7 +46,7 @@ from pkda_datagen import artifacts as art
 from pkda_datagen.errors import PkdaError
 from pkda_datagen.executors import PoolExecutor, Task, make_executor
 from pkda_datagen.export.datasets import Exporter
-from pkda_datagen.export.prefetch import import_lerobot_in_background
+from pkda_datagen.export.prefetch import import_lerobot_in_background, wait_for_import
 from pkda_datagen.manifest import Entry, Manifest
 from pkda_datagen.output_lock import OutputLock
 from pkda_datagen.report import invalid_row, make_row, report_text, write_summary
@@ -257,6 +257,7 @@ def _run_locked(
         stop the driver on the import, with finished workers waiting for their next entry."""
         return importing is None or not importing.is_alive()
 
+    stopped = True  # until the loop below has finished
     try:
         more_ready = False
         while executor is not None and (
@@ -271,12 +272,13 @@ def _run_locked(
             # one episode at a time, so that the driver looks at the workers between exports
             more_ready = exporter_ready() and export_ready(most=1)
         export_ready()
+        stopped = False
     finally:
         bar.close()
         if executor is not None:
             executor.close()
         if importing is not None:
-            importing.join()
+            wait_for_import(importing, stopped)
         datasets = exporter.finalize()
         for entry_id in exporter.entries_not_published():
             if entry_id in rows:

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 from pkda_datagen import artifacts as art
 from pkda_datagen.errors import PkdaError
+from pkda_datagen.interrupts import ctrl_c_deferred
 from pkda_datagen.manifest import Entry
 from pkda_datagen.sources import demonstration_quality
 
@@ -179,7 +180,8 @@ def execute_entry(
         stage = name
         if progress is not None:
             try:
-                progress.put((entry.id, name))
+                with ctrl_c_deferred():  # the queue's lock (pkda_datagen.interrupts)
+                    progress.put((entry.id, name))
             except (
                 Exception
             ) as exc:  # a progress channel must never fail the entry: note it in its log.txt

@@ -3,8 +3,11 @@ and workers that yield the cores to the driver."""
 
 from __future__ import annotations
 
+import multiprocessing
 import os
+import signal
 import threading
+import time
 
 import pytest
 
@@ -78,3 +81,55 @@ def test_pool_processes_run_at_a_lower_priority_than_the_driver():
     finally:
         pool.close()
     assert worker_niceness == min(19, os.nice(0) + executors.WORKER_NICENESS)
+
+
+@pytest.fixture
+def between_entries(monkeypatch):
+    """A pool process's Ctrl-C state between two entries, with its stop event."""
+    stopping = threading.Event()
+    monkeypatch.setattr(executors, "_pool_stopping", stopping)
+    monkeypatch.setattr(executors, "_pool_in_entry", False)
+    monkeypatch.setattr(executors, "_pool_interrupted", False)
+    return stopping
+
+
+def test_a_ctrl_c_between_entries_is_noted_and_the_next_entry_not_run(
+    tmp_path, monkeypatch, between_entries
+):
+    entry = one_entry(tmp_path)
+    ran = []
+    monkeypatch.setattr(executors, "execute_entry", lambda e, *a: ran.append(e.id))
+    executors._pool_sigint(signal.SIGINT, None)  # not raised: the outcome may be on its way
+    outcome = executors._pool_execute(entry, {}, {}, 1)
+    assert (outcome.status, outcome.reason) == ("failed", "the run stopped first")
+    assert ran == [] and between_entries.is_set()
+
+
+def test_a_ctrl_c_inside_an_entry_stops_it(tmp_path, monkeypatch, between_entries):
+    entry = one_entry(tmp_path)
+    seen = []
+
+    def execute(entry, keys, cached, progress, cpus):
+        seen.append(executors._pool_in_entry)
+        executors._pool_sigint(signal.SIGINT, None)
+        raise AssertionError("the Ctrl-C handler did not stop the entry")
+
+    monkeypatch.setattr(executors, "execute_entry", execute)
+    with pytest.raises(KeyboardInterrupt):
+        executors._pool_execute(entry, {}, {}, 1)
+    assert seen == [True] and not executors._pool_in_entry and between_entries.is_set()
+
+
+def test_a_stopped_pool_ends_a_process_that_does_not_stop(monkeypatch):
+    """An entry inside a long C call sees no Ctrl-C; close() ends its process after the grace."""
+    monkeypatch.setattr(executors, "STOP_GRACE_S", 0.5)
+    pool = executors.make_executor("local", 2)
+    assert isinstance(pool, executors.PoolExecutor)
+    busy = pool._pool.submit(time.sleep, 120)
+    pool._futures[busy] = "busy"
+    time.sleep(1.0)  # the process has started the call
+    start = time.perf_counter()
+    pool.close()
+    assert time.perf_counter() - start < 30
+    assert busy.done()
+    assert all(not p.is_alive() for p in multiprocessing.active_children() if "Process" in p.name)

@@ -18,6 +18,9 @@ import threading
 
 log = logging.getLogger("pkda_datagen")
 
+WAIT_WHEN_STOPPED_S = 10.0
+"""How long a stopped run waits for the background import (it takes about 5 s here)."""
+
 
 def import_lerobot_in_background() -> threading.Thread:
     """Start importing LeRobot's dataset writer on a daemon thread and return the thread (join it
@@ -37,3 +40,14 @@ def import_lerobot_in_background() -> threading.Thread:
     thread = threading.Thread(target=work, name="pkda-import-lerobot", daemon=True)
     thread.start()
     return thread
+
+
+def wait_for_import(thread: threading.Thread, stopped: bool) -> None:
+    """Join the import thread before the driver goes on to exit.  A run that finished waits for it
+    (its export needs LeRobot anyway).  A stopped run waits :data:`WAIT_WHEN_STOPPED_S` at most: a
+    Ctrl-C during one of the driver's own imports can leave that module's import lock held, and the
+    thread, importing the same module, then waits for it forever (seen once in 42 Ctrl-C's,
+    ``docs/runner.md``); the daemon thread is left behind."""
+    thread.join(timeout=WAIT_WHEN_STOPPED_S if stopped else None)
+    if thread.is_alive():
+        log.warning("the run stopped while LeRobot was still being imported; not waiting for it")
