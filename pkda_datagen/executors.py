@@ -131,20 +131,22 @@ def _init_pool_worker(progress, stopping) -> None:
 
 def _pool_execute(entry: Entry, keys: dict, cached: dict, cpus: int) -> EntryOutcome:
     global _pool_in_entry
-    stopping = _pool_stopping is not None and _pool_stopping.is_set()
-    if stopping or _pool_interrupted:
+    if _pool_interrupted and _pool_stopping is not None:
+        _pool_stopping.set()  # a Ctrl-C noted between entries stops the queue, as one inside does
+    if _pool_interrupted or (_pool_stopping is not None and _pool_stopping.is_set()):
         # a queued entry the pool had already handed to this process when the run stopped
-        if _pool_stopping is not None:
-            _pool_stopping.set()
         return EntryOutcome(
             entry_id=entry.id, status="failed", stage="worker", reason="the run stopped first"
         )
     _pool_in_entry = True
     try:
         return execute_entry(entry, keys, cached, _pool_progress, cpus)
-    except KeyboardInterrupt:  # Ctrl-C reaches every process of the group: the queued entry
-        _pool_in_entry = False  # must not start before the driver's close() says so; a second
-        if _pool_stopping is not None:  # Ctrl-C must not interrupt the event's lock
+    except KeyboardInterrupt:
+        # Ctrl-C reaches every process of the group: the queued entry must not start before the
+        # driver's close() says so.  Out of the entry first, so that a second Ctrl-C cannot
+        # interrupt the event's lock.
+        _pool_in_entry = False
+        if _pool_stopping is not None:
             _pool_stopping.set()
         raise
     finally:
@@ -229,7 +231,7 @@ class PoolExecutor:
             if running and futures_wait(running, timeout=STOP_GRACE_S).not_done:
                 # ProcessPoolExecutor has no public way to end its processes before Python 3.14
                 # (terminate_workers); the pool sees them gone and shuts down as for a crash
-                for process in list(self._pool._processes.values()):
+                for process in list((self._pool._processes or {}).values()):
                     process.terminate()
             self._pool.shutdown(wait=bool(running), cancel_futures=True)
             self.progress.close()
