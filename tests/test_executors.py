@@ -174,8 +174,8 @@ def half_sent_outcome_then_stuck() -> None:
 
 def test_close_ends_the_pool_when_a_process_was_ended_while_sending_its_outcome():
     """The pool's manager thread waits for the rest of a half-sent message; without the driver's
-    copy of the pipe's write end closed, close() and the driver's exit wait forever (seen once in
-    30 Ctrl-C's).  Run in a new process, so that a hang fails the test instead of the suite."""
+    copy of the pipe's write end closed, close() and the driver's exit wait forever (seen in 2
+    of 80 Ctrl-C's, docs/runner.md).  Run in a new process, so that a hang fails the test instead of the suite."""
     script = (
         "import time\n"
         "from pkda_datagen import executors\n"

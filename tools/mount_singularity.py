@@ -90,17 +90,19 @@ def main() -> int:
     direction = np.array([float(c) for c in args.direction.split(",")])
     direction /= np.linalg.norm(direction)
 
-    palm_rows: dict[str, list[np.ndarray]] = {}
-    entries = {}
-    for path in args.manifests:
-        manifest = load_manifest(path)
-        palm_rows[path] = []
-        for entry in manifest.entries:
-            if entry.parent_id is not None:
-                continue
-            demo = pipeline.source_stage(entry)
-            palm_rows[path].append(np.asarray(demo.palm_rot_world)[:, 2, :])
-            entries.setdefault(path, []).append(entry)
+    # each manifest's source entries with their demonstrations (hand-independent: loaded once)
+    sources = {
+        path: [
+            (entry, pipeline.source_stage(entry))
+            for entry in load_manifest(path).entries
+            if entry.parent_id is None
+        ]
+        for path in args.manifests
+    }
+    palm_rows = {
+        path: [np.asarray(demo.palm_rot_world)[:, 2, :] for _, demo in items]
+        for path, items in sources.items()
+    }
 
     candidates = sphere_directions()
     fit_on = args.manifests[0]
@@ -116,13 +118,12 @@ def main() -> int:
         from scipy.spatial.transform import Rotation
 
         print(f"\nretargeted mount of {args.hand}, today's X-Y-Z chain:")
-        for path, items in entries.items():
+        for path, items in sources.items():
             per_yaw: dict[float, list[float]] = {0.0: [], args.yaw_deg: [], -args.yaw_deg: []}
-            for entry in items:
+            for entry, demo in items:
                 entry = dataclasses.replace(
                     entry, settings=entry.settings.model_copy(update={"hand": args.hand})
                 )
-                demo = pipeline.source_stage(entry)
                 proposal = pipeline.propose_stage(entry, demo)
                 rot = euler_xyz_to_mat(proposal.q_control[:, 3:6])
                 for yaw in per_yaw:
