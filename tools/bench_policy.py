@@ -1,7 +1,8 @@
 """Closed-loop proof of the variants: a policy trained on them against one trained on the source.
 
     .venv/bin/python tools/bench_policy.py manifests/tcdm40_pkda.yaml --tasks a,b,c \\
-        [--out out/bench_variants] [--count 100] [--steps 2000] [--episodes 50] [--rows rows.jsonl]
+        [--out out/bench_variants] [--count 100] [--steps 2000] [--episodes 50] [--rows rows.jsonl] \\
+        [--action-steps N | --temporal-ensemble COEFF]
 
 For each task (three tasks with different objects is the intended use):
 
@@ -16,7 +17,16 @@ For each task (three tasks with different objects is the intended use):
    than the variants'), and the success rates are printed side by side.
 
 Every command is printed before it runs; its log is in ``<out>/policy/<task>/``.  ``--rows`` appends
-a JSON line per finished (task, condition) and skips those there, so the run resumes in parts.
+a JSON line per finished (task, condition, evaluation) and skips those there, so the run resumes in
+parts.  Each evaluated episode's verdict is written by the environment (``--env.verdicts``), and the
+table says how the failed ones failed: not grasped, lost after the grasp (dropped, slipped, ...),
+or held but failing TSR.
+
+The policy predicts chunks of 10 actions and, by default, plays each chunk whole before it runs
+again. ``--action-steps N`` plays only the first N of each chunk (closer to closed loop), and
+``--temporal-ensemble COEFF`` runs it every control step and plays the average of the chunks'
+predictions for that step, weighted ``exp(-COEFF i)`` (ACT's temporal ensembling).  These change
+only the evaluation: a checkpoint trained with the same ``--steps`` and ``--batch-size`` is reused.
 """
 
 from __future__ import annotations
@@ -28,6 +38,7 @@ import shutil
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -44,6 +55,8 @@ from bench_variants import variant_settings  # noqa: E402
 from pkda_datagen.manifest import load_manifest  # noqa: E402
 
 BIN = Path(sys.executable).parent
+#: ACT's action chunk: the actions (control steps) the policy predicts at once.
+CHUNK = 10
 #: A small ACT for the CPU (4.3 M parameters instead of 40 M: about 0.13 s per batch of 32 here
 #: instead of 1.5 s), the same for both conditions.
 SMALL_ACT = (
@@ -85,6 +98,64 @@ def _task_manifest(entry, out: Path, variants: dict, path: Path) -> None:
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
 
 
+def failure_counts(verdicts: list[dict]) -> Counter:
+    """How the episodes ended: ``success``, ``not grasped``, the way the hold was lost after the
+    grasp (``dropped``, ``slipped``, ...: the verdict's ``drop_cause``), or ``tsr`` (held, but the
+    intentions do not match the demonstration's)."""
+    out: Counter = Counter()
+    for v in verdicts:
+        if v["success"]:
+            out["success"] += 1
+        elif not v["sr_grasp"]:
+            out["not grasped"] += 1
+        elif not v["sr_follow"]:
+            out[v["drop_cause"] or "not followed"] += 1
+        else:
+            out["tsr"] += 1
+    return out
+
+
+def _trained(train_dir: Path, settings: dict) -> bool:
+    """Whether ``train_dir`` holds a checkpoint trained with ``settings`` (this bench's marker)."""
+    marker = train_dir / "pkda_bench.json"
+    return (
+        marker.exists()
+        and json.loads(marker.read_text()) == settings
+        and (train_dir / "checkpoints" / "last" / "pretrained_model").exists()
+    )
+
+
+def _train(task: str, condition: str, ds: Path, train_dir: Path, args) -> float:
+    """``lerobot-train`` of the small ACT on ``ds`` into ``train_dir``; its wall seconds."""
+    return _run(
+        [
+            str(BIN / "lerobot-train"),
+            f"--dataset.repo_id=pkda/{task}_{condition}",
+            f"--dataset.root={ds}",
+            "--policy.type=act",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            f"--policy.chunk_size={CHUNK}",
+            f"--policy.n_action_steps={CHUNK}",
+            *SMALL_ACT,
+            "--wandb.enable=false",
+            f"--steps={args.steps}",
+            f"--batch_size={args.batch_size}",
+            "--num_workers=0",
+            "--log_freq=500",
+            f"--save_freq={args.steps}",
+            f"--output_dir={train_dir}",
+            "--seed=0",
+        ],
+        train_dir.parent / f"train_{condition}.log",
+    )
+
+
+def _outcomes(row: dict) -> str:
+    counts = row.get("outcomes") or {}
+    return ", ".join(f"{k} {n}" for k, n in sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
 def _dataset(out: Path) -> Path:
     (found,) = [p for p in (out / "datasets").iterdir() if p.is_dir() and "." not in p.name]
     return found
@@ -100,7 +171,29 @@ def main() -> int:
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--episodes", type=int, default=50, help="lerobot-eval scenes per policy")
     parser.add_argument("--rows", default="")
+    parser.add_argument(
+        "--action-steps",
+        type=int,
+        default=10,
+        help="actions played from each predicted chunk of 10 before the policy runs again",
+    )
+    parser.add_argument(
+        "--temporal-ensemble",
+        type=float,
+        default=None,
+        metavar="COEFF",
+        help="evaluate with ACT's temporal ensembling (a chunk every step, averaged)",
+    )
     args = parser.parse_args()
+    if not 1 <= args.action_steps <= CHUNK:
+        parser.error(f"--action-steps must be 1 to {CHUNK}")
+    if args.temporal_ensemble is not None:
+        args.action_steps = 1  # ACT's ensembling runs the policy every step
+        evaluation = f"ensemble {args.temporal_ensemble:g}"
+    else:
+        evaluation = (
+            "chunks" if args.action_steps == CHUNK else f"{args.action_steps} of each chunk"
+        )
 
     manifest = load_manifest(args.manifest, output=args.out)
     entries = {e.id: e for e in manifest.entries if e.parent_id is None}
@@ -116,7 +209,7 @@ def main() -> int:
                 r = json.loads(line)
             except json.JSONDecodeError:
                 continue
-            done[(r["task"], r["condition"])] = r
+            done[(r["task"], r["condition"], r.get("evaluation", "chunks"))] = r
     results = []
     out = Path(args.out).resolve()
     for task in tasks:
@@ -136,7 +229,7 @@ def main() -> int:
         _task_manifest(entry, run_out, variants, m_path)
         datasets = {}
         for condition, count in (("source", 0), ("variants", args.count)):
-            if (task, condition) in done:
+            if (task, condition, evaluation) in done:
                 continue
             ds = work / f"dataset_{condition}"
             if not ds.exists():
@@ -152,56 +245,59 @@ def main() -> int:
             info = json.loads((ds / "meta" / "info.json").read_text())
             episodes = int(info["total_episodes"])
             train_dir = work / f"train_{condition}"
-            shutil.rmtree(train_dir, ignore_errors=True)
-            train_s = _run(
-                [
-                    str(BIN / "lerobot-train"),
-                    f"--dataset.repo_id=pkda/{task}_{condition}",
-                    f"--dataset.root={ds}",
-                    "--policy.type=act",
-                    "--policy.device=cpu",
-                    "--policy.push_to_hub=false",
-                    "--policy.chunk_size=10",
-                    "--policy.n_action_steps=10",
-                    *SMALL_ACT,
-                    "--wandb.enable=false",
-                    f"--steps={args.steps}",
-                    f"--batch_size={args.batch_size}",
-                    "--num_workers=0",
-                    "--log_freq=500",
-                    f"--save_freq={args.steps}",
-                    f"--output_dir={train_dir}",
-                    "--seed=0",
-                ],
-                work / f"train_{condition}.log",
+            trained_with = {
+                "steps": args.steps,
+                "batch_size": args.batch_size,
+                "episodes": episodes,
+            }
+            train_s = 0.0
+            if not _trained(train_dir, trained_with):
+                shutil.rmtree(train_dir, ignore_errors=True)
+                train_s = _train(task, condition, ds, train_dir, args)
+                (train_dir / "pkda_bench.json").write_text(json.dumps(trained_with))
+            label = (
+                condition
+                if evaluation == "chunks"
+                else f"{condition}_{evaluation.replace(' ', '_')}"
             )
-            eval_dir = work / f"eval_{condition}"
+            eval_dir = work / f"eval_{label}"
             shutil.rmtree(eval_dir, ignore_errors=True)
+            eval_dir.mkdir(parents=True)
+            verdicts_path = eval_dir / "verdicts.jsonl"
+            played = [f"--policy.n_action_steps={args.action_steps}"]
+            if args.temporal_ensemble is not None:
+                played.append(f"--policy.temporal_ensemble_coeff={args.temporal_ensemble}")
             eval_s = _run(
                 [
                     str(BIN / "lerobot-eval"),
                     f"--policy.path={train_dir}/checkpoints/last/pretrained_model",
                     "--policy.device=cpu",
+                    *played,
                     "--env.type=pkda",
                     f"--env.task={task}",
                     f"--env.manifest={m_path}",
                     "--env.obs_type=state",
+                    f"--env.verdicts={verdicts_path}",
                     "--env.discover_packages_path=pkda_datagen.envs",
                     f"--eval.n_episodes={args.episodes}",
                     f"--eval.batch_size={min(10, args.episodes)}",
                     "--seed=1000",
                     f"--output_dir={eval_dir}",
                 ],
-                work / f"eval_{condition}.log",
+                work / f"eval_{label}.log",
             )
             overall = json.loads((eval_dir / "eval_info.json").read_text())["overall"]
+            verdicts = [json.loads(t) for t in verdicts_path.read_text().splitlines()]
             row = {
                 "task": task,
                 "condition": condition,
+                "evaluation": evaluation,
                 "train_episodes": episodes,
                 "steps": args.steps,
                 "eval_episodes": int(overall["n_episodes"]),
                 "success_pct": float(overall["pc_success"]),
+                # lerobot-eval may run more episodes than it counts (its last batch is full)
+                "outcomes": dict(failure_counts(verdicts[: int(overall["n_episodes"])])),
                 "train_s": train_s,
                 "eval_s": eval_s,
             }
@@ -209,11 +305,12 @@ def main() -> int:
             if rows_path:
                 with open(rows_path, "a") as f:
                     f.write(json.dumps(row) + "\n")
-            done[(task, condition)] = row
+            done[(task, condition, evaluation)] = row
     print()
+    print(f"evaluation: {evaluation}")
     print(f"{'task':<22} {'(a) source':>18} {'(b) variants':>18} {'b - a':>7}")
     for task in tasks:
-        a, b = done.get((task, "source")), done.get((task, "variants"))
+        a, b = done.get((task, "source", evaluation)), done.get((task, "variants", evaluation))
         if a is None or b is None:
             print(f"{task:<22} incomplete")
             continue
@@ -223,6 +320,9 @@ def main() -> int:
             f"{b['success_pct']:6.1f}% of {b['eval_episodes']:<3} ({b['train_episodes']:>3} ep) "
             f"{b['success_pct'] - a['success_pct']:+6.1f}"
         )
+        for name, row in (("(a)", a), ("(b)", b)):
+            if row.get("outcomes"):
+                print(f"{'':<22}   {name} {_outcomes(row)}")
     if results:
         mean_a = sum(r[0] for r in results) / len(results)
         mean_b = sum(r[1] for r in results) / len(results)

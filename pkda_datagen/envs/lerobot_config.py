@@ -21,12 +21,15 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 @dataclass
 class PkdaEnvConfig(EnvConfig):
     """``task``: the manifest entry id; ``manifest``: the manifest's path; ``output``: its output
-    folder when not the manifest's own; ``obs_type``: ``state`` or ``pixels_agent_pos``."""
+    folder when not the manifest's own; ``obs_type``: ``state`` or ``pixels_agent_pos``;
+    ``verdicts``: a JSON-lines file that gets each finished episode's seed, scene and verdict (why
+    it failed; ``lerobot-eval``'s own output keeps only the success)."""
 
     task: str | None = None
     manifest: str = ""
     output: str | None = None
     obs_type: str = "state"
+    verdicts: str | None = None
     fps: int = 25
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
@@ -76,4 +79,9 @@ class PkdaEnvConfig(EnvConfig):
 
     @property
     def gym_kwargs(self) -> dict:
-        return {"manifest": self.manifest, "obs_type": self.obs_type, "output": self.output}
+        return {
+            "manifest": self.manifest,
+            "obs_type": self.obs_type,
+            "output": self.output,
+            "verdicts": self.verdicts,
+        }

@@ -22,12 +22,18 @@ given parameters instead (``{}``: the source scene itself).
 - ``info["is_success"]``: at the last step, the entry's judge (SR Grasp, SR Follow and TSR) on the
   played episode against the moved reference; False before.
 
+``verdicts="FILE.jsonl"`` appends one JSON line per finished episode: the reset's seed, the scene's
+parameters and the judge's verdict (SR Grasp, SR Follow, TSR, how the hold was lost and when, Ep,
+Er, the failure reasons).  ``lerobot-eval`` keeps only the success of each episode; this line says
+why a policy's episode failed (``--env.verdicts=FILE`` in :class:`PkdaEnvConfig`).
+
 The entry's ``source`` and ``propose`` artifacts (and ``grasp``, for when the hand offset fades out)
 must be in the manifest's output: run ``pkda-datagen MANIFEST --only ENTRY`` first.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -88,12 +94,15 @@ class PkdaEnv(gym.Env):
         obs_type: str = "state",
         output: str | None = None,
         render_mode: str | None = "rgb_array",
+        verdicts: str | None = None,
     ) -> None:
         from pkda_datagen.stage_keys import stage_keys
 
         if obs_type not in OBS_TYPES:
             raise EnvError(f"obs_type {obs_type!r} is not one of {', '.join(OBS_TYPES)}")
         self.obs_type, self.render_mode = obs_type, render_mode
+        self.verdicts_path = Path(verdicts) if verdicts else None
+        self._seed: int | None = None
         self.manifest, self.entry = find_entry(manifest, entry, output)
         store, keys = art.EntryStore(self.manifest.output, entry), stage_keys(self.entry)
         missing = [s for s in ("source", "propose") if not store.has(s, keys[s])]
@@ -196,6 +205,7 @@ class PkdaEnv(gym.Env):
     # --- gymnasium ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        self._seed = seed
         if options and "variant" in options:
             params = VariantParams(index=-1, **dict(options["variant"]))
         else:
@@ -233,7 +243,32 @@ class PkdaEnv(gym.Env):
                 self.verdict = judge(
                     self.episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(self.variant_demo.fps)
                 )
+            if self.verdicts_path is not None:
+                self._append_verdict(self.verdicts_path)
         return self._observe(), 0.0, terminated, truncated, self._info()
+
+    def _append_verdict(self, path: Path) -> None:
+        """One JSON line for the finished episode in ``path`` (see the module docstring)."""
+        v = self.verdict
+        assert v is not None
+        line = {
+            "entry": self.entry.id,
+            "seed": self._seed,
+            "variant": self.variant.to_dict(),
+            "steps": self.step_index,
+            "success": v.success,
+            "sr_grasp": v.sr_grasp,
+            "sr_follow": v.sr_follow,
+            "tsr": v.tsr_success,
+            "drop_cause": v.drop_cause,
+            "drop_time_s": v.drop_time_s,
+            "ep_m": v.ep_m,
+            "er_deg": v.er_deg,
+            "failure_reasons": list(v.failure_reasons),
+        }
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a") as f:  # one write per line: processes may share it
+            f.write(json.dumps(art.json_safe(line)) + "\n")
 
     def render(self):
         if self.render_mode != "rgb_array":

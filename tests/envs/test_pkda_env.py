@@ -37,12 +37,13 @@ def manifest_path(tmp_path_factory):
     return path
 
 
-def test_a_stored_episode_replayed_through_the_env_gets_the_judges_verdict(manifest_path):
+def test_a_stored_episode_replayed_through_the_env_gets_the_judges_verdict(manifest_path, tmp_path):
     out = load_manifest(manifest_path).output
     stored = art.episode_from_bytes(art.EntryStore(out, "mug").read("transfer"))
     verdict = json.loads(art.EntryStore(out, "mug").read("judge"))
-    env = gym.make("gym_pkda/Entry-v0", manifest=str(manifest_path), entry="mug")
-    obs, info = env.reset(options={"variant": {}})  # the source scene itself
+    log = tmp_path / "verdicts.jsonl"
+    env = gym.make("gym_pkda/Entry-v0", manifest=str(manifest_path), entry="mug", verdicts=str(log))
+    obs, info = env.reset(seed=5, options={"variant": {}})  # the source scene itself
     assert info["is_success"] is False
     np.testing.assert_array_equal(obs["agent_pos"], stored.qpos[0].astype(np.float32))
     for s in range(stored.num_steps):
@@ -57,6 +58,17 @@ def test_a_stored_episode_replayed_through_the_env_gets_the_judges_verdict(manif
     assert info["sr_grasp"] == verdict["sr_grasp"] and info["tsr"] == verdict["tsr_success"]
     assert info["is_success"] == art.verdict_from_dict(verdict).success
     assert env.unwrapped.verdict.ep_m == verdict["ep_m"]
+    (line,) = [json.loads(t) for t in log.read_text().splitlines()]  # the episode's verdict line
+    assert line["entry"] == "mug" and line["seed"] == 5 and line["steps"] == stored.num_steps
+    assert line["variant"]["object_yaw_deg"] == 0 and line["variant"]["mass_scale"] == 1
+    for key in ("sr_grasp", "sr_follow", "drop_cause"):
+        assert line[key] == verdict[key], key
+    # the judge's reasons; the stored verdict has the transfer stage's own notes too
+    assert line["failure_reasons"] and set(line["failure_reasons"]) <= set(
+        verdict["failure_reasons"]
+    )
+    assert line["tsr"] == verdict["tsr_success"] and line["er_deg"] == verdict["er_deg"]
+    assert line["success"] == info["is_success"]
     with pytest.raises(RuntimeError, match="reset"):
         env.step(stored.ctrl[0])
 
