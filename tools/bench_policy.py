@@ -2,7 +2,7 @@
 
     .venv/bin/python tools/bench_policy.py manifests/tcdm40_pkda.yaml --tasks a,b,c \\
         [--out out/bench_variants] [--count 100] [--steps 2000] [--episodes 50] [--rows rows.jsonl] \\
-        [--action-steps N | --temporal-ensemble COEFF]
+        [--chunk 10] [--action-steps N | --temporal-ensemble COEFF]
 
 For each task (three tasks with different objects is the intended use):
 
@@ -22,7 +22,8 @@ parts.  Each evaluated episode's verdict is written by the environment (``--env.
 table says how the failed ones failed: not grasped, lost after the grasp (dropped, slipped, ...),
 or held but failing TSR.
 
-The policy predicts chunks of 10 actions and, by default, plays each chunk whole before it runs
+The policy predicts chunks of ``--chunk`` actions (10 by default; another size trains its own
+checkpoints, ``train_<condition>_chunk<N>``) and, by default, plays each chunk whole before it runs
 again. ``--action-steps N`` plays only the first N of each chunk (closer to closed loop), and
 ``--temporal-ensemble COEFF`` runs it every control step and plays the average of the chunks'
 predictions for that step, weighted ``exp(-COEFF i)`` (ACT's temporal ensembling).  These change
@@ -55,7 +56,7 @@ from bench_variants import variant_settings  # noqa: E402
 from pkda_datagen.manifest import load_manifest  # noqa: E402
 
 BIN = Path(sys.executable).parent
-#: ACT's action chunk: the actions (control steps) the policy predicts at once.
+#: ACT's action chunk by default: the actions (control steps) the policy predicts at once.
 CHUNK = 10
 #: A small ACT for the CPU (4.3 M parameters instead of 40 M: about 0.13 s per batch of 32 here
 #: instead of 1.5 s), the same for both conditions.
@@ -125,7 +126,7 @@ def _trained(train_dir: Path, settings: dict) -> bool:
     )
 
 
-def _train(task: str, condition: str, ds: Path, train_dir: Path, args) -> float:
+def _train(task: str, condition: str, ds: Path, train_dir: Path, args, log: str) -> float:
     """``lerobot-train`` of the small ACT on ``ds`` into ``train_dir``; its wall seconds."""
     return _run(
         [
@@ -135,8 +136,8 @@ def _train(task: str, condition: str, ds: Path, train_dir: Path, args) -> float:
             "--policy.type=act",
             "--policy.device=cpu",
             "--policy.push_to_hub=false",
-            f"--policy.chunk_size={CHUNK}",
-            f"--policy.n_action_steps={CHUNK}",
+            f"--policy.chunk_size={args.chunk}",
+            f"--policy.n_action_steps={args.chunk}",
             *SMALL_ACT,
             "--wandb.enable=false",
             f"--steps={args.steps}",
@@ -147,7 +148,7 @@ def _train(task: str, condition: str, ds: Path, train_dir: Path, args) -> float:
             f"--output_dir={train_dir}",
             "--seed=0",
         ],
-        train_dir.parent / f"train_{condition}.log",
+        train_dir.parent / f"{log}.log",
     )
 
 
@@ -172,10 +173,16 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=50, help="lerobot-eval scenes per policy")
     parser.add_argument("--rows", default="")
     parser.add_argument(
+        "--chunk",
+        type=int,
+        default=CHUNK,
+        help="ACT's chunk_size: control steps predicted at once (trained for)",
+    )
+    parser.add_argument(
         "--action-steps",
         type=int,
-        default=10,
-        help="actions played from each predicted chunk of 10 before the policy runs again",
+        default=None,
+        help="actions played from each predicted chunk before the policy runs again (default all)",
     )
     parser.add_argument(
         "--temporal-ensemble",
@@ -185,15 +192,20 @@ def main() -> int:
         help="evaluate with ACT's temporal ensembling (a chunk every step, averaged)",
     )
     args = parser.parse_args()
-    if not 1 <= args.action_steps <= CHUNK:
-        parser.error(f"--action-steps must be 1 to {CHUNK}")
+    if args.action_steps is None:
+        args.action_steps = args.chunk
+    if not 1 <= args.action_steps <= args.chunk:
+        parser.error(f"--action-steps must be 1 to --chunk ({args.chunk})")
     if args.temporal_ensemble is not None:
         args.action_steps = 1  # ACT's ensembling runs the policy every step
         evaluation = f"ensemble {args.temporal_ensemble:g}"
     else:
         evaluation = (
-            "chunks" if args.action_steps == CHUNK else f"{args.action_steps} of each chunk"
+            "chunks" if args.action_steps == args.chunk else f"{args.action_steps} of each chunk"
         )
+    trained = "" if args.chunk == CHUNK else f"_chunk{args.chunk}"  # its own checkpoints
+    if trained:
+        evaluation = f"chunk {args.chunk}, {evaluation}"
 
     manifest = load_manifest(args.manifest, output=args.out)
     entries = {e.id: e for e in manifest.entries if e.parent_id is None}
@@ -244,7 +256,7 @@ def main() -> int:
         for condition, ds in datasets.items():
             info = json.loads((ds / "meta" / "info.json").read_text())
             episodes = int(info["total_episodes"])
-            train_dir = work / f"train_{condition}"
+            train_dir = work / f"train_{condition}{trained}"
             trained_with = {
                 "steps": args.steps,
                 "batch_size": args.batch_size,
@@ -253,12 +265,14 @@ def main() -> int:
             train_s = 0.0
             if not _trained(train_dir, trained_with):
                 shutil.rmtree(train_dir, ignore_errors=True)
-                train_s = _train(task, condition, ds, train_dir, args)
+                train_s = _train(
+                    task, condition, ds, train_dir, args, f"train_{condition}{trained}"
+                )
                 (train_dir / "pkda_bench.json").write_text(json.dumps(trained_with))
             label = (
                 condition
                 if evaluation == "chunks"
-                else f"{condition}_{evaluation.replace(' ', '_')}"
+                else f"{condition}_{evaluation.replace(' ', '_').replace(',', '')}"
             )
             eval_dir = work / f"eval_{label}"
             shutil.rmtree(eval_dir, ignore_errors=True)
