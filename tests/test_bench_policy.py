@@ -1,4 +1,5 @@
-"""tools/bench_policy.py: how evaluated episodes are sorted by the way they failed."""
+"""tools/bench_policy.py: how evaluated episodes are sorted by the way they failed, and the interval
+of a measured success rate."""
 
 from __future__ import annotations
 
@@ -41,3 +42,14 @@ def test_failures_are_counted_by_the_first_gate_they_miss(bench_policy):
         "tsr": 1,
     }
     assert sum(counts.values()) == len(verdicts)
+
+
+def test_wilson_interval_brackets_the_rate_and_narrows_with_more_scenes(bench_policy):
+    lo, hi = bench_policy.wilson_interval(15, 50)
+    assert lo == pytest.approx(0.191, abs=1e-3) and hi == pytest.approx(0.438, abs=1e-3)
+    assert bench_policy.wilson_interval(0, 50)[0] == 0.0
+    assert bench_policy.wilson_interval(50, 50)[1] == 1.0
+    lo4, hi4 = bench_policy.wilson_interval(60, 200)
+    assert lo < lo4 < 0.3 < hi4 < hi
+    with pytest.raises(ValueError, match="successes"):
+        bench_policy.wilson_interval(51, 50)

@@ -14,7 +14,8 @@ For each task (three tasks with different objects is the intended use):
    ACT, :data:`SMALL_ACT`), with the same settings for both;
 3. ``lerobot-eval`` evaluates each checkpoint on ``--episodes`` randomized scenes of our environment
    (``--env.type=pkda``, the entry's ``variants:`` ranges, seeds from 1000: a random stream other
-   than the variants'), and the success rates are printed side by side.
+   than the variants'), and the success rates are printed side by side, each with its 95 %
+   Wilson interval (50 scenes tell a rate only to about +-12 points).
 
 Every command is printed before it runs; its log is in ``<out>/policy/<task>/``.  ``--rows`` appends
 a JSON line per finished (task, condition, evaluation) and skips those there, so the run resumes in
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -114,6 +116,29 @@ def failure_counts(verdicts: list[dict]) -> Counter:
         else:
             out["tsr"] += 1
     return out
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (95 % with the default ``z``), as fractions.
+
+    50 scenes measure a rate only to about +-12 points at 30 % (19 to 44 %): the printed interval says how much
+    of a difference between two policies one evaluation can show."""
+    if n <= 0:
+        raise ValueError("n must be positive")
+    if not 0 <= successes <= n:
+        raise ValueError(f"successes must be 0 to n ({n}), got {successes}")
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _rate(row: dict) -> str:
+    """``row``'s success rate with its 95 % Wilson interval, e.g. ``30.0% [19-44] of 50``."""
+    n = row["eval_episodes"]
+    lo, hi = wilson_interval(round(row["success_pct"] * n / 100), n)
+    return f"{row['success_pct']:5.1f}% [{100 * lo:.0f}-{100 * hi:.0f}] of {n:<3}"
 
 
 def _trained(train_dir: Path, settings: dict) -> bool:
@@ -322,7 +347,7 @@ def main() -> int:
             done[(task, condition, evaluation)] = row
     print()
     print(f"evaluation: {evaluation}")
-    print(f"{'task':<22} {'(a) source':>18} {'(b) variants':>18} {'b - a':>7}")
+    print(f"{'task':<22} {'(a) source':>30} {'(b) variants':>30} {'b - a':>7}")
     for task in tasks:
         a, b = done.get((task, "source", evaluation)), done.get((task, "variants", evaluation))
         if a is None or b is None:
@@ -330,8 +355,8 @@ def main() -> int:
             continue
         results.append((a["success_pct"], b["success_pct"]))
         print(
-            f"{task:<22} {a['success_pct']:6.1f}% of {a['eval_episodes']:<3} ({a['train_episodes']:>3} ep) "
-            f"{b['success_pct']:6.1f}% of {b['eval_episodes']:<3} ({b['train_episodes']:>3} ep) "
+            f"{task:<22} {_rate(a)} ({a['train_episodes']:>3} ep) "
+            f"{_rate(b)} ({b['train_episodes']:>3} ep) "
             f"{b['success_pct'] - a['success_pct']:+6.1f}"
         )
         for name, row in (("(a)", a), ("(b)", b)):
@@ -340,7 +365,7 @@ def main() -> int:
     if results:
         mean_a = sum(r[0] for r in results) / len(results)
         mean_b = sum(r[1] for r in results) / len(results)
-        print(f"{'mean':<22} {mean_a:17.1f}% {mean_b:17.1f}% {mean_b - mean_a:+6.1f}")
+        print(f"{'mean':<22} {mean_a:29.1f}% {mean_b:29.1f}% {mean_b - mean_a:+6.1f}")
     return 0
 
 
