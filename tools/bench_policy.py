@@ -2,7 +2,7 @@
 
     .venv/bin/python tools/bench_policy.py manifests/tcdm40_pkda.yaml --tasks a,b,c \\
         [--out out/bench_variants] [--count 100] [--steps 2000] [--episodes 50] [--rows rows.jsonl] \\
-        [--chunk 10] [--action-steps N | --temporal-ensemble COEFF]
+        [--chunk 10] [--train-seed 0] [--action-steps N | --temporal-ensemble COEFF]
 
 For each task (three tasks with different objects is the intended use):
 
@@ -24,11 +24,13 @@ table says how the failed ones failed: not grasped, lost after the grasp (droppe
 or held but failing TSR.
 
 The policy predicts chunks of ``--chunk`` actions (10 by default; another size trains its own
-checkpoints, ``train_<condition>_chunk<N>``) and, by default, plays each chunk whole before it runs
-again. ``--action-steps N`` plays only the first N of each chunk (closer to closed loop), and
-``--temporal-ensemble COEFF`` runs it every control step and plays the average of the chunks'
-predictions for that step, weighted ``exp(-COEFF i)`` (ACT's temporal ensembling).  These change
-only the evaluation: a checkpoint trained with the same ``--steps`` and ``--batch-size`` is reused.
+checkpoints, ``train_<condition>_chunk<N>``; so does ``--train-seed S``, ``..._seed<S>``, which
+repeats the trainings to show how much a result moves with the training alone) and, by default,
+plays each chunk whole before it runs again. ``--action-steps N`` plays only the first N of each
+chunk (closer to closed loop), and ``--temporal-ensemble COEFF`` runs it every control step and plays
+the average of the chunks' predictions for that step, weighted ``exp(-COEFF i)`` (ACT's temporal
+ensembling).  These change only the evaluation: a checkpoint trained with the same ``--steps`` and
+``--batch-size`` is reused.
 """
 
 from __future__ import annotations
@@ -121,8 +123,8 @@ def failure_counts(verdicts: list[dict]) -> Counter:
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """The Wilson score interval of a success rate (95 % with the default ``z``), as fractions.
 
-    50 scenes measure a rate only to about +-12 points at 30 % (19 to 44 %): the printed interval says how much
-    of a difference between two policies one evaluation can show."""
+    50 scenes measure a rate only to about +-12 points at 30 % (19 to 44 %): the printed interval
+    says how much of a difference between two policies one evaluation can show."""
     if n <= 0:
         raise ValueError("n must be positive")
     if not 0 <= successes <= n:
@@ -171,7 +173,7 @@ def _train(task: str, condition: str, ds: Path, train_dir: Path, args, log: str)
             "--log_freq=500",
             f"--save_freq={args.steps}",
             f"--output_dir={train_dir}",
-            "--seed=0",
+            f"--seed={args.train_seed}",
         ],
         train_dir.parent / f"{log}.log",
     )
@@ -204,6 +206,12 @@ def main() -> int:
         help="ACT's chunk_size: control steps predicted at once (trained for)",
     )
     parser.add_argument(
+        "--train-seed",
+        type=int,
+        default=0,
+        help="lerobot-train's seed: another seed trains both policies again (a repeat of the bench)",
+    )
+    parser.add_argument(
         "--action-steps",
         type=int,
         default=None,
@@ -228,9 +236,13 @@ def main() -> int:
         evaluation = (
             "chunks" if args.action_steps == args.chunk else f"{args.action_steps} of each chunk"
         )
-    trained = "" if args.chunk == CHUNK else f"_chunk{args.chunk}"  # its own checkpoints
+    # a chunk size or a training seed other than the default trains its own checkpoints
+    trained = "" if args.chunk == CHUNK else f"_chunk{args.chunk}"
     if trained:
         evaluation = f"chunk {args.chunk}, {evaluation}"
+    if args.train_seed != 0:
+        trained += f"_seed{args.train_seed}"
+        evaluation = f"training seed {args.train_seed}, {evaluation}"
 
     manifest = load_manifest(args.manifest, output=args.out)
     entries = {e.id: e for e in manifest.entries if e.parent_id is None}
