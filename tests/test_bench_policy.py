@@ -53,3 +53,9 @@ def test_wilson_interval_brackets_the_rate_and_narrows_with_more_scenes(bench_po
     assert lo < lo4 < 0.3 < hi4 < hi
     with pytest.raises(ValueError, match="successes"):
         bench_policy.wilson_interval(51, 50)
+
+
+def test_each_variant_count_keeps_its_own_dataset_and_checkpoints(bench_policy):
+    assert bench_policy._condition_name("source", 0) == "source"
+    assert bench_policy._condition_name("variants", bench_policy.DEFAULT_COUNT) == "variants"
+    assert bench_policy._condition_name("variants", 300) == "variants300"

@@ -9,7 +9,8 @@ For each task (three tasks with different objects is the intended use):
 1. the entry and its ``--count`` variants run (cached when ``tools/bench_variants.py`` ran them on
    the same ``--out``), and two state-only LeRobot datasets are written as ``pkda-datagen`` writes
    them (``keep: successes``): (a) the single source episode, (b) the source episode and the
-   successful variants;
+   successful variants (``dataset_variants``, or ``dataset_variants<count>`` for a ``--count`` other
+   than 100: each count keeps its own dataset and checkpoints);
 2. ``lerobot-train`` trains an ACT policy on each (``--steps``, CPU, unmodified LeRobot; a small
    ACT, :data:`SMALL_ACT`), with the same settings for both;
 3. ``lerobot-eval`` evaluates each checkpoint on ``--episodes`` randomized scenes of our environment
@@ -60,6 +61,8 @@ from bench_variants import variant_settings  # noqa: E402
 from pkda_datagen.manifest import load_manifest  # noqa: E402
 
 BIN = Path(sys.executable).parent
+#: Variants generated per task by default.
+DEFAULT_COUNT = 100
 #: ACT's action chunk by default: the actions (control steps) the policy predicts at once.
 CHUNK = 10
 #: A small ACT for the CPU (4.3 M parameters instead of 40 M: about 0.13 s per batch of 32 here
@@ -179,6 +182,14 @@ def _train(task: str, condition: str, ds: Path, train_dir: Path, args, log: str)
     )
 
 
+def _condition_name(condition: str, count: int) -> str:
+    """The name of a condition's dataset, checkpoints and rows: ``source``, ``variants`` (the default
+    100) or ``variants<count>``, so that runs with another ``--count`` keep their own."""
+    if condition == "variants" and count != DEFAULT_COUNT:
+        return f"variants{count}"
+    return condition
+
+
 def _outcomes(row: dict) -> str:
     counts = row.get("outcomes") or {}
     return ", ".join(f"{k} {n}" for k, n in sorted(counts.items(), key=lambda kv: -kv[1]))
@@ -194,7 +205,7 @@ def main() -> int:
     parser.add_argument("manifest")
     parser.add_argument("--tasks", required=True, help="comma-separated entry ids")
     parser.add_argument("--out", default="out/bench_variants")
-    parser.add_argument("--count", type=int, default=100)
+    parser.add_argument("--count", type=int, default=DEFAULT_COUNT, help="variants generated")
     parser.add_argument("--steps", type=int, default=2000, help="lerobot-train steps per policy")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--episodes", type=int, default=50, help="lerobot-eval scenes per policy")
@@ -258,7 +269,7 @@ def main() -> int:
                 r = json.loads(line)
             except json.JSONDecodeError:
                 continue
-            done[(r["task"], r["condition"], r.get("evaluation", "chunks"))] = r
+            done[(r["task"], r.get("name", r["condition"]), r.get("evaluation", "chunks"))] = r
     results = []
     out = Path(args.out).resolve()
     for task in tasks:
@@ -278,22 +289,23 @@ def main() -> int:
         _task_manifest(entry, run_out, variants, m_path)
         datasets = {}
         for condition, count in (("source", 0), ("variants", args.count)):
-            if (task, condition, evaluation) in done:
+            name = _condition_name(condition, count)  # its dataset's, checkpoints' and rows' name
+            if (task, name, evaluation) in done:
                 continue
-            ds = work / f"dataset_{condition}"
+            ds = work / f"dataset_{name}"
             if not ds.exists():
-                built_manifest = work / f"m_{condition}.yaml"
+                built_manifest = work / f"m_{name}.yaml"
                 _task_manifest(entry, run_out, {**variants, "count": count}, built_manifest)
                 _run(
                     [str(BIN / "pkda-datagen"), str(built_manifest), "--no-progress"],
-                    work / f"datagen_{condition}.log",
+                    work / f"datagen_{name}.log",
                 )
                 shutil.copytree(_dataset(run_out), ds)
-            datasets[condition] = ds
-        for condition, ds in datasets.items():
+            datasets[condition, name] = ds
+        for (condition, name), ds in datasets.items():
             info = json.loads((ds / "meta" / "info.json").read_text())
             episodes = int(info["total_episodes"])
-            train_dir = work / f"train_{condition}{trained}"
+            train_dir = work / f"train_{name}{trained}"
             trained_with = {
                 "steps": args.steps,
                 "batch_size": args.batch_size,
@@ -302,14 +314,12 @@ def main() -> int:
             train_s = 0.0
             if not _trained(train_dir, trained_with):
                 shutil.rmtree(train_dir, ignore_errors=True)
-                train_s = _train(
-                    task, condition, ds, train_dir, args, f"train_{condition}{trained}"
-                )
+                train_s = _train(task, condition, ds, train_dir, args, f"train_{name}{trained}")
                 (train_dir / "pkda_bench.json").write_text(json.dumps(trained_with))
             label = (
-                condition
+                name
                 if evaluation == "chunks"
-                else f"{condition}_{evaluation.replace(' ', '_').replace(',', '')}"
+                else f"{name}_{evaluation.replace(' ', '_').replace(',', '')}"
             )
             eval_dir = work / f"eval_{label}"
             shutil.rmtree(eval_dir, ignore_errors=True)
@@ -342,6 +352,8 @@ def main() -> int:
             row = {
                 "task": task,
                 "condition": condition,
+                "name": name,
+                "variants": args.count if condition == "variants" else 0,
                 "evaluation": evaluation,
                 "train_episodes": episodes,
                 "steps": args.steps,
@@ -356,12 +368,13 @@ def main() -> int:
             if rows_path:
                 with open(rows_path, "a") as f:
                     f.write(json.dumps(row) + "\n")
-            done[(task, condition, evaluation)] = row
+            done[(task, name, evaluation)] = row
     print()
     print(f"evaluation: {evaluation}")
     print(f"{'task':<22} {'(a) source':>30} {'(b) variants':>30} {'b - a':>7}")
     for task in tasks:
-        a, b = done.get((task, "source", evaluation)), done.get((task, "variants", evaluation))
+        a = done.get((task, "source", evaluation))
+        b = done.get((task, _condition_name("variants", args.count), evaluation))
         if a is None or b is None:
             print(f"{task:<22} incomplete")
             continue
