@@ -263,11 +263,14 @@ def run_controlled(
     sim: SimSettings,
     render: bool = False,
     on_step: Callable[[int, mujoco.MjData], None] | None = None,
+    execution_noise: Callable[[int, np.ndarray], np.ndarray] | None = None,
 ) -> tuple[Episode, bool]:
     """Record ``num_steps`` control steps from ``data``; ``controller(s, data)`` gives step s's targets.
 
     ``on_step(s, data)`` is called after step s is recorded and before its control is
-    applied (e.g. to snapshot the state).  Returns the Episode (without failure hints)
+    applied (e.g. to snapshot the state).  ``execution_noise(s, ctrl)``, when given, is what the
+    hand executes instead of the controller's ``ctrl``; the episode still records ``ctrl``
+    (:mod:`pkda_datagen.variants.noise`).  Returns the Episode (without failure hints)
     and whether it diverged.  The rollout stops early when the simulation diverges or the
     object falls below the table (:func:`fell_off_table`); the Episode says why.
     """
@@ -282,7 +285,8 @@ def run_controlled(
                 on_step(s, data)
             ctrl = np.asarray(controller(s, data), dtype=float)
             recorder.set_ctrl(s, ctrl)
-            reason = step_control(model, data, ctrl, substeps, sim)
+            executed = ctrl if execution_noise is None else execution_noise(s, ctrl)
+            reason = step_control(model, data, executed, substeps, sim)
             diverged = reason is not None
             reason = reason or fell_off_table(scene, data, sim)
             if reason is not None:

@@ -153,3 +153,37 @@ def test_a_mujoco_instability_is_the_stop_reason_and_stays_off_stdout(
     assert ep.stopped_at_s == pytest.approx(0.0)
     assert "WARNING" not in out.out + out.err and "Nan, Inf" not in out.out + out.err
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_execution_noise_disturbs_the_hand_and_the_episode_keeps_the_controller_targets(
+    episode, tmp_path
+):
+    from pkda_datagen.rollout import run_controlled, start_data
+    from pkda_datagen.scene import SimSettings
+
+    _, proposal, demo = episode
+    scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
+    ctrl = proposal.a_primary[:, [proposal.actuator_names.index(n) for n in scene.actuator_names]]
+    steps = 10
+
+    def rollout(noise):
+        data = start_data(
+            scene, demo, proposal.q_control[0], np.zeros(30), ctrl[0], proposal.joint_names
+        )
+        executed = []
+
+        def disturbed(s, c):
+            executed.append(c + 0.05)
+            return executed[-1]
+
+        ep, _ = run_controlled(
+            scene, demo, data, steps, lambda s, _d: ctrl[s], 25, SimSettings(),
+            execution_noise=disturbed if noise else None,
+        )  # fmt: skip
+        return ep, executed
+
+    clean, _ = rollout(False)
+    noisy, executed = rollout(True)
+    assert len(executed) == steps
+    np.testing.assert_array_equal(noisy.ctrl, ctrl[:steps])  # the targets, not what was executed
+    assert np.abs(noisy.qpos[-1] - clean.qpos[-1]).max() > 1e-3  # the hand was disturbed

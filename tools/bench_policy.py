@@ -2,7 +2,8 @@
 
     .venv/bin/python tools/bench_policy.py manifests/tcdm40_pkda.yaml --tasks a,b,c \\
         [--out out/bench_variants] [--count 100] [--steps 2000] [--episodes 50] [--rows rows.jsonl] \\
-        [--chunk 10] [--train-seed 0] [--action-steps N | --temporal-ensemble COEFF]
+        [--chunk 10] [--train-seed 0] [--variants YAML] \\
+        [--action-steps N | --temporal-ensemble COEFF]
 
 For each task (three tasks with different objects is the intended use):
 
@@ -10,7 +11,8 @@ For each task (three tasks with different objects is the intended use):
    the same ``--out``), and two state-only LeRobot datasets are written as ``pkda-datagen`` writes
    them (``keep: successes``): (a) the single source episode, (b) the source episode and the
    successful variants (``dataset_variants``, or ``dataset_variants<count>`` for a ``--count`` other
-   than 100: each count keeps its own dataset and checkpoints);
+   than 100: each count keeps its own dataset and checkpoints; ``--variants '{execution_noise_rad:
+   0.05}'`` sets further ``variants:`` settings, named by their digest, ``variants_1a2b3c``);
 2. ``lerobot-train`` trains an ACT policy on each (``--steps``, CPU, unmodified LeRobot; a small
    ACT, :data:`SMALL_ACT`), with the same settings for both;
 3. ``lerobot-eval`` evaluates each checkpoint on ``--episodes`` randomized scenes of our environment
@@ -37,6 +39,7 @@ ensembling).  These change only the evaluation: a checkpoint trained with the sa
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -182,12 +185,17 @@ def _train(task: str, condition: str, ds: Path, train_dir: Path, args, log: str)
     )
 
 
-def _condition_name(condition: str, count: int) -> str:
+def _condition_name(condition: str, count: int, override: dict | None = None) -> str:
     """The name of a condition's dataset, checkpoints and rows: ``source``, ``variants`` (the default
-    100) or ``variants<count>``, so that runs with another ``--count`` keep their own."""
-    if condition == "variants" and count != DEFAULT_COUNT:
-        return f"variants{count}"
-    return condition
+    100) or ``variants<count>``, and a digest of the ``--variants`` settings when there are any
+    (``variants300_1a2b3c``), so that runs with other variants keep their own."""
+    if condition != "variants":
+        return condition
+    name = "variants" if count == DEFAULT_COUNT else f"variants{count}"
+    if override:
+        digest = hashlib.sha1(json.dumps(override, sort_keys=True).encode()).hexdigest()
+        name += f"_{digest[:6]}"
+    return name
 
 
 def _outcomes(row: dict) -> str:
@@ -210,6 +218,11 @@ def main() -> int:
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--episodes", type=int, default=50, help="lerobot-eval scenes per policy")
     parser.add_argument("--rows", default="")
+    parser.add_argument(
+        "--variants",
+        default="",
+        help="YAML mapping of variants: settings for the generated variants (e.g. execution noise)",
+    )
     parser.add_argument(
         "--chunk",
         type=int,
@@ -255,6 +268,9 @@ def main() -> int:
         trained += f"_seed{args.train_seed}"
         evaluation = f"training seed {args.train_seed}, {evaluation}"
 
+    override = yaml.safe_load(args.variants) if args.variants else {}
+    if not isinstance(override, dict):
+        parser.error(f"--variants must be a YAML mapping, got {args.variants!r}")
     manifest = load_manifest(args.manifest, output=args.out)
     entries = {e.id: e for e in manifest.entries if e.parent_id is None}
     tasks = args.tasks.split(",")
@@ -276,7 +292,9 @@ def main() -> int:
         entry = entries[task]
         work = out / "policy" / task
         work.mkdir(parents=True, exist_ok=True)
-        variants = variant_settings(entry, {"count": args.count}).model_dump(mode="json")
+        variants = variant_settings(entry, {**override, "count": args.count}).model_dump(
+            mode="json"
+        )
         # Its own output, seeded with the task's artifacts from --out (bench_variants may hold
         # --out's lock meanwhile): the stages are cached, only the export runs.
         run_out = work / "run"
@@ -289,7 +307,8 @@ def main() -> int:
         _task_manifest(entry, run_out, variants, m_path)
         datasets = {}
         for condition, count in (("source", 0), ("variants", args.count)):
-            name = _condition_name(condition, count)  # its dataset's, checkpoints' and rows' name
+            # its dataset's, checkpoints' and rows' name
+            name = _condition_name(condition, count, override)
             if (task, name, evaluation) in done:
                 continue
             ds = work / f"dataset_{name}"
@@ -354,6 +373,7 @@ def main() -> int:
                 "condition": condition,
                 "name": name,
                 "variants": args.count if condition == "variants" else 0,
+                "variants_settings": override if condition == "variants" else {},
                 "evaluation": evaluation,
                 "train_episodes": episodes,
                 "steps": args.steps,
@@ -374,7 +394,7 @@ def main() -> int:
     print(f"{'task':<22} {'(a) source':>30} {'(b) variants':>30} {'b - a':>7}")
     for task in tasks:
         a = done.get((task, "source", evaluation))
-        b = done.get((task, _condition_name("variants", args.count), evaluation))
+        b = done.get((task, _condition_name("variants", args.count, override), evaluation))
         if a is None or b is None:
             print(f"{task:<22} incomplete")
             continue

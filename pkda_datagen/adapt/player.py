@@ -107,11 +107,18 @@ class EpisodePlayer:
         )[0]
 
     def play(
-        self, policy, handover: int | None, mode: str, with_camera: bool = False, plan=None
+        self,
+        policy,
+        handover: int | None,
+        mode: str,
+        with_camera: bool = False,
+        plan=None,
+        execution_noise=None,
     ) -> Episode:
         """The whole episode with ``policy``, handing over at step ``handover`` (None: at the end of the
         grasp phase), the planner's rotation offset in ``mode``; ``plan`` overrides the entry's
-        PlannerSettings (e.g. a planner variant)."""
+        PlannerSettings (e.g. a planner variant); ``execution_noise`` disturbs what the hand
+        executes (:func:`~pkda_datagen.rollout.run_controlled`)."""
         if self.task is None:
             raise ValueError("no pre-grasp was found for this entry: only play_primary applies")
         plan = (plan or self.settings.plan).model_copy(update={"rotation_offset": mode})
@@ -132,6 +139,7 @@ class EpisodePlayer:
             self.rate_hz,
             self.settings.sim,
             with_camera,
+            execution_noise=execution_noise,
         )[0]
 
     def judged(self, policy, handover: int | None, plan=None) -> FinalOutcome:
@@ -147,13 +155,15 @@ class EpisodePlayer:
         return outcome, verdict
 
     def judged_episode(
-        self, policy, handover: int | None, plan=None
+        self, policy, handover: int | None, plan=None, make_noise=None
     ) -> tuple[FinalOutcome, Verdict, Episode]:
-        """:meth:`judged`, the Verdict and the Episode of the winning mode."""
+        """:meth:`judged`, the Verdict and the Episode of the winning mode.  ``make_noise()``, when
+        given, makes each played mode's execution noise (a fresh one per episode)."""
         metrics = self.settings.metrics
         best, best_key = None, None
         for mode in rotation_offset_modes(plan or self.settings.plan):
-            episode = self.play(policy, handover, mode, plan=plan)
+            noise = None if make_noise is None else make_noise()
+            episode = self.play(policy, handover, mode, plan=plan, execution_noise=noise)
             v = judge(episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(self.demo.fps))
             out = FinalOutcome.of(v, rotation_offset=mode)
             key = judged_rank(out, v)

@@ -255,6 +255,7 @@ def replay_grasp(
     grasp: Grasp,
     fine_tune_env_steps: int = 0,
     source_motion: RigidMotion | None = None,
+    make_noise=None,
 ) -> Episode:
     """A stored grasp played on a (moved, perturbed) demonstration without training: the approach on
     its A_primary to its own pre-grasp (the RL-Configurator runs again, it is cheap), ``grasp.model``
@@ -266,6 +267,9 @@ def replay_grasp(
     ``source_motion``: the rigid motion that moved the source scene into this one; the policy then
     acts through :class:`~pkda_datagen.adapt.frame.SourceFrame` (it observes and acts as in the
     scene it was trained in).
+
+    ``make_noise()``: each played episode's execution noise (the variants'
+    ``execution_noise``, :mod:`pkda_datagen.variants.noise`), or None.
 
     ``fine_tune_env_steps > 0``: when that episode is no success, the policy is trained on from
     the stored one in this scene for that many PPO env steps (:func:`fine_tune_residual`) and the
@@ -279,13 +283,15 @@ def replay_grasp(
         return episode
     plan, h = stored_grasp_replay(settings, grasp)
     frame = source_frame(player.task, source_motion)
-    outcome, verdict, episode = player.judged_episode(through_frame(grasp.model, frame), h, plan)
+    outcome, verdict, episode = player.judged_episode(
+        through_frame(grasp.model, frame), h, plan, make_noise
+    )
     if fine_tune_env_steps > 0 and grasp.model is not None and not verdict.success:
         tuned = fine_tune_residual(
             player.task, grasp.model, settings.adapt, fine_tune_env_steps, settings.seed, frame
         )
         tuned_outcome, tuned_verdict, tuned_episode = player.judged_episode(
-            through_frame(tuned, frame), h, plan
+            through_frame(tuned, frame), h, plan, make_noise
         )
         better = judged_rank(tuned_outcome, tuned_verdict) > judged_rank(outcome, verdict)
         notes.append(

@@ -77,6 +77,13 @@ class VariantSettings(BaseModel):
     # until a candidate that succeeds on the source also holds this many of the robust_checks
     # drawn scenes; it keeps the source success that holds the most
     robust_stop_checks: int = Field(default=0, ge=0, le=256)
+    # ours, off by default (0, 0): the hand executes the stored policy's targets plus a correlated
+    # Gaussian disturbance (this standard deviation on angle targets, on slide targets in metres;
+    # correlation time execution_noise_correlation_s) and the episode records the undisturbed
+    # targets, so the dataset shows how the expert corrects (variants.noise; pkda pipeline only)
+    execution_noise_rad: float = Field(default=0.0, ge=0, le=1)
+    execution_noise_m: float = Field(default=0.0, ge=0, le=0.1)
+    execution_noise_correlation_s: float = Field(default=0.1, gt=0, le=10)
     # a Rerun recording per variant (the source entry always has its own)
     rerun: bool = False
 
@@ -178,6 +185,17 @@ def draw_variant(settings: VariantSettings, rng: np.random.Generator, index: int
 #: seed sequences ignore trailing zeros), so the checkpoint is never chosen on the draws it is then
 #: measured on.
 ROBUST_TRAINING_STREAM, ROBUST_CHECK_STREAM = 1, 2
+#: The stream of a variant's execution noise (``variants.execution_noise_rad``, ``_m``), apart from its
+#: draw.
+EXECUTION_NOISE_STREAM = 3
+
+
+def execution_noise_rng(
+    settings: VariantSettings, entry_id: str, index: int
+) -> np.random.Generator:
+    """The random stream of variant ``index``'s execution noise (source entry ``entry_id``)."""
+    crc = zlib.crc32(entry_id.encode("utf-8"))
+    return np.random.default_rng([settings.seed, crc, index, EXECUTION_NOISE_STREAM])
 
 
 def sample_robust_draws(

@@ -26,7 +26,8 @@ from pkda_datagen.poses import RigidMotion
 from pkda_datagen.records import Episode, Grasp, Proposal
 from pkda_datagen.scene import Scene
 from pkda_datagen.variants.make import moved_joint_trajectory, perturb_scene, variant_demonstration
-from pkda_datagen.variants.settings import VariantParams
+from pkda_datagen.variants.noise import ExecutionNoise, actuator_noise_std
+from pkda_datagen.variants.settings import VariantParams, execution_noise_rng
 
 #: The source entry's artifacts a variant is made from, as the worker's ``cached`` keys.
 PARENT_ARTIFACTS = {"source": "parent_source", "propose": "parent_propose", "grasp": "parent_grasp"}
@@ -151,7 +152,36 @@ def variant_transfer_stage(
         grasp,
         fine_tune_env_steps=entry.settings.variants.fine_tune_env_steps,
         source_motion=moved_by(demo),
+        make_noise=noise_maker(entry, scene, proposal.control_rate_hz),
     )
+
+
+def noise_maker(entry: Entry, scene: Scene, control_rate_hz: float):
+    """A maker of the variant's execution noise, each made afresh from the variant's own stream (so
+    every played episode of it sees the same disturbance), or None when both
+    ``execution_noise_rad`` and ``execution_noise_m`` are 0."""
+    settings = entry.settings.variants
+    if settings.execution_noise_rad == 0 and settings.execution_noise_m == 0:
+        return None
+    index = params_of(entry).index
+    source_id = entry.parent_id or entry.id
+    try:
+        std = actuator_noise_std(
+            scene.model, settings.execution_noise_rad, settings.execution_noise_m
+        )
+    except ValueError as e:
+        raise VariantError(f"variant {entry.id!r}: variants.execution_noise_rad: {e}") from e
+
+    def make() -> ExecutionNoise:
+        return ExecutionNoise(
+            std=std,
+            correlation_s=settings.execution_noise_correlation_s,
+            ctrl_range=scene.model.actuator_ctrlrange,
+            control_rate_hz=control_rate_hz,
+            rng=execution_noise_rng(settings, source_id, index),
+        )
+
+    return make
 
 
 def moved_by(demo: Demonstration) -> RigidMotion | None:

@@ -195,3 +195,27 @@ def test_fine_tune_trains_a_failing_variant_on_and_never_the_stored_grasp(ran, t
     assert rows["mug.v000"]["status"] == "ok"
     assert "fine-tuned the residual for 64 env steps" in rows["mug.v000"]["reason"]
     assert art.EntryStore(out, "mug").read("grasp") == before
+
+
+def test_execution_noise_disturbs_a_nominal_variant_and_keeps_the_expert_targets(ran, tmp_path):
+    import shutil
+
+    manifest, _ = ran
+    out = tmp_path / "out"
+    shutil.copytree(manifest.output / "work" / "mug", out / "work" / "mug")
+    path = tmp_path / "m.yaml"
+    text = manifest.path.read_text().replace(
+        "variants: {count: 2}",
+        "variants: {count: 1, execution_noise_rad: 0.05, execution_noise_m: 0.004}",
+    )
+    path.write_text(text.replace("output: out", f"output: {out}"))
+    report = run_manifest(load_manifest(path), RunOptions(progress=False, only=["mug"]))
+    rows = {r["entry"]: r for r in report.rows}
+    assert [p.action for p in report.plans][:2] == ["cached", "run"]
+    assert rows["mug.v000"]["status"] == "ok"
+    source, variant = _episode(out, "mug"), _episode(out, "mug.v000")
+    # the same scene and start, but the hand was disturbed: another motion ...
+    np.testing.assert_array_equal(variant.qpos[0], source.qpos[0])
+    assert np.abs(variant.qpos - source.qpos).max() > 1e-3
+    # ... and the recorded actions are the expert's, taken at the disturbed states
+    assert not np.array_equal(variant.ctrl, source.ctrl)
