@@ -176,42 +176,33 @@ entries:
     assert [json.loads(x)["entry_id"] for x in lines] == ["duck", "duck.v000", "duck.v001"]
 
 
-def test_fine_tune_trains_a_failing_variant_on_and_never_the_stored_grasp(ran, tmp_path):
+def _mug_again(ran, tmp_path, variants: str):
+    """The stored ``mug`` entry run again into a fresh output with ``variants: {variants}``; the
+    output folder and the report (the source is cached, its variant runs)."""
     import shutil
 
     manifest, _ = ran
     out = tmp_path / "out"
     shutil.copytree(manifest.output / "work" / "mug", out / "work" / "mug")
     path = tmp_path / "m.yaml"
-    text = manifest.path.read_text().replace(
-        "variants: {count: 2}", "variants: {count: 1, fine_tune_env_steps: 64}"
-    )
+    text = manifest.path.read_text().replace("variants: {count: 2}", f"variants: {variants}")
     path.write_text(text.replace("output: out", f"output: {out}"))
-    m = load_manifest(path)
     before = art.EntryStore(out, "mug").read("grasp")
-    report = run_manifest(m, RunOptions(progress=False, only=["mug"]))
-    rows = {r["entry"]: r for r in report.rows}
+    report = run_manifest(load_manifest(path), RunOptions(progress=False, only=["mug"]))
     assert [p.action for p in report.plans][:2] == ["cached", "run"]  # the source is not retrained
+    assert art.EntryStore(out, "mug").read("grasp") == before
+    return out, {r["entry"]: r for r in report.rows}
+
+
+def test_fine_tune_trains_a_failing_variant_on_and_never_the_stored_grasp(ran, tmp_path):
+    _, rows = _mug_again(ran, tmp_path, "{count: 1, fine_tune_env_steps: 64}")
     assert rows["mug.v000"]["status"] == "ok"
     assert "fine-tuned the residual for 64 env steps" in rows["mug.v000"]["reason"]
-    assert art.EntryStore(out, "mug").read("grasp") == before
 
 
 def test_execution_noise_disturbs_a_nominal_variant_and_keeps_the_expert_targets(ran, tmp_path):
-    import shutil
-
-    manifest, _ = ran
-    out = tmp_path / "out"
-    shutil.copytree(manifest.output / "work" / "mug", out / "work" / "mug")
-    path = tmp_path / "m.yaml"
-    text = manifest.path.read_text().replace(
-        "variants: {count: 2}",
-        "variants: {count: 1, execution_noise_rad: 0.05, execution_noise_m: 0.004}",
-    )
-    path.write_text(text.replace("output: out", f"output: {out}"))
-    report = run_manifest(load_manifest(path), RunOptions(progress=False, only=["mug"]))
-    rows = {r["entry"]: r for r in report.rows}
-    assert [p.action for p in report.plans][:2] == ["cached", "run"]
+    noise = "{count: 1, execution_noise_rad: 0.05, execution_noise_m: 0.004}"
+    out, rows = _mug_again(ran, tmp_path, noise)
     assert rows["mug.v000"]["status"] == "ok"
     source, variant = _episode(out, "mug"), _episode(out, "mug.v000")
     # the same scene and start, but the hand was disturbed: another motion ...
