@@ -13,7 +13,8 @@ package's code (:func:`pkda_datagen.artifacts.stable_hash`), so a changed algori
   ContactAdapt trains over drawn scenes (``variants.robust_from_start``) or on until a success
   holds drawn check scenes (``variants.robust_stop_checks``);
 - ``judge``: the transfer key and the metrics settings;
-- a variant's keys derive from its source entry's and its drawn parameters;
+- a variant's keys derive from its source entry's and its drawn parameters (its transfer's also
+  from ``variants.fine_tune_env_steps`` and the execution noise, ``variants.execution_noise_*``);
 - :func:`export_key`: the judge key with the export and simulation settings (what the dataset
   episode, its videos and the recording are made from).
 """
@@ -56,6 +57,7 @@ def stage_keys(entry: Entry) -> dict[str, str]:
             propose,
             parent["transfer"],
             entry.settings.variants.fine_tune_env_steps,
+            _noise_fingerprint(entry),
         )
         return {
             "source": art.stable_hash("variant-source", parent["source"], params),
@@ -97,7 +99,22 @@ def _robust_fingerprint(entry: Entry) -> dict | None:
     robust = v.robust_env_steps > 0 or v.robust_from_start or v.robust_stop_checks > 0
     if v.count == 0 or not robust or entry.settings.pipeline != "pkda":
         return None
-    return v.model_dump(mode="json", exclude={"count", "successes", "fine_tune_env_steps", "rerun"})
+    return v.model_dump(
+        mode="json", exclude={"count", "successes", "fine_tune_env_steps", "rerun"} | _NOISE
+    )
+
+
+#: The variants settings of the execution noise: a variant's replay depends on them, the source's
+#: training does not.
+_NOISE = {"execution_noise_rad", "execution_noise_m", "execution_noise_correlation_s"}
+
+
+def _noise_fingerprint(entry: Entry) -> dict | None:
+    """A variant's execution-noise settings (:mod:`pkda_datagen.variants.noise`), None when off."""
+    v = entry.settings.variants
+    if v.execution_noise_rad == 0 and v.execution_noise_m == 0:
+        return None
+    return v.model_dump(mode="json", include=_NOISE)
 
 
 def export_key(entry: Entry, judge_key: str) -> str:

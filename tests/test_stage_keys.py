@@ -81,3 +81,29 @@ def test_the_object_settings_reach_the_propose_key_only_with_the_clearance(tmp_p
     assert propose_key(off, coacd) == propose_key(off, auto)
     assert propose_key(on, coacd) != propose_key(on, auto)
     assert propose_key(on, coacd) != propose_key(off, coacd)
+
+
+def test_execution_noise_keys_the_variants_transfer_and_not_the_source(tmp_path):
+    """A variant replayed with another execution noise is another episode; its source's training,
+    and the variant's drawn scene, are the same."""
+    from pkda_datagen.manifest import load_manifest
+    from pkda_datagen.stage_keys import stage_keys
+
+    def keys(noise: str) -> tuple[dict, dict]:
+        path = tmp_path / "m.yaml"
+        path.write_text(
+            f"defaults: {{variants: {{count: 1, robust_env_steps: 64, {noise}}}}}\n"
+            "entries: [{id: mug, source: {kind: grab-myodm, task: mug_drink3}}]\n"
+        )
+        source, variant = load_manifest(path).entries
+        return stage_keys(source), stage_keys(variant)
+
+    off_source, off_variant = keys("execution_noise_rad: 0")
+    on_source, on_variant = keys("execution_noise_rad: 0.01")
+    longer_source, longer_variant = keys(
+        "execution_noise_rad: 0.01, execution_noise_correlation_s: 0.3"
+    )
+    assert on_source == off_source == longer_source  # the robust residual's training too
+    assert on_variant["propose"] == off_variant["propose"]
+    assert len({off_variant["transfer"], on_variant["transfer"], longer_variant["transfer"]}) == 3
+    assert on_variant["judge"] != off_variant["judge"]
