@@ -146,7 +146,8 @@ def _rate(row: dict) -> str:
     """``row``'s success rate with its 95 % Wilson interval, e.g. ``30.0% [19-44] of 50``."""
     n = row["eval_episodes"]
     lo, hi = wilson_interval(round(row["success_pct"] * n / 100), n)
-    return f"{row['success_pct']:5.1f}% [{100 * lo:.0f}-{100 * hi:.0f}] of {n:<3}"
+    interval = f"[{100 * lo:.0f}-{100 * hi:.0f}]"
+    return f"{row['success_pct']:5.1f}% {interval:<9} of {n:<3}"
 
 
 def _trained(train_dir: Path, settings: dict) -> bool:
