@@ -70,6 +70,10 @@ class ExportSettings(_Strict):
     cameras: list[CameraSettings] | None = Field(default=None, min_length=1, max_length=8)
     use_videos: bool = True
     rerun: bool = True
+    # ours, off by default: observation.environment_state also carries the episode's time (s) as an
+    # eighth value, "time_s", so a state-only policy knows the demonstration's phase (the
+    # primary control it imitates is a function of time); the gym env observes it the same way
+    time_in_environment_state: bool = False
     repo_prefix: str = "pkda"
     task_text: str | None = None  # None: derived from the source (e.g. "mug drink3")
 

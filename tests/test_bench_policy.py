@@ -59,3 +59,8 @@ def test_each_variant_count_keeps_its_own_dataset_and_checkpoints(bench_policy):
     assert bench_policy._condition_name("source", 0) == "source"
     assert bench_policy._condition_name("variants", bench_policy.DEFAULT_COUNT) == "variants"
     assert bench_policy._condition_name("variants", 300) == "variants300"
+    assert bench_policy._condition_name("source", 0, None, timed=True) == "source_time"
+    assert bench_policy._condition_name("variants", 300, {"a": 1}).startswith("variants300_")
+    assert bench_policy._condition_name("variants", 300, {"a": 1}) != bench_policy._condition_name(
+        "variants", 300, {"a": 2}
+    )

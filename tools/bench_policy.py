@@ -2,7 +2,7 @@
 
     .venv/bin/python tools/bench_policy.py manifests/tcdm40_pkda.yaml --tasks a,b,c \\
         [--out out/bench_variants] [--count 100] [--steps 2000] [--episodes 50] [--rows rows.jsonl] \\
-        [--chunk 10] [--train-seed 0] [--variants YAML] \\
+        [--chunk 10] [--train-seed 0] [--variants YAML] [--time-in-state] \\
         [--action-steps N | --temporal-ensemble COEFF]
 
 For each task (three tasks with different objects is the intended use):
@@ -12,7 +12,9 @@ For each task (three tasks with different objects is the intended use):
    them (``keep: successes``): (a) the single source episode, (b) the source episode and the
    successful variants (``dataset_variants``, or ``dataset_variants<count>`` for a ``--count`` other
    than 100: each count keeps its own dataset and checkpoints; ``--variants '{execution_noise_rad:
-   0.05}'`` sets further ``variants:`` settings, named by their digest, ``variants_1a2b3c``);
+   0.05}'`` sets further ``variants:`` settings, named by their digest, ``variants_1a2b3c``;
+   ``--time-in-state`` exports both with the episode's time in ``observation.environment_state``,
+   ``..._time``, and the environment observes it the same way);
 2. ``lerobot-train`` trains an ACT policy on each (``--steps``, CPU, unmodified LeRobot; a small
    ACT, :data:`SMALL_ACT`), with the same settings for both;
 3. ``lerobot-eval`` evaluates each checkpoint on ``--episodes`` randomized scenes of our environment
@@ -95,10 +97,16 @@ def _run(cmd: list[str], log: Path) -> float:
     return time.perf_counter() - start
 
 
-def _task_manifest(entry, out: Path, variants: dict, path: Path) -> None:
-    """A one-entry manifest: the entry's own settings, the variant ranges, state-only export."""
+def _task_manifest(entry, out: Path, variants: dict, path: Path, timed: bool = False) -> None:
+    """A one-entry manifest: the entry's own settings, the variant ranges, state-only export (the
+    episode's time in the environment state when ``timed``)."""
     settings = entry.settings.model_dump(mode="json", exclude={"variants", "export"})
-    settings["export"] = {"camera": False, "rerun": False, "keep": "successes"}
+    settings["export"] = {
+        "camera": False,
+        "rerun": False,
+        "keep": "successes",
+        "time_in_environment_state": timed,
+    }
     settings["variants"] = variants
     source = entry.source.model_dump(mode="json")
     doc = {
@@ -186,17 +194,20 @@ def _train(task: str, condition: str, ds: Path, train_dir: Path, args, log: str)
     )
 
 
-def _condition_name(condition: str, count: int, override: dict | None = None) -> str:
+def _condition_name(
+    condition: str, count: int, override: dict | None = None, timed: bool = False
+) -> str:
     """The name of a condition's dataset, checkpoints and rows: ``source``, ``variants`` (the default
     100) or ``variants<count>``, and a digest of the ``--variants`` settings when there are any
-    (``variants300_1a2b3c``), so that runs with other variants keep their own."""
-    if condition != "variants":
-        return condition
-    name = "variants" if count == DEFAULT_COUNT else f"variants{count}"
-    if override:
-        digest = hashlib.sha1(json.dumps(override, sort_keys=True).encode()).hexdigest()
-        name += f"_{digest[:6]}"
-    return name
+    (``variants300_1a2b3c``), so that runs with other variants keep their own; ``_time`` last for
+    datasets with the time in the environment state (``--time-in-state``)."""
+    name = condition
+    if condition == "variants":
+        name = "variants" if count == DEFAULT_COUNT else f"variants{count}"
+        if override:
+            digest = hashlib.sha1(json.dumps(override, sort_keys=True).encode()).hexdigest()
+            name += f"_{digest[:6]}"
+    return f"{name}_time" if timed else name
 
 
 def _outcomes(row: dict) -> str:
@@ -219,6 +230,11 @@ def main() -> int:
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--episodes", type=int, default=50, help="lerobot-eval scenes per policy")
     parser.add_argument("--rows", default="")
+    parser.add_argument(
+        "--time-in-state",
+        action="store_true",
+        help="export.time_in_environment_state: the episode's time in the policy's input",
+    )
     parser.add_argument(
         "--variants",
         default="",
@@ -305,17 +321,19 @@ def main() -> int:
                 if not target.exists():
                     shutil.copytree(stored, target)
         m_path = work / "m.yaml"  # the variants' ranges: the environment's scenes too
-        _task_manifest(entry, run_out, variants, m_path)
+        _task_manifest(entry, run_out, variants, m_path, args.time_in_state)
         datasets = {}
         for condition, count in (("source", 0), ("variants", args.count)):
             # its dataset's, checkpoints' and rows' name
-            name = _condition_name(condition, count, override)
+            name = _condition_name(condition, count, override, args.time_in_state)
             if (task, name, evaluation) in done:
                 continue
             ds = work / f"dataset_{name}"
             if not ds.exists():
                 built_manifest = work / f"m_{name}.yaml"
-                _task_manifest(entry, run_out, {**variants, "count": count}, built_manifest)
+                _task_manifest(
+                    entry, run_out, {**variants, "count": count}, built_manifest, args.time_in_state
+                )
                 _run(
                     [str(BIN / "pkda-datagen"), str(built_manifest), "--no-progress"],
                     work / f"datagen_{name}.log",
@@ -394,8 +412,14 @@ def main() -> int:
     print(f"evaluation: {evaluation}")
     print(f"{'task':<22} {'(a) source':>30} {'(b) variants':>30} {'b - a':>7}")
     for task in tasks:
-        a = done.get((task, "source", evaluation))
-        b = done.get((task, _condition_name("variants", args.count, override), evaluation))
+        a = done.get((task, _condition_name("source", 0, None, args.time_in_state), evaluation))
+        b = done.get(
+            (
+                task,
+                _condition_name("variants", args.count, override, args.time_in_state),
+                evaluation,
+            )
+        )
         if a is None or b is None:
             print(f"{task:<22} incomplete")
             continue

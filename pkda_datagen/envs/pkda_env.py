@@ -12,8 +12,8 @@ entry is made (:mod:`pkda_datagen.variants.stages`).  ``reset(options={"variant"
 given parameters instead (``{}``: the source scene itself).
 
 - observation: ``agent_pos`` the hand's joint positions (the dataset's ``observation.state``),
-  ``environment_state`` the object pose ``[x, y, z, qw, qx, qy, qz]``
-  (``observation.environment_state``), and with ``obs_type="pixels_agent_pos"`` ``pixels``: a frame
+  ``environment_state`` the object pose ``[x, y, z, qw, qx, qy, qz]``, then the episode's time (s)
+  with the entry's ``export.time_in_environment_state`` (``observation.environment_state``), and with ``obs_type="pixels_agent_pos"`` ``pixels``: a frame
   per camera of the entry's ``export.cameras`` (``observation.images.<camera>``), the fixed ones
   aimed at the moved demonstration's workspace;
 - action: the absolute actuator targets (the dataset's ``action``), held for one control period;
@@ -43,6 +43,7 @@ import numpy as np
 from pkda_datagen import artifacts as art
 from pkda_datagen.errors import PkdaError
 from pkda_datagen.export.cameras import CameraRig
+from pkda_datagen.export.features import environment_state, environment_state_names
 from pkda_datagen.manifest import load_manifest
 from pkda_datagen.metrics import judge
 from pkda_datagen.records import Verdict
@@ -120,6 +121,7 @@ class PkdaEnv(gym.Env):
             else None
         )
         settings = self.entry.settings
+        self.with_time = settings.export.time_in_environment_state  # as the dataset's
         self.cameras = settings.export.camera_list(settings.sim) if obs_type != "state" else ()
         self._reset_scene(VariantParams(index=-1))
         model = self.scene.model
@@ -130,7 +132,9 @@ class PkdaEnv(gym.Env):
             "agent_pos": gym.spaces.Box(
                 -np.inf, np.inf, (len(self.scene.joint_names),), np.float32
             ),
-            "environment_state": gym.spaces.Box(-np.inf, np.inf, (7,), np.float32),
+            "environment_state": gym.spaces.Box(
+                -np.inf, np.inf, (len(environment_state_names(self.with_time)),), np.float32
+            ),
         }
         if self.cameras:
             spaces["pixels"] = gym.spaces.Dict(
@@ -175,7 +179,11 @@ class PkdaEnv(gym.Env):
         oq = scene.object_qpos_adr
         obs: dict[str, Any] = {
             "agent_pos": data.qpos[scene.hand_qpos_adr].astype(np.float32),
-            "environment_state": data.qpos[oq : oq + 7].astype(np.float32),
+            "environment_state": environment_state(
+                data.qpos[oq : oq + 3],
+                data.qpos[oq + 3 : oq + 7],
+                np.array([self.step_index / self.rate_hz]) if self.with_time else None,
+            )[0],
         }
         if self.cameras:
             obs["pixels"] = self._render_cameras()

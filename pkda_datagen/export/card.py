@@ -130,7 +130,8 @@ def dataset_card(facts: CardFacts) -> str:
         "## Features",
         "",
         "`observation.state` (hand joint positions) and `action` (applied actuator targets), in the order "
-        "`meta/info.json` names; `observation.environment_state` (object pose, world, quaternion wxyz); "
+        "`meta/info.json` names; `observation.environment_state` (object pose, world, quaternion wxyz; "
+        "the episode's time in s last when its `names` end with `time_s`); "
         "`observation.ee_pose`, `observation.fingertips_pos`, `observation.fingertip_contact`, "
         "`observation.fingertip_force_n`, `observation.object_velocity`; `reference.human_fingertips_pos` "
         "(the human targets, a label); camera videos `observation.images.*` when rendered.",

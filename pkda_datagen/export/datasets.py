@@ -280,6 +280,7 @@ class Exporter:
                 licence=licence,
                 use_videos=entry.settings.export.use_videos,
                 finger_names=episode.finger_names,
+                time_in_environment_state=entry.settings.export.time_in_environment_state,
             )
         return self.writers[name]
 

@@ -8,7 +8,8 @@ Per frame, at the control rate ``fps``:
   (``Episode.ctrl``), ``names`` = actuator names.
 - ``observation.environment_state`` ``(7,) float32``: simulated object pose
   ``[x, y, z, qw, qx, qy, qz]`` (world metres, quaternion wxyz as everywhere in
-  this project).
+  this project); ``(8,)`` with ``export.time_in_environment_state``, the
+  episode's time in seconds last (``time_s``).
 - ``observation.images.<camera>``: one video per camera, ``(H, W, 3)`` uint8
   frames (absent when no camera is configured).
 - With ``finger_names`` (the runner passes the hand's mapped fingers), the
@@ -47,6 +48,7 @@ from pkda_datagen.poses import pose_velocity_world
 from pkda_datagen.records import Episode
 
 ENV_STATE_NAMES: tuple[str, ...] = ("x", "y", "z", "qw", "qx", "qy", "qz")
+TIME_NAME = "time_s"
 STATE_KEY = "observation.state"
 ACTION_KEY = "action"
 ENV_KEY = "observation.environment_state"
@@ -87,15 +89,35 @@ def index_by_name(have: Sequence[str], want: Sequence[str], what: str, entry_id:
     return np.array([position[n] for n in want], dtype=np.int64)
 
 
+def environment_state_names(with_time: bool) -> list[str]:
+    """The names of ``observation.environment_state``: the object pose, then ``time_s`` when the
+    time is in it (``export.time_in_environment_state``)."""
+    return [*ENV_STATE_NAMES, TIME_NAME] if with_time else list(ENV_STATE_NAMES)
+
+
+def environment_state(
+    object_pos_world: np.ndarray, object_quat_wxyz: np.ndarray, time_s: np.ndarray | None
+) -> np.ndarray:
+    """``observation.environment_state`` rows ``(T, 7)`` (or ``(T, 8)`` with ``time_s (T,)``), float32:
+    the one definition, for the datasets and the gym environment alike."""
+    parts = [np.atleast_2d(object_pos_world), np.atleast_2d(object_quat_wxyz)]
+    if time_s is not None:
+        parts.append(np.asarray(time_s, dtype=float).reshape(-1, 1))
+    return np.concatenate(parts, axis=1).astype(np.float32)
+
+
 def dataset_features(
     joint_names: Sequence[str],
     actuator_names: Sequence[str],
     finger_names: Sequence[str],
     cameras: Mapping[str, tuple[int, int, int]],
     use_videos: bool,
+    time_in_environment_state: bool = False,
 ) -> dict[str, dict]:
     """The LeRobot feature dictionary of a dataset with these joints, actuators, fingers (none: no
-    contact-rich state) and cameras ``name -> (H, W, 3)``."""
+    contact-rich state) and cameras ``name -> (H, W, 3)``; the episode's time last in the
+    environment state when ``time_in_environment_state``."""
+    env_names = environment_state_names(time_in_environment_state)
     feats: dict[str, dict] = {
         STATE_KEY: {"dtype": "float32", "shape": (len(joint_names),), "names": list(joint_names)},
         ACTION_KEY: {
@@ -103,7 +125,7 @@ def dataset_features(
             "shape": (len(actuator_names),),
             "names": list(actuator_names),
         },
-        ENV_KEY: {"dtype": "float32", "shape": (7,), "names": list(ENV_STATE_NAMES)},
+        ENV_KEY: {"dtype": "float32", "shape": (len(env_names),), "names": env_names},
         "tsr_success": {"dtype": "bool", "shape": (1,), "names": None},
         "dtw_distance": {"dtype": "float32", "shape": (1,), "names": None},
         "pkda_success": {"dtype": "bool", "shape": (1,), "names": None},

@@ -54,6 +54,7 @@ from pkda_datagen.export.features import (
     STATE_KEY,
     contact_state,
     dataset_features,
+    environment_state,
     index_by_name,
     require_finite,
     require_shapes,
@@ -111,6 +112,7 @@ class LeRobotEpisodeWriter:
         licence: str = "",
         use_videos: bool = True,
         finger_names: Sequence[str] = (),
+        time_in_environment_state: bool = False,
         *,
         image_shape: Sequence[int] | None = None,
         vcodec: str = "libsvtav1",
@@ -125,6 +127,7 @@ class LeRobotEpisodeWriter:
         self.licence = licence
         self.use_videos = use_videos
         self.finger_names = [str(n) for n in finger_names]
+        self.time_in_environment_state = bool(time_in_environment_state)
         self.cameras = self._camera_shapes(camera_names, image_shape)
         self._finalized = False
         self._num_saved = 0
@@ -207,7 +210,12 @@ class LeRobotEpisodeWriter:
     def features(self) -> dict[str, dict]:
         """The LeRobot feature dictionary this writer declares."""
         return dataset_features(
-            self.joint_names, self.actuator_names, self.finger_names, self.cameras, self.use_videos
+            self.joint_names,
+            self.actuator_names,
+            self.finger_names,
+            self.cameras,
+            self.use_videos,
+            self.time_in_environment_state,
         )
 
     # ------------------------------------------------------------------ writing
@@ -303,9 +311,12 @@ class LeRobotEpisodeWriter:
 
         state = np.asarray(episode.qpos, dtype=np.float64)[:, jidx].astype(np.float32)
         action = np.asarray(episode.ctrl, dtype=np.float64)[:, aidx].astype(np.float32)
-        env = np.concatenate(
-            [np.asarray(episode.object_pos_world), np.asarray(episode.object_quat_wxyz)], axis=1
-        ).astype(np.float32)
+        time_s = np.arange(episode.num_steps) / float(self.fps)
+        env = environment_state(
+            np.asarray(episode.object_pos_world),
+            np.asarray(episode.object_quat_wxyz),
+            time_s if self.time_in_environment_state else None,
+        )
         require_finite({"qpos": state, "ctrl": action, "object pose": env}, entry_id)
         extra = contact_state(episode, self.finger_names, entry_id) if self.finger_names else {}
         tsr = np.array([bool(verdict.tsr_success)], dtype=bool)

@@ -73,6 +73,31 @@ def test_a_stored_episode_replayed_through_the_env_gets_the_judges_verdict(manif
         env.step(stored.ctrl[0])
 
 
+def test_the_time_is_observed_as_the_dataset_stores_it(manifest_path, tmp_path):
+    """With ``export.time_in_environment_state`` the env's ``environment_state`` ends with the
+    episode's time, as the dataset's does; the object pose comes first either way."""
+    timed = tmp_path / "m.yaml"
+    text = manifest_path.read_text().replace(
+        "export: {keep: all,", "export: {time_in_environment_state: true, keep: all,"
+    )
+    timed.write_text(text.replace("output: out", f"output: {manifest_path.parent / 'out'}"))
+    plain = PkdaEnv(str(manifest_path), "mug")
+    env = PkdaEnv(str(timed), "mug")
+    assert env.observation_space["environment_state"].shape == (8,)
+    obs, _ = env.reset(seed=0, options={"variant": {}})
+    start, _ = plain.reset(seed=0, options={"variant": {}})
+    np.testing.assert_array_equal(obs["environment_state"][:7], start["environment_state"])
+    assert obs["environment_state"][7] == 0.0
+    stored = art.episode_from_bytes(
+        art.EntryStore(load_manifest(manifest_path).output, "mug").read("transfer")
+    )
+    for s in range(3):
+        obs, *_ = env.step(stored.ctrl[s])
+    assert obs["environment_state"][7] == pytest.approx(3 / 25)
+    env.close()
+    plain.close()
+
+
 def test_reset_draws_a_scene_from_the_entrys_ranges(manifest_path):
     env = PkdaEnv(str(manifest_path), "mug")
     base = env.demo.object_pos_world[0]

@@ -342,3 +342,17 @@ def test_an_abandoned_dataset_stays_deleted_after_garbage_collection(tmp_path):
     del w
     gc.collect()
     assert not root.exists()
+
+
+def test_the_episode_time_is_the_environment_states_last_value_when_asked(tmp_path):
+    root = tmp_path / "timed"
+    w = _writer(root, cameras=(), time_in_environment_state=True)
+    assert w.features()["observation.environment_state"]["names"] == [*ENV_STATE_NAMES, "time_s"]
+    ep = make_episode(num_steps=6, fps=FPS, image_shape=None)
+    w.add_episode(ep, make_verdict(), "t", "e0", True)
+    w.finalize()
+    env = _column(LeRobotDataset(REPO, root=root), "observation.environment_state")
+    assert env.shape == (6, 8)
+    np.testing.assert_allclose(env[:, 7], np.arange(6) / FPS, atol=1e-6)
+    np.testing.assert_allclose(env[:, :3], ep.object_pos_world, atol=1e-6)
+    np.testing.assert_allclose(env[:, 3:7], ep.object_quat_wxyz, atol=1e-6)
