@@ -112,9 +112,7 @@ _NOISE = {"execution_noise_rad", "execution_noise_m", "execution_noise_correlati
 def _noise_fingerprint(entry: Entry) -> dict | None:
     """A variant's execution-noise settings (:mod:`pkda_datagen.variants.noise`), None when off."""
     v = entry.settings.variants
-    if v.execution_noise_rad == 0 and v.execution_noise_m == 0:
-        return None
-    return v.model_dump(mode="json", include=_NOISE)
+    return v.model_dump(mode="json", include=_NOISE) if v.execution_noise_on else None
 
 
 def export_key(entry: Entry, judge_key: str) -> str:

@@ -13,9 +13,10 @@ given parameters instead (``{}``: the source scene itself).
 
 - observation: ``agent_pos`` the hand's joint positions (the dataset's ``observation.state``),
   ``environment_state`` the object pose ``[x, y, z, qw, qx, qy, qz]``, then the episode's time (s)
-  with the entry's ``export.time_in_environment_state`` (``observation.environment_state``), and with ``obs_type="pixels_agent_pos"`` ``pixels``: a frame
-  per camera of the entry's ``export.cameras`` (``observation.images.<camera>``), the fixed ones
-  aimed at the moved demonstration's workspace;
+  with the entry's ``export.time_in_environment_state`` (``observation.environment_state``), and
+  with ``obs_type="pixels_agent_pos"`` ``pixels``: a frame per camera of the entry's
+  ``export.cameras`` (``observation.images.<camera>``), the fixed ones aimed at the moved
+  demonstration's workspace;
 - action: the absolute actuator targets (the dataset's ``action``), held for one control period;
 - the episode lasts the demonstration (truncated), or ends early when the simulation diverges or
   the object falls off the table (terminated);

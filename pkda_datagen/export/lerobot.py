@@ -311,11 +311,10 @@ class LeRobotEpisodeWriter:
 
         state = np.asarray(episode.qpos, dtype=np.float64)[:, jidx].astype(np.float32)
         action = np.asarray(episode.ctrl, dtype=np.float64)[:, aidx].astype(np.float32)
-        time_s = np.arange(episode.num_steps) / float(self.fps)
         env = environment_state(
             np.asarray(episode.object_pos_world),
             np.asarray(episode.object_quat_wxyz),
-            time_s if self.time_in_environment_state else None,
+            np.arange(episode.num_steps) / self.fps if self.time_in_environment_state else None,
         )
         require_finite({"qpos": state, "ctrl": action, "object pose": env}, entry_id)
         extra = contact_state(episode, self.finger_names, entry_id) if self.finger_names else {}

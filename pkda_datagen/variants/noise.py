@@ -37,6 +37,7 @@ class ExecutionNoise:
     rng: np.random.Generator
     _state: np.ndarray | None = field(default=None, init=False, repr=False)
     _next_step: int = field(default=0, init=False, repr=False)
+    _decay: float = field(default=0.0, init=False, repr=False)  # the AR(1) coefficient per step
 
     def __post_init__(self) -> None:
         self.std = np.asarray(self.std, dtype=float)
@@ -51,6 +52,7 @@ class ExecutionNoise:
                 "execution noise needs std >= 0, correlation_s > 0 and a positive control rate; "
                 f"got {self.std}, {self.correlation_s}, {self.control_rate_hz}"
             )
+        self._decay = float(np.exp(-1.0 / (self.control_rate_hz * self.correlation_s)))
 
     def __call__(self, s: int, ctrl: np.ndarray) -> np.ndarray:
         if s != self._next_step:
@@ -60,7 +62,7 @@ class ExecutionNoise:
         if self._state is None:  # start in the stationary distribution
             self._state = std * self.rng.standard_normal(std.shape)
         else:
-            a = float(np.exp(-1.0 / (self.control_rate_hz * self.correlation_s)))
+            a = self._decay
             self._state = a * self._state + np.sqrt(1 - a * a) * std * self.rng.standard_normal(
                 std.shape
             )

@@ -87,6 +87,11 @@ class VariantSettings(BaseModel):
     # a Rerun recording per variant (the source entry always has its own)
     rerun: bool = False
 
+    @property
+    def execution_noise_on(self) -> bool:
+        """Whether the variants' replays are disturbed (``execution_noise_rad`` or ``_m`` > 0)."""
+        return self.execution_noise_rad > 0 or self.execution_noise_m > 0
+
     @model_validator(mode="after")
     def _ordered(self) -> "VariantSettings":
         for name in _RANGES:
@@ -190,12 +195,15 @@ ROBUST_TRAINING_STREAM, ROBUST_CHECK_STREAM = 1, 2
 EXECUTION_NOISE_STREAM = 3
 
 
-def execution_noise_rng(
-    settings: VariantSettings, entry_id: str, index: int
+def variant_rng(
+    settings: VariantSettings, entry_id: str, index: int, stream: int = 0
 ) -> np.random.Generator:
-    """The random stream of variant ``index``'s execution noise (source entry ``entry_id``)."""
+    """The random stream ``default_rng([seed, crc32(entry_id), index, stream])``: variant ``index``'s
+    draw (``stream`` 0: numpy's seed sequences ignore the trailing zero), or one of the streams kept
+    apart from the draws (:data:`ROBUST_TRAINING_STREAM`, :data:`ROBUST_CHECK_STREAM`,
+    :data:`EXECUTION_NOISE_STREAM`)."""
     crc = zlib.crc32(entry_id.encode("utf-8"))
-    return np.random.default_rng([settings.seed, crc, index, EXECUTION_NOISE_STREAM])
+    return np.random.default_rng([settings.seed, crc, index, stream])
 
 
 def sample_robust_draws(
@@ -203,17 +211,13 @@ def sample_robust_draws(
 ) -> list[VariantParams]:
     """``count`` draws from the variant ranges on ``stream`` (:data:`ROBUST_TRAINING_STREAM` or
     :data:`ROBUST_CHECK_STREAM`), none of them one of the entry's variants."""
-    crc = zlib.crc32(entry_id.encode("utf-8"))
     return [
-        draw_variant(settings, np.random.default_rng([settings.seed, crc, k, stream]), k)
-        for k in range(count)
+        draw_variant(settings, variant_rng(settings, entry_id, k, stream), k) for k in range(count)
     ]
 
 
 def sample_variants(settings: VariantSettings, entry_id: str) -> list[VariantParams]:
     """The ``settings.count`` variants of entry ``entry_id`` (deterministic, see the module docstring)."""
-    crc = zlib.crc32(entry_id.encode("utf-8"))
     return [
-        draw_variant(settings, np.random.default_rng([settings.seed, crc, k]), k)
-        for k in range(settings.count)
+        draw_variant(settings, variant_rng(settings, entry_id, k), k) for k in range(settings.count)
     ]

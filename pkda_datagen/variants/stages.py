@@ -27,7 +27,7 @@ from pkda_datagen.records import Episode, Grasp, Proposal
 from pkda_datagen.scene import Scene
 from pkda_datagen.variants.make import moved_joint_trajectory, perturb_scene, variant_demonstration
 from pkda_datagen.variants.noise import ExecutionNoise, actuator_noise_std
-from pkda_datagen.variants.settings import VariantParams, execution_noise_rng
+from pkda_datagen.variants.settings import EXECUTION_NOISE_STREAM, VariantParams, variant_rng
 
 #: The source entry's artifacts a variant is made from, as the worker's ``cached`` keys.
 PARENT_ARTIFACTS = {"source": "parent_source", "propose": "parent_propose", "grasp": "parent_grasp"}
@@ -161,7 +161,7 @@ def noise_maker(entry: Entry, scene: Scene, control_rate_hz: float):
     every played episode of it sees the same disturbance), or None when both
     ``execution_noise_rad`` and ``execution_noise_m`` are 0."""
     settings = entry.settings.variants
-    if settings.execution_noise_rad == 0 and settings.execution_noise_m == 0:
+    if not settings.execution_noise_on:
         return None
     index = params_of(entry).index
     source_id = entry.parent_id or entry.id
@@ -178,7 +178,7 @@ def noise_maker(entry: Entry, scene: Scene, control_rate_hz: float):
             correlation_s=settings.execution_noise_correlation_s,
             ctrl_range=scene.model.actuator_ctrlrange,
             control_rate_hz=control_rate_hz,
-            rng=execution_noise_rng(settings, source_id, index),
+            rng=variant_rng(settings, source_id, index, EXECUTION_NOISE_STREAM),
         )
 
     return make
