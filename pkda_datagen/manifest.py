@@ -331,6 +331,56 @@ def _validate_entry(index: int, raw: Any, defaults: dict, base_dir: Path) -> Ent
     return Entry(index=index, id=entry_id, source=source, settings=settings)
 
 
+def dataset_name(settings: EntrySettings) -> str:
+    """The dataset an entry's episodes are written to: one per hand and control rate
+    (``<hand>_<rate>hz``, e.g. ``adroit_50hz``)."""
+    return f"{Path(settings.hand).stem}_{settings.control.control_rate_hz}hz"
+
+
+def dataset_layout(settings: EntrySettings) -> dict[str, object]:
+    """The export settings that fix a dataset's features, by field name.  LeRobot declares a
+    dataset's features once, from its first episode, so every entry writing to one dataset must
+    agree on these: the cameras' names and sizes (``export.camera`` / ``export.cameras``), whether
+    they are videos, and whether the time is in ``observation.environment_state``."""
+    export = settings.export
+    cameras = (
+        [(c.name, c.width, c.height) for c in export.camera_list(settings.sim)]
+        if export.camera
+        else []
+    )
+    return {
+        "export.cameras": cameras,
+        "export.use_videos": export.use_videos,
+        "export.time_in_environment_state": export.time_in_environment_state,
+    }
+
+
+def dataset_layout_conflicts(entries: list[Entry]) -> list[InvalidEntry]:
+    """Entries whose :func:`dataset_layout` differs from that of the first entry (in manifest
+    order) writing the same dataset; each names the field, both values and the first entry."""
+    first: dict[str, tuple[Entry, dict[str, object]]] = {}
+    out: list[InvalidEntry] = []
+    for e in entries:
+        if not e.settings.export.lerobot:
+            continue
+        name = dataset_name(e.settings)
+        layout = dataset_layout(e.settings)
+        if name not in first:
+            first[name] = (e, layout)
+            continue
+        owner, wanted = first[name]
+        problems = [
+            f"{e.where}: field {key!r}: {layout[key]!r} differs from {wanted[key]!r} of "
+            f"{owner.where}, which writes the same dataset {name}; a dataset has one feature "
+            "layout, so give both the same value (or another hand or control rate)"
+            for key in layout
+            if layout[key] != wanted[key]
+        ]
+        if problems:
+            out.append(InvalidEntry(e.index, e.id, problems))
+    return out
+
+
 def expand_variants(entries: list[Entry], invalid: list[InvalidEntry]) -> list[Entry]:
     """Each entry followed by its ``variants.count`` variant entries (ids ``<id>.v000``, ...); a
     variant whose id another entry already has is reported in ``invalid`` instead."""
@@ -413,7 +463,11 @@ def load_manifest(path: str | Path, output: str | Path | None = None) -> Manifes
             )
         seen.setdefault(e.id, e.index)
     dup = {x.index for x in invalid}
-    entries = expand_variants([e for e in entries if e.index not in dup], invalid)
+    entries = [e for e in entries if e.index not in dup]
+    conflicts = dataset_layout_conflicts(entries)
+    invalid.extend(conflicts)
+    rejected = {x.index for x in conflicts}
+    entries = expand_variants([e for e in entries if e.index not in rejected], invalid)
     out = Path(output) if output else Path(raw.get("output") or f"pkda_out/{path.stem}")
     if not out.is_absolute():
         out = (base_dir / out).resolve() if output is None else out.resolve()

@@ -146,3 +146,33 @@ def test_the_driver_reads_a_manifest_without_the_simulation_libraries():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]", done.stdout
+
+
+def test_entries_writing_one_dataset_must_agree_on_its_feature_layout(tmp_path):
+    """LeRobot declares a dataset's features from its first episode, so an entry that would write
+    another layout into the same dataset (here the time in the environment state, and no cameras)
+    is reported with the field, both values and the entry it differs from, before any work."""
+    m = load_manifest(
+        write(
+            tmp_path,
+            """
+defaults:
+  hand: adroit
+entries:
+  - {id: a, source: {kind: grab-myodm, task: mug_drink3}}
+  - {id: b, source: {kind: grab-myodm, task: cup_pour1}, export: {time_in_environment_state: true}}
+  - {id: c, source: {kind: grab-myodm, task: cup_pour1}, export: {camera: false}}
+  - {id: d, source: {kind: grab-myodm, task: cup_pour1}, control: {control_rate_hz: 100},
+     export: {time_in_environment_state: true}}
+  - {id: e, source: {kind: grab-myodm, task: cup_pour1}, export: {lerobot: false, camera: false}}
+""",
+        )
+    )
+    assert [e.id for e in m.entries] == ["a", "d", "e"]  # another rate is another dataset
+    problems = {x.id: x.problems for x in m.invalid}
+    assert sorted(problems) == ["b", "c"]
+    (b,) = problems["b"]
+    assert "field 'export.time_in_environment_state': True differs from False" in b
+    assert "entries[0] (id 'a')" in b and "adroit_50hz" in b
+    (c,) = problems["c"]
+    assert "field 'export.cameras': []" in c

@@ -18,6 +18,11 @@ also plays each variant with the policy observing in world coordinates (no
 :mod:`pkda_datagen.variants.robust`, on all cores) from the stored grasp and plays every variant
 with it as well (the ``robust`` column), beside the stored policy; its training time is printed
 apart and not in the CPU seconds per variant.
+``--open-loop`` also plays each variant with the source episode's own residual actions, step by
+step from the variant's pre-grasp, through the source frame (the ``open loop`` column): the stored
+policy is played once in the source scene and what it did is replayed, so the residual does not
+react to the variant's scene (MimicGen's replay of the source actions, on top of the re-proposed
+approach); the closed-loop replay is the ``source frame`` column.
 CPU seconds are ``time.process_time`` of this process per variant and mode.  Nothing is written.
 """
 
@@ -37,6 +42,7 @@ os.environ.setdefault(
 )
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 from bench_variants import variant_settings  # noqa: E402
 
@@ -47,6 +53,56 @@ from pkda_datagen.pipeline import judge_stage, primary_in_scene_order  # noqa: E
 from pkda_datagen.variants import stages  # noqa: E402
 from pkda_datagen.variants.robust import robust_residual, wants_robust  # noqa: E402
 from pkda_datagen.worker import for_transfer  # noqa: E402
+
+
+class RecordedResidual:
+    """A residual policy that records the actions it takes (the source episode's residual)."""
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+        self.actions: list[np.ndarray] = []
+
+    def predict(self, obs, deterministic: bool = True):
+        if float(obs[-1]) == 0.0:  # the normalised time: 0 at the pre-grasp, a new episode
+            self.actions = []
+        action, state = self.policy.predict(obs, deterministic=deterministic)
+        self.actions.append(np.array(action, np.float32))
+        return action, state
+
+
+class OpenLoopResidual:
+    """The recorded residual actions, one per grasp-phase step from the pre-grasp on (the last
+    kept when a longer grasp phase asks for more), whatever the observation."""
+
+    def __init__(self, actions: list[np.ndarray]) -> None:
+        if not actions:
+            raise ValueError("no recorded residual actions to replay")
+        self.actions = actions
+        self.step = 0
+
+    def predict(self, obs, deterministic: bool = True):
+        if float(obs[-1]) == 0.0:
+            self.step = 0
+        action = self.actions[min(self.step, len(self.actions) - 1)]
+        self.step += 1
+        return action, None
+
+
+def source_residual(entry, demo, proposal, grasp) -> list[np.ndarray]:
+    """The stored policy's residual actions in the source entry's own episode (played as the
+    source entry's episode is: its scene, the stored hand-over and planner mode)."""
+    from pkda_datagen.adapt.player import EpisodePlayer
+    from pkda_datagen.adapt.transfer import stored_grasp_replay
+    from pkda_datagen.pipeline import scene_for
+
+    scene = scene_for(entry, demo)
+    player = EpisodePlayer.build(
+        entry.settings, demo, proposal, scene, primary_in_scene_order(proposal, scene)
+    )
+    plan, handover = stored_grasp_replay(entry.settings, grasp)
+    recorder = RecordedResidual(grasp.model)
+    player.judged_episode(recorder, handover, plan)
+    return recorder.actions
 
 
 def replay(entry, out: Path, modes: tuple[str, ...], fine_tune_env_steps: int = 0) -> dict:
@@ -67,6 +123,9 @@ def replay(entry, out: Path, modes: tuple[str, ...], fine_tune_env_steps: int = 
         robust_note = result.note()
         if result.model is not None:
             grasps["robust"] = dataclasses.replace(grasp, model=result.model)
+    if "open loop" in modes and grasp.model is not None:
+        actions = source_residual(entry, demo, proposal, grasp)
+        grasps["open loop"] = dataclasses.replace(grasp, model=OpenLoopResidual(actions))
     successes = dict.fromkeys(modes, 0)
     variants = expand_variants([entry], [])[1:]
     start = time.process_time()
@@ -105,6 +164,11 @@ def main() -> int:
         "--fine-tune", type=int, default=0, help="variants.fine_tune_env_steps for failing variants"
     )
     parser.add_argument(
+        "--open-loop",
+        action="store_true",
+        help="also replay the source episode's residual actions open loop",
+    )
+    parser.add_argument(
         "--robust",
         type=int,
         default=0,
@@ -117,6 +181,8 @@ def main() -> int:
     if args.robust:
         override["robust_env_steps"] = args.robust
     modes = ("world", "source frame") if args.world else ("source frame",)
+    if args.open_loop:
+        modes = (*modes, "open loop")
     if args.robust:
         modes = (*modes, "robust")
     print(f"{'entry':<22} {'variants':>8} " + " ".join(f"{m:>13}" for m in modes) + " cpu s/var")

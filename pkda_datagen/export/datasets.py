@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 from pkda_datagen import artifacts as art
 from pkda_datagen.errors import ExportError
 from pkda_datagen.export.card import CardEpisode, CardFacts, dataset_card
-from pkda_datagen.manifest import Entry
+from pkda_datagen.manifest import Entry, dataset_name
 from pkda_datagen.stage_keys import export_key
 
 if TYPE_CHECKING:
@@ -82,7 +82,7 @@ class Exporter:
 
     @staticmethod
     def dataset_name(entry: Entry) -> str:
-        return f"{Path(entry.settings.hand).stem}_{entry.settings.control.control_rate_hz}hz"
+        return dataset_name(entry.settings)
 
     def recording_path(self, entry: Entry) -> Path:
         return self.out / "rerun" / f"{entry.id}.rrd"
