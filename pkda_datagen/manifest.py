@@ -38,7 +38,7 @@ from pydantic_core import ErrorDetails
 from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.errors import ManifestError
 from pkda_datagen.export.cameras import DEFAULT_CAMERAS, CameraSettings
-from pkda_datagen.hand_config import available_hands
+from pkda_datagen.hand_config import available_hands, resolve_hand_path
 from pkda_datagen.metrics import MetricsConfig
 from pkda_datagen.objects import ObjectSettings
 from pkda_datagen.plan import PlannerSettings
@@ -338,20 +338,25 @@ def dataset_name(settings: EntrySettings) -> str:
 
 
 def dataset_layout(settings: EntrySettings) -> dict[str, object]:
-    """The export settings that fix a dataset's features, by field name.  LeRobot declares a
+    """The settings that fix a dataset's features and identity, by field name.  LeRobot declares a
     dataset's features once, from its first episode, so every entry writing to one dataset must
-    agree on these: the cameras' names and sizes (``export.camera`` / ``export.cameras``), whether
-    they are videos, and whether the time is in ``observation.environment_state``."""
+    agree on these: the hand file (its joints), the cameras' names and sizes (``export.camera`` /
+    ``export.cameras``), whether they are videos, whether the time is in
+    ``observation.environment_state``, and the repo id's prefix.  A camera's view (kind, fov,
+    aim) may differ between entries: the features do not."""
     export = settings.export
     cameras = (
-        [(c.name, c.width, c.height) for c in export.camera_list(settings.sim)]
+        [f"{c.name} {c.width}x{c.height}" for c in export.camera_list(settings.sim)]
         if export.camera
         else []
     )
     return {
+        # two hand files with one name (adroit, custom/adroit.yaml) would share a dataset name
+        "hand": str(resolve_hand_path(settings.hand).resolve()),
         "export.cameras": cameras,
-        "export.use_videos": export.use_videos,
+        "export.use_videos": export.use_videos if cameras else None,  # no cameras: no videos
         "export.time_in_environment_state": export.time_in_environment_state,
+        "export.repo_prefix": export.repo_prefix,  # the dataset's repo id
     }
 
 

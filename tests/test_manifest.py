@@ -174,5 +174,24 @@ entries:
     (b,) = problems["b"]
     assert "field 'export.time_in_environment_state': True differs from False" in b
     assert "entries[0] (id 'a')" in b and "adroit_50hz" in b
-    (c,) = problems["c"]
-    assert "field 'export.cameras': []" in c
+    assert any("field 'export.cameras': []" in p for p in problems["c"])
+
+
+def test_a_dataset_layout_ignores_what_does_not_change_its_features(tmp_path):
+    """Without cameras, use_videos writes nothing; entries may differ in it (and in their seeds)."""
+    m = load_manifest(
+        write(
+            tmp_path,
+            """
+defaults:
+  export: {camera: false}
+entries:
+  - {id: a, source: {kind: grab-myodm, task: mug_drink3}, export: {use_videos: false}}
+  - {id: b, source: {kind: grab-myodm, task: cup_pour1}, seed: 4}
+  - {id: c, source: {kind: grab-myodm, task: cup_pour1}, export: {repo_prefix: other}}
+""",
+        )
+    )
+    assert [e.id for e in m.entries] == ["a", "b"]
+    ((c,),) = [x.problems for x in m.invalid]
+    assert "field 'export.repo_prefix': 'other' differs from 'pkda'" in c
