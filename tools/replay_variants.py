@@ -55,15 +55,23 @@ from pkda_datagen.variants.robust import robust_residual, wants_robust  # noqa: 
 from pkda_datagen.worker import for_transfer  # noqa: E402
 
 
+def starts_episode(obs) -> bool:
+    """Whether ``obs`` is a grasp phase's first observation: its normalised time, the last value of
+    the paper's observation (:meth:`~pkda_datagen.adapt.env.GraspTask.observe`), is 0 only at the
+    pre-grasp.  ``adapt.observe_grip`` appends further values (:func:`replay` refuses it)."""
+    return float(obs[-1]) == 0.0
+
+
 class RecordedResidual:
-    """A residual policy that records the actions it takes (the source episode's residual)."""
+    """A residual policy that records the actions it takes in its latest episode (the source
+    episode's residual)."""
 
     def __init__(self, policy) -> None:
         self.policy = policy
         self.actions: list[np.ndarray] = []
 
     def predict(self, obs, deterministic: bool = True):
-        if float(obs[-1]) == 0.0:  # the normalised time: 0 at the pre-grasp, a new episode
+        if starts_episode(obs):
             self.actions = []
         action, state = self.policy.predict(obs, deterministic=deterministic)
         self.actions.append(np.array(action, np.float32))
@@ -81,7 +89,7 @@ class OpenLoopResidual:
         self.step = 0
 
     def predict(self, obs, deterministic: bool = True):
-        if float(obs[-1]) == 0.0:
+        if starts_episode(obs):
             self.step = 0
         action = self.actions[min(self.step, len(self.actions) - 1)]
         self.step += 1
@@ -89,19 +97,21 @@ class OpenLoopResidual:
 
 
 def source_residual(entry, demo, proposal, grasp) -> list[np.ndarray]:
-    """The stored policy's residual actions in the source entry's own episode (played as the
-    source entry's episode is: its scene, the stored hand-over and planner mode)."""
-    from pkda_datagen.adapt.player import EpisodePlayer
-    from pkda_datagen.adapt.transfer import stored_grasp_replay
+    """The stored policy's residual actions in the source entry's own episode, played as the
+    source entry's episode is (:func:`~pkda_datagen.adapt.transfer.replay_grasp` in its own scene,
+    unmoved: the stored hand-over and planner mode)."""
     from pkda_datagen.pipeline import scene_for
 
     scene = scene_for(entry, demo)
-    player = EpisodePlayer.build(
-        entry.settings, demo, proposal, scene, primary_in_scene_order(proposal, scene)
-    )
-    plan, handover = stored_grasp_replay(entry.settings, grasp)
     recorder = RecordedResidual(grasp.model)
-    player.judged_episode(recorder, handover, plan)
+    replay_grasp(
+        entry.settings,
+        demo,
+        proposal,
+        scene,
+        primary_in_scene_order(proposal, scene),
+        dataclasses.replace(grasp, model=recorder),
+    )
     return recorder.actions
 
 
@@ -123,6 +133,11 @@ def replay(entry, out: Path, modes: tuple[str, ...], fine_tune_env_steps: int = 
         robust_note = result.note()
         if result.model is not None:
             grasps["robust"] = dataclasses.replace(grasp, model=result.model)
+    if "open loop" in modes and entry.settings.adapt.observe_grip:
+        raise SystemExit(
+            f"{entry.id}: --open-loop finds each episode's start by the observation's last value "
+            "(the normalised time), which adapt.observe_grip moves; replay without it"
+        )
     if "open loop" in modes and grasp.model is not None:
         actions = source_residual(entry, demo, proposal, grasp)
         grasps["open loop"] = dataclasses.replace(grasp, model=OpenLoopResidual(actions))
