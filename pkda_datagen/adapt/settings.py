@@ -35,6 +35,10 @@ Ours (the paper is silent), each explained where it is used:
   velocity (its free joint's 6 velocities, scaled by 0.1 as the hand's are) and each distal
   phalanx's contact flag, so the residual policy can see a slip while it happens instead of
   inferring it from one pose (:meth:`GraspTask.observe`, ``docs/hold.md``).
+- ``observation_scaling`` ``none`` (the paper's raw S_t) or ``primary``: the policy standardises
+  each observed value by its mean and spread over the primary trajectory's grasp phase, the
+  spread floored at ``observation_std_floor`` and the result clipped to ``+-observation_clip``
+  (:mod:`pkda_datagen.adapt.standardize`, ``docs/hold.md``).
 - ``log_std_init`` -1.6 (std 0.2 of the normalised action) and a zeroed last
   layer of the action net: the first rollouts reproduce the primary trajectory.
 - ``touch_hold_s`` 0.2 (SR Grasp's ``metrics.grasp_hold_s``) and
@@ -119,5 +123,9 @@ class AdaptSettings(BaseModel):
     learning_rate: float = Field(default=3.0e-4, gt=0, le=1)
     net_arch: tuple[LayerWidth, ...] = Field(default=(256, 256), min_length=1, max_length=16)
     log_std_init: float = Field(default=-1.6, ge=-20, le=2)
+    # ours: the policy's inputs standardised by the primary grasp phase's statistics (adapt.standardize)
+    observation_scaling: Literal["none", "primary"] = "none"
+    observation_std_floor: float = Field(default=0.05, gt=0, le=100)
+    observation_clip: float = Field(default=10.0, gt=0, le=1e4)
     eval_every_rollouts: int = Field(default=1, ge=1, le=10**6)
     judge_whole_episode: bool = True

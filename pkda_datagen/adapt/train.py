@@ -80,6 +80,7 @@ from pkda_datagen.progress_notes import progress_note
 
 if TYPE_CHECKING:
     from pkda_datagen.adapt.frame import SourceFrame
+    from pkda_datagen.adapt.standardize import ObservationScale
 
 
 class StopReason(str, Enum):
@@ -243,6 +244,7 @@ class ResidualTrainer:
         self.scenes = list(scenes)
         self.n_envs = settings.n_envs or max(1, cpus or default_cores())
         self._result: TrainResult | None = None
+        self.scale: ObservationScale | None = None  # set by candidates() (observation_scaling)
 
     @property
     def result(self) -> TrainResult:
@@ -279,6 +281,13 @@ class ResidualTrainer:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # a 2x256 MLP gains nothing from threads; spinning OpenMP
         # threads starve the workers
+        from pkda_datagen.adapt.standardize import primary_observation_scale
+
+        self.scale = (
+            primary_observation_scale(self.task, settings.observation_std_floor)
+            if settings.observation_scaling == "primary"
+            else None
+        )
         model, venv = self._new_learner(self.seed)
         try:
             first = self._evaluate(eval_env, model)
@@ -357,7 +366,8 @@ class ResidualTrainer:
         else:
             fns = [make_env(self.task, learner_seed + i) for i in range(n_envs)]
         normalized = residual_vec_env(fns, learner_seed, settings.gamma)
-        return new_residual_learner(normalized, settings, learner_seed), normalized
+        learner = new_residual_learner(normalized, settings, learner_seed, self.scale)
+        return learner, normalized
 
 
 def residual_vec_env(env_fns: list, seed: int, gamma: float):
@@ -389,11 +399,28 @@ def continued_learner(model, env=None):
     return learner
 
 
-def new_residual_learner(env, settings: AdaptSettings, seed: int):
+def new_residual_learner(
+    env, settings: AdaptSettings, seed: int, scale: ObservationScale | None = None
+):
     """A fresh SB3 PPO learner on ``env`` with the paper's and the manifest's PPO settings, its
-    residual zeroed (:func:`zero_residual_policy`) and no log folder."""
+    residual zeroed (:func:`zero_residual_policy`) and no log folder.  ``scale``: the observation
+    standardisation built into the policy (``adapt.observation_scaling: primary``; None: raw
+    inputs); asked for by the settings, it must be given."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.logger import Logger
+
+    policy_kwargs: dict = {
+        "net_arch": list(settings.net_arch),
+        "log_std_init": settings.log_std_init,
+    }
+    if settings.observation_scaling == "primary":
+        if scale is None:
+            raise ValueError(
+                "adapt.observation_scaling is 'primary' but no ObservationScale was given"
+            )
+        from pkda_datagen.adapt.standardize import standardized_policy_kwargs
+
+        policy_kwargs.update(standardized_policy_kwargs(scale, settings.observation_clip))
 
     learner = PPO(
         "MlpPolicy",
@@ -408,10 +435,7 @@ def new_residual_learner(env, settings: AdaptSettings, seed: int):
         seed=seed,
         verbose=0,
         device="cpu",
-        policy_kwargs={
-            "net_arch": list(settings.net_arch),
-            "log_std_init": settings.log_std_init,
-        },
+        policy_kwargs=policy_kwargs,
     )
     learner.set_logger(
         Logger(folder=None, output_formats=[])

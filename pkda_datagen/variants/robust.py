@@ -244,7 +244,12 @@ def robust_residual(
     env = residual_vec_env(fns, settings.seed, adapt.gamma)
     try:
         if grasp.model is None:  # the primary transferred untrained: start from the zero residual
-            learner = new_residual_learner(env, adapt, settings.seed)
+            scale = None
+            if adapt.observation_scaling == "primary" and source.player.task is not None:
+                from pkda_datagen.adapt.standardize import primary_observation_scale
+
+                scale = primary_observation_scale(source.player.task, adapt.observation_std_floor)
+            learner = new_residual_learner(env, adapt, settings.seed, scale)
         else:
             learner = continued_learner(grasp.model, env)
         rollout = adapt.n_steps * n_envs

@@ -744,3 +744,25 @@ def test_filtered_velocities_are_what_the_env_and_the_whole_episode_both_observe
     # the first observation is the raw velocity itself, the later ones are smoothed
     np.testing.assert_array_equal(env_policy.seen[0], raw_policy.seen[0])
     assert not np.allclose(np.array(env_policy.seen[1:]), np.array(raw_policy.seen[1:]))
+
+
+def test_a_standardised_policy_starts_at_the_primary_and_carries_the_primary_scale(task, setup):
+    from pkda_datagen.adapt.standardize import StandardizedObservation, primary_observation_scale
+
+    adapt = setup[0].settings.adapt.model_copy(
+        update={"max_env_steps": 256, "n_steps": 128, "observation_scaling": "primary"}
+    )
+    scale = primary_observation_scale(task, adapt.observation_std_floor)
+    env = ResidualGraspEnv(task)
+    obs, _ = env.reset()
+    assert scale.mean.shape == obs.shape and np.all(scale.std >= adapt.observation_std_floor)
+    # the normalised time runs from 0 over the grasp phase: its mean lies inside, its spread is real
+    assert 0.0 < scale.mean[-1] < 1.0 and scale.std[-1] > adapt.observation_std_floor
+    cfg = task.config
+    primary = cfg.primary.sim_qpos[cfg.pregrasp_step : cfg.end_step + 1]
+    result = train_residual(task, adapt, seed=1, primary_qpos=primary)
+    assert result.model is not None and result.zero_residual_error_m == 0.0
+    extractor = result.model.policy.features_extractor
+    assert isinstance(extractor, StandardizedObservation)
+    np.testing.assert_allclose(extractor.mean.numpy(), scale.mean, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(extractor.std.numpy(), scale.std, rtol=1e-5)
