@@ -16,8 +16,9 @@ zeroed action net still makes the first evaluation reproduce the primary traject
 
 Example::
 
-    scale = primary_observation_scale(task, std_floor=0.05)
-    kwargs = standardized_policy_kwargs(scale, clip=10.0)  # into PPO's policy_kwargs
+    scale = observation_scale_for(task, settings)  # None unless observation_scaling: primary
+    if scale is not None:  # into PPO's policy_kwargs (train.new_residual_learner does this)
+        kwargs = standardized_policy_kwargs(scale, clip=settings.observation_clip)
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 if TYPE_CHECKING:
     from pkda_datagen.adapt.env import GraspTask
+    from pkda_datagen.adapt.settings import AdaptSettings
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,13 @@ def primary_observation_scale(task: GraspTask, std_floor: float) -> ObservationS
             seen.append(obs)
     stacked = np.asarray(seen, dtype=np.float64)
     return ObservationScale(stacked.mean(axis=0), np.maximum(stacked.std(axis=0), float(std_floor)))
+
+
+def observation_scale_for(task: GraspTask, settings: AdaptSettings) -> ObservationScale | None:
+    """The scale ``settings.observation_scaling`` asks for, measured on ``task`` (None: raw S_t)."""
+    if settings.observation_scaling != "primary":
+        return None
+    return primary_observation_scale(task, settings.observation_std_floor)
 
 
 class StandardizedObservation(BaseFeaturesExtractor):

@@ -281,13 +281,9 @@ class ResidualTrainer:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # a 2x256 MLP gains nothing from threads; spinning OpenMP
         # threads starve the workers
-        from pkda_datagen.adapt.standardize import primary_observation_scale
+        from pkda_datagen.adapt.standardize import observation_scale_for
 
-        self.scale = (
-            primary_observation_scale(self.task, settings.observation_std_floor)
-            if settings.observation_scaling == "primary"
-            else None
-        )
+        self.scale = observation_scale_for(self.task, settings)
         model, venv = self._new_learner(self.seed)
         try:
             first = self._evaluate(eval_env, model)

@@ -244,11 +244,10 @@ def robust_residual(
     env = residual_vec_env(fns, settings.seed, adapt.gamma)
     try:
         if grasp.model is None:  # the primary transferred untrained: start from the zero residual
-            scale = None
-            if adapt.observation_scaling == "primary" and source.player.task is not None:
-                from pkda_datagen.adapt.standardize import primary_observation_scale
+            from pkda_datagen.adapt.standardize import observation_scale_for
 
-                scale = primary_observation_scale(source.player.task, adapt.observation_std_floor)
+            task = source.player.task
+            scale = None if task is None else observation_scale_for(task, adapt)
             learner = new_residual_learner(env, adapt, settings.seed, scale)
         else:
             learner = continued_learner(grasp.model, env)
