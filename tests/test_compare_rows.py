@@ -54,7 +54,7 @@ def test_flips_and_the_like_for_like_orientation(compare_rows, tmp_path, capsys)
         torn_tail=True,
     )
     c = compare_rows.compare(
-        compare_rows.read_rows(base, "pkda"), compare_rows.read_rows(new, "pkda")
+        compare_rows.pipeline_rows(base, "pkda"), compare_rows.pipeline_rows(new, "pkda")
     )
     assert c.tasks == ["a", "b", "c"]  # d is in one file only
     assert (c.gained, c.lost, c.both) == (["c"], ["b"], ["a"])

@@ -46,6 +46,7 @@ os.environ.setdefault(
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
+from bench_rows import read_rows  # noqa: E402
 from entry_overrides import OverrideError, override_entry, parse_pairs  # noqa: E402
 
 from pkda_datagen import pipeline  # noqa: E402
@@ -65,16 +66,7 @@ def _num(x: float, fmt: str) -> str:
 
 def _load_rows(path: Path) -> dict[tuple[str, str], dict]:
     """Finished rows of an earlier run, by (entry, pipeline); a half-written last line is ignored."""
-    done: dict[tuple[str, str], dict] = {}
-    if not path.exists():
-        return done
-    for line in path.read_text().splitlines():
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        done[(row["entry"], row["pipeline"])] = row
-    return done
+    return {(row["entry"], row["pipeline"]): row for row in read_rows(path)}
 
 
 def _nan(x) -> float:

@@ -48,6 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
+from bench_rows import read_rows  # noqa: E402
 
 from pkda_datagen.manifest import Manifest, expand_variants, load_manifest  # noqa: E402
 from pkda_datagen.runner import RunOptions, run_manifest  # noqa: E402
@@ -66,15 +67,8 @@ DEFAULT_RANGES = {
 
 
 def _load_rows(path: Path) -> dict[str, dict]:
-    done: dict[str, dict] = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a half-written last line
-            done[row["entry"]] = row
-    return done
+    """Finished rows of an earlier run, by entry (a half-written last line is ignored)."""
+    return {row["entry"]: row for row in read_rows(path)}
 
 
 def _spread(params: list) -> dict:

@@ -18,11 +18,12 @@ machine").  Nothing is run.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+
+from bench_rows import read_rows
 
 
 @dataclass(frozen=True)
@@ -40,14 +41,12 @@ class Comparison:
 _COUNTED = ("success", "sr_grasp", "sr_follow", "tsr")
 
 
-def read_rows(path: Path, pipeline: str) -> dict[str, dict]:
+def pipeline_rows(path: Path, pipeline: str) -> dict[str, dict]:
     """The rows of ``pipeline`` in a ``--rows`` file, by entry (a half-written last line skipped)."""
+    if not path.is_file():
+        raise OSError(f"{path}: no such rows file")
     rows: dict[str, dict] = {}
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            continue
+    for n, row in enumerate(read_rows(path), start=1):
         if not isinstance(row, dict) or "entry" not in row or "pipeline" not in row:
             raise ValueError(f"{path}:{n}: not a bench_transfer.py row (no 'entry' / 'pipeline')")
         if row["pipeline"] == pipeline:
@@ -88,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--pipeline", default="pkda")
     args = parser.parse_args(argv)
     try:
-        base = read_rows(args.base, args.pipeline)
-        new = read_rows(args.new, args.pipeline)
+        base = pipeline_rows(args.base, args.pipeline)
+        new = pipeline_rows(args.new, args.pipeline)
     except (OSError, ValueError) as err:
         print(f"compare_rows: {err}", file=sys.stderr)
         return 2
