@@ -34,9 +34,13 @@ frame and is wrong for a world-frame ``o_t``).
   grasp sits ~145 deg off the reference about the brush's long axis, and
   ``blend`` turned the hand by that much in 0.3 s and threw the brush (0 of 9
   transfer successes); with ``keep`` 5 of 9 are transfer successes.
+  ``partial`` (ours) slerps it to ``partial_turn_fraction`` of the way to the
+  identity over ``blend_s``: the object ends that share of the offset nearer the
+  reference's orientation, turned at that share of ``blend``'s rate.
   ``judged`` (the default): the full transfer plays every candidate policy
-  with both and keeps the better judged one (:mod:`pkda_datagen.adapt.transfer`);
-  a planner built with it keeps the offset.  Keeping alone is no better overall:
+  with each of ``judged_modes`` (``keep`` and ``blend`` by default) and keeps
+  the better judged one, on a tie the smaller Er
+  (:mod:`pkda_datagen.adapt.transfer`); a planner built with it keeps the offset.  Keeping alone is no better overall:
   on the first 17 TCDM tasks (Adroit, 40k + 60k steps) it gained eyeglasses and
   fryingpan a SR Follow but lost duck_inspect1 (13 transfer successes against
   14 blended) and hammer_use1 ended 122 deg off the reference instead of 30.
@@ -79,13 +83,21 @@ if TYPE_CHECKING:  # imported where used: the manifest imports this module for i
     from scipy.spatial.transform import Rotation
 
 
+PlayedMode = Literal["keep", "partial", "blend"]
+DEFAULT_JUDGED_MODES: tuple[PlayedMode, ...] = ("keep", "blend")
+
+
 class PlannerSettings(BaseModel):
     """Settings of the Wrist Trajectory Planner (manifest ``plan:``)."""
 
     model_config = ConfigDict(extra="forbid")
 
     blend_s: float = Field(default=0.3, ge=0, le=60)
-    rotation_offset: Literal["keep", "blend", "judged"] = "judged"
+    rotation_offset: Literal["keep", "partial", "blend", "judged"] = "judged"
+    partial_turn_fraction: float = Field(default=0.5, gt=0, lt=1)
+    judged_modes: list[PlayedMode] = Field(
+        default_factory=lambda: list(DEFAULT_JUDGED_MODES), min_length=1
+    )
     lead_periods: float = Field(default=1.0, ge=0, le=100)
     squeeze_gain: float = Field(default=1.0, ge=0, le=100)
     squeeze_max_rad: float = Field(default=0.25, ge=0, le=6.3)
@@ -203,11 +215,19 @@ class WristTrajectoryPlanner:
         )
         self.offset_angle_deg = float(np.degrees(offset_rotation.magnitude()))
 
+    def turned_fraction(self) -> float:
+        """The share of the rotation offset the mode turns out: 0 (``keep``),
+        ``partial_turn_fraction`` (``partial``) or 1 (``blend``)."""
+        mode = self.settings.rotation_offset
+        if mode == "blend":
+            return 1.0
+        return self.settings.partial_turn_fraction if mode == "partial" else 0.0
+
     def turn_s(self) -> float:
-        """How long ``blend`` takes to turn the rotation offset out: ``blend_s``, or longer where
-        that would turn faster than ``max_turn_deg_s``."""
+        """How long the mode takes to turn its share of the rotation offset out: ``blend_s``, or
+        longer where that would turn faster than ``max_turn_deg_s``."""
         rate = self.settings.max_turn_deg_s
-        slowest = 0.0 if rate is None else self.offset_angle_deg / rate
+        slowest = 0.0 if rate is None else self.turned_fraction() * self.offset_angle_deg / rate
         return max(self.settings.blend_s, slowest)
 
     def _reference(self, t_steps: float) -> np.ndarray:
@@ -225,11 +245,7 @@ class WristTrajectoryPlanner:
 
     def offset(self, t_steps: float) -> np.ndarray:
         u = self._progress(t_steps, self.settings.blend_s)
-        rotation_u = (
-            self._progress(t_steps, self.turn_s())
-            if self.settings.rotation_offset == "blend"
-            else 0.0
-        )
+        rotation_u = self.turned_fraction() * self._progress(t_steps, self.turn_s())
         return pose_matrix(
             (1 - u) * self._offset_pos, self._offset_slerp([rotation_u]).as_matrix()[0]
         )

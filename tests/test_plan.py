@@ -161,14 +161,51 @@ def test_rotation_offset_kept_or_blended_out():
         PlannerSettings(rotation_offset="snap")
 
 
-def test_turn_rate_limit_turns_a_large_offset_out_at_that_rate():
-    S = 200
-    g = 10
-    rate_hz = 50.0
+def _still_reference(S: int, g: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A reference object resting at the origin, the simulated one held 120 deg off it about z at
+    the hand-over step ``g``, and a wrist 0.2 m above: ``(ref_pos, ref_quat, o_sim, T_grasp)``."""
     ref_pos = np.zeros((S, 3))
     ref_quat = np.tile([1.0, 0, 0, 0], (S, 1))
     o_sim = object_pose_matrix(ref_pos[g], quat(Rotation.from_rotvec([0.0, 0.0, np.radians(120)])))
     T_grasp = mount_pose(np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0]))
+    return ref_pos, ref_quat, o_sim, T_grasp
+
+
+def test_partial_turns_out_its_share_of_the_rotation_offset():
+    S = 60
+    g = 10
+    ref_pos, ref_quat, o_sim, T_grasp = _still_reference(S, g)
+
+    def offset_deg(fraction: float, t: int, **kw) -> float:
+        settings = PlannerSettings(
+            blend_s=0.2, rotation_offset="partial", partial_turn_fraction=fraction, **kw
+        )
+        planner = WristTrajectoryPlanner(ref_pos, ref_quat, 50.0, g, T_grasp, o_sim, settings)
+        np.testing.assert_allclose(planner.wrist_pose(g), T_grasp, atol=1e-12)
+        held = _held_object(planner, T_grasp, o_sim, t)
+        return float(np.degrees(Rotation.from_matrix(held[:3, :3]).magnitude()))
+
+    assert offset_deg(0.5, g + 5) == pytest.approx(90.0, abs=1e-6)  # half of the 0.2 s blend
+    for t in (g + 10, S - 1):  # after the blend: the share not turned out remains
+        assert offset_deg(0.5, t) == pytest.approx(60.0, abs=1e-6)
+        assert offset_deg(0.25, t) == pytest.approx(90.0, abs=1e-6)
+    # the turn-rate limit applies to the share turned: 60 deg at 60 deg/s takes 1 s
+    assert offset_deg(0.5, g + 25, max_turn_deg_s=60.0) == pytest.approx(90.0, abs=1e-6)
+    assert offset_deg(0.5, g + 50, max_turn_deg_s=60.0) == pytest.approx(60.0, abs=1e-6)
+    for bad in (0.0, 1.0):
+        with pytest.raises(Exception):
+            PlannerSettings(partial_turn_fraction=bad)
+    with pytest.raises(Exception):
+        PlannerSettings(judged_modes=[])
+    with pytest.raises(Exception):
+        PlannerSettings(judged_modes=["keep", "judged"])
+
+
+def test_turn_rate_limit_turns_a_large_offset_out_at_that_rate():
+    S = 200
+    g = 10
+    rate_hz = 50.0
+    ref_pos, ref_quat, o_sim, T_grasp = _still_reference(S, g)
 
     def planner(o_grasp: np.ndarray = o_sim, **kw) -> WristTrajectoryPlanner:
         settings = PlannerSettings(blend_s=0.2, rotation_offset="blend", **kw)

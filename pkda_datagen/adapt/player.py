@@ -185,5 +185,6 @@ def judged_rank(outcome: FinalOutcome, verdict: Verdict) -> tuple:
 
 
 def rotation_offset_modes(plan) -> list[str]:
-    """The planner modes a candidate policy is played with: both for ``judged``, else the one set."""
-    return ["keep", "blend"] if plan.rotation_offset == "judged" else [plan.rotation_offset]
+    """The planner modes a candidate policy is played with: ``judged_modes`` for ``judged``, else
+    the one set."""
+    return list(plan.judged_modes) if plan.rotation_offset == "judged" else [plan.rotation_offset]

@@ -400,6 +400,30 @@ def test_judged_rotation_offset_plays_both_modes_and_keeps_the_better(
     )
 
 
+def test_judged_modes_sets_the_modes_played_in_order(judged_duck, monkeypatch):
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from pkda_datagen.adapt import player
+
+    entry, demo, proposal, scene = judged_duck
+    plan = entry.settings.plan.model_copy(update={"judged_modes": ["keep", "partial", "blend"]})
+    entry = replace(entry, settings=entry.settings.model_copy(update={"plan": plan}))
+    played = []
+
+    def fake_judge(episode, cfg, tsr_rate_hz):  # all three succeed; partial has the smallest Er
+        played.append(episode)
+        er = [40.0, 20.0, 30.0][(len(played) - 1) % 3]
+        return SimpleNamespace(sr_grasp=True, tsr_success=True, sr_follow=True, er_deg=er)
+
+    monkeypatch.setattr(player, "judge", fake_judge)
+    episode, grasp = pipeline.transfer_stage_with_grasp(entry, demo, proposal, scene)
+    assert len(played) == 3 and grasp.rotation_offset == "partial"
+    np.testing.assert_array_equal(episode.sim_qpos, played[1].sim_qpos)
+    distinct = {played[i].sim_qpos.tobytes() for i in range(3)}
+    assert len(distinct) == 3  # keep, partial and blend carry the object differently
+
+
 def test_on_judged_sees_each_judged_candidate_and_the_player_replays_it(judged_duck):
     from pkda_datagen.adapt.player import EpisodePlayer
 
