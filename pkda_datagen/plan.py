@@ -38,9 +38,11 @@ frame and is wrong for a world-frame ``o_t``).
   identity over ``blend_s``: the object ends that share of the offset nearer the
   reference's orientation, turned at that share of ``blend``'s rate.
   ``judged`` (the default): the full transfer plays every candidate policy
-  with each of ``judged_modes`` (``keep`` and ``blend`` by default) and keeps
-  the better judged one, on a tie the smaller Er
-  (:mod:`pkda_datagen.adapt.transfer`); a planner built with it keeps the offset.  Keeping alone is no better overall:
+  with each of ``judged_modes`` (all three by default, since 2026-12-24:
+  ``partial`` added the same verdicts on the validation 20 and one success on
+  the TCDM-40, and a lower median Er; ``docs/hold.md``) and keeps the better
+  judged one, on a tie the smaller Er (:mod:`pkda_datagen.adapt.transfer`); a
+  planner built with it keeps the offset.  Keeping alone is no better overall:
   on the first 17 TCDM tasks (Adroit, 40k + 60k steps) it gained eyeglasses and
   fryingpan a SR Follow but lost duck_inspect1 (13 transfer successes against
   14 blended) and hammer_use1 ended 122 deg off the reference instead of 30.
@@ -84,7 +86,7 @@ if TYPE_CHECKING:  # imported where used: the manifest imports this module for i
 
 
 PlayedMode = Literal["keep", "partial", "blend"]
-DEFAULT_JUDGED_MODES: tuple[PlayedMode, ...] = ("keep", "blend")
+DEFAULT_JUDGED_MODES: tuple[PlayedMode, ...] = ("keep", "partial", "blend")
 
 
 class PlannerSettings(BaseModel):

@@ -354,8 +354,8 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
 def judged_duck(tmp_path_factory):
     path = tmp_path_factory.mktemp("judged") / "m.yaml"
     path.write_text("""
-defaults: {max_seconds: 2.5, adapt: {n_envs: 1, max_env_steps: 0}, plan: {rotation_offset: judged},
-           export: {camera: false}}
+defaults: {max_seconds: 2.5, adapt: {n_envs: 1, max_env_steps: 0},
+           plan: {rotation_offset: judged, judged_modes: [keep, blend]}, export: {camera: false}}
 entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
 """)
     entry = load_manifest(path).entries[0]
