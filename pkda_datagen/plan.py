@@ -95,7 +95,7 @@ class PlannerSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     blend_s: float = Field(default=0.3, ge=0, le=60)
-    rotation_offset: Literal["keep", "partial", "blend", "judged"] = "judged"
+    rotation_offset: Literal[PlayedMode, "judged"] = "judged"
     partial_turn_fraction: float = Field(default=0.5, gt=0, lt=1)
     judged_modes: list[PlayedMode] = Field(
         default_factory=lambda: list(DEFAULT_JUDGED_MODES), min_length=1
