@@ -60,6 +60,11 @@ Ours (the paper is silent), each explained where it is used:
   ``extra_budget``: ``continue`` trains the same PPO learner on; ``restart``
   spends the extra budget on a fresh learner (zero residual, seed
   ``seed + restart_seed_offset``), keeping the best evaluation of both.
+  ``extra_rounds`` (ours): how many times the extra budget is granted to a
+  task still failing; with ``restart`` each round is a fresh learner (seed
+  ``seed + k * restart_seed_offset`` in round k), with ``continue`` the same
+  learner trains on.  The first rounds are unchanged by more of them, so a
+  task that succeeds with fewer rounds succeeds the same way with more.
 """
 
 from __future__ import annotations
@@ -112,6 +117,7 @@ class AdaptSettings(BaseModel):
     extra_env_steps: int = Field(default=0, ge=0, le=10**9)  # only while nothing transfers yet
     extra_train_seconds: float = Field(default=0.0, ge=0, le=7 * 86_400)
     extra_budget: Literal["continue", "restart"] = "continue"
+    extra_rounds: int = Field(default=1, ge=1, le=100)  # ours, see the module docstring
     restart_seed_offset: int = Field(default=1000, ge=1, le=2**31 - 1)
     n_envs: int | None = Field(default=None, ge=1, le=1024)
     n_steps: int = Field(default=256, ge=8, le=10**6)  # per env and PPO rollout

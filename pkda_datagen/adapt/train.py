@@ -14,7 +14,8 @@
   reports the deviation (``zero_residual_error_m``).
 - Budget: ``max_env_steps`` and ``max_train_seconds``, extended by
   ``extra_env_steps`` / ``extra_train_seconds`` while the best evaluation is not
-  yet a (judged) success: grasped, held and TSR (:attr:`Evaluation.succeeded`).  After every
+  yet a (judged) success: grasped, held and TSR (:attr:`Evaluation.succeeded`), up to
+  ``extra_rounds`` times (each round a fresh learner with ``extra_budget: restart``).  After every
   ``eval_every_rollouts`` PPO rollouts (and once before learning) the policy is
   evaluated deterministically in the main process (the learner is trained
   rollout by rollout, ``learn(reset_num_timesteps=False)``, and evaluated
@@ -124,6 +125,7 @@ class _Search:
     succeeded_at_s: float = 0.0
     steps_before: int = 0  # env steps of the learners before the current one (a restart)
     checks_wanted: int = 0  # a success must also hold this many check scenes to stop (0: any)
+    rounds: int = 0  # extra budget rounds granted so far (adapt.extra_rounds)
 
     def consider(self, ev: Evaluation, params: Callable[[], dict]) -> None:
         """Keep ``ev`` (and ``params()``) when it ranks above the best; note a success."""
@@ -141,7 +143,10 @@ class _Search:
         """False once the best is a success (holding ``checks_wanted`` check scenes), or the
         wall-clock safety net (longer while still failing) ran out."""
         extended = not self.best.succeeded  # the extra budget is only for a task still failing
-        seconds = settings.max_train_seconds + (settings.extra_train_seconds if extended else 0.0)
+        rounds = max(1, self.rounds)  # each round granted brings its own extra seconds
+        seconds = settings.max_train_seconds + (
+            settings.extra_train_seconds * rounds if extended else 0.0
+        )
         if time.perf_counter() - self.started_s > seconds:
             late = self.best.succeeded and self.succeeded_at_s > settings.max_train_seconds
             # a success found on the extra time ends training at once: the base time is spent
@@ -320,16 +325,22 @@ class ResidualTrainer:
                     search.consider(ev, lambda: copy.deepcopy(learner.policy.state_dict()))
 
             yield from learn(model, settings.max_env_steps)
-            if (
-                settings.extra_env_steps
-                and not search.best.succeeded
-                and search.stopped_by is StopReason.ENV_STEP_BUDGET
-            ):  # still failing: the extra budget
+            for round_ in range(1, settings.extra_rounds + 1):
+                if not (
+                    settings.extra_env_steps
+                    and not search.best.succeeded
+                    and search.stopped_by
+                    in (StopReason.ENV_STEP_BUDGET, StopReason.EXTENDED_ENV_STEP_BUDGET)
+                ):  # a success, or the wall-clock safety net, ends the extra rounds
+                    break
                 search.stopped_by = StopReason.EXTENDED_ENV_STEP_BUDGET
+                search.rounds = round_
                 if settings.extra_budget == "restart":
-                    search.steps_before = int(model.num_timesteps)
+                    search.steps_before += int(model.num_timesteps)
                     venv.close()
-                    model, venv = self._new_learner(self.seed + settings.restart_seed_offset)
+                    model, venv = self._new_learner(
+                        self.seed + round_ * settings.restart_seed_offset
+                    )
                 yield from learn(model, settings.extra_env_steps)
             env_steps = search.steps_before + int(model.num_timesteps)
         finally:

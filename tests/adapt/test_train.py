@@ -295,21 +295,26 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
     assert kept.env_steps >= 384 and kept.stopped_by == "extended env step budget"
 
 
-def test_a_restarted_extra_budget_trains_a_fresh_learner(task, setup):
-    adapt = setup[0].settings.adapt.model_copy(
+def _restarting(setup, extra_rounds: int = 1) -> AdaptSettings:
+    """The setup's settings with a 256-step budget and ``extra_rounds`` restarted extra budgets."""
+    return setup[0].settings.adapt.model_copy(
         update={
             "max_env_steps": 256,
             "n_steps": 128,
             "extra_env_steps": 256,
             "extra_budget": "restart",
+            "extra_rounds": extra_rounds,
         }
     )
 
-    def failing(policy, ev):
-        return FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False)
 
+def _never_succeeds(policy, ev):
+    return FinalOutcome(sr_grasp=False, tsr=False, sr_follow=False)
+
+
+def test_a_restarted_extra_budget_trains_a_fresh_learner(task, setup):
     with notes_seen() as notes:
-        result = _train_judged(task, adapt, failing)
+        result = _train_judged(task, _restarting(setup), _never_succeeds)
     assert result.stopped_by == "extended env step budget"
     first_stage = result.env_steps - result.model.num_timesteps
     assert (
@@ -320,6 +325,26 @@ def test_a_restarted_extra_budget_trains_a_fresh_learner(task, setup):
     # the progress bar's notes: every evaluation's steps, against the budget of its stage
     budgets = [256 if n <= first_stage else first_stage + 256 for n in steps_at]
     assert notes == [f"PPO {n:,} of {b:,} env steps" for n, b in zip(steps_at, budgets)]
+
+
+def test_extra_rounds_give_a_failing_task_one_fresh_learner_per_round(task, setup):
+    adapt = _restarting(setup, extra_rounds=2)
+    seeds: list[int] = []
+    new_learner = ResidualTrainer._new_learner
+
+    def recording(self, learner_seed):
+        seeds.append(learner_seed)
+        return new_learner(self, learner_seed)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(ResidualTrainer, "_new_learner", recording)
+        result = _train_judged(task, adapt, _never_succeeds)
+    offset = adapt.restart_seed_offset
+    assert seeds == [1, 1 + offset, 1 + 2 * offset]  # the first learner, then one per round
+    assert result.stopped_by == "extended env step budget"
+    assert result.env_steps - result.model.num_timesteps >= 512  # two learners before the last
+    steps_at = [ev.env_steps_at for ev in result.evaluations[2:]]
+    assert steps_at == sorted(steps_at) and steps_at[-1] == result.env_steps
 
 
 def test_the_trainer_stops_at_the_first_judged_success(tmp_path):
