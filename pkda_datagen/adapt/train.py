@@ -325,12 +325,11 @@ class ResidualTrainer:
                     search.consider(ev, lambda: copy.deepcopy(learner.policy.state_dict()))
 
             yield from learn(model, settings.max_env_steps)
-            for round_ in range(1, settings.extra_rounds + 1):
-                if not (
-                    settings.extra_env_steps
-                    and not search.best.succeeded
-                    and search.stopped_by
-                    in (StopReason.ENV_STEP_BUDGET, StopReason.EXTENDED_ENV_STEP_BUDGET)
+            extra_rounds = settings.extra_rounds if settings.extra_env_steps else 0
+            for round_ in range(1, extra_rounds + 1):
+                if search.best.succeeded or search.stopped_by not in (
+                    StopReason.ENV_STEP_BUDGET,
+                    StopReason.EXTENDED_ENV_STEP_BUDGET,
                 ):  # a success, or the wall-clock safety net, ends the extra rounds
                     break
                 search.stopped_by = StopReason.EXTENDED_ENV_STEP_BUDGET
