@@ -1,13 +1,11 @@
 # The 40 TCDM tasks of paper Table 6 (Appendix B.3) on Adroit with the PKDA pipeline, at the
 # quickstart's ContactAdapt budget (40k PPO env steps per task; the package default is 150k), plus
-# 60k steps more, up to twice, for the tasks with no success (grasped, held and TSR) at that point. The step
-# budget decides; the seconds (600, and 900 per extra round) are only a safety net against a hung task, so verdicts do
-# not depend on how loaded the machine is; the extra steps run
-# (adapt.extra_env_steps / extra_train_seconds), spent on a fresh PPO learner (adapt.extra_budget:
-# restart; Adroit / Allegro / LEAP TSR 80 / 85 / 77.5 % against 82.5 / 80 / 65 % training the same
-# learner on, see the README), twice over (adapt.extra_rounds: 2, a second fresh learner for a task
-# still failing after the first; docs/hold.md). Benchmark it beside retarget-only (resumable,
-# about 1.5 hours here):
+# 60k steps more, up to three times, for the tasks with no success (grasped, held and TSR) at that
+# point, each time on a fresh PPO learner (adapt.extra_env_steps, extra_budget: restart,
+# extra_rounds: 3; docs/hold.md has what each round buys, docs/results-history.md restart against
+# training the same learner on). The step budget decides; the seconds (600, and 900 per extra
+# round) are only a safety net against a hung task, so verdicts do not depend on how loaded the
+# machine is. Benchmark it beside retarget-only (resumable, about 1.5 hours here):
 #   .venv/bin/python tools/bench_transfer.py manifests/tcdm40_pkda.yaml --rows out/tcdm40_pkda_adroit.jsonl
 # or run it as data generation: pkda-datagen manifests/tcdm40_pkda.yaml
 output: ../out/tcdm40_pkda
@@ -16,7 +14,7 @@ defaults:
   pipeline: pkda
   control: {control_rate_hz: 50}
   retarget: {variant: world_fingertips}
-  adapt: {max_env_steps: 40000, max_train_seconds: 600, extra_env_steps: 60000, extra_train_seconds: 900, extra_budget: restart, extra_rounds: 2}
+  adapt: {max_env_steps: 40000, max_train_seconds: 600, extra_env_steps: 60000, extra_train_seconds: 900, extra_budget: restart, extra_rounds: 3}
   export: {camera: false, rerun: false}
 entries:
   - {id: airplane_fly1, source: {kind: grab-myodm, task: airplane_fly1}}

@@ -8,7 +8,7 @@ defaults:
   pipeline: pkda
   control: {control_rate_hz: 50}
   retarget: {variant: world_fingertips}
-  adapt: {max_env_steps: 40000, max_train_seconds: 600, extra_env_steps: 60000, extra_train_seconds: 900, extra_budget: restart, extra_rounds: 2}
+  adapt: {max_env_steps: 40000, max_train_seconds: 600, extra_env_steps: 60000, extra_train_seconds: 900, extra_budget: restart, extra_rounds: 3}
   export: {camera: false, rerun: false}
 entries:
   - {id: apple_pass1, source: {kind: grab-myodm, task: apple_pass1}}

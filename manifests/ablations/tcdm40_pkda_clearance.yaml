@@ -8,7 +8,7 @@ defaults:
   pipeline: pkda
   control: {control_rate_hz: 50}
   retarget: {variant: world_fingertips, max_object_penetration_m: 0.005}
-  adapt: {max_env_steps: 40000, max_train_seconds: 600, extra_env_steps: 60000, extra_train_seconds: 900, extra_budget: restart, extra_rounds: 2}
+  adapt: {max_env_steps: 40000, max_train_seconds: 600, extra_env_steps: 60000, extra_train_seconds: 900, extra_budget: restart, extra_rounds: 3}
   export: {camera: false, rerun: false}
 entries:
   - {id: airplane_fly1, source: {kind: grab-myodm, task: airplane_fly1}}

@@ -8,7 +8,7 @@ defaults:
   pipeline: pkda
   control: {control_rate_hz: 50}
   retarget: {variant: world_fingertips}
-  adapt: {max_env_steps: 40000, max_train_seconds: 600, extra_env_steps: 60000, extra_train_seconds: 900, extra_budget: restart, extra_rounds: 2, joint_velocity_filter_s: 0.1}
+  adapt: {max_env_steps: 40000, max_train_seconds: 600, extra_env_steps: 60000, extra_train_seconds: 900, extra_budget: restart, extra_rounds: 3, joint_velocity_filter_s: 0.1}
   export: {camera: false, rerun: false}
 entries:
   - {id: airplane_fly1, source: {kind: grab-myodm, task: airplane_fly1}}
