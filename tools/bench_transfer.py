@@ -73,7 +73,7 @@ def _nan(x) -> float:
     return float("nan") if x is None else float(x)
 
 
-def _row_verdict(row: dict) -> Verdict:
+def row_verdict(row: dict) -> Verdict:
     """The Verdict fields :func:`summarise` reads, from a row (rows of older runs lack the drop fields)."""
     return Verdict(
         sr_grasp=bool(row["sr_grasp"]),
@@ -91,7 +91,7 @@ def _row_verdict(row: dict) -> Verdict:
     )
 
 
-def _totals_table(rows: list[dict], pipelines: list[str], title: str) -> dict:
+def totals_table(rows: list[dict], pipelines: list[str], title: str) -> dict:
     """Print one totals table over ``rows``; the totals per pipeline."""
     print(f"\n{title}")
     print(
@@ -101,7 +101,7 @@ def _totals_table(rows: list[dict], pipelines: list[str], title: str) -> dict:
     totals = {}
     for name in pipelines:
         mine = [r for r in rows if r["pipeline"] == name]
-        s = summarise([_row_verdict(r) for r in mine])
+        s = summarise([row_verdict(r) for r in mine])
         minutes = np.array([r["minutes"] for r in mine]) if mine else np.array([np.nan])
         steps = np.array([r["env_steps"] for r in mine]) if mine else np.array([0])
         totals[name] = {
@@ -260,14 +260,14 @@ def main(argv: list[str] | None = None) -> int:
                 with open(args.rows, "a") as f:
                     f.write(json.dumps(row, default=float) + "\n")
             _print_row(row)
-    totals = _totals_table(
+    totals = totals_table(
         rows,
         pipelines,
         "All entries (Ep, Er over the grasped entries; minutes: the transfer stage per task)",
     )
     for name in pipelines:
         mine = [r for r in rows if r["pipeline"] == name]
-        verdicts = [_row_verdict(r) for r in mine]
+        verdicts = [row_verdict(r) for r in mine]
         exported = sum(v.success and not v.diverged for v in verdicts)
         loose = sum(v.grasped_tsr and not v.diverged for v in verdicts)
         stops = Counter(r["stopped_by"] for r in mine if r.get("stopped_by"))
@@ -299,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         )
         passing = [r for r in rows if r.get("demo_ok") is True]
-        totals_ok = _totals_table(
+        totals_ok = totals_table(
             passing, pipelines, "Entries whose demonstration passes the quality check"
         )
         totals = {"all": totals, "quality_ok": totals_ok, "flagged": flagged}

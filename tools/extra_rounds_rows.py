@@ -1,0 +1,120 @@
+"""What more ``adapt.extra_rounds`` gives a finished run, from learners run alone on its failures.
+
+    .venv/bin/python tools/extra_rounds_rows.py BASE.jsonl LEARNER.jsonl [LEARNER.jsonl ...]
+        [--out COMBINED.jsonl] [--pipeline pkda]
+
+``BASE`` is a ``bench_transfer.py --rows`` file. Each ``LEARNER`` file holds the rows of one more
+fresh learner, run alone on the tasks still failing before it: a copy of the manifest whose
+``seed`` is the one that round gets (``seed + k * restart_seed_offset``), run as
+``bench_transfer.py COPY --pipelines pkda --adapt max_env_steps=E,extra_env_steps=0,extra_rounds=1
+--tasks <the failures> --rows LEARNER.jsonl`` with ``E`` the manifest's ``extra_env_steps``.
+Training is deterministic on one machine and a round only runs for a task with no success, so
+this is what the real run with more rounds trains (checked once on the real code path,
+``docs/hold.md``).
+
+For each task of BASE with no success, the learners are taken in order, as the trainer takes its
+rounds: the trainer keeps the best-ranked candidate over all its learners
+(:meth:`pkda_datagen.adapt.candidate.FinalOutcome.rank`: success, then SR Grasp and TSR, SR Grasp,
+TSR, SR Follow), so a learner's row replaces the task's row where it ranks higher, and the task
+stops at its first success. Every learner that ran adds its env steps and minutes. Success, SR
+Grasp and TSR counts are exact; where a learner's row ties the task's row on those flags the
+earlier row is kept, and the real run may keep the other candidate, so Ep and Er of such a task
+may differ. Prints the tasks that changed and ``bench_transfer.py``'s totals for BASE and the
+combination; ``--out`` writes the combined rows. Nothing is run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+from bench_rows import read_rows
+from bench_transfer import row_verdict, totals_table
+
+from pkda_datagen.adapt.candidate import FinalOutcome
+
+
+def _rank(row: dict) -> tuple:
+    return FinalOutcome(
+        sr_grasp=bool(row["sr_grasp"]), tsr=bool(row["tsr"]), sr_follow=bool(row["sr_follow"])
+    ).rank()
+
+
+def combine(
+    base: list[dict], learners: list[list[dict]], pipeline: str = "pkda"
+) -> tuple[list[dict], list[str]]:
+    """BASE's rows with the further learners' rows taken in as the trainer would; and what changed.
+
+    Rows of other pipelines pass through. A failing task that a learner file lacks is an error
+    naming both, since its round cannot be known.
+    """
+    by_learner = [{r["entry"]: r for r in rows if r["pipeline"] == pipeline} for rows in learners]
+    combined: list[dict] = []
+    changes: list[str] = []
+    for row in base:
+        if row["pipeline"] != pipeline:
+            combined.append(row)
+            continue
+        current = dict(row)
+        for k, rows in enumerate(by_learner, start=1):
+            if current["success"]:
+                break
+            extra = rows.get(row["entry"])
+            if extra is None:
+                raise ValueError(
+                    f"{row['entry']} has no success before learner file {k}, which has no row "
+                    f"for it (tasks there: {', '.join(sorted(rows)) or 'none'})"
+                )
+            steps = int(current["env_steps"]) + int(extra["env_steps"])
+            minutes = float(current["minutes"]) + float(extra["minutes"])
+            if _rank(extra) > _rank(current):
+                changes.append(
+                    f"{row['entry']}: learner file {k} "
+                    + ("succeeds" if extra["success"] else "ranks higher")
+                    + f" (Ep {extra['ep_m']:.3f} m, Er {extra['er_deg']:.1f} deg)"
+                )
+                current = dict(extra)
+            current["env_steps"], current["minutes"] = steps, minutes
+        combined.append(current)
+    return combined, changes
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("base")
+    parser.add_argument("learners", nargs="+", help="one rows file per further learner, in order")
+    parser.add_argument("--out", default="", help="write the combined rows here (JSON lines)")
+    parser.add_argument("--pipeline", default="pkda")
+    args = parser.parse_args(argv)
+    paths = [Path(args.base), *map(Path, args.learners)]
+    for path in paths:
+        if not path.exists():
+            print(f"extra_rounds_rows: no such rows file: {path}", file=sys.stderr)
+            return 2
+    base, *learners = [read_rows(p) for p in paths]
+    try:
+        combined, changes = combine(base, learners, args.pipeline)
+    except ValueError as exc:
+        print(f"extra_rounds_rows: {exc}", file=sys.stderr)
+        return 2
+    print("\n".join(changes) if changes else "no task changed")
+    for title, rows in (("BASE", base), ("with the further learners", combined)):
+        mine = [r for r in rows if r["pipeline"] == args.pipeline]
+        totals_table(mine, [args.pipeline], title)
+        causes = Counter(
+            (v.drop_cause or "held") if v.sr_grasp else "not grasped"
+            for v in map(row_verdict, mine)
+        )
+        print("hold after the grasp: " + ", ".join(f"{c} {n}" for c, n in causes.most_common()))
+    if args.out:
+        Path(args.out).write_text("".join(json.dumps(r) + "\n" for r in combined))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
