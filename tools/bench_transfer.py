@@ -60,7 +60,8 @@ def _pct(x: float) -> str:
     return "-" if not math.isfinite(x) else f"{x:5.1f}%"
 
 
-def _num(x: float, fmt: str) -> str:
+def num(x: float, fmt: str) -> str:
+    """``x`` formatted with ``fmt``, or "-" where it is missing or not finite."""
     return "-" if x is None or not math.isfinite(x) else format(x, fmt)
 
 
@@ -110,8 +111,8 @@ def totals_table(rows: list[dict], pipelines: list[str], title: str) -> dict:
             "minutes_mean": float(np.mean(minutes)),
             "env_steps_median": float(np.median(steps)),
         }
-        ep = f"{_num(s['ep_m_grasped'], '.3f')}/{_num(s['ep_m_grasped_median'], '.3f')}"
-        er = f"{_num(s['er_deg_grasped'], '.1f')}/{_num(s['er_deg_grasped_median'], '.1f')}"
+        ep = f"{num(s['ep_m_grasped'], '.3f')}/{num(s['ep_m_grasped_median'], '.3f')}"
+        er = f"{num(s['er_deg_grasped'], '.1f')}/{num(s['er_deg_grasped_median'], '.1f')}"
         print(
             f"{name:<14} {s['count']:>3} {_pct(s['sr_grasp']):>8} {_pct(s['sr_follow']):>9} {_pct(s['tsr']):>6} "
             f"{_pct(s['success']):>7} {ep:>13} {er:>15} {np.median(minutes):12.2f} {np.mean(minutes):5.2f} "
@@ -125,7 +126,7 @@ def _print_row(row: dict, resumed: bool = False) -> None:
     notes = ("(resumed) " if resumed else "") + "; ".join(row["reasons"])
     print(
         f"{row['entry'][:24]:<24} {row['pipeline']:<14} {yn(row['sr_grasp']):>5} {yn(row['sr_follow']):>6} "
-        f"{_num(row['ep_m'], '6.3f'):>6} {_num(row['er_deg'], '6.1f'):>6} {yn(row['tsr']):>4} "
+        f"{num(row['ep_m'], '6.3f'):>6} {num(row['er_deg'], '6.1f'):>6} {yn(row['tsr']):>4} "
         f"{row['dtw']:5.2f} {row['minutes']:5.2f} {row['env_steps']:7d}  {notes[:110]}",
         flush=True,
     )

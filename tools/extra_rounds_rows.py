@@ -16,11 +16,14 @@ For each task of BASE with no success, the learners are taken in order, as the t
 rounds: the trainer keeps the best-ranked candidate over all its learners
 (:meth:`pkda_datagen.adapt.candidate.FinalOutcome.rank`: success, then SR Grasp and TSR, SR Grasp,
 TSR, SR Follow), so a learner's row replaces the task's row where it ranks higher, and the task
-stops at its first success. Every learner that ran adds its env steps and minutes. Success, SR
-Grasp and TSR counts are exact; where a learner's row ties the task's row on those flags the
-earlier row is kept, and the real run may keep the other candidate, so Ep and Er of such a task
-may differ. Prints the tasks that changed and ``bench_transfer.py``'s totals for BASE and the
-combination; ``--out`` writes the combined rows. Nothing is run.
+stops at its first success or where its training ended on the wall-clock safety net (the trainer
+grants no further round then). Every learner that ran adds its env steps and minutes; a solo run's
+minutes also hold its own judging of the final episode, so the combined minutes are an upper
+bound. Success, SR Grasp, TSR and SR Follow counts are exact; where a learner's row ties the
+task's row on those flags the earlier row is kept, and the real run may keep the other candidate,
+so Ep, Er and the drop cause (dropped or slipped) of such a task may differ. Prints the tasks that
+changed and ``bench_transfer.py``'s totals for BASE and the combination; ``--out`` writes the
+combined rows. Nothing is run.
 """
 
 from __future__ import annotations
@@ -32,9 +35,13 @@ from collections import Counter
 from pathlib import Path
 
 from bench_rows import read_rows
-from bench_transfer import row_verdict, totals_table
+from bench_transfer import num, row_verdict, totals_table
 
 from pkda_datagen.adapt.candidate import FinalOutcome
+from pkda_datagen.adapt.train import StopReason
+
+# the stop reasons after which the trainer grants another round (a failure on the step budget)
+_ANOTHER_ROUND = {str(StopReason.ENV_STEP_BUDGET), str(StopReason.EXTENDED_ENV_STEP_BUDGET)}
 
 
 def _rank(row: dict) -> tuple:
@@ -45,22 +52,26 @@ def _rank(row: dict) -> tuple:
 
 def combine(
     base: list[dict], learners: list[list[dict]], pipeline: str = "pkda"
-) -> tuple[list[dict], list[str]]:
-    """BASE's rows with the further learners' rows taken in as the trainer would; and what changed.
+) -> tuple[list[dict], list[str], list[str]]:
+    """BASE's rows with the further learners' rows taken in as the trainer would; what changed; and
+    the learner rows no round asked for (a task that had already succeeded, or not in BASE).
 
-    Rows of other pipelines pass through. A failing task that a learner file lacks is an error
-    naming both, since its round cannot be known.
+    Rows of other pipelines pass through. A failing task that a learner file lacks, or a learner
+    row of another hand, is an error naming both, since that round cannot be known.
     """
     by_learner = [{r["entry"]: r for r in rows if r["pipeline"] == pipeline} for rows in learners]
     combined: list[dict] = []
     changes: list[str] = []
+    used: list[set[str]] = [set() for _ in by_learner]
     for row in base:
         if row["pipeline"] != pipeline:
             combined.append(row)
             continue
         current = dict(row)
         for k, rows in enumerate(by_learner, start=1):
-            if current["success"]:
+            if current["success"] or current.get("stopped_by", "env step budget") not in (
+                _ANOTHER_ROUND
+            ):
                 break
             extra = rows.get(row["entry"])
             if extra is None:
@@ -68,18 +79,29 @@ def combine(
                     f"{row['entry']} has no success before learner file {k}, which has no row "
                     f"for it (tasks there: {', '.join(sorted(rows)) or 'none'})"
                 )
+            used[k - 1].add(row["entry"])
+            if extra.get("hand") != row.get("hand"):
+                raise ValueError(
+                    f"{row['entry']}: learner file {k}'s row is for hand {extra.get('hand')!r}, "
+                    f"BASE's for {row.get('hand')!r}"
+                )
             steps = int(current["env_steps"]) + int(extra["env_steps"])
             minutes = float(current["minutes"]) + float(extra["minutes"])
             if _rank(extra) > _rank(current):
                 changes.append(
                     f"{row['entry']}: learner file {k} "
                     + ("succeeds" if extra["success"] else "ranks higher")
-                    + f" (Ep {extra['ep_m']:.3f} m, Er {extra['er_deg']:.1f} deg)"
+                    + f" (Ep {num(extra['ep_m'], '.3f')} m, Er {num(extra['er_deg'], '.1f')} deg)"
                 )
                 current = dict(extra)
             current["env_steps"], current["minutes"] = steps, minutes
         combined.append(current)
-    return combined, changes
+    unused = [
+        f"learner file {k}: {entry}"
+        for k, rows in enumerate(by_learner, start=1)
+        for entry in sorted(set(rows) - used[k - 1])
+    ]
+    return combined, changes, unused
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,10 +120,15 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     base, *learners = [read_rows(p) for p in paths]
     try:
-        combined, changes = combine(base, learners, args.pipeline)
+        combined, changes, unused = combine(base, learners, args.pipeline)
     except ValueError as exc:
         print(f"extra_rounds_rows: {exc}", file=sys.stderr)
         return 2
+    if unused:
+        print(
+            "extra_rounds_rows: rows no round asks for, left out: " + "; ".join(unused),
+            file=sys.stderr,
+        )
     print("\n".join(changes) if changes else "no task changed")
     for title, rows in (("BASE", base), ("with the further learners", combined)):
         mine = [r for r in rows if r["pipeline"] == args.pipeline]
