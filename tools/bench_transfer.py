@@ -92,6 +92,12 @@ def row_verdict(row: dict) -> Verdict:
     )
 
 
+def hold_causes(verdicts: list[Verdict]) -> Counter:
+    """How the episodes ended: ``Verdict.drop_cause`` of the grasped ("held" when kept), else
+    "not grasped"."""
+    return Counter((v.drop_cause or "held") if v.sr_grasp else "not grasped" for v in verdicts)
+
+
 def totals_table(rows: list[dict], pipelines: list[str], title: str) -> dict:
     """Print one totals table over ``rows``; the totals per pipeline."""
     print(f"\n{title}")
@@ -281,9 +287,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{why} {n}" for why, n in stops.most_common()
             )
         print(line)
-        causes = Counter(
-            (v.drop_cause or "held") if v.sr_grasp else "not grasped" for v in verdicts
-        )
+        causes = hold_causes(verdicts)
         print(
             f"{name}: hold after the grasp: "
             + ", ".join(f"{c} {n}" for c, n in causes.most_common())

@@ -31,17 +31,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections import Counter
 from pathlib import Path
 
 from bench_rows import read_rows
-from bench_transfer import num, row_verdict, totals_table
+from bench_transfer import hold_causes, num, row_verdict, totals_table
 
 from pkda_datagen.adapt.candidate import FinalOutcome
-from pkda_datagen.adapt.train import StopReason
+from pkda_datagen.adapt.train import EXTRA_ROUND_AFTER, StopReason
 
-# the stop reasons after which the trainer grants another round (a failure on the step budget)
-_ANOTHER_ROUND = {str(StopReason.ENV_STEP_BUDGET), str(StopReason.EXTENDED_ENV_STEP_BUDGET)}
+_ANOTHER_ROUND = {reason.value for reason in EXTRA_ROUND_AFTER}  # as the rows spell them
 
 
 def _rank(row: dict) -> tuple:
@@ -69,9 +67,8 @@ def combine(
             continue
         current = dict(row)
         for k, rows in enumerate(by_learner, start=1):
-            if current["success"] or current.get("stopped_by", "env step budget") not in (
-                _ANOTHER_ROUND
-            ):
+            stopped_by = current.get("stopped_by", StopReason.ENV_STEP_BUDGET.value)
+            if current["success"] or stopped_by not in _ANOTHER_ROUND:
                 break
             extra = rows.get(row["entry"])
             if extra is None:
@@ -133,10 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     for title, rows in (("BASE", base), ("with the further learners", combined)):
         mine = [r for r in rows if r["pipeline"] == args.pipeline]
         totals_table(mine, [args.pipeline], title)
-        causes = Counter(
-            (v.drop_cause or "held") if v.sr_grasp else "not grasped"
-            for v in map(row_verdict, mine)
-        )
+        causes = hold_causes([row_verdict(r) for r in mine])
         print("hold after the grasp: " + ", ".join(f"{c} {n}" for c, n in causes.most_common()))
     if args.out:
         Path(args.out).write_text("".join(json.dumps(r) + "\n" for r in combined))

@@ -101,6 +101,11 @@ class StopReason(str, Enum):
         return self.value
 
 
+# the stops after which a task still failing gets another extra round: its step budget ran out (the
+# wall-clock safety net and the successes end training); tools/extra_rounds_rows.py reads rows by it
+EXTRA_ROUND_AFTER = frozenset({StopReason.ENV_STEP_BUDGET, StopReason.EXTENDED_ENV_STEP_BUDGET})
+
+
 @dataclass
 class TrainResult:
     model: object | None
@@ -327,10 +332,8 @@ class ResidualTrainer:
             yield from learn(model, settings.max_env_steps)
             extra_rounds = settings.extra_rounds if settings.extra_env_steps else 0
             for round_ in range(1, extra_rounds + 1):
-                if search.best.succeeded or search.stopped_by not in (
-                    StopReason.ENV_STEP_BUDGET,
-                    StopReason.EXTENDED_ENV_STEP_BUDGET,
-                ):  # a success, or the wall-clock safety net, ends the extra rounds
+                if search.best.succeeded or search.stopped_by not in EXTRA_ROUND_AFTER:
+                    # a success, or the wall-clock safety net, ends the extra rounds
                     break
                 search.stopped_by = StopReason.EXTENDED_ENV_STEP_BUDGET
                 search.rounds = round_
