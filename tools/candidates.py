@@ -18,7 +18,10 @@ costs about a second per candidate and planner mode.
 
 ``causes`` replays them with the manifest's planner and counts how each ended, with the grip's
 margin in the 0.1 s before the hand-over (:class:`pkda_datagen.contacts.Grip`: how close the
-hand's contacts are to sliding, and the angle between the thumb's push and the rest of the hand's).
+hand's contacts are to sliding, and the angle between the thumb's push and the rest of the hand's),
+and how steady the pinch was in the 0.3 s before it (:func:`pinch_before_handover`: the share of
+steps with thumb and another fingertip on the object at once, and the fingertip contacts' changes
+per second; a batted object shows a low share and many changes).
 
 ``replay`` rebuilds the same entry (hand and adapt overrides from the file),
 plays every saved candidate with the manifest's planner settings and with each
@@ -347,6 +350,28 @@ def grip_before_handover(episode, handover: int) -> tuple[float, float]:
     return _nan_median(use), _nan_median(opp)
 
 
+PINCH_WINDOW_S = 0.3  # how far back from the hand-over the pinch is read
+
+
+def pinch_before_handover(episode, handover: int) -> tuple[float, float]:
+    """How steadily the fingertips held the object over the PINCH_WINDOW_S up to the hand-over.
+
+    Returns the share of those control steps in which the thumb's fingertip link and at least one
+    other fingertip link touch the object at once (a pinch), and how often a fingertip link's
+    contact comes or goes, per second.  A grasp that carries the object in a steady pinch scores
+    near 1 and 0; one that bats it between single fingers (contacts that flicker from step to
+    step, one finger at a time) scores low and high.
+    """
+    rate = float(episode.control_rate_hz)
+    h = min(handover, episode.num_steps - 1)
+    lo = max(0, h - int(round(PINCH_WINDOW_S * rate)))
+    tips = np.asarray(episode.fingertip_contact, bool)[lo : h + 1]
+    pinch = tips[:, 0] & tips[:, 1:].any(axis=1)
+    changes = int(np.sum(tips[1:] != tips[:-1]))
+    seconds = max(len(tips) - 1, 1) / rate
+    return float(pinch.mean()), changes / seconds
+
+
 def _nan_median(values: np.ndarray) -> float:
     """The median of the finite values, NaN when there are none."""
     finite = np.asarray(values, float)
@@ -428,12 +453,15 @@ def causes(args) -> int:
             handover = c.handover if c.handover is not None else player.cfg.end_step
             cause = hold_cause(episode, verdict, handover)
             mine[cause] += 1
-            margin = grip_before_handover(episode, handover)
+            margin = grip_before_handover(episode, handover) + pinch_before_handover(
+                episode, handover
+            )
             margins.setdefault(cause, []).append(margin)
             if args.each:
                 print(
                     f"  {entry.id} #{k} hand-over {handover}: {cause}; before it friction use "
-                    f"{margin[0]:.2f}, opposition {margin[1]:.0f} deg"
+                    f"{margin[0]:.2f}, opposition {margin[1]:.0f} deg, pinch {margin[2]:.2f}, "
+                    f"contact changes {margin[3]:.0f}/s"
                 )
         total.update(mine)
         print(
@@ -444,15 +472,16 @@ def causes(args) -> int:
     n = sum(total.values())
     print(
         f"\n{'how the candidate ended':<40} {'count':>5} {'share':>6}  "
-        f"before the hand-over (medians): friction use, opposition deg"
+        f"before the hand-over (medians): friction use, opposition deg; pinch share, contact "
+        "changes/s"
     )
     for cause, count in total.most_common():
-        use = np.array([m[0] for m in margins[cause]])
-        opp = np.array([m[1] for m in margins[cause]])
+        use, opp, pinch, changes = (np.array(col) for col in zip(*margins[cause]))
         at_edge = int(np.sum(use >= 0.95))
         print(
             f"{cause:<40} {count:>5} {100.0 * count / max(n, 1):5.1f}%  "
-            f"{_nan_median(use):.2f} ({at_edge} at >= 0.95), {_nan_median(opp):.0f}"
+            f"{_nan_median(use):.2f} ({at_edge} at >= 0.95), {_nan_median(opp):.0f}; "
+            f"{_nan_median(pinch):.2f}, {_nan_median(changes):.0f}"
         )
     return 0
 
