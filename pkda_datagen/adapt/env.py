@@ -63,6 +63,10 @@ from pkda_datagen.rollout import step_control, substeps_for
 from pkda_datagen.scene import Scene, SimSettings
 
 
+# how far past phi the distance query looks, so that a pair just beyond phi reads its own distance
+_DISTANCE_QUERY_MARGIN_M = 0.001
+
+
 def distal_contacts(
     model: mujoco.MjModel,
     data: mujoco.MjData,
@@ -73,8 +77,13 @@ def distal_contacts(
     """Whether each distal phalanx is within ``phi_m`` of the object (K,) bool.
 
     A bounding-sphere test skips far pairs; the rest use ``mj_geomDistance``
-    (signed: penetration is negative) with ``distmax = phi_m``.
+    (signed: penetration is negative).  It returns ``distmax`` itself for a pair
+    farther apart than ``distmax``, so it is asked with a bound above ``phi_m`` and
+    the distance compared with ``phi_m``: asked with ``distmax = phi_m`` every pair
+    passing the bounding-sphere test would compare equal and count, fingertips up to
+    3 cm from the object included (``docs/hold.md``, "Within phi").
     """
+    distmax = phi_m + _DISTANCE_QUERY_MARGIN_M
     out = np.zeros(len(tip_geoms), dtype=bool)
     xpos, rbound = data.geom_xpos, model.geom_rbound
     for k, geoms in enumerate(tip_geoms):
@@ -85,7 +94,7 @@ def distal_contacts(
                 - rbound[g1]
             )
             for g2 in object_geoms[gap <= phi_m]:
-                if mujoco.mj_geomDistance(model, data, int(g1), int(g2), phi_m, None) <= phi_m:
+                if mujoco.mj_geomDistance(model, data, int(g1), int(g2), distmax, None) <= phi_m:
                     out[k] = True
                     break
             if out[k]:
