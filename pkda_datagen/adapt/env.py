@@ -62,7 +62,6 @@ from pkda_datagen.poses import object_to_world, quat_geodesic_rad
 from pkda_datagen.rollout import step_control, substeps_for
 from pkda_datagen.scene import Scene, SimSettings
 
-
 # how far past phi the distance query looks, so that a pair just beyond phi reads its own distance
 _DISTANCE_QUERY_MARGIN_M = 0.001
 
