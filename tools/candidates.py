@@ -342,12 +342,17 @@ def hold_cause(episode, verdict, handover: int) -> str:
 def grip_before_handover(episode, handover: int) -> tuple[float, float]:
     """The grip's margin (:class:`pkda_datagen.contacts.Grip`) over the HANDOVER_WINDOW_S up to the
     hand-over: the median friction-cone use and opposition angle (NaN when the hand did not touch)."""
-    rate = float(episode.control_rate_hz)
-    h = min(handover, episode.num_steps - 1)
-    lo = max(0, h - int(round(HANDOVER_WINDOW_S * rate)))
-    use = np.asarray(episode.grip_friction_use, float)[lo : h + 1]
-    opp = np.asarray(episode.grip_opposition_deg, float)[lo : h + 1]
+    window = _steps_up_to_handover(episode, handover, HANDOVER_WINDOW_S)
+    use = np.asarray(episode.grip_friction_use, float)[window]
+    opp = np.asarray(episode.grip_opposition_deg, float)[window]
     return _nan_median(use), _nan_median(opp)
+
+
+def _steps_up_to_handover(episode, handover: int, seconds: float) -> slice:
+    """The control steps of the last ``seconds`` up to and with the hand-over (clipped to the
+    episode)."""
+    h = min(handover, episode.num_steps - 1)
+    return slice(max(0, h - int(round(seconds * float(episode.control_rate_hz)))), h + 1)
 
 
 PINCH_WINDOW_S = 0.3  # how far back from the hand-over the pinch is read
@@ -362,13 +367,12 @@ def pinch_before_handover(episode, handover: int) -> tuple[float, float]:
     near 1 and 0; one that bats it between single fingers (contacts that flicker from step to
     step, one finger at a time) scores low and high.
     """
-    rate = float(episode.control_rate_hz)
-    h = min(handover, episode.num_steps - 1)
-    lo = max(0, h - int(round(PINCH_WINDOW_S * rate)))
-    tips = np.asarray(episode.fingertip_contact, bool)[lo : h + 1]
+    tips = np.asarray(episode.fingertip_contact, bool)[
+        _steps_up_to_handover(episode, handover, PINCH_WINDOW_S)
+    ]
     pinch = tips[:, 0] & tips[:, 1:].any(axis=1)
     changes = int(np.sum(tips[1:] != tips[:-1]))
-    seconds = max(len(tips) - 1, 1) / rate
+    seconds = max(len(tips) - 1, 1) / float(episode.control_rate_hz)
     return float(pinch.mean()), changes / seconds
 
 

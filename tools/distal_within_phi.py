@@ -29,7 +29,13 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv, distal_contacts  # noqa: E402
+from pkda_datagen.adapt.env import (  # noqa: E402
+    GraspTask,
+    ResidualGraspEnv,
+    bounding_sphere_gaps,
+    distal_contacts,
+)
+from pkda_datagen.adapt.reward import have_touched  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 from candidates import entry_player, manifest_tasks  # noqa: E402
@@ -53,25 +59,16 @@ def _bounding_sphere_flags(task: GraspTask, data: mujoco.MjData) -> tuple[np.nda
     """Per distal phalanx: whether some geom pair's bounding spheres are within phi, and the
     phalanx's smallest surface distance to the object."""
     model = task.scene.model
-    xpos, rbound = data.geom_xpos, model.geom_rbound
     near = np.zeros(len(task.tip_geoms), bool)
     dist = np.full(len(task.tip_geoms), np.inf)
     for k, geoms in enumerate(task.tip_geoms):
         for g1 in geoms:
-            gap = (
-                np.linalg.norm(xpos[task.object_geoms] - xpos[g1], axis=1)
-                - rbound[task.object_geoms]
-                - rbound[g1]
-            )
+            gap = bounding_sphere_gaps(model, data, g1, task.object_geoms)
             near[k] |= bool(np.any(gap <= task.phi_m))
             for g2 in task.object_geoms:
                 d = mujoco.mj_geomDistance(model, data, int(g1), int(g2), FAR_QUERY_M, None)
                 dist[k] = min(dist[k], d)
     return near, dist
-
-
-def _ht(flags: np.ndarray, thumb: int) -> bool:
-    return bool(flags[thumb] and np.delete(flags, thumb).any())
 
 
 def within_phi(task: GraspTask) -> WithinPhi:
@@ -91,8 +88,8 @@ def within_phi(task: GraspTask) -> WithinPhi:
         found.steps += 1
         found.sphere_flags += int(sphere.sum())
         found.phi_flags += int(phi.sum())
-        found.sphere_ht_steps += _ht(sphere, thumb)
-        found.phi_ht_steps += _ht(phi, thumb)
+        found.sphere_ht_steps += have_touched(sphere, thumb)
+        found.phi_ht_steps += have_touched(phi, thumb)
         found.sphere_only_m += [float(d) for d in dist[sphere & ~phi]]
     return found
 

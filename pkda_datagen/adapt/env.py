@@ -66,6 +66,19 @@ from pkda_datagen.scene import Scene, SimSettings
 _DISTANCE_QUERY_MARGIN_M = 0.001
 
 
+def bounding_sphere_gaps(
+    model: mujoco.MjModel, data: mujoco.MjData, geom: int, object_geoms: np.ndarray
+) -> np.ndarray:
+    """The gap (m) between ``geom``'s bounding sphere and each object geom's, in this state: a
+    lower bound on their surfaces' distance, so a pair whose gap exceeds a distance is farther."""
+    xpos, rbound = data.geom_xpos, model.geom_rbound
+    return (
+        np.linalg.norm(xpos[object_geoms] - xpos[geom], axis=1)
+        - rbound[object_geoms]
+        - rbound[geom]
+    )
+
+
 def distal_contacts(
     model: mujoco.MjModel,
     data: mujoco.MjData,
@@ -84,14 +97,9 @@ def distal_contacts(
     """
     distmax = phi_m + _DISTANCE_QUERY_MARGIN_M
     out = np.zeros(len(tip_geoms), dtype=bool)
-    xpos, rbound = data.geom_xpos, model.geom_rbound
     for k, geoms in enumerate(tip_geoms):
         for g1 in geoms:
-            gap = (
-                np.linalg.norm(xpos[object_geoms] - xpos[g1], axis=1)
-                - rbound[object_geoms]
-                - rbound[g1]
-            )
+            gap = bounding_sphere_gaps(model, data, g1, object_geoms)
             for g2 in object_geoms[gap <= phi_m]:
                 if mujoco.mj_geomDistance(model, data, int(g1), int(g2), distmax, None) <= phi_m:
                     out[k] = True
