@@ -25,6 +25,7 @@ class FinalOutcome:
     rotation_offset: str = (
         ""  # the planner's rotation-offset mode it was played with (plan.rotation_offset)
     )
+    er_deg: float = float("nan")  # the verdict's Er (NaN: not known)
 
     @classmethod
     def of(cls, verdict, rotation_offset: str = "") -> FinalOutcome:
@@ -34,7 +35,13 @@ class FinalOutcome:
             tsr=bool(verdict.tsr_success),
             sr_follow=bool(verdict.sr_follow),
             rotation_offset=rotation_offset,
+            er_deg=float(verdict.er_deg),
         )
+
+    def er_within(self, max_er_deg: float | None) -> bool:
+        """Whether Er is at most ``max_er_deg`` (``adapt.stop_max_er_deg``; None: always; an unknown
+        Er is not within a bound)."""
+        return max_er_deg is None or bool(np.isfinite(self.er_deg) and self.er_deg <= max_er_deg)
 
     @property
     def success(self) -> bool:

@@ -65,6 +65,12 @@ Ours (the paper is silent), each explained where it is used:
   ``seed + k * restart_seed_offset`` in round k), with ``continue`` the same
   learner trains on.  The first rounds are unchanged by more of them, so a
   task that succeeds with fewer rounds succeeds the same way with more.
+  ``stop_max_er_deg`` (ours; None, off: the first success ends training): a judged success whose
+  Er (the paper's mean orientation error, :class:`~pkda_datagen.records.Verdict`) is larger ends
+  training only when the step budget does; the learner trains on within the budget it has (never
+  an extra one: that is for tasks still failing) and the success with the smallest Er is kept.  A
+  success played with the planner's ``keep`` stays its whole hand-over offset off the reference,
+  and such episodes carry most of the mean Er (``docs/hold.md``).
 """
 
 from __future__ import annotations
@@ -119,6 +125,9 @@ class AdaptSettings(BaseModel):
     extra_budget: Literal["continue", "restart"] = "continue"
     extra_rounds: int = Field(default=1, ge=1, le=100)  # ours, see the module docstring
     restart_seed_offset: int = Field(default=1000, ge=1, le=2**31 - 1)
+    # ours: a judged success farther off the reference's orientation than this (its Er) does not end
+    # training (None: any success does); see the module docstring
+    stop_max_er_deg: float | None = Field(default=None, gt=0, le=180)
     n_envs: int | None = Field(default=None, ge=1, le=1024)
     n_steps: int = Field(default=256, ge=8, le=10**6)  # per env and PPO rollout
     batch_size: int = Field(default=64, ge=2, le=10**6)

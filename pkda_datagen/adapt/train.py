@@ -130,16 +130,25 @@ class _Search:
     succeeded_at_s: float = 0.0
     steps_before: int = 0  # env steps of the learners before the current one (a restart)
     checks_wanted: int = 0  # a success must also hold this many check scenes to stop (0: any)
+    max_er_deg: float | None = None  # ... and have an Er this small (adapt.stop_max_er_deg)
     rounds: int = 0  # extra budget rounds granted so far (adapt.extra_rounds)
+
+    def rank(self, ev: Evaluation) -> tuple:
+        """:meth:`Evaluation.rank`, with the successes of smaller Er first after the check scenes
+        they hold when ``max_er_deg`` is set (unchanged when it is not)."""
+        return search_rank(ev, self.max_er_deg)
+
+    def enough(self, ev: Evaluation) -> bool:
+        return enough(ev, self.checks_wanted, self.max_er_deg)
 
     def consider(self, ev: Evaluation, params: Callable[[], dict]) -> None:
         """Keep ``ev`` (and ``params()``) when it ranks above the best; note a success."""
-        if ev.rank() > self.best.rank():
+        if self.rank(ev) > self.rank(self.best):
             if ev.succeeded and not self.best.succeeded:
                 self.succeeded_at_s = time.perf_counter() - self.started_s
             self.best = ev
             self.best_params = params()
-        if enough(ev, self.checks_wanted):  # else a budget ends the search, and says so
+        if self.enough(ev):  # else a budget ends the search, and says so
             self.stopped_by = (
                 StopReason.TRANSFER_SUCCESS if ev.final is not None else StopReason.REACHED_TARGET
             )
@@ -159,7 +168,7 @@ class _Search:
                 StopReason.SUCCESS_IN_EXTRA_TIME if late else StopReason.WALL_CLOCK_BUDGET
             )
             return False
-        return not enough(self.best, self.checks_wanted)
+        return not self.enough(self.best)
 
 
 def _note_steps(env_steps: int, budget: int, succeeded: bool) -> None:
@@ -168,9 +177,24 @@ def _note_steps(env_steps: int, budget: int, succeeded: bool) -> None:
     progress_note(f"PPO {env_steps:,} of {budget:,} env steps{found}")
 
 
-def enough(ev: Evaluation, checks_wanted: int) -> bool:
-    """Whether ``ev`` ends the search: a success that holds ``checks_wanted`` check scenes."""
-    return ev.succeeded and (ev.checks_held or 0) >= checks_wanted
+def enough(ev: Evaluation, checks_wanted: int, max_er_deg: float | None = None) -> bool:
+    """Whether ``ev`` ends the search: a success that holds ``checks_wanted`` check scenes and, when
+    judged and ``max_er_deg`` is set, has an Er of at most that."""
+    if not ev.succeeded or (ev.checks_held or 0) < checks_wanted:
+        return False
+    return ev.final is None or ev.final.er_within(max_er_deg)
+
+
+def search_rank(ev: Evaluation, max_er_deg: float | None) -> tuple:
+    """How the search ranks ``ev`` (larger first): :meth:`Evaluation.rank`; with ``max_er_deg``
+    set, a judged success of smaller Er ranks above another after the check scenes they hold (the
+    rest keep their order)."""
+    rank = ev.rank()
+    if max_er_deg is None:
+        return rank
+    er = ev.final.er_deg if ev.final is not None and ev.final.success else float("nan")
+    closeness = -er if np.isfinite(er) else -np.inf
+    return (*rank[:2], closeness, *rank[2:])
 
 
 def make_env(task: GraspTask, seed: int):
@@ -276,7 +300,10 @@ class ResidualTrainer:
         if zero.worth_judging:
             yield Candidate(None, zero)
         zero_err = _first_residual_error(self.primary_qpos, zero)
-        if enough(zero, self.checks_wanted) or settings.max_env_steps == 0:
+        if (
+            enough(zero, self.checks_wanted, settings.stop_max_er_deg)
+            or settings.max_env_steps == 0
+        ):
             why = StopReason.NO_BUDGET
             if zero.succeeded:
                 why = (
@@ -309,9 +336,11 @@ class ResidualTrainer:
                 best_params=copy.deepcopy(model.policy.state_dict()),
                 started_s=start,
                 checks_wanted=self.checks_wanted,
+                max_er_deg=settings.stop_max_er_deg,
             )
-            if self.checks_wanted and zero.succeeded and zero.rank() > first.rank():
-                search.best = zero  # a success of the primary that held too few check scenes
+            if zero.succeeded and search.rank(zero) > search.rank(first):
+                # a success of the primary that held too few check scenes or was too far off
+                search.best = zero
 
             def learn(learner, env_steps: int) -> Iterator[Candidate]:
                 """Train ``learner`` for ``env_steps`` (whole rollouts), evaluating it after every

@@ -227,6 +227,13 @@ def pkda_transfer(
     transferred = best is not None and best.final is not None and best.final.success
     if not transferred:  # what went wrong, stage by stage (a judged success needs no excuses)
         notes.extend(_grasp_phase_notes(result, adapt, h, g, rate))
+    bound = adapt.stop_max_er_deg
+    kept = best.final if transferred and best is not None else None
+    if kept is not None and bound is not None and not kept.er_within(bound):
+        result.stopped_by = (
+            f"{result.stopped_by}; the kept success is {kept.er_deg:.1f} deg off the "
+            f"reference's orientation (stop_max_er_deg {bound:g})"
+        )
     if candidate_checks is not None and best is not None and best.checks_held is not None:
         result.stopped_by = (
             f"{result.stopped_by}; the kept policy holds {best.checks_held} of "

@@ -7,11 +7,17 @@ import numpy as np
 import pytest
 
 from pkda_datagen import pipeline
-from pkda_datagen.adapt.candidate import FinalOutcome, evaluate
+from pkda_datagen.adapt.candidate import Evaluation, FinalOutcome, evaluate
 from pkda_datagen.adapt.configure import configure
 from pkda_datagen.adapt.env import GraspTask, ResidualGraspEnv
 from pkda_datagen.adapt.settings import AdaptSettings
-from pkda_datagen.adapt.train import ResidualTrainer, TrainResult, train_residual
+from pkda_datagen.adapt.train import (
+    ResidualTrainer,
+    TrainResult,
+    enough,
+    search_rank,
+    train_residual,
+)
 from pkda_datagen.manifest import load_manifest
 from pkda_datagen.records import Grasp, Verdict
 from tests.notes import notes_seen
@@ -244,6 +250,61 @@ entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
         and result.env_steps == 0
         and result.stopped_by == "primary trajectory transfers"
     )
+
+
+def test_a_success_too_far_off_the_reference_trains_on_and_the_closest_is_kept(tmp_path):
+    # adapt.stop_max_er_deg: duck_lift's primary transfers, but judged 60 deg off the reference it
+    # does not end training; the learner trains its budget out (never an extra one) and the
+    # success of the smallest Er is kept
+    task, adapt = _task_for(
+        tmp_path,
+        """
+defaults: {max_seconds: 2.5, adapt: {n_envs: 1, max_env_steps: 256, n_steps: 128,
+  extra_env_steps: 256, stop_max_er_deg: 30}}
+entries: [{id: duck, source: {kind: grab-myodm, task: duck_lift}}]
+""",
+    )
+    ers = iter([60.0, 45.0, 50.0, 40.0, 70.0])
+    given = []
+
+    def far_off(policy, ev):
+        given.append(next(ers, 80.0))
+        return FinalOutcome(sr_grasp=True, tsr=True, sr_follow=True, er_deg=given[-1])
+
+    result = _train_judged(task, adapt, far_off)
+    assert given[0] == 60.0 and len(given) >= 2  # the primary, then the learner's candidates
+    assert not result.kept_primary and result.best.final.er_deg == min(given)
+    assert 256 <= result.env_steps < 512 and result.stopped_by == "env step budget"
+
+    within = iter([60.0, 25.0, 10.0])
+
+    def closer(policy, ev):
+        return FinalOutcome(sr_grasp=True, tsr=True, sr_follow=True, er_deg=next(within, 5.0))
+
+    stopped = _train_judged(task, adapt, closer)
+    assert stopped.best.final.er_deg == 25.0 and stopped.stopped_by == "transfer success, followed"
+    assert stopped.env_steps < 256
+
+
+def test_the_er_bound_changes_only_how_successes_rank():
+    def ev(success: bool, er: float, ret: float = 0.0) -> Evaluation:
+        return Evaluation(
+            episode_return=ret,
+            reached=success,
+            ever_ce=True,
+            ever_ht=True,
+            min_target_m=0.0,
+            sim_qpos=np.zeros((1, 1)),
+            final=FinalOutcome(sr_grasp=success, tsr=success, sr_follow=success, er_deg=er),
+        )
+
+    near, far, failed = ev(True, 10.0), ev(True, 50.0, ret=9.0), ev(False, 5.0, ret=99.0)
+    assert search_rank(far, None) > search_rank(near, None)  # off: the return breaks the tie
+    assert search_rank(near, 30.0) > search_rank(far, 30.0) > search_rank(failed, 30.0)
+    assert enough(near, 0, 30.0) and not enough(far, 0, 30.0) and enough(far, 0, None)
+    assert not enough(failed, 0, None)
+    unknown = ev(True, float("nan"))
+    assert not enough(unknown, 0, 30.0) and search_rank(far, 30.0) > search_rank(unknown, 30.0)
 
 
 def test_a_judged_failure_trains_on(task, setup):
