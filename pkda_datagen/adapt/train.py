@@ -154,9 +154,11 @@ class _Search:
             )
 
     def keep_going(self, settings: AdaptSettings) -> bool:
-        """False once the best is a success (holding ``checks_wanted`` check scenes), or the
-        wall-clock safety net (longer while still failing) ran out."""
-        extended = not self.best.succeeded  # the extra budget is only for a task still failing
+        """False once the best is a success that ends the search (:meth:`enough`), or the
+        wall-clock safety net (longer while none does) ran out."""
+        # the extra seconds are for a task still failing, or for one whose success does not end
+        # training yet (adapt.stop_max_er_deg): its learner trains its step budget out
+        extended = not self.enough(self.best)
         rounds = max(1, self.rounds)  # each round granted brings its own extra seconds
         seconds = settings.max_train_seconds + (
             settings.extra_train_seconds * rounds if extended else 0.0

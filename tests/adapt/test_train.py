@@ -3,6 +3,8 @@
 A few thousand PPO env steps on 2 workers (about a minute on 2 cores).
 """
 
+import time
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,7 @@ from pkda_datagen.adapt.settings import AdaptSettings
 from pkda_datagen.adapt.train import (
     ResidualTrainer,
     TrainResult,
+    _Search,
     enough,
     search_rank,
     train_residual,
@@ -305,6 +308,28 @@ def test_the_er_bound_changes_only_how_successes_rank():
     assert not enough(failed, 0, None)
     unknown = ev(True, float("nan"))
     assert not enough(unknown, 0, 30.0) and search_rank(far, 30.0) > search_rank(unknown, 30.0)
+
+
+def test_a_success_too_far_off_keeps_the_extended_seconds():
+    # the wall clock is only a safety net: a success that does not end training must not be cut
+    # by the base seconds alone, or how far it trains would depend on the machine's load
+    settings = AdaptSettings(max_train_seconds=10, extra_train_seconds=100, stop_max_er_deg=30)
+    far = Evaluation(
+        episode_return=0.0,
+        reached=True,
+        ever_ce=True,
+        ever_ht=True,
+        min_target_m=0.0,
+        sim_qpos=np.zeros((1, 1)),
+        final=FinalOutcome(sr_grasp=True, tsr=True, sr_follow=True, er_deg=50.0),
+    )
+    past_base = time.perf_counter() - 20.0
+    search = _Search(best=far, best_params={}, started_s=past_base, max_er_deg=30.0)
+    assert search.keep_going(settings)
+    off = _Search(best=far, best_params={}, started_s=past_base)
+    assert not off.keep_going(settings)
+    late = _Search(best=far, best_params={}, started_s=time.perf_counter() - 200, max_er_deg=30.0)
+    assert not late.keep_going(settings) and late.stopped_by == "wall-clock budget"
 
 
 def test_a_judged_failure_trains_on(task, setup):
