@@ -38,6 +38,12 @@ class FinalOutcome:
             er_deg=float(verdict.er_deg),
         )
 
+    def closeness(self) -> float:
+        """Minus Er (-inf when unknown): larger is nearer the reference's orientation, the one
+        tie-break on Er (:func:`~pkda_datagen.adapt.player.judged_rank`, the trainer's
+        ``search_rank``)."""
+        return -self.er_deg if np.isfinite(self.er_deg) else -np.inf
+
     def er_within(self, max_er_deg: float | None) -> bool:
         """Whether Er is at most ``max_er_deg`` (``adapt.stop_max_er_deg``; None: always; an unknown
         Er is not within a bound)."""

@@ -166,7 +166,7 @@ class EpisodePlayer:
             episode = self.play(policy, handover, mode, plan=plan, execution_noise=noise)
             v = judge(episode, metrics, tsr_rate_hz=metrics.tsr_rate_for(self.demo.fps))
             out = FinalOutcome.of(v, rotation_offset=mode)
-            key = judged_rank(out, v)
+            key = judged_rank(out)
             if best_key is None or key > best_key:
                 best, best_key = (out, v, episode), key
         if best is None:
@@ -176,12 +176,11 @@ class EpisodePlayer:
         return best
 
 
-def judged_rank(outcome: FinalOutcome, verdict: Verdict) -> tuple:
+def judged_rank(outcome: FinalOutcome) -> tuple:
     """How judged whole episodes rank, larger first (the one definition: the rotation-offset modes
     of :meth:`EpisodePlayer.judged_episode`, a variant's replays): the outcome
-    (:meth:`FinalOutcome.rank`), then the smaller Er."""
-    er = float(verdict.er_deg) if np.isfinite(verdict.er_deg) else np.inf
-    return (outcome.rank(), -er)
+    (:meth:`FinalOutcome.rank`), then the smaller Er (:meth:`FinalOutcome.closeness`)."""
+    return (outcome.rank(), outcome.closeness())
 
 
 def rotation_offset_modes(plan) -> list[str]:

@@ -194,8 +194,8 @@ def search_rank(ev: Evaluation, max_er_deg: float | None) -> tuple:
     rank = ev.rank()
     if max_er_deg is None:
         return rank
-    er = ev.final.er_deg if ev.final is not None and ev.final.success else float("nan")
-    closeness = -er if np.isfinite(er) else -np.inf
+    final = ev.final
+    closeness = final.closeness() if final is not None and final.success else -np.inf
     return (*rank[:2], closeness, *rank[2:])
 
 

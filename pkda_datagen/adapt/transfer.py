@@ -300,7 +300,7 @@ def replay_grasp(
         tuned_outcome, tuned_verdict, tuned_episode = player.judged_episode(
             through_frame(tuned, frame), h, plan, make_noise
         )
-        better = judged_rank(tuned_outcome, tuned_verdict) > judged_rank(outcome, verdict)
+        better = judged_rank(tuned_outcome) > judged_rank(outcome)
         notes.append(
             f"fine-tuned the residual for {fine_tune_env_steps} env steps in this scene: "
             + ("kept, " if better else "not kept, ")
