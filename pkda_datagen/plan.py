@@ -37,6 +37,11 @@ frame and is wrong for a world-frame ``o_t``).
   ``partial`` (ours) slerps it to ``partial_turn_fraction`` of the way to the
   identity over ``blend_s``: the object ends that share of the offset nearer the
   reference's orientation, turned at that share of ``blend``'s rate.
+  ``slow_blend`` (ours) is ``blend`` over ``slow_blend_s`` (1 s) instead of
+  ``blend_s``, position and rotation alike: the whole offset turned out at
+  about a third of ``blend``'s rate, for a grasp that a 0.3 s turn throws but a
+  slower one carries (knife_chop1, Adroit: held with ``keep`` 46 deg off the
+  reference, dropped by ``blend``, held 15 deg off by ``slow_blend``).
   ``judged`` (the default): the full transfer plays every candidate policy
   with each of ``judged_modes`` (all three by default, since 2026-12-24:
   ``partial`` added the same verdicts on the validation 20 and one success on
@@ -85,7 +90,7 @@ if TYPE_CHECKING:  # imported where used: the manifest imports this module for i
     from scipy.spatial.transform import Rotation
 
 
-PlayedMode = Literal["keep", "partial", "blend"]
+PlayedMode = Literal["keep", "partial", "blend", "slow_blend"]
 DEFAULT_JUDGED_MODES: tuple[PlayedMode, ...] = ("keep", "partial", "blend")
 
 
@@ -95,6 +100,7 @@ class PlannerSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     blend_s: float = Field(default=0.3, ge=0, le=60)
+    slow_blend_s: float = Field(default=1.0, ge=0, le=60)
     rotation_offset: Literal[PlayedMode, "judged"] = "judged"
     partial_turn_fraction: float = Field(default=0.5, gt=0, lt=1)
     judged_modes: list[PlayedMode] = Field(
@@ -219,18 +225,24 @@ class WristTrajectoryPlanner:
 
     def turned_fraction(self) -> float:
         """The share of the rotation offset the mode turns out: 0 (``keep``),
-        ``partial_turn_fraction`` (``partial``) or 1 (``blend``)."""
+        ``partial_turn_fraction`` (``partial``) or 1 (``blend``, ``slow_blend``)."""
         mode = self.settings.rotation_offset
-        if mode == "blend":
+        if mode in ("blend", "slow_blend"):
             return 1.0
         return self.settings.partial_turn_fraction if mode == "partial" else 0.0
 
+    def offset_blend_s(self) -> float:
+        """How long the mode takes to blend the position offset out: ``slow_blend_s`` for
+        ``slow_blend``, else ``blend_s``."""
+        s = self.settings
+        return s.slow_blend_s if s.rotation_offset == "slow_blend" else s.blend_s
+
     def turn_s(self) -> float:
-        """How long the mode takes to turn its share of the rotation offset out: ``blend_s``, or
-        longer where that would turn faster than ``max_turn_deg_s``."""
+        """How long the mode takes to turn its share of the rotation offset out:
+        :meth:`offset_blend_s`, or longer where that would turn faster than ``max_turn_deg_s``."""
         rate = self.settings.max_turn_deg_s
         slowest = 0.0 if rate is None else self.turned_fraction() * self.offset_angle_deg / rate
-        return max(self.settings.blend_s, slowest)
+        return max(self.offset_blend_s(), slowest)
 
     def _reference(self, t_steps: float) -> np.ndarray:
         S = self.ref_pos_world.shape[0]
@@ -246,7 +258,7 @@ class WristTrajectoryPlanner:
         return pose_matrix(pos, rot)
 
     def offset(self, t_steps: float) -> np.ndarray:
-        u = self._progress(t_steps, self.settings.blend_s)
+        u = self._progress(t_steps, self.offset_blend_s())
         rotation_u = self.turned_fraction() * self._progress(t_steps, self.turn_s())
         return pose_matrix(
             (1 - u) * self._offset_pos, self._offset_slerp([rotation_u]).as_matrix()[0]

@@ -201,6 +201,35 @@ def test_partial_turns_out_its_share_of_the_rotation_offset():
         PlannerSettings(judged_modes=["keep", "judged"])
 
 
+def test_slow_blend_turns_the_whole_offset_out_over_slow_blend_s():
+    S = 120
+    g = 10
+    ref_pos, ref_quat, o_sim, T_grasp = _still_reference(S, g)
+    o_sim = o_sim.copy()
+    o_sim[:3, 3] = [0.02, 0.0, 0.0]  # 2 cm off the reference's position as well
+
+    def planner(mode: str) -> WristTrajectoryPlanner:
+        settings = PlannerSettings(blend_s=0.2, slow_blend_s=1.0, rotation_offset=mode)
+        return WristTrajectoryPlanner(ref_pos, ref_quat, 50.0, g, T_grasp, o_sim, settings)
+
+    def offset(p: WristTrajectoryPlanner, t: int) -> tuple[float, float]:
+        held = _held_object(p, T_grasp, o_sim, t)
+        return (
+            float(np.degrees(Rotation.from_matrix(held[:3, :3]).magnitude())),
+            float(np.linalg.norm(held[:3, 3] - ref_pos[t])),
+        )
+
+    slow, fast = planner("slow_blend"), planner("blend")
+    np.testing.assert_allclose(slow.wrist_pose(g), T_grasp, atol=1e-12)
+    assert slow.turned_fraction() == 1.0 and slow.turn_s() == pytest.approx(1.0)
+    assert offset(fast, g + 10) == pytest.approx((0.0, 0.0), abs=1e-6)  # blend: done in 0.2 s
+    deg, m = offset(slow, g + 25)  # half of slow_blend's 1 s: half the angle and half the position
+    assert deg == pytest.approx(60.0, abs=1e-6) and m == pytest.approx(0.01, abs=1e-9)
+    assert offset(slow, g + 50) == pytest.approx((0.0, 0.0), abs=1e-6)
+    with pytest.raises(Exception):
+        PlannerSettings(slow_blend_s=-1.0)
+
+
 def test_turn_rate_limit_turns_a_large_offset_out_at_that_rate():
     S = 200
     g = 10
