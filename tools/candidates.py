@@ -5,6 +5,7 @@
     .venv/bin/python tools/candidates.py causes out/candidates/*_adroit.pt [--each]
     .venv/bin/python tools/candidates.py trace out/candidates/duck_inspect1_adroit.pt -1 [--before 20]
         [--after 5] [--sim 'contact_solref=null'] [--object hulls=auto]
+    .venv/bin/python tools/candidates.py er out/candidates/*_adroit.pt [--modes keep,blend,slow_blend]
     .venv/bin/python tools/candidates.py replay out/candidates/toothbrush_lift_adroit.pt
         [--plan rotation_offset=blend] [--plan blend_s=0.6,squeeze_gain=2] [--handover end] [--handover -5]
         [--sim impratio=20] [--object friction=[1.5,0.5,0.01]] [--hand-variant my_hand.yaml] [--each]
@@ -22,6 +23,12 @@ hand's contacts are to sliding, and the angle between the thumb's push and the r
 and how steady the pinch was in the 0.3 s before it (:func:`pinch_before_handover`: the share of
 steps with thumb and another fingertip on the object at once, and the fingertip contacts' changes
 per second; a batted object shows a low share and many changes).
+
+``er`` plays the last saved candidate (the one training returned) with each planner mode and
+splits its Er at the hand-over: the mean before it (what the grasp phase turned the object), the
+angle at it (the rotation offset the planner starts from) and the mean after it (the offset the
+mode keeps, plus what the object turned in the hand), with the mode's verdict; it tells a grasp
+that flipped the object from one that let it turn in the hand later.
 
 ``replay`` rebuilds the same entry (hand and adapt overrides from the file),
 plays every saved candidate with the manifest's planner settings and with each
@@ -68,7 +75,7 @@ from pkda_datagen import pipeline  # noqa: E402
 from pkda_datagen.adapt.candidate import FinalOutcome  # noqa: E402
 from pkda_datagen.adapt.player import EpisodePlayer  # noqa: E402
 from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
-from pkda_datagen.metrics import slip_in_wrist_m  # noqa: E402
+from pkda_datagen.metrics import judge, slip_in_wrist_m  # noqa: E402
 from pkda_datagen.poses import quat_geodesic_rad  # noqa: E402
 from pkda_datagen.records import Proposal  # noqa: E402
 
@@ -534,6 +541,30 @@ def trace(args) -> int:
     return 0
 
 
+def er_split(args) -> int:
+    """Where the returned candidate's Er comes from, per planner mode (see the module docstring)."""
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    print("entry                 mode        Er deg: all  before h/o  at h/o  after h/o   verdict")
+    for path in args.files:
+        saved = torch.load(path, weights_only=False)
+        entry, player = _saved_player(saved)
+        if player.task is None:
+            raise SystemExit(f"candidates: {entry.id} has no pre-grasp on the current code")
+        c = SavedCandidate(**saved["candidates"][-1])
+        handover = c.handover if c.handover is not None else player.cfg.end_step
+        metrics = player.settings.metrics
+        for mode in modes:
+            ep = player.play(c.policy, c.handover, mode)
+            v = judge(ep, metrics, tsr_rate_hz=metrics.tsr_rate_for(player.demo.fps))
+            er = np.degrees(quat_geodesic_rad(ep.object_quat_wxyz, ep.ref_object_quat_wxyz))
+            print(
+                f"{entry.id:21s} {mode:11s} {np.nanmean(er):8.1f} {np.nanmean(er[:handover]):11.1f} "
+                f"{er[handover]:7.1f} {np.nanmean(er[handover:]):10.1f}   "
+                f"{_fields_text(_verdict_fields(v))}"
+            )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -579,6 +610,11 @@ def main(argv: list[str] | None = None) -> int:
     cau.add_argument(
         "--each", action="store_true", help="print every candidate's cause and grip margin"
     )
+    ers = sub.add_parser("er", help="split the returned candidate's Er at its hand-over, per mode")
+    ers.add_argument("files", nargs="+")
+    ers.add_argument(
+        "--modes", default="keep,partial,blend,slow_blend", help="planner modes to play, a,b,..."
+    )
     tra = sub.add_parser("trace", help="one candidate's hold step by step around its hand-over")
     tra.add_argument("file")
     tra.add_argument("index", type=int, help="which saved candidate (negative: from the end)")
@@ -602,6 +638,8 @@ def main(argv: list[str] | None = None) -> int:
             return causes(args)
         if args.command == "trace":
             return trace(args)
+        if args.command == "er":
+            return er_split(args)
         return replay(args)
     except OverrideError as exc:
         print(f"candidates: {exc}", file=sys.stderr)
