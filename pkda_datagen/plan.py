@@ -43,9 +43,12 @@ frame and is wrong for a world-frame ``o_t``).
   slower one carries (knife_chop1, Adroit: held with ``keep`` 46 deg off the
   reference, dropped by ``blend``, held 15 deg off by ``slow_blend``).
   ``judged`` (the default): the full transfer plays every candidate policy
-  with each of ``judged_modes`` (all three by default, since 2026-12-24:
-  ``partial`` added the same verdicts on the validation 20 and one success on
-  the TCDM-40, and a lower median Er; ``docs/hold.md``) and keeps the better
+  with each of ``judged_modes`` (all four by default: ``partial`` since
+  2026-12-24, which added the same verdicts on the validation 20 and one
+  success on the TCDM-40, and a lower median Er; ``slow_blend`` since
+  2026-12-25: a mode more can only raise a candidate's judged rank, so no
+  success is lost, and on 12 captured Adroit trainings it lowered the returned
+  episode's Er on five of them, by 31 deg on knife_chop1; ``docs/hold.md``) and keeps the better
   judged one, on a tie the smaller Er (:mod:`pkda_datagen.adapt.transfer`); a
   planner built with it keeps the offset.  Keeping alone is no better overall:
   on the first 17 TCDM tasks (Adroit, 40k + 60k steps) it gained eyeglasses and
@@ -91,7 +94,7 @@ if TYPE_CHECKING:  # imported where used: the manifest imports this module for i
 
 
 PlayedMode = Literal["keep", "partial", "blend", "slow_blend"]
-DEFAULT_JUDGED_MODES: tuple[PlayedMode, ...] = ("keep", "partial", "blend")
+DEFAULT_JUDGED_MODES: tuple[PlayedMode, ...] = ("keep", "partial", "blend", "slow_blend")
 
 
 class PlannerSettings(BaseModel):
