@@ -70,12 +70,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from entry_overrides import OverrideError, override_entry, parse_pairs  # noqa: E402
+from pydantic import ValidationError  # noqa: E402
 
 from pkda_datagen import pipeline  # noqa: E402
 from pkda_datagen.adapt.candidate import FinalOutcome  # noqa: E402
-from pkda_datagen.adapt.player import EpisodePlayer  # noqa: E402
+from pkda_datagen.adapt.player import EpisodePlayer, rotation_offset_modes  # noqa: E402
 from pkda_datagen.manifest import Entry, load_manifest  # noqa: E402
-from pkda_datagen.metrics import judge, slip_in_wrist_m  # noqa: E402
+from pkda_datagen.metrics import slip_in_wrist_m  # noqa: E402
+from pkda_datagen.plan import PlannerSettings  # noqa: E402
 from pkda_datagen.poses import quat_geodesic_rad  # noqa: E402
 from pkda_datagen.records import Proposal  # noqa: E402
 
@@ -543,7 +545,12 @@ def trace(args) -> int:
 
 def er_split(args) -> int:
     """Where the returned candidate's Er comes from, per planner mode (see the module docstring)."""
-    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    asked = [m.strip() for m in args.modes.split(",") if m.strip()]
+    if asked:
+        try:  # the planner's own check of mode names, before any file is loaded
+            PlannerSettings(judged_modes=asked)
+        except ValidationError as exc:
+            raise OverrideError(f"--modes: {exc}") from exc
     print("entry                 mode        Er deg: all  before h/o  at h/o  after h/o   verdict")
     for path in args.files:
         saved = torch.load(path, weights_only=False)
@@ -552,10 +559,10 @@ def er_split(args) -> int:
             raise SystemExit(f"candidates: {entry.id} has no pre-grasp on the current code")
         c = SavedCandidate(**saved["candidates"][-1])
         handover = c.handover if c.handover is not None else player.cfg.end_step
-        metrics = player.settings.metrics
-        for mode in modes:
-            ep = player.play(c.policy, c.handover, mode)
-            v = judge(ep, metrics, tsr_rate_hz=metrics.tsr_rate_for(player.demo.fps))
+        plan = player.settings.plan
+        for mode in asked or rotation_offset_modes(plan):
+            one_mode = plan.model_copy(update={"rotation_offset": mode})
+            _, v, ep = player.judged_episode(c.policy, c.handover, one_mode)
             er = np.degrees(quat_geodesic_rad(ep.object_quat_wxyz, ep.ref_object_quat_wxyz))
             print(
                 f"{entry.id:21s} {mode:11s} {np.nanmean(er):8.1f} {np.nanmean(er[:handover]):11.1f} "
@@ -613,7 +620,9 @@ def main(argv: list[str] | None = None) -> int:
     ers = sub.add_parser("er", help="split the returned candidate's Er at its hand-over, per mode")
     ers.add_argument("files", nargs="+")
     ers.add_argument(
-        "--modes", default="keep,partial,blend,slow_blend", help="planner modes to play, a,b,..."
+        "--modes",
+        default="",
+        help="planner modes to play, a,b,... (default: the entry's judged modes)",
     )
     tra = sub.add_parser("trace", help="one candidate's hold step by step around its hand-over")
     tra.add_argument("file")
