@@ -82,7 +82,7 @@ frame and is wrong for a world-frame ``o_t``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, get_args
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -115,6 +115,19 @@ class PlannerSettings(BaseModel):
     squeeze_ramp_s: float = Field(default=0.1, ge=0, le=60)
     max_wrist_accel_m_s2: float | None = Field(default=None, gt=0, le=1e4)
     max_turn_deg_s: float | None = Field(default=None, gt=0, le=1e4)
+
+    def in_mode(self, mode: str) -> PlannerSettings:
+        """These settings with ``rotation_offset`` set to the played mode ``mode``.
+
+        ``model_copy`` alone does not validate, and the planner reads any name it does not know as
+        ``keep``; a mode from a stored grasp or a command line is checked here instead, and an
+        unknown one is an error that lists the valid names."""
+        played = get_args(PlayedMode)
+        if mode not in played:
+            raise ValueError(
+                f"unknown planner mode {mode!r} (rotation_offset): valid modes are {', '.join(played)}"
+            )
+        return self.model_copy(update={"rotation_offset": mode})
 
 
 def pose_matrix(pos: np.ndarray, rot: np.ndarray) -> np.ndarray:

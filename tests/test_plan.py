@@ -279,3 +279,14 @@ def test_accel_limited_step_bounds_the_acceleration_and_catches_up_without_overs
     assert abs(lag[-1]) < 1e-6  # caught up
     assert lag.max() < 0.5e-3  # never more than discretisation ahead of the target
     np.testing.assert_allclose(vels[-1], speed, atol=1e-6)
+
+
+def test_in_mode_sets_a_played_mode_and_rejects_an_unknown_one_by_name():
+    settings = PlannerSettings(blend_s=0.4)
+    slow = settings.in_mode("slow_blend")
+    assert slow.rotation_offset == "slow_blend" and slow.blend_s == 0.4
+    assert settings.rotation_offset == "judged"  # the original is left as it was
+    with pytest.raises(ValueError, match="'slowblend'.*keep, partial, blend, slow_blend"):
+        settings.in_mode("slowblend")
+    with pytest.raises(ValueError, match="unknown planner mode 'judged'"):
+        settings.in_mode("judged")  # judged is a choice among modes, not a mode to play

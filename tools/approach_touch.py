@@ -77,7 +77,7 @@ def approach_touch(player: EpisodePlayer) -> ApproachTouch:
     controller = PhaseController(
         player.task,
         None,
-        player.settings.plan.model_copy(update={"rotation_offset": "keep"}),
+        player.settings.plan.in_mode("keep"),
         ref_pos,
         cfg.primary.ref_object_quat_wxyz,
     )

@@ -561,7 +561,7 @@ def er_split(args) -> int:
         handover = c.handover if c.handover is not None else player.cfg.end_step
         plan = player.settings.plan
         for mode in asked or rotation_offset_modes(plan):
-            one_mode = plan.model_copy(update={"rotation_offset": mode})
+            one_mode = plan.in_mode(mode)
             _, v, ep = player.judged_episode(c.policy, c.handover, one_mode)
             er = np.degrees(quat_geodesic_rad(ep.object_quat_wxyz, ep.ref_object_quat_wxyz))
             print(

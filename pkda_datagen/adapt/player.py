@@ -121,7 +121,7 @@ class EpisodePlayer:
         executes (:func:`~pkda_datagen.rollout.run_controlled`)."""
         if self.task is None:
             raise ValueError("no pre-grasp was found for this entry: only play_primary applies")
-        plan = (plan or self.settings.plan).model_copy(update={"rotation_offset": mode})
+        plan = (plan or self.settings.plan).in_mode(mode)
         controller = PhaseController(
             self.task,
             policy,

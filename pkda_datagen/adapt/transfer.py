@@ -322,7 +322,7 @@ def stored_grasp_replay(settings, grasp: Grasp) -> tuple[PlannerSettings, int | 
     planner's first mode when none was stored) and the stored hand-over step (None without a
     pre-grasp)."""
     mode = grasp.rotation_offset or rotation_offset_modes(settings.plan)[0]
-    plan = settings.plan.model_copy(update={"rotation_offset": mode})
+    plan = settings.plan.in_mode(mode)
     return plan, None if grasp.pregrasp_step is None else int(grasp.grasp_end_step)
 
 
