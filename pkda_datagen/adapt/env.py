@@ -216,6 +216,7 @@ class GraspTask:
                 lift_switch_height_m=settings.lift_switch_height_m,
                 grip_margin=settings.grip_margin_weight,
                 orientation=settings.orientation_weight,
+                orientation_stage=settings.orientation_stage,
                 action_change=settings.action_change_weight,
             ),
             phi_m=settings.contact_distance_m,

@@ -38,7 +38,11 @@
   at the current step.  r_lift charges orientation only above the switch height and only up to
   0.5 rad, so nothing else stops a grasp from flicking the object round on the table or turning
   it far off in the hand; this term costs up to ``orientation`` per step, in proportion to the
-  angle.
+  angle.  ``orientation_stage`` says where: ``every_stage`` (as above) or ``before_lift``: only
+  where eq. 12 does not charge orientation itself, i.e. every step except those at which the
+  object is held (HT) and above the switch height.  So the term stops a grasp from flipping the
+  object on the table (or flicking it up with one finger) without pulling a lifted, held object
+  towards an orientation its grip cannot reach, which is what cost grasps in every stage.
 - ``r_smooth`` (ours, not in the paper; weight ``action_change`` 0 = off, the paper's reward):
   ``-mean_i |a_t,i - a_t-1,i|`` in every stage, ``a`` the residual action in [-1, 1] (zero before the
   first step), so a residual that reacts to small differences in what it observes with large
@@ -67,6 +71,9 @@ class RewardWeights:
     lift_switch_height_m: float = 0.02
     grip_margin: float = 0.0  # ours; 0: the paper's reward
     orientation: float = 0.0  # ours; 0: the paper's reward
+    orientation_stage: str = (
+        "every_stage"  # ours: where r_orient applies (every_stage, before_lift)
+    )
     action_change: float = 0.0  # ours; 0: the paper's reward
 
 
@@ -226,7 +233,9 @@ def unified_reward(
         r_margin = grip_margin_reward(state.friction_use)
         total += weights.grip_margin * r_margin
     r_orient = 0.0
-    if weights.orientation > 0 and state.reference_quat_wxyz is not None:
+    lifted_and_held = ht and state.height_m > weights.lift_switch_height_m
+    orientation_applies = weights.orientation_stage == "every_stage" or not lifted_and_held
+    if weights.orientation > 0 and state.reference_quat_wxyz is not None and orientation_applies:
         r_orient = orientation_reward(state.object_quat_wxyz, state.reference_quat_wxyz)
         total += weights.orientation * r_orient
     return RewardTerms(

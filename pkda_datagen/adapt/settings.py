@@ -24,7 +24,9 @@ Ours (the paper is silent), each explained where it is used:
 - ``grip_margin_weight`` 0 (off, the paper's reward): the weight of r_margin, the unused share of
   the contacts' friction in the lift stage (:mod:`pkda_datagen.adapt.reward`).
 - ``orientation_weight`` 0 (off, the paper's reward): the weight of r_orient, the object's angle to
-  the demonstration's at every step, as a share of 180 deg (:mod:`pkda_datagen.adapt.reward`).
+  the demonstration's at every step, as a share of 180 deg (:mod:`pkda_datagen.adapt.reward`);
+  ``orientation_stage`` ``every_stage`` or ``before_lift`` (only where eq. 12 does not charge
+  orientation: the object not yet held and lifted).
 - ``action_change_weight`` 0 (off, the paper's reward): the weight of r_smooth, minus the mean
   absolute change of the residual action per step (:mod:`pkda_datagen.adapt.reward`).
 - ``carry_s`` 0 (off): the ContactAdapt episode runs on past ``end_step`` for this long, the
@@ -99,6 +101,7 @@ class AdaptSettings(BaseModel):
     beta_sim: float = Field(default=1.0, ge=0, le=1e4)
     grip_margin_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
     orientation_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
+    orientation_stage: Literal["every_stage", "before_lift"] = "every_stage"  # ours, see above
     action_change_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
     # ours, on by default (the paper's S_t): off, the hand's joint velocities are observed as zeros
     # (the layout kept), so the residual cannot react to the jumps a finger's impact makes

@@ -162,3 +162,22 @@ def test_action_change_reward_is_minus_the_mean_absolute_change():
 
     assert action_change_reward(np.array([0.5, -0.5]), np.array([0.5, -0.5])) == 0.0
     assert action_change_reward(np.array([1.0, 0.0, -1.0]), np.zeros(3)) == pytest.approx(-2 / 3)
+
+
+def test_the_orientation_term_before_lift_spares_only_the_held_and_lifted_object():
+    from dataclasses import replace
+
+    ours = replace(RewardWeights(), orientation=100.0, orientation_stage="before_lift")
+    quarter_turn_z = np.array([np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)])
+    held = (True, True, False, False, False)  # thumb + index: HT
+    index_only = (False, True, False, False, False)
+    for charged in (
+        state(h=0.0, contact=held),  # held, still on the table
+        state(h=0.05, contact=index_only),  # up, but not held (flicked by one finger)
+    ):
+        turned = replace(charged, reference_quat_wxyz=quarter_turn_z)
+        assert unified_reward(turned, 1.0, ours).orientation == pytest.approx(-0.5)
+    lifted = replace(state(h=0.05, contact=held), reference_quat_wxyz=quarter_turn_z)
+    terms = unified_reward(lifted, 1.0, ours)
+    assert terms.orientation == 0.0  # eq. 12 charges the lifted object's orientation itself
+    assert terms.total == pytest.approx(unified_reward(lifted, 1.0, RewardWeights()).total)
