@@ -70,7 +70,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from entry_overrides import OverrideError, override_entry, parse_pairs  # noqa: E402
-from pydantic import ValidationError  # noqa: E402
 
 from pkda_datagen import pipeline  # noqa: E402
 from pkda_datagen.adapt.candidate import FinalOutcome  # noqa: E402
@@ -548,8 +547,9 @@ def er_split(args) -> int:
     asked = [m.strip() for m in args.modes.split(",") if m.strip()]
     if asked:
         try:  # the planner's own check of mode names, before any file is loaded
-            PlannerSettings(judged_modes=asked)
-        except ValidationError as exc:
+            for mode in asked:
+                PlannerSettings().in_mode(mode)
+        except ValueError as exc:
             raise OverrideError(f"--modes: {exc}") from exc
     print("entry                 mode        Er deg: all  before h/o  at h/o  after h/o   verdict")
     for path in args.files:

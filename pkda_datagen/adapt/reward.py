@@ -54,10 +54,13 @@ Every function here is pure (arrays in, numbers out).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from pkda_datagen.poses import quat_geodesic_rad
+
+OrientationStage = Literal["every_stage", "before_lift"]
 
 
 @dataclass(frozen=True)
@@ -71,9 +74,7 @@ class RewardWeights:
     lift_switch_height_m: float = 0.02
     grip_margin: float = 0.0  # ours; 0: the paper's reward
     orientation: float = 0.0  # ours; 0: the paper's reward
-    orientation_stage: str = (
-        "every_stage"  # ours: where r_orient applies (every_stage, before_lift)
-    )
+    orientation_stage: OrientationStage = "every_stage"  # ours: where r_orient applies
     action_change: float = 0.0  # ours; 0: the paper's reward
 
 
@@ -228,12 +229,12 @@ def unified_reward(
     )
     a1, a2, a3 = weights.alpha
     total = a1 * r_app + float(ce) * a2 * r_grasp + float(ht) * a3 * r_lift
+    lifted_and_held = ht and state.height_m > weights.lift_switch_height_m
     r_margin = 0.0
-    if weights.grip_margin > 0 and ht and state.height_m > weights.lift_switch_height_m:
+    if weights.grip_margin > 0 and lifted_and_held:
         r_margin = grip_margin_reward(state.friction_use)
         total += weights.grip_margin * r_margin
     r_orient = 0.0
-    lifted_and_held = ht and state.height_m > weights.lift_switch_height_m
     orientation_applies = weights.orientation_stage == "every_stage" or not lifted_and_held
     if weights.orientation > 0 and state.reference_quat_wxyz is not None and orientation_applies:
         r_orient = orientation_reward(state.object_quat_wxyz, state.reference_quat_wxyz)

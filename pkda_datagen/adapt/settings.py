@@ -81,6 +81,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from pkda_datagen.adapt.reward import OrientationStage
 from pkda_datagen.bounded import LayerWidth, RewardWeight
 
 
@@ -101,7 +102,7 @@ class AdaptSettings(BaseModel):
     beta_sim: float = Field(default=1.0, ge=0, le=1e4)
     grip_margin_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
     orientation_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
-    orientation_stage: Literal["every_stage", "before_lift"] = "every_stage"  # ours, see above
+    orientation_stage: OrientationStage = "every_stage"  # ours, see above
     action_change_weight: float = Field(default=0.0, ge=0, le=1e4)  # ours, see adapt.reward
     # ours, on by default (the paper's S_t): off, the hand's joint velocities are observed as zeros
     # (the layout kept), so the residual cannot react to the jumps a finger's impact makes
