@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-FELL_OFF_TABLE = "object fell below the table"
+FELL_OFF_TABLE = "object left the table"
 
 
 def success_of(sr_grasp: bool, sr_follow: bool, tsr_success: bool) -> bool:
@@ -88,7 +88,7 @@ class Episode:
       pre-grasp found"); :func:`pkda_datagen.metrics.judge` puts them first in the
       Verdict's ``failure_reasons``.
     - ``stopped_at_s`` / ``stop_reason``: when the rollout ended early (the
-      simulation diverged, or the object fell below the table), the time of the
+      simulation diverged, or the object left the table), the time of the
       last recorded state and why, in words; later steps repeat that state.
       NaN and "" for a rollout that ran to the end.
     """
@@ -129,7 +129,7 @@ class Episode:
 
     @property
     def fell_off_table(self) -> bool:
-        """The rollout ended because the object fell below the table."""
+        """The rollout ended because the object left the table (fell below it or past its edge)."""
         return self.stop_reason.startswith(FELL_OFF_TABLE)
 
     @property

@@ -5,8 +5,9 @@ at the demonstration's first pose.  At each control step the state is recorded,
 then the absolute actuator targets are applied for ``1 / (rate * timestep)``
 physics steps.  A NaN state, a MuJoCo instability warning or a joint velocity
 above ``sim.divergence_qvel`` stops the rollout and marks it ``diverged``; an
-object whose position falls below ``sim.fallen_below_z_m`` (off the table's
-edge: the table top is z = 0) stops it too.  What was recorded up to then is
+object that leaves the table, below ``sim.fallen_below_z_m`` (the table top is
+z = 0) or outside its footprint ``sim.table_half_size_m`` out of the hand's reach
+(``sim.out_of_reach_m``), stops it too.  What was recorded up to then is
 kept (padded with the last valid state), and ``Episode.stopped_at_s`` /
 ``stop_reason`` say when and why.
 
@@ -130,10 +131,28 @@ def step_control(
 
 
 def fell_off_table(scene: Scene, data: mujoco.MjData, sim: SimSettings) -> str | None:
-    """The stop reason when the object's position is below ``sim.fallen_below_z_m`` (None: it is not)."""
-    z = float(data.xpos[scene.object_body, 2])
+    """The stop reason when the object has left the table (None: it has not).
+
+    Left means below ``sim.fallen_below_z_m`` (fallen off an edge), or past the table's edge
+    out of the hand's reach: outside its footprint (``sim.table_half_size_m`` about the origin,
+    where the scene centres it) and more than ``sim.out_of_reach_m`` from the wrist mount, so
+    nothing holds it up.  The hand may carry an object past the edge (15 of the 95 GRAB
+    demonstrations take it out of the 0.8 m footprint), so an object near the hand goes on,
+    even through a step with no contact.  Without this test an object flung at a speed under
+    ``sim.divergence_qvel`` flew on for seconds and added hundreds of metres to Ep.
+    """
+    pos = data.xpos[scene.object_body]
+    x, y, z = (float(v) for v in pos)
     if z < sim.fallen_below_z_m:
-        return f"{FELL_OFF_TABLE} (z {z:.3f} m < sim.fallen_below_z_m {sim.fallen_below_z_m:g} m)"
+        return f"{FELL_OFF_TABLE}: below it (z {z:.3f} m < sim.fallen_below_z_m {sim.fallen_below_z_m:g} m)"
+    hx, hy = sim.table_half_size_m
+    from_wrist_m = float(np.linalg.norm(pos - data.xpos[scene.wrist_body]))
+    if (abs(x) > hx or abs(y) > hy) and from_wrist_m > sim.out_of_reach_m:
+        return (
+            f"{FELL_OFF_TABLE}: past its edge, out of reach (x {x:.3f}, y {y:.3f} m outside "
+            f"sim.table_half_size_m ({hx:g}, {hy:g}) m, {from_wrist_m:.2f} m from the wrist "
+            f"> sim.out_of_reach_m {sim.out_of_reach_m:g} m)"
+        )
     return None
 
 
@@ -272,7 +291,7 @@ def run_controlled(
     hand executes instead of the controller's ``ctrl``; the episode still records ``ctrl``
     (:mod:`pkda_datagen.variants.noise`).  Returns the Episode (without failure hints)
     and whether it diverged.  The rollout stops early when the simulation diverges or the
-    object falls below the table (:func:`fell_off_table`); the Episode says why.
+    object leaves the table (:func:`fell_off_table`); the Episode says why.
     """
     model = scene.model
     substeps = substeps_for(scene, control_rate_hz)

@@ -59,6 +59,12 @@ class SimSettings(BaseModel):
     # An object whose position is below this has left the table (top at z = 0, 0.05 m thick):
     # the rollout ends there and the judge counts a drop, so a falling object adds no metres to Ep.
     fallen_below_z_m: float = Field(default=-0.05, ge=-10, le=0)
+    # An object outside the table's footprint (``table_half_size_m``) and farther than this from
+    # the wrist mount has left the table too: thrown, with nothing under it.  One metre is well
+    # beyond the reach of the three hands (wrist mount to the farthest hand geom 0.18-0.24 m)
+    # plus the length of the longest GRAB object (a frying pan held by its handle), so a
+    # carried object, which may go past the edge, is never taken for one.
+    out_of_reach_m: float = Field(default=1.0, gt=0, le=10)
 
     @model_validator(mode="after")
     def _solref_resolvable(self) -> "SimSettings":

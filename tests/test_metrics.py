@@ -677,14 +677,13 @@ def test_an_object_that_fell_off_the_table_ends_the_episode_as_a_drop():
         object_pos_world=obj_pos,
         hand_object_contact=hand,
         stopped_at_s=float(t[stop]),
-        stop_reason="object fell below the table (z -0.060 m)",
+        stop_reason="object left the table: below it (z -0.060 m)",
     )
     verdict = judge(episode, CFG, 30.0)
     assert episode.fell_off_table and not verdict.diverged
     assert not verdict.sr_follow and not verdict.success and verdict.drop_cause == "dropped"
     assert any(
-        r.startswith("object fell below the table") and "t=2.30 s" in r
-        for r in verdict.failure_reasons
+        r.startswith("object left the table") and "t=2.30 s" in r for r in verdict.failure_reasons
     )
     assert verdict.ep_m < 1.0
 

@@ -111,6 +111,54 @@ def test_episode_records_the_wrist_pose_and_fingertip_forces(episode):
     assert ep.stop_reason == "" and np.isnan(ep.stopped_at_s)
 
 
+def test_an_object_past_the_table_edge_out_of_reach_has_left_the_table(episode, tmp_path):
+    # hand-made states: the object put by hand above the table, inside and outside its footprint
+    # (0.8 m half size by default), below the top's level, and past an edge beside the wrist
+    import mujoco
+
+    from pkda_datagen.rollout import fell_off_table, start_data
+    from pkda_datagen.scene import SimSettings
+
+    _, proposal, demo = episode
+    scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
+    data = start_data(
+        scene, demo, proposal.q_control[0], np.zeros(30), np.zeros(30), proposal.joint_names
+    )
+    sim, oq = SimSettings(), scene.object_qpos_adr
+
+    def at(pos, sim=sim):
+        data.qpos[oq : oq + 3] = pos
+        mujoco.mj_forward(scene.model, data)
+        return fell_off_table(scene, data, sim)
+
+    assert at((0.5, -0.7, 0.3)) is None  # in the air above the table: still over it
+    reason = at((1.5, 0.0, 0.3))
+    assert reason is not None and reason.startswith("object left the table: past its edge")
+    assert "x 1.500" in reason and "sim.table_half_size_m (0.8, 0.8)" in reason
+    assert at((0.0, -1.6, 2.0)).startswith("object left the table: past its edge")
+    assert at((0.1, 0.1, -0.2)).startswith("object left the table: below it")
+    # with a footprint that excludes everything: within reach of the wrist it is carried, not gone
+    tiny = SimSettings().model_copy(update={"table_half_size_m": (1e-3, 1e-3)})
+    wrist = data.xpos[scene.wrist_body].copy()
+    assert at(wrist + (0.0, 0.0, 0.6), tiny) is None
+    assert at(wrist + (0.0, 0.0, 1.2), tiny).startswith("object left the table: past its edge")
+
+
+def test_an_object_flung_past_the_edge_ends_the_rollout(episode, tmp_path):
+    from pkda_datagen.scene import SimSettings
+
+    _, proposal, demo = episode
+    # a footprint far smaller than the table's and a reach shorter than the hand's (model_copy
+    # skips validation): the object starts outside both, so the first step stops the rollout
+    tiny = SimSettings().model_copy(
+        update={"table_half_size_m": (1e-3, 1e-3), "out_of_reach_m": 1e-3}
+    )
+    ep, diverged = _primary_rollout(tmp_path, demo, proposal, tiny)
+    assert not diverged and ep.fell_off_table
+    assert ep.stop_reason.startswith("object left the table: past its edge")
+    assert ep.stopped_at_s == pytest.approx(0.04)
+
+
 def test_an_object_below_the_table_ends_the_rollout(episode, tmp_path):
     from pkda_datagen.scene import SimSettings
 
@@ -121,7 +169,7 @@ def test_an_object_below_the_table_ends_the_rollout(episode, tmp_path):
     )
     assert not diverged and ep.fell_off_table
     assert ep.stop_reason.startswith(
-        "object fell below the table"
+        "object left the table: below it"
     ) and ep.stopped_at_s == pytest.approx(0.04)
     np.testing.assert_array_equal(
         ep.sim_qpos[2:], np.repeat(ep.sim_qpos[1:2], ep.num_steps - 2, axis=0)

@@ -14,7 +14,9 @@
 whole-episode judge, camera off) and saves, for every candidate the judge
 played, the policy (None: the zero residual), its hand-over step, the env steps
 at which it was taken and its judged outcome, with the grasp-phase rank the
-trainer selects on.  A training run costs minutes; replaying its candidates
+trainer selects on.  When no candidate was judged, it saves the policy training
+returned instead, with the episode's verdict and the hand-over it was played
+with (an empty grasp rank).  A training run costs minutes; replaying its candidates
 costs about a second per candidate and planner mode.
 
 ``causes`` replays them with the manifest's planner and counts how each ended, with the grip's
@@ -175,6 +177,21 @@ def capture(args) -> int:
     )
     seconds = time.perf_counter() - start
     verdict = pipeline.judge_stage(entry, demo, episode)
+    if not candidates and grasp.model is not None:
+        # no candidate was worth judging, so on_judged never ran: save the policy training returned,
+        # with the episode's own verdict, so that trace / er / replay can play it too
+        candidates.append(
+            SavedCandidate(
+                _policy_copy(grasp.model),
+                int(grasp.grasp_end_step),
+                int(grasp.env_steps),
+                FinalOutcome.of(verdict, grasp.rotation_offset),
+                (),
+            )
+        )
+        print(
+            f"  no candidate judged: saved the returned policy as candidate 0 ({_outcome_text(candidates[0].outcome)})"
+        )
     torch.save(
         {
             "manifest": args.manifest,

@@ -142,8 +142,8 @@ def follow_failure(episode: Episode, first_grasp: int, cfg: MetricsConfig) -> Fo
       of the reference (``left_reference``: thrown away at the end, pushed off);
       an object still held there may be anywhere (e.g. carried above a reference
       the human slides along the table);
-    - a rollout that ended because the object fell below the table
-      (``fell_off_table``) or the simulation diverged (``diverged``) fails at
+    - a rollout that ended because the object left the table, below it or past
+      its edge (``fell_off_table``), or the simulation diverged (``diverged``) fails at
       the step it ended, if nothing failed earlier.
     """
     steps = episode.num_steps

@@ -32,7 +32,7 @@ def judge(episode: Episode, cfg: MetricsConfig, tsr_rate_hz: float) -> Verdict:
     - **Ep** (m): mean over steps of ``||pos_sim - pos_ref||``; **Er** (deg): mean
       over steps of the geodesic distance (:func:`quat_geodesic_rad`). Steps whose
       simulated pose is non-finite are left out (NaN if none is finite). A
-      rollout that ended early (diverged, or the object fell below the table)
+      rollout that ended early (diverged, or the object left the table)
       repeats its last state, so a falling object adds no metres.
     - **held(t)**: :func:`held_mask`.
     - **SR Grasp**: at some step the object is held and within
