@@ -3,8 +3,9 @@
 The hand starts at the first sample of the fitted joint trajectory, the object
 at the demonstration's first pose.  At each control step the state is recorded,
 then the absolute actuator targets are applied for ``1 / (rate * timestep)``
-physics steps.  A NaN state, a MuJoCo instability warning or a joint velocity
-above ``sim.divergence_qvel`` stops the rollout and marks it ``diverged``; an
+physics steps.  A NaN state, a MuJoCo instability warning, a joint velocity
+above ``sim.divergence_qvel`` or an object faster than
+``sim.divergence_object_speed_m_s`` stops the rollout and marks it ``diverged``; an
 object that leaves the table, below ``sim.fallen_below_z_m`` (the table top is
 z = 0) or outside its footprint ``sim.table_half_size_m`` out of the hand's reach
 (``sim.out_of_reach_m``), stops it too.  What was recorded up to then is
@@ -21,6 +22,7 @@ Reusable pieces (the PKDA pipeline composes them with its own controllers):
 
 - :func:`start_data`: the MjData at the start state;
 - :func:`step_control`: one control period, returns whether it diverged;
+- :func:`step_and_check`: that, plus the object's own checks (launched, left the table);
 - :class:`EpisodeRecorder`: records one step at a time and builds the Episode;
 - :func:`run_controlled`: the loop, with a controller ``(step, data) -> ctrl``;
 - :func:`run_episode`: :func:`run_controlled` for a fixed control sequence.
@@ -128,6 +130,39 @@ def step_control(
     for _ in range(substeps):
         mujoco.mj_step(model, data)
     return divergence(data, sim)
+
+
+def object_launched(scene: Scene, data: mujoco.MjData, sim: SimSettings) -> str | None:
+    """The divergence reason when the object moves faster than ``sim.divergence_object_speed_m_s``
+    (None: it does not).
+
+    A solver blow-up can launch the object at a speed far below ``sim.divergence_qvel`` yet far
+    above anything a hand does (LEAP knife_chop1: 2 m in one 20 ms control step, about 100 m/s,
+    with no MuJoCo warning), so the object's own speed has a bound of its own.
+    """
+    dof = scene.object_dof_adr
+    speed = float(
+        np.linalg.norm(data.qvel[dof : dof + 3])
+    )  # a free joint's linear velocity, world frame
+    if speed > sim.divergence_object_speed_m_s:
+        return (
+            f"simulation diverged (object speed {speed:.3g} m/s > "
+            f"sim.divergence_object_speed_m_s {sim.divergence_object_speed_m_s:g})"
+        )
+    return None
+
+
+def step_and_check(
+    scene: Scene, data: mujoco.MjData, ctrl: np.ndarray, substeps: int, sim: SimSettings
+) -> tuple[str | None, bool]:
+    """One control period of a judged rollout, then why it must stop (None: it goes on) and whether
+    that is a divergence: the simulation (:func:`step_control`, :func:`object_launched`) or the
+    object having left the table (:func:`fell_off_table`, not a divergence)."""
+    reason = step_control(scene.model, data, ctrl, substeps, sim) or object_launched(
+        scene, data, sim
+    )
+    diverged = reason is not None
+    return reason or fell_off_table(scene, data, sim), diverged
 
 
 def fell_off_table(scene: Scene, data: mujoco.MjData, sim: SimSettings) -> str | None:
@@ -293,7 +328,6 @@ def run_controlled(
     and whether it diverged.  The rollout stops early when the simulation diverges or the
     object leaves the table (:func:`fell_off_table`); the Episode says why.
     """
-    model = scene.model
     substeps = substeps_for(scene, control_rate_hz)
     recorder = EpisodeRecorder(scene, demo, num_steps, control_rate_hz, sim, render)
     diverged, stop_reason = False, ""
@@ -305,9 +339,7 @@ def run_controlled(
             ctrl = np.asarray(controller(s, data), dtype=float)
             recorder.set_ctrl(s, ctrl)
             executed = ctrl if execution_noise is None else execution_noise(s, ctrl)
-            reason = step_control(model, data, executed, substeps, sim)
-            diverged = reason is not None
-            reason = reason or fell_off_table(scene, data, sim)
+            reason, diverged = step_and_check(scene, data, executed, substeps, sim)
             if reason is not None:
                 stop_reason = reason
                 if (

@@ -56,6 +56,10 @@ class SimSettings(BaseModel):
     )  # also the size of the default export cameras
     image_width: int = Field(default=320, ge=16, le=4096)
     divergence_qvel: float = Field(default=1.0e3, gt=0, le=1e9)
+    # The object faster than this has been launched by a solver blow-up, a divergence: ten times
+    # the fastest GRAB object (2.5 m/s, spherelarge_pass1), far below divergence_qvel, which a
+    # launch can stay under.  Checked in judged rollouts; ContactAdapt's training env does not.
+    divergence_object_speed_m_s: float = Field(default=25.0, gt=0, le=1e6)
     # An object whose position is below this has left the table (top at z = 0, 0.05 m thick):
     # the rollout ends there and the judge counts a drop, so a falling object adds no metres to Ep.
     fallen_below_z_m: float = Field(default=-0.05, ge=-10, le=0)

@@ -144,6 +144,50 @@ def test_an_object_past_the_table_edge_out_of_reach_has_left_the_table(episode, 
     assert at(wrist + (0.0, 0.0, 1.2), tiny).startswith("object left the table: past its edge")
 
 
+def test_an_object_faster_than_the_bound_has_diverged(episode, tmp_path):
+    # hand-made states: the object's free joint given a speed by hand (25 m/s bound by default)
+    import mujoco
+
+    from pkda_datagen.rollout import object_launched, start_data
+    from pkda_datagen.scene import SimSettings
+
+    _, proposal, demo = episode
+    scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
+    data = start_data(
+        scene, demo, proposal.q_control[0], np.zeros(30), np.zeros(30), proposal.joint_names
+    )
+    sim, dof = SimSettings(), scene.object_dof_adr
+
+    def moving(velocity_m_s, spin_rad_s=(0.0, 0.0, 0.0)):
+        data.qvel[dof : dof + 3] = velocity_m_s
+        data.qvel[dof + 3 : dof + 6] = spin_rad_s
+        mujoco.mj_forward(scene.model, data)
+        return object_launched(scene, data, sim)
+
+    assert moving((2.0, -1.0, 1.5)) is None  # faster than any GRAB object, still a hand's speed
+    assert moving((0.0, 0.0, 0.0), spin_rad_s=(100.0, 0.0, 0.0)) is None  # spin is not speed
+    reason = moving((60.0, 0.0, -80.0))
+    assert (
+        reason == "simulation diverged (object speed 100 m/s > sim.divergence_object_speed_m_s 25)"
+    )
+
+
+def test_a_launched_object_stops_the_rollout_as_diverged(episode, tmp_path):
+    from pkda_datagen.scene import SimSettings
+
+    _, proposal, demo = episode
+    # a bound below any motion (model_copy skips validation): the first step that moves the object
+    # stops the rollout as diverged, and the steps after repeat the last valid state
+    slow = SimSettings().model_copy(update={"divergence_object_speed_m_s": 1e-9})
+    ep, diverged = _primary_rollout(tmp_path, demo, proposal, slow)
+    assert diverged and ep.diverged and not ep.fell_off_table
+    assert ep.stop_reason.startswith("simulation diverged (object speed")
+    last = int(round(ep.stopped_at_s * 25))
+    np.testing.assert_array_equal(
+        ep.sim_qpos[last:], np.repeat(ep.sim_qpos[last : last + 1], ep.num_steps - last, axis=0)
+    )
+
+
 def test_an_object_flung_past_the_edge_ends_the_rollout(episode, tmp_path):
     from pkda_datagen.scene import SimSettings
 

@@ -209,7 +209,7 @@ def capture(args) -> int:
         out,
     )
     print(
-        f"{entry.id} ({entry.settings.hand}): {len(candidates)} judged candidates, {grasp.env_steps} env steps, "
+        f"{entry.id} ({entry.settings.hand}): {len(candidates)} saved candidates, {grasp.env_steps} env steps, "
         f"{seconds:.0f} s, stopped by {grasp.stopped_by}; result {_fields_text(_verdict_fields(verdict))} "
         f"({grasp.rotation_offset}) -> {out}"
     )

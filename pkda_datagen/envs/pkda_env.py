@@ -50,9 +50,8 @@ from pkda_datagen.metrics import judge
 from pkda_datagen.records import Verdict
 from pkda_datagen.rollout import (
     EpisodeRecorder,
-    fell_off_table,
     start_data,
-    step_control,
+    step_and_check,
     substeps_for,
 )
 from pkda_datagen.variants.settings import VariantParams, draw_variant
@@ -233,9 +232,7 @@ class PkdaEnv(gym.Env):
             raise ValueError(f"action must have {self.scene.model.nu} values, got {ctrl.shape}")
         self.recorder.set_ctrl(s, ctrl)
         sim = self.entry.settings.sim
-        reason = step_control(self.scene.model, self.data, ctrl, self.substeps, sim)
-        diverged = reason is not None
-        reason = reason or fell_off_table(self.scene, self.data, sim)
+        reason, diverged = step_and_check(self.scene, self.data, ctrl, self.substeps, sim)
         self.step_index = s + 1
         terminated = reason is not None
         truncated = not terminated and self.step_index >= self.num_steps
