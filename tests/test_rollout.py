@@ -111,19 +111,25 @@ def test_episode_records_the_wrist_pose_and_fingertip_forces(episode):
     assert ep.stop_reason == "" and np.isnan(ep.stopped_at_s)
 
 
+def _start_state(episode, tmp_path):
+    """The mug scene and its start state, for states set by hand."""
+    from pkda_datagen.rollout import start_data
+
+    _, proposal, demo = episode
+    scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
+    zeros = np.zeros(30)
+    return scene, start_data(scene, demo, proposal.q_control[0], zeros, zeros, proposal.joint_names)
+
+
 def test_an_object_past_the_table_edge_out_of_reach_has_left_the_table(episode, tmp_path):
     # hand-made states: the object put by hand above the table, inside and outside its footprint
     # (0.8 m half size by default), below the top's level, and past an edge beside the wrist
     import mujoco
 
-    from pkda_datagen.rollout import fell_off_table, start_data
+    from pkda_datagen.rollout import fell_off_table
     from pkda_datagen.scene import SimSettings
 
-    _, proposal, demo = episode
-    scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
-    data = start_data(
-        scene, demo, proposal.q_control[0], np.zeros(30), np.zeros(30), proposal.joint_names
-    )
+    scene, data = _start_state(episode, tmp_path)
     sim, oq = SimSettings(), scene.object_qpos_adr
 
     def at(pos, sim=sim):
@@ -148,14 +154,10 @@ def test_an_object_faster_than_the_bound_has_diverged(episode, tmp_path):
     # hand-made states: the object's free joint given a speed by hand (25 m/s bound by default)
     import mujoco
 
-    from pkda_datagen.rollout import object_launched, start_data
+    from pkda_datagen.rollout import object_launched
     from pkda_datagen.scene import SimSettings
 
-    _, proposal, demo = episode
-    scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
-    data = start_data(
-        scene, demo, proposal.q_control[0], np.zeros(30), np.zeros(30), proposal.joint_names
-    )
+    scene, data = _start_state(episode, tmp_path)
     sim, dof = SimSettings(), scene.object_dof_adr
 
     def moving(velocity_m_s, spin_rad_s=(0.0, 0.0, 0.0)):
