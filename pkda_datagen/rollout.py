@@ -141,9 +141,8 @@ def object_launched(scene: Scene, data: mujoco.MjData, sim: SimSettings) -> str 
     with no MuJoCo warning), so the object's own speed has a bound of its own.
     """
     dof = scene.object_dof_adr
-    speed = float(
-        np.linalg.norm(data.qvel[dof : dof + 3])
-    )  # a free joint's linear velocity, world frame
+    # a free joint's first three dofs: the linear velocity, in the world frame
+    speed = float(np.linalg.norm(data.qvel[dof : dof + 3]))
     if speed > sim.divergence_object_speed_m_s:
         return (
             f"simulation diverged (object speed {speed:.3g} m/s > "

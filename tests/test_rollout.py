@@ -138,14 +138,16 @@ def test_an_object_past_the_table_edge_out_of_reach_has_left_the_table(episode, 
         return fell_off_table(scene, data, sim)
 
     assert at((0.5, -0.7, 0.3)) is None  # in the air above the table: still over it
+    wrist = data.xpos[scene.wrist_body].copy()
+    far_corner = np.array((-0.75, 0.75, 0.0))  # over the table, out of the hand's reach
+    assert np.linalg.norm(far_corner - wrist) > sim.out_of_reach_m and at(far_corner) is None
     reason = at((1.5, 0.0, 0.3))
     assert reason is not None and reason.startswith("object left the table: past its edge")
     assert "x 1.500" in reason and "sim.table_half_size_m (0.8, 0.8)" in reason
     assert at((0.0, -1.6, 2.0)).startswith("object left the table: past its edge")
     assert at((0.1, 0.1, -0.2)).startswith("object left the table: below it")
     # with a footprint that excludes everything: within reach of the wrist it is carried, not gone
-    tiny = SimSettings().model_copy(update={"table_half_size_m": (1e-3, 1e-3)})
-    wrist = data.xpos[scene.wrist_body].copy()
+    tiny = SimSettings(table_half_size_m=(1e-3, 1e-3))
     assert at(wrist + (0.0, 0.0, 0.6), tiny) is None
     assert at(wrist + (0.0, 0.0, 1.2), tiny).startswith("object left the table: past its edge")
 
@@ -178,9 +180,9 @@ def test_a_launched_object_stops_the_rollout_as_diverged(episode, tmp_path):
     from pkda_datagen.scene import SimSettings
 
     _, proposal, demo = episode
-    # a bound below any motion (model_copy skips validation): the first step that moves the object
-    # stops the rollout as diverged, and the steps after repeat the last valid state
-    slow = SimSettings().model_copy(update={"divergence_object_speed_m_s": 1e-9})
+    # a bound below any motion: the first step that moves the object stops the rollout as
+    # diverged, and the steps after repeat the last valid state
+    slow = SimSettings(divergence_object_speed_m_s=1e-9)
     ep, diverged = _primary_rollout(tmp_path, demo, proposal, slow)
     assert diverged and ep.diverged and not ep.fell_off_table
     assert ep.stop_reason.startswith("simulation diverged (object speed")
@@ -190,15 +192,33 @@ def test_a_launched_object_stops_the_rollout_as_diverged(episode, tmp_path):
     )
 
 
+def test_a_launch_past_the_edge_is_a_divergence_not_a_drop(episode, tmp_path):
+    # hand-made state: the object out of reach past the edge and moving at 100 m/s; one control
+    # period later both checks hold, and the divergence is the one reported
+    import mujoco
+
+    from pkda_datagen.rollout import step_and_check
+    from pkda_datagen.scene import SimSettings
+
+    scene, data = _start_state(episode, tmp_path)
+    oq, dof = scene.object_qpos_adr, scene.object_dof_adr
+    data.qpos[oq : oq + 3] = (1.5, 0.0, 0.5)
+    data.qvel[dof : dof + 3] = (100.0, 0.0, 0.0)
+    mujoco.mj_forward(scene.model, data)
+    reason, diverged = step_and_check(scene, data, data.ctrl.copy(), 20, SimSettings())
+    assert diverged and reason.startswith("simulation diverged (object speed")
+    data.qvel[dof : dof + 3] = 0.0  # at rest there: only the drop is left
+    reason, diverged = step_and_check(scene, data, data.ctrl.copy(), 20, SimSettings())
+    assert not diverged and reason.startswith("object left the table: past its edge")
+
+
 def test_an_object_flung_past_the_edge_ends_the_rollout(episode, tmp_path):
     from pkda_datagen.scene import SimSettings
 
     _, proposal, demo = episode
-    # a footprint far smaller than the table's and a reach shorter than the hand's (model_copy
-    # skips validation): the object starts outside both, so the first step stops the rollout
-    tiny = SimSettings().model_copy(
-        update={"table_half_size_m": (1e-3, 1e-3), "out_of_reach_m": 1e-3}
-    )
+    # a footprint far smaller than the table's and a reach shorter than the hand's: the object
+    # starts outside both, so the first step stops the rollout
+    tiny = SimSettings(table_half_size_m=(1e-3, 1e-3), out_of_reach_m=1e-3)
     ep, diverged = _primary_rollout(tmp_path, demo, proposal, tiny)
     assert not diverged and ep.fell_off_table
     assert ep.stop_reason.startswith("object left the table: past its edge")

@@ -18,8 +18,10 @@ given parameters instead (``{}``: the source scene itself).
   ``export.cameras`` (``observation.images.<camera>``), the fixed ones aimed at the moved
   demonstration's workspace;
 - action: the absolute actuator targets (the dataset's ``action``), held for one control period;
-- the episode lasts the demonstration (truncated), or ends early when the simulation diverges or
-  the object falls off the table (terminated);
+- the episode lasts the demonstration (truncated), or ends early when the simulation diverges
+  (the object launched faster than ``sim.divergence_object_speed_m_s`` included) or the object
+  leaves the table, below it or past its edge out of reach (terminated;
+  :func:`pkda_datagen.rollout.step_and_check`, as in a judged rollout);
 - ``info["is_success"]``: at the last step, the entry's judge (SR Grasp, SR Follow and TSR) on the
   played episode against the moved reference; False before.
 

@@ -98,6 +98,33 @@ def test_the_time_is_observed_as_the_dataset_stores_it(manifest_path, tmp_path):
     plain.close()
 
 
+def test_a_launched_object_terminates_the_episode_as_the_judge_would(manifest_path, tmp_path):
+    """A speed bound below any motion: the first step that moves the object ends the episode,
+    terminated, with the rollout's divergence as the verdict's reason (one step_and_check)."""
+    bounded = tmp_path / "m.yaml"
+    text = manifest_path.read_text().replace(
+        "  control: {control_rate_hz: 25}\n",
+        "  control: {control_rate_hz: 25}\n  sim: {divergence_object_speed_m_s: 1.0e-9}\n",
+    )
+    assert "divergence_object_speed_m_s" in text
+    bounded.write_text(text.replace("output: out", f"output: {manifest_path.parent / 'out'}"))
+    env = PkdaEnv(str(bounded), "mug")
+    env.reset(seed=0, options={"variant": {}})
+    stored = art.episode_from_bytes(
+        art.EntryStore(load_manifest(manifest_path).output, "mug").read("transfer")
+    )
+    for s in range(stored.num_steps):
+        _, _, terminated, truncated, info = env.step(stored.ctrl[s])
+        if terminated or truncated:
+            break
+    assert terminated and not truncated and info["is_success"] is False
+    assert env.episode.diverged and env.verdict.diverged
+    assert any(
+        r.startswith("simulation diverged (object speed") for r in env.verdict.failure_reasons
+    )
+    env.close()
+
+
 def test_reset_draws_a_scene_from_the_entrys_ranges(manifest_path):
     env = PkdaEnv(str(manifest_path), "mug")
     base = env.demo.object_pos_world[0]
