@@ -95,7 +95,7 @@ class Scene:
     hand_qpos_adr: np.ndarray
     hand_dof_adr: np.ndarray
     hand_actuator_ids: list[int]
-    wrist_body: int = -1
+    wrist_body: int  # the wrist mount's body, which every hand hangs from (no default: -1 would read the last body)
     object_geoms: set[int] = field(default_factory=set)
     hand_geoms: set[int] = field(default_factory=set)
     tip_site_ids: list[int] = field(default_factory=list)

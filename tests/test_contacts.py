@@ -48,6 +48,7 @@ def _pinch(
         hand_qpos_adr=np.zeros(0, int),
         hand_dof_adr=np.zeros(0, int),
         hand_actuator_ids=[],
+        wrist_body=0,  # the world: grip does not read it
         object_geoms={geom["box"]},
         hand_geoms={geom["thumb"], geom["finger"]},
         tip_body_geoms=[{geom["thumb"]}, {geom["finger"]}],
