@@ -179,9 +179,11 @@ def fell_off_table(scene: Scene, data: mujoco.MjData, sim: SimSettings) -> str |
     x, y, z = (float(v) for v in pos)
     if z < sim.fallen_below_z_m:
         return f"{FELL_OFF_TABLE}: below it (z {z:.3f} m < sim.fallen_below_z_m {sim.fallen_below_z_m:g} m)"
-    hx, hy = sim.table_half_size_m
+    if sim.over_table(x, y):
+        return None
     from_wrist_m = float(np.linalg.norm(pos - data.xpos[scene.wrist_body]))
-    if (abs(x) > hx or abs(y) > hy) and from_wrist_m > sim.out_of_reach_m:
+    if from_wrist_m > sim.out_of_reach_m:
+        hx, hy = sim.table_half_size_m
         return (
             f"{FELL_OFF_TABLE}: past its edge, out of reach (x {x:.3f}, y {y:.3f} m outside "
             f"sim.table_half_size_m ({hx:g}, {hy:g}) m, {from_wrist_m:.2f} m from the wrist "

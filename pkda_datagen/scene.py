@@ -70,6 +70,12 @@ class SimSettings(BaseModel):
     # carried object, which may go past the edge, is never taken for one.
     out_of_reach_m: float = Field(default=1.0, gt=0, le=10)
 
+    def over_table(self, x_m: float, y_m: float) -> bool:
+        """Whether a world point's (x, y) lies within the table's footprint: ``table_half_size_m``
+        about the origin, where :func:`build_scene` centres the table."""
+        hx, hy = self.table_half_size_m
+        return abs(x_m) <= hx and abs(y_m) <= hy
+
     @model_validator(mode="after")
     def _solref_resolvable(self) -> "SimSettings":
         # MuJoCo silently raises a time constant below two timesteps to that (its "refsafe");

@@ -564,8 +564,9 @@ def er_split(args) -> int:
     asked = [m.strip() for m in args.modes.split(",") if m.strip()]
     if asked:
         try:  # the planner's own check of mode names, before any file is loaded
+            planner = PlannerSettings()
             for mode in asked:
-                PlannerSettings().in_mode(mode)
+                planner.in_mode(mode)
         except ValueError as exc:
             raise OverrideError(f"--modes: {exc}") from exc
     print("entry                 mode        Er deg: all  before h/o  at h/o  after h/o   verdict")
