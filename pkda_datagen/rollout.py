@@ -125,11 +125,21 @@ def divergence(data: mujoco.MjData, sim: SimSettings) -> str | None:
 def step_control(
     model: mujoco.MjModel, data: mujoco.MjData, ctrl: np.ndarray, substeps: int, sim: SimSettings
 ) -> str | None:
-    """Hold ``ctrl`` for one control period; the divergence reason when the simulation diverged, else None."""
+    """Hold ``ctrl`` for one control period; the divergence reason when the simulation diverged, else None.
+
+    A state that did not diverge is left forwarded (``mj_forward``): ``mj_step`` computes positions,
+    contacts and sites at the start of its last substep, so without it the contacts a recording,
+    the judge and the ContactAdapt env read lagged the state by one substep (mug_drink3's
+    retarget-only rollout: 21 of 197 steps with contact flags that were not those of the recorded
+    state).  ``mj_forward`` does not change the dynamics (the same warm start, bit for bit).
+    """
     data.ctrl[:] = ctrl
     for _ in range(substeps):
         mujoco.mj_step(model, data)
-    return divergence(data, sim)
+    reason = divergence(data, sim)
+    if reason is None:
+        mujoco.mj_forward(model, data)
+    return reason
 
 
 def object_launched(scene: Scene, data: mujoco.MjData, sim: SimSettings) -> str | None:

@@ -98,10 +98,8 @@ def test_episode_records_the_wrist_pose_and_fingertip_forces(episode):
     assert ep.wrist_pos_world.shape == (S, 3) and ep.wrist_quat_wxyz.shape == (S, 4)
     np.testing.assert_allclose(np.linalg.norm(ep.wrist_quat_wxyz, axis=1), 1.0, atol=1e-9)
     wrist = [ep.joint_names.index(n) for n in ("ARTx", "ARTy", "ARTz")]
-    # the mount's slides; body poses come from the last physics step's kinematics, one 2 ms substep
-    # behind qpos (as the fingertip sites are)
-    np.testing.assert_allclose(ep.wrist_pos_world, ep.qpos[:, wrist], atol=2e-3)
-    np.testing.assert_allclose(ep.wrist_pos_world[0], ep.qpos[0, wrist], atol=1e-9)
+    # the mount's slides: body poses are those of the recorded state (step_control forwards it)
+    np.testing.assert_allclose(ep.wrist_pos_world, ep.qpos[:, wrist], atol=1e-9)
     assert ep.fingertip_force_n.shape == (S, 5) and np.all(ep.fingertip_force_n >= 0)
     assert np.all(ep.fingertip_force_n[~ep.fingertip_contact] == 0)
     assert ep.grip_friction_use.shape == (S,) and ep.grip_opposition_deg.shape == (S,)
@@ -109,6 +107,26 @@ def test_episode_records_the_wrist_pose_and_fingertip_forces(episode):
     assert np.all(np.isnan(ep.grip_friction_use[~touching]))
     assert np.all(ep.grip_friction_use[np.isfinite(ep.grip_friction_use)] >= 0)
     assert ep.stop_reason == "" and np.isnan(ep.stopped_at_s)
+
+
+def test_recorded_contacts_and_sites_are_those_of_the_recorded_state(episode, tmp_path):
+    """The judge reads the contacts the recording holds: they, and the fingertip sites, must be
+    of the state recorded beside them, not of the last physics substep before it."""
+    import mujoco
+
+    from pkda_datagen.contacts import hand_and_table_contact
+
+    ep, _, demo = episode
+    scene = pipeline.scene_for(load_manifest_for(tmp_path), demo)
+    data = mujoco.MjData(scene.model)
+    for s in range(ep.num_steps):
+        data.qpos[:] = ep.sim_qpos[s]
+        mujoco.mj_forward(scene.model, data)
+        hand, table = hand_and_table_contact(scene, data)
+        assert (hand, table) == (ep.hand_object_contact[s], ep.object_table_contact[s]), s
+        np.testing.assert_allclose(
+            data.site_xpos[scene.tip_site_ids], ep.fingertips_world[s], atol=1e-9
+        )
 
 
 def _start_state(episode, tmp_path):

@@ -21,7 +21,7 @@ mount's control range (+-1.5 m, +-2 pi rad), the global workspace.
 fingertips (K x 3), object pose (pos 3, quat wxyz 4), target pose (3 + 4),
 fingertip-to-grasp-point distances E_pos (K), geodesic rotation deviation to
 the target D_ori (1), normalised time in [0, 1] (1).  Derived quantities are
-recomputed with ``mj_forward`` before observing (it does not change the state),
+those of the current state (:func:`~pkda_datagen.rollout.step_control` leaves it forwarded),
 so the env and the full-episode rollout see identical observations.
 
 **Horizon**: from the pre-grasp step until ``RLConfig.end_step`` (target frame
@@ -487,7 +487,6 @@ class ResidualGraspEnv(gym.Env):
                 "ctrl": ctrl,
             }
             return np.zeros(self.observation_space.shape, np.float32), 0.0, True, False, info
-        mujoco.mj_forward(self.model, self.data)
         terms: RewardTerms = unified_reward(
             task.reward_state(self.data, self.s), self.d_closest, task.weights
         )

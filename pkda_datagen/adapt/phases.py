@@ -62,8 +62,7 @@ class PhaseController:
         return self.handover
 
     def _policy_action(self, s: int, data: mujoco.MjData) -> np.ndarray:
-        task = self.task
-        mujoco.mj_forward(task.scene.model, data)
+        task = self.task  # ``data`` is forwarded (start_data, rollout.step_control)
         if self.policy is None:
             return np.zeros(task.num_actuators)
         delta, _ = self.policy.predict(

@@ -244,7 +244,13 @@ def pkda_transfer(
         best.final.rotation_offset if best is not None and best.final is not None else ""
     ) or modes[0]
     episode = player.play(policy, h, mode, render)
-    drop = _planning_drop(episode, h, settings.metrics.lifted_height_m) if h < S - 1 else None
+    # a judged success's contact may flicker before its grasp counts (SR Follow reads from there on):
+    # no drop to report then
+    drop = (
+        _planning_drop(episode, h, settings.metrics.lifted_height_m)
+        if h < S - 1 and not transferred
+        else None
+    )
     if drop:
         notes.append(drop)
     episode.failure_hints = list(notes)
@@ -307,9 +313,9 @@ def replay_grasp(
             + ("a success" if tuned_verdict.success else "no success")
         )
         if better:
-            episode = tuned_episode
+            episode, verdict = tuned_episode, tuned_verdict
     handover = clipped_handover(player.task, h)
-    if handover < player.num_steps - 1:
+    if handover < player.num_steps - 1 and not verdict.success:
         drop = _planning_drop(episode, handover, settings.metrics.lifted_height_m)
         if drop:
             notes.append(drop)
