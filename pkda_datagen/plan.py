@@ -115,6 +115,12 @@ class PlannerSettings(BaseModel):
     squeeze_ramp_s: float = Field(default=0.1, ge=0, le=60)
     max_wrist_accel_m_s2: float | None = Field(default=None, gt=0, le=1e4)
     max_turn_deg_s: float | None = Field(default=None, gt=0, le=1e4)
+    # The weight on the hinges' change per control step against the wrist's orientation error
+    # when the mount's hinge targets are solved (:func:`tracked_mount_joints`; None: the exact
+    # Euler angles).  Near the chain's singularity (the y hinge at +-90 deg) the exact angles of
+    # two nearby wrist poses can lie far apart: a turned variant of airplane_fly1 commanded
+    # Adroit's x hinge 0.62 rad in one 20 ms step there and the simulation diverged.
+    mount_ik_damping: float | None = Field(default=0.1, gt=0, le=10)
 
     def in_mode(self, mode: str) -> PlannerSettings:
         """These settings with ``rotation_offset`` set to the played mode ``mode``.
@@ -173,6 +179,58 @@ def mount_joints(T: np.ndarray, previous: np.ndarray | None = None) -> np.ndarra
     options = [_nearest_branch(e, prev), _nearest_branch(alt, prev)]
     best = min(options, key=lambda a: float(np.sum((a - prev) ** 2)))
     return np.concatenate([T[:3, 3], best])
+
+
+def _euler_xyz_chain(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``R = Rx Ry Rz`` of the mount's hinge angles and the world axes of its x, y and z hinges
+    (columns): d(rotation) / d(angles) as a world angular velocity.  Plain numpy, for the planner's
+    per-step solve (scipy's Rotation costs ten times as much per call)."""
+    ca, sa = np.cos(angles[0]), np.sin(angles[0])
+    cb, sb = np.cos(angles[1]), np.sin(angles[1])
+    cc, sc = np.cos(angles[2]), np.sin(angles[2])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
+    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
+    rz = np.array([[cc, -sc, 0.0], [sc, cc, 0.0], [0.0, 0.0, 1.0]])
+    rxy = rx @ ry
+    return rxy @ rz, np.column_stack([[1.0, 0.0, 0.0], rx[:, 1], rxy[:, 2]])
+
+
+def _rotation_log(rot: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis times angle, rad) of a rotation matrix, for angles below pi."""
+    cos = np.clip((np.trace(rot) - 1.0) / 2.0, -1.0, 1.0)
+    angle = float(np.arccos(cos))
+    axis = np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
+    if angle < 1e-8:
+        return 0.5 * axis
+    return axis * (angle / (2.0 * np.sin(angle)))
+
+
+def tracked_mount_joints(
+    T: np.ndarray, previous: np.ndarray, damping: float | None, iterations: int = 20
+) -> np.ndarray:
+    """The 6 mount joint values that track world pose ``T`` from the last targets ``previous``.
+
+    ``damping`` None: :func:`mount_joints` (the exact Euler angles on the branch nearest
+    ``previous``).  Otherwise the hinge angles minimise ``|orientation error|^2 + damping^2
+    |angles - previous|^2`` (Gauss-Newton, from ``previous``): away from the chain's singularity
+    that is the exact branch up to a lag of about ``damping^2`` of the step (1 % at 0.1), and near
+    it, where the exact angles jump, the hinges move by at most about ``error / (2 damping)``
+    and catch up on the next steps.  The translation is exact either way.
+    """
+    if damping is None:
+        return mount_joints(T, previous)
+    prev = np.asarray(previous, dtype=float)[3:6]
+    target = np.asarray(T, dtype=float)[:3, :3]
+    q = prev.copy()
+    lam2 = float(damping) ** 2
+    for _ in range(iterations):
+        rot, J = _euler_xyz_chain(q)
+        error = _rotation_log(target @ rot.T)
+        step = np.linalg.solve(J.T @ J + lam2 * np.eye(3), J.T @ error - lam2 * (q - prev))
+        q = q + step
+        if float(np.max(np.abs(step))) < 1e-10:
+            break
+    return np.concatenate([np.asarray(T, dtype=float)[:3, 3], q])
 
 
 def accel_limited_step(
@@ -293,4 +351,8 @@ class WristTrajectoryPlanner:
 
     def mount_targets(self, step: int, previous: np.ndarray) -> np.ndarray:
         """Mount joint targets for control step ``step`` (pose at ``step + lead_periods``)."""
-        return mount_joints(self.wrist_pose(step + self.settings.lead_periods), previous)
+        return tracked_mount_joints(
+            self.wrist_pose(step + self.settings.lead_periods),
+            previous,
+            self.settings.mount_ik_damping,
+        )

@@ -13,6 +13,7 @@ from pkda_datagen.plan import (
     mount_pose,
     object_pose_matrix,
     pose_inverse,
+    tracked_mount_joints,
 )
 
 
@@ -43,6 +44,39 @@ def test_mount_joints_stay_on_the_branch_nearest_the_previous_target():
     wrapped = mount_joints(T, np.array([0, 0, 0, 3.1 + 2 * np.pi, 0.2, -3.1]))
     np.testing.assert_allclose(wrapped[3], 3.1 + 2 * np.pi, atol=1e-9)
     np.testing.assert_allclose(mount_pose(wrapped), T, atol=1e-9)
+
+
+def _rotation_error_deg(q_mount: np.ndarray, T: np.ndarray) -> float:
+    return float(
+        np.degrees(Rotation.from_matrix(T[:3, :3] @ mount_pose(q_mount)[:3, :3].T).magnitude())
+    )
+
+
+def test_tracked_mount_joints_are_the_exact_branch_away_from_the_singularity():
+    previous = np.array([0.1, -0.2, 0.3, 0.3, -0.5, 1.0])
+    step = np.array([0.01, 0.0, -0.02, 0.03, -0.02, 0.04])
+    T = mount_pose(previous + step)
+    exact = mount_joints(T, previous)
+    np.testing.assert_allclose(tracked_mount_joints(T, previous, None), exact)
+    np.testing.assert_allclose(tracked_mount_joints(T, previous, 1e-4), exact, atol=1e-7)
+    damped = tracked_mount_joints(T, previous, 0.1)
+    np.testing.assert_allclose(damped[:3], exact[:3])  # the translation is exact
+    # a lag of about damping^2 of the step, not more
+    assert np.abs(damped[3:] - exact[3:]).max() < 0.03 * np.abs(step[3:]).max()
+
+
+def test_tracked_mount_joints_do_not_jump_near_the_singularity_and_catch_up():
+    # the y hinge near -90 deg: a 4.8 deg turn of the wrist moves the exact x and z hinges 0.6 rad
+    previous = np.array([0.0, 0.0, 0.0, -0.622, -1.509, -2.224])
+    T = mount_pose(np.array([0.0, 0.0, 0.0, -1.242, -1.525, -2.768]))
+    exact = mount_joints(T, previous)
+    assert np.abs(exact[3:] - previous[3:]).max() > 0.5
+    q = tracked_mount_joints(T, previous, 0.1)
+    assert np.abs(q[3:] - previous[3:]).max() < 0.15
+    assert _rotation_error_deg(q, T) < _rotation_error_deg(previous, T)
+    for _ in range(50):  # the target held: the hinges reach it over the next steps
+        q = tracked_mount_joints(T, q, 0.1)
+    assert _rotation_error_deg(q, T) < 0.05
 
 
 def test_wrist_keeps_its_pose_relative_to_the_object():

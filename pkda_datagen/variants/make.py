@@ -5,7 +5,9 @@
   :meth:`~pkda_datagen.demo.Demonstration.moved_rigidly`), so every hand-object relation is kept.
 - :func:`moved_joint_trajectory`: the source's retargeted joint trajectory for that demonstration.
   A rigid motion of the whole interaction moves only the wrist: the mount's pose is composed with
-  the motion and turned back into the mount's six joints, the finger joints stay as retargeted.  So
+  the motion and turned back into the mount's six joints (:func:`~pkda_datagen.plan.tracked_mount_joints`
+  with the entry's ``plan.mount_ik_damping``, so a turn that takes the wrist near the mount's
+  singularity does not make its hinges jump), the finger joints stay as retargeted.  So
   the approach is re-proposed (fit, inverse dynamics, A_primary) without solving the retargeting
   again.  The hand's start offset is added to the mount translation and faded out (smoothstep) by
   the source's pre-grasp, so the hand starts elsewhere and still reaches the demonstrated approach.
@@ -20,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from pkda_datagen.demo import Demonstration
-from pkda_datagen.plan import mount_joints, pose_matrix
+from pkda_datagen.plan import pose_matrix, tracked_mount_joints
 from pkda_datagen.poses import RigidMotion, euler_xyz_to_mat
 from pkda_datagen.scene import Scene
 from pkda_datagen.variants.settings import VariantParams
@@ -49,6 +51,7 @@ def moved_joint_trajectory(
     hand_offset_m: np.ndarray,
     fps: float,
     fade_end_s: float,
+    mount_ik_damping: float | None = None,
 ) -> np.ndarray:
     """Joint trajectory ``q (F, J)`` (columns ``joint_names``) with the wrist moved by ``motion`` and
     offset at the start by ``hand_offset_m`` (world, faded out by ``fade_end_s``); see the module
@@ -67,7 +70,7 @@ def moved_joint_trajectory(
         moved = np.empty_like(mount)
         previous = mount[0]
         for f in range(mount.shape[0]):
-            moved[f] = mount_joints(pose_matrix(pos[f], rot[f]), previous)
+            moved[f] = tracked_mount_joints(pose_matrix(pos[f], rot[f]), previous, mount_ik_damping)
             previous = moved[f]
         mount = moved
     offset = np.asarray(hand_offset_m, dtype=float)

@@ -89,6 +89,7 @@ def variant_propose_stage(
         np.asarray(params.hand_offset_m),
         parent_demo.fps,
         approach_end_s(parent_demo, grasp, parent_proposal.control_rate_hz),
+        entry.settings.plan.mount_ik_damping,
     )
     return primary_proposal(
         entry.settings,
