@@ -391,10 +391,11 @@ def test_judge_success():
     assert verdict.failure_reasons == []
 
 
-def test_judge_drop():
+def dropped_episode() -> Episode:
+    """The object slips out at 1.2 s and falls back onto the table in 0.1 s."""
     t, ref_pos, ref_quat = reference_episode_motion()
     obj_pos = ref_pos.copy()
-    drop = int(1.2 * RATE)  # object slips at 1.2 s, falls back onto the table in 0.1 s
+    drop = int(1.2 * RATE)
     z_drop = obj_pos[drop, 2]
     fall = np.linspace(z_drop, BASE[2], 11)
     obj_pos[drop : drop + 11, 2] = fall
@@ -402,7 +403,11 @@ def test_judge_drop():
     obj_quat = np.tile(ref_quat[0], (t.shape[0], 1))
     hand = (t >= 0.4) & (t < 1.2)
     table = np.abs(obj_pos[:, 2] - BASE[2]) < 1e-3
-    verdict = judge(make_episode(obj_pos, obj_quat, ref_pos, ref_quat, hand, table), CFG, 30.0)
+    return make_episode(obj_pos, obj_quat, ref_pos, ref_quat, hand, table)
+
+
+def test_judge_drop():
+    verdict = judge(dropped_episode(), CFG, 30.0)
     assert verdict.sr_grasp
     assert not verdict.sr_follow
     assert not verdict.tsr_success
@@ -412,6 +417,25 @@ def test_judge_drop():
     assert "TSR DTW 0.43 >= 0.3" in verdict.failure_reasons
     assert not any(r.startswith("never held") for r in verdict.failure_reasons)
     assert verdict.ep_m > 0.05
+
+
+def test_a_one_step_contact_gap_is_a_drop_only_without_drop_min_s():
+    episode = success_episode()
+    lifted = np.flatnonzero(episode.ref_object_pos_world[:, 2] - BASE[2] > 0.05)
+    gap = int(lifted[len(lifted) // 2])
+    episode.hand_object_contact = episode.hand_object_contact.copy()
+    episode.hand_object_contact[gap] = False  # no hand geom touches it for one control step
+    per_step = judge(episode, CFG, 30.0)
+    assert not per_step.sr_follow
+    assert f"dropped at t={episode.time_s[gap]:.2f} s" in per_step.failure_reasons
+    debounced = CFG.model_copy(update={"drop_min_s": 2.0 / RATE})
+    assert judge(episode, debounced, 30.0).sr_follow
+
+
+def test_a_drop_that_lasts_is_a_drop_with_drop_min_s():
+    verdict = judge(dropped_episode(), CFG.model_copy(update={"drop_min_s": 0.04}), 30.0)
+    assert not verdict.sr_follow
+    assert "dropped at t=1.20 s" in verdict.failure_reasons  # where the lasting gap began
 
 
 def test_judge_never_grasped():

@@ -56,7 +56,7 @@ from pkda_datagen.adapt.phases import clipped_handover
 from pkda_datagen.adapt.player import EpisodePlayer, judged_rank, rotation_offset_modes
 from pkda_datagen.adapt.train import ResidualTrainer, TrainResult
 from pkda_datagen.demo import Demonstration
-from pkda_datagen.metrics import held_mask
+from pkda_datagen.metrics import MetricsConfig, held_mask, lost_hold
 from pkda_datagen.plan import PlannerSettings
 from pkda_datagen.poses import RigidMotion
 from pkda_datagen.records import Episode, Grasp, Proposal
@@ -125,12 +125,15 @@ def _grasp_phase_notes(result: TrainResult, adapt, h: int, g: int, rate: float) 
     return notes
 
 
-def _planning_drop(episode: Episode, start: int, lifted_height_m: float) -> str | None:
+def _planning_drop(episode: Episode, start: int, metrics: MetricsConfig) -> str | None:
     ref = episode.ref_object_pos_world
-    lifted = ref[:, 2] - ref[0, 2] > lifted_height_m
+    lifted = ref[:, 2] - ref[0, 2] > metrics.lifted_height_m
     held = held_mask(episode)
     was_held = held[start] if start < episode.num_steps else False
-    bad = np.flatnonzero((np.arange(episode.num_steps) >= start) & lifted & ~held)
+    lost = lost_hold(
+        (np.arange(episode.num_steps) >= start) & lifted & ~held, episode.time_s, metrics
+    )
+    bad = np.flatnonzero(lost)
     if was_held and bad.size:
         return f"dropped during wrist planning at t={episode.time_s[bad[0]]:.2f} s"
     if not was_held and start < episode.num_steps:
@@ -246,11 +249,7 @@ def pkda_transfer(
     episode = player.play(policy, h, mode, render)
     # a judged success's contact may flicker before its grasp counts (SR Follow reads from there on):
     # no drop to report then
-    drop = (
-        _planning_drop(episode, h, settings.metrics.lifted_height_m)
-        if h < S - 1 and not transferred
-        else None
-    )
+    drop = _planning_drop(episode, h, settings.metrics) if h < S - 1 and not transferred else None
     if drop:
         notes.append(drop)
     episode.failure_hints = list(notes)
@@ -316,7 +315,7 @@ def replay_grasp(
             episode, verdict = tuned_episode, tuned_verdict
     handover = clipped_handover(player.task, h)
     if handover < player.num_steps - 1 and not verdict.success:
-        drop = _planning_drop(episode, handover, settings.metrics.lifted_height_m)
+        drop = _planning_drop(episode, handover, settings.metrics)
         if drop:
             notes.append(drop)
     episode.failure_hints = notes

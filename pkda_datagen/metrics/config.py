@@ -25,7 +25,11 @@ class MetricsConfig(BaseModel):
     trajectories are resampled to before intention coding; None: the
     demonstration's own fps, see :meth:`tsr_rate_for`), ``slip_tolerance_m``
     0.05 (how far the held object may move in the wrist frame after the grasp
-    before SR Follow calls it a slip: the planner assumes no sliding).
+    before SR Follow calls it a slip: the planner assumes no sliding), ``drop_min_s`` 0
+    (how long the lifted object must go untouched before SR Follow calls it dropped; 0: a
+    single control step does, the reading so far.  A free object falls 8 mm in 0.04 s, and
+    a one-step contact gap of an object that follows its reference within 2 cm can flip a
+    verdict with when in the control period the contacts are read: ``docs/hold.md``).
 
     A frozen pydantic model: it is also the manifest's ``metrics:`` section.
     """
@@ -45,6 +49,7 @@ class MetricsConfig(BaseModel):
     noise_amplitude_factor: float = Field(default=1.5, ge=1, le=100)
     grasp_hold_s: float = Field(default=0.2, ge=0, le=60)
     slip_tolerance_m: float = Field(default=0.05, gt=0, le=10)
+    drop_min_s: float = Field(default=0.0, ge=0, le=10)
     tsr_rate_hz: float | None = Field(default=None, gt=0, le=1000)
 
     def tsr_rate_for(self, demo_fps: float) -> float:

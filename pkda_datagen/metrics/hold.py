@@ -82,6 +82,15 @@ def held_mask(episode: Episode) -> np.ndarray:
     return held_from_contacts(hand, table) & finite
 
 
+def lost_hold(not_held: np.ndarray, time_s: np.ndarray, cfg: MetricsConfig) -> np.ndarray:
+    """The steps of ``not_held`` that SR Follow reads as a lost hold: all of them with
+    ``cfg.drop_min_s`` 0, else those in an uninterrupted run lasting at least that long."""
+    mask = np.asarray(not_held, dtype=bool)
+    if cfg.drop_min_s <= 0:
+        return mask
+    return sustained(mask, np.asarray(time_s, dtype=float), cfg.drop_min_s)
+
+
 def slip_in_wrist_m(episode: Episode, since_step: int) -> np.ndarray | None:
     """How far (m) the grip point moved in the wrist frame since ``since_step``, per step.
 
@@ -133,7 +142,8 @@ def follow_failure(episode: Episode, first_grasp: int, cfg: MetricsConfig) -> Fo
 
     - while the reference object is lifted (its z above its initial z by more
       than ``cfg.lifted_height_m``) the simulated object must be held
-      (:func:`held_mask`; ``dropped`` otherwise: a drop or a throw), must not
+      (:func:`held_mask`; ``dropped`` otherwise: a drop or a throw, not held for
+      ``cfg.drop_min_s``, :func:`lost_hold`), must not
       have moved more than ``cfg.slip_tolerance_m`` in the wrist frame
       (``slipped``: a slow slip with contact kept), and must stay within
       ``cfg.follow_tolerance_m`` of the reference position (``lagged``);
@@ -161,7 +171,11 @@ def follow_failure(episode: Episode, first_grasp: int, cfg: MetricsConfig) -> Fo
     slipped = np.zeros(steps, bool) if slip is None else (slip > cfg.slip_tolerance_m)
     after &= finite  # a non-finite pose is a divergence, checked below
     checks = (
-        ("dropped", after & lifted & ~held, lambda k: f"dropped at t={t[k]:.2f} s"),
+        (
+            "dropped",
+            lost_hold(after & lifted & ~held, t, cfg),
+            lambda k: f"dropped at t={t[k]:.2f} s",
+        ),
         (
             "slipped",
             after & lifted & held & slipped,
