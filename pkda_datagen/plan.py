@@ -196,12 +196,18 @@ def _euler_xyz_chain(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _rotation_log(rot: np.ndarray) -> np.ndarray:
-    """The rotation vector (axis times angle, rad) of a rotation matrix, for angles below pi."""
+    """The rotation vector (axis times angle, rad) of a rotation matrix (within about 1e-4 rad of
+    the true one in the last 1e-5 rad before a half turn; the planner's errors are a few degrees)."""
     cos = np.clip((np.trace(rot) - 1.0) / 2.0, -1.0, 1.0)
     angle = float(np.arccos(cos))
     axis = np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
     if angle < 1e-8:
         return 0.5 * axis
+    if angle > np.pi - 1e-6:  # the skew part vanishes at a half turn: the axis is R + I's column
+        sym = (rot + np.eye(3)) / 2.0
+        k = int(np.argmax(np.diag(sym)))
+        unit = sym[:, k] / np.sqrt(sym[k, k])
+        return (-unit if float(unit @ axis) < 0 else unit) * angle  # the skew part's sign
     return axis * (angle / (2.0 * np.sin(angle)))
 
 

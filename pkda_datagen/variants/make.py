@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from pkda_datagen.demo import Demonstration
-from pkda_datagen.plan import pose_matrix, tracked_mount_joints
+from pkda_datagen.plan import mount_joints, pose_matrix, tracked_mount_joints
 from pkda_datagen.poses import RigidMotion, euler_xyz_to_mat
 from pkda_datagen.scene import Scene
 from pkda_datagen.variants.settings import VariantParams
@@ -68,10 +68,12 @@ def moved_joint_trajectory(
         rot = motion.rot_world @ euler_xyz_to_mat(mount[:, 3:6])
         pos = motion.points(mount[:, :3])
         moved = np.empty_like(mount)
-        previous = mount[0]
-        for f in range(mount.shape[0]):
-            moved[f] = tracked_mount_joints(pose_matrix(pos[f], rot[f]), previous, mount_ik_damping)
-            previous = moved[f]
+        # the start pose exactly (on the branch nearest the source's), then tracked frame by frame
+        moved[0] = mount_joints(pose_matrix(pos[0], rot[0]), mount[0])
+        for f in range(1, mount.shape[0]):
+            moved[f] = tracked_mount_joints(
+                pose_matrix(pos[f], rot[f]), moved[f - 1], mount_ik_damping
+            )
         mount = moved
     offset = np.asarray(hand_offset_m, dtype=float)
     if np.any(offset != 0):
