@@ -87,7 +87,7 @@ from typing import TYPE_CHECKING, Literal, get_args
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from pkda_datagen.poses import euler_xyz_to_mat, mat_to_euler_xyz
+from pkda_datagen.poses import euler_xyz_chain, euler_xyz_to_mat, mat_to_euler_xyz, mat_to_rotvec
 
 if TYPE_CHECKING:  # imported where used: the manifest imports this module for its settings only
     from scipy.spatial.transform import Rotation
@@ -181,36 +181,6 @@ def mount_joints(T: np.ndarray, previous: np.ndarray | None = None) -> np.ndarra
     return np.concatenate([T[:3, 3], best])
 
 
-def _euler_xyz_chain(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``R = Rx Ry Rz`` of the mount's hinge angles and the world axes of its x, y and z hinges
-    (columns): d(rotation) / d(angles) as a world angular velocity.  Plain numpy, for the planner's
-    per-step solve (scipy's Rotation costs ten times as much per call)."""
-    ca, sa = np.cos(angles[0]), np.sin(angles[0])
-    cb, sb = np.cos(angles[1]), np.sin(angles[1])
-    cc, sc = np.cos(angles[2]), np.sin(angles[2])
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
-    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
-    rz = np.array([[cc, -sc, 0.0], [sc, cc, 0.0], [0.0, 0.0, 1.0]])
-    rxy = rx @ ry
-    return rxy @ rz, np.column_stack([[1.0, 0.0, 0.0], rx[:, 1], rxy[:, 2]])
-
-
-def _rotation_log(rot: np.ndarray) -> np.ndarray:
-    """The rotation vector (axis times angle, rad) of a rotation matrix (within about 1e-4 rad of
-    the true one in the last 1e-5 rad before a half turn; the planner's errors are a few degrees)."""
-    cos = np.clip((np.trace(rot) - 1.0) / 2.0, -1.0, 1.0)
-    angle = float(np.arccos(cos))
-    axis = np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
-    if angle < 1e-8:
-        return 0.5 * axis
-    if angle > np.pi - 1e-6:  # the skew part vanishes at a half turn: the axis is R + I's column
-        sym = (rot + np.eye(3)) / 2.0
-        k = int(np.argmax(np.diag(sym)))
-        unit = sym[:, k] / np.sqrt(sym[k, k])
-        return (-unit if float(unit @ axis) < 0 else unit) * angle  # the skew part's sign
-    return axis * (angle / (2.0 * np.sin(angle)))
-
-
 def tracked_mount_joints(
     T: np.ndarray, previous: np.ndarray, damping: float | None, iterations: int = 20
 ) -> np.ndarray:
@@ -230,8 +200,8 @@ def tracked_mount_joints(
     q = prev.copy()
     lam2 = float(damping) ** 2
     for _ in range(iterations):
-        rot, J = _euler_xyz_chain(q)
-        error = _rotation_log(target @ rot.T)
+        rot, J = euler_xyz_chain(q)
+        error = mat_to_rotvec(target @ rot.T)
         step = np.linalg.solve(J.T @ J + lam2 * np.eye(3), J.T @ error - lam2 * (q - prev))
         q = q + step
         if float(np.max(np.abs(step))) < 1e-10:

@@ -85,6 +85,38 @@ def mat_to_euler_xyz(rot: np.ndarray) -> np.ndarray:
     )
 
 
+def euler_xyz_chain(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``R = Rx Ry Rz`` of the mount's hinge angles and the world axes of its x, y and z hinges
+    (columns): d(rotation) / d(angles) as a world angular velocity.  Plain numpy, for the planner's
+    per-step solve (:func:`~pkda_datagen.plan.tracked_mount_joints`; scipy's Rotation costs ten
+    times as much per call).  The rotation is :func:`euler_xyz_to_mat`'s."""
+    ca, sa = np.cos(angles[0]), np.sin(angles[0])
+    cb, sb = np.cos(angles[1]), np.sin(angles[1])
+    cc, sc = np.cos(angles[2]), np.sin(angles[2])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
+    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
+    rz = np.array([[cc, -sc, 0.0], [sc, cc, 0.0], [0.0, 0.0, 1.0]])
+    rxy = rx @ ry
+    return rxy @ rz, np.column_stack([[1.0, 0.0, 0.0], rx[:, 1], rxy[:, 2]])
+
+
+def mat_to_rotvec(rot: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis times angle, rad) of a rotation matrix (plain numpy, for
+    the planner's per-step solve; within about 1e-4 rad of the true one in the last 1e-5 rad
+    before a half turn, where the planner's errors are a few degrees)."""
+    cos = np.clip((np.trace(rot) - 1.0) / 2.0, -1.0, 1.0)
+    angle = float(np.arccos(cos))
+    axis = np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
+    if angle < 1e-8:
+        return 0.5 * axis
+    if angle > np.pi - 1e-6:  # the skew part vanishes at a half turn: the axis is R + I's column
+        sym = (rot + np.eye(3)) / 2.0
+        k = int(np.argmax(np.diag(sym)))
+        unit = sym[:, k] / np.sqrt(sym[k, k])
+        return (-unit if float(unit @ axis) < 0 else unit) * angle  # the skew part's sign
+    return axis * (angle / (2.0 * np.sin(angle)))
+
+
 def _Rotation():
     """scipy's Rotation, imported on first use (scipy.spatial costs 0.2 s to import)."""
     from scipy.spatial.transform import Rotation

@@ -65,18 +65,6 @@ def test_tracked_mount_joints_are_the_exact_branch_away_from_the_singularity():
     assert np.abs(damped[3:] - exact[3:]).max() < 0.03 * np.abs(step[3:]).max()
 
 
-def test_the_planners_rotation_log_matches_scipy_up_to_a_half_turn():
-    from pkda_datagen.plan import _rotation_log
-
-    rng = np.random.default_rng(0)
-    for angle in (0.0, 1e-9, 0.05, 1.0, 3.0, np.pi):
-        axis = rng.normal(size=3)
-        rotvec = axis / np.linalg.norm(axis) * angle
-        rot = Rotation.from_rotvec(rotvec).as_matrix()
-        back = Rotation.from_rotvec(_rotation_log(rot)).as_matrix()
-        np.testing.assert_allclose(back, rot, atol=1e-9)
-
-
 def test_tracked_mount_joints_do_not_jump_near_the_singularity_and_catch_up():
     # the y hinge near -90 deg: a 4.8 deg turn of the wrist moves the exact x and z hinges 0.6 rad
     previous = np.array([0.0, 0.0, 0.0, -0.622, -1.509, -2.224])

@@ -3,7 +3,14 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pkda_datagen.poses import object_to_world, quat_wxyz_to_mat, world_to_object
+from pkda_datagen.poses import (
+    euler_xyz_chain,
+    euler_xyz_to_mat,
+    mat_to_rotvec,
+    object_to_world,
+    quat_wxyz_to_mat,
+    world_to_object,
+)
 
 
 def test_object_frame_round_trip():
@@ -116,3 +123,25 @@ def test_matrices_to_quaternions_keep_the_sign_of_the_frame_before():
     quats = mats_to_quat_wxyz(quat_wxyz_to_mat(quat_z))
     assert np.all(np.sum(quats[1:] * quats[:-1], axis=1) > 0)
     np.testing.assert_allclose(quat_wxyz_to_mat(quats), quat_wxyz_to_mat(quat_z), atol=1e-12)
+
+
+def test_mat_to_rotvec_matches_scipy_up_to_a_half_turn():
+    rng = np.random.default_rng(0)
+    for angle in (0.0, 1e-9, 0.05, 1.0, 3.0, np.pi):
+        axis = rng.normal(size=3)
+        rotvec = axis / np.linalg.norm(axis) * angle
+        rot = Rotation.from_rotvec(rotvec).as_matrix()
+        back = Rotation.from_rotvec(mat_to_rotvec(rot)).as_matrix()
+        np.testing.assert_allclose(back, rot, atol=1e-9)
+
+
+def test_euler_xyz_chain_is_euler_xyz_to_mat_and_its_hinge_axes():
+    rng = np.random.default_rng(2)
+    for angles in rng.uniform(-3.0, 3.0, size=(5, 3)):
+        rot, axes = euler_xyz_chain(angles)
+        np.testing.assert_allclose(rot, euler_xyz_to_mat(angles), atol=1e-12)
+        for k in range(3):  # d(rotation)/d(angle k), as a world angular velocity
+            step = np.zeros(3)
+            step[k] = 1e-6
+            turn = euler_xyz_to_mat(angles + step) @ rot.T
+            np.testing.assert_allclose(mat_to_rotvec(turn) / 1e-6, axes[:, k], atol=1e-5)

@@ -51,11 +51,12 @@ def moved_joint_trajectory(
     hand_offset_m: np.ndarray,
     fps: float,
     fade_end_s: float,
-    mount_ik_damping: float | None = None,
+    mount_ik_damping: float | None,
 ) -> np.ndarray:
     """Joint trajectory ``q (F, J)`` (columns ``joint_names``) with the wrist moved by ``motion`` and
     offset at the start by ``hand_offset_m`` (world, faded out by ``fade_end_s``); see the module
-    docstring.  The mount joints are ``mount_joint_names`` (tx, ty, tz, rx, ry, rz), by name."""
+    docstring.  The mount joints are ``mount_joint_names`` (tx, ty, tz, rx, ry, rz), by name;
+    ``mount_ik_damping`` is the entry's ``plan.mount_ik_damping`` (None: the exact Euler angles)."""
     missing = [n for n in mount_joint_names if n not in joint_names]
     if missing:
         raise ValueError(

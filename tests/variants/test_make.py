@@ -30,7 +30,7 @@ def _trajectory(frames: int = 40) -> np.ndarray:
 def test_the_wrist_moves_with_the_motion_and_the_fingers_do_not():
     q = _trajectory()
     motion = RigidMotion.on_table(np.deg2rad(35), np.array([0.05, 0.0, 0.05]), [0.03, -0.04])
-    moved = moved_joint_trajectory(q, NAMES, MOUNT, motion, np.zeros(3), 20.0, 0.5)
+    moved = moved_joint_trajectory(q, NAMES, MOUNT, motion, np.zeros(3), 20.0, 0.5, None)
     np.testing.assert_array_equal(moved[:, [0, -1]], q[:, [0, -1]])
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = motion.rot_world, motion.trans_world_m
@@ -43,7 +43,7 @@ def test_the_wrist_moves_with_the_motion_and_the_fingers_do_not():
 def test_the_hand_offset_fades_out_by_the_end_of_the_approach():
     q = _trajectory(40)
     offset = np.array([0.02, -0.01, 0.015])
-    moved = moved_joint_trajectory(q, NAMES, MOUNT, RigidMotion.identity(), offset, 20.0, 1.0)
+    moved = moved_joint_trajectory(q, NAMES, MOUNT, RigidMotion.identity(), offset, 20.0, 1.0, 0.1)
     shift = moved[:, 1:4] - q[:, 1:4]
     np.testing.assert_allclose(shift[0], offset, atol=1e-12)
     np.testing.assert_allclose(shift[20:], 0.0, atol=1e-12)  # frame 20 = 1.0 s at 20 fps
@@ -54,7 +54,9 @@ def test_the_hand_offset_fades_out_by_the_end_of_the_approach():
 
 def test_nominal_parameters_change_nothing():
     q = _trajectory()
-    same = moved_joint_trajectory(q, NAMES, MOUNT, RigidMotion.identity(), np.zeros(3), 20.0, 1.0)
+    same = moved_joint_trajectory(
+        q, NAMES, MOUNT, RigidMotion.identity(), np.zeros(3), 20.0, 1.0, 0.1
+    )
     np.testing.assert_array_equal(same, q)
     from tests.test_demo import make_demo
 
@@ -79,6 +81,7 @@ def test_a_missing_mount_joint_is_named():
             np.zeros(3),
             20.0,
             1.0,
+            None,
         )
 
 
